@@ -1,0 +1,12 @@
+# app/: the `resectar` executable — a command table, one Run<Command>() per command.
+add_executable(resectar
+  cli.cc cli.h
+  cmd_demo.cc
+  cmd_info.cc
+  commands.h
+  main.cc
+)
+target_include_directories(resectar PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(resectar PRIVATE
+  RESECTAR_SAMPLE_CASES_DIR="${PROJECT_SOURCE_DIR}/sample_cases")
+target_link_libraries(resectar PRIVATE resectar_base resectar_io CLI11::CLI11)

@@ -1,0 +1,166 @@
+// `resectar demo [--case DIR] [--out DIR]`: the whole pipeline on a copy of a case (the bundled
+// sample by default). It never writes into the source case or into sample_cases/. Stages that
+// are not built yet are named as such, never simulated.
+#include <iostream>
+
+#include "app/commands.h"
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/log.h"
+#include "core/base/options.h"
+#include "core/io/case_manifest.h"
+#include "core/io/describe.h"
+
+#ifndef RESECTAR_SAMPLE_CASES_DIR
+#define RESECTAR_SAMPLE_CASES_DIR ""
+#endif
+
+namespace resectar::app {
+
+namespace {
+
+// The pipeline in order (DESIGN.md §3); `built` marks those this version can run.
+struct Stage {
+  const char* name;
+  bool built;
+};
+constexpr Stage kPipeline[] = {{"info", true},      {"prepare", false},  {"reconstruct", false},
+                               {"annotate", false}, {"register", false}, {"track", false},
+                               {"overlay", false},  {"evaluate", false}};
+
+struct DemoOptions {
+  std::string case_dir;             // source case; empty: the bundled sample
+  std::string out = "resectar-demo";  // working copy (created; must be empty or a previous demo)
+  bool force = false;               // replace a previous demo output in `out`
+  bool Check() const {
+    RESECTAR_CHECK_OPTION(!out.empty());
+    return true;
+  }
+};
+
+fs::path DefaultSampleCase() {
+  // The source tree's sample (a build run from its tree), else next to the executable.
+  const fs::path compiled = fs::path(RESECTAR_SAMPLE_CASES_DIR) / "kidney";
+  if (io::IsCaseFolder(compiled)) return compiled;
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  for (fs::path dir = exe.parent_path(); !dir.empty() && dir != dir.root_path();
+       dir = dir.parent_path()) {
+    if (io::IsCaseFolder(dir / "sample_cases" / "kidney")) return dir / "sample_cases" / "kidney";
+  }
+  throw base::IoError(compiled.string(), "the bundled sample case is not found; pass --case DIR");
+}
+
+void PrepareWorkingCopy(const fs::path& source, const fs::path& out, bool force) {
+  if (base::IsInside(out, source) || base::IsInside(source, out)) {
+    throw base::InputError("--out " + out.string() + " overlaps the source case " +
+                           source.string() + "; the demo works on a separate copy");
+  }
+  const fs::path samples = fs::path(RESECTAR_SAMPLE_CASES_DIR);
+  if (!samples.empty() && base::IsInside(out, samples)) {
+    throw base::InputError("--out " + out.string() + " is inside sample_cases/, which the demo "
+                           "never writes to");
+  }
+  std::error_code ec;
+  if (fs::exists(out, ec)) {
+    const bool empty = fs::is_directory(out, ec) && fs::is_empty(out, ec);
+    const bool previous_demo = fs::exists(out / "reports" / "demo.json", ec);
+    if (!empty && !(force && previous_demo)) {
+      throw base::InputError(
+          "--out " + out.string() + " exists and is not empty" +
+          (previous_demo ? " (a previous demo: add --force to replace it)"
+                         : " and is not a previous demo output; choose another folder"));
+    }
+    fs::remove_all(out, ec);
+    if (ec) throw base::IoError(out.string(), "cannot remove the previous demo: " + ec.message());
+  }
+  fs::create_directories(out.parent_path().empty() ? fs::path(".") : out.parent_path(), ec);
+  // Copy into a temporary sibling, then rename, so that a failed copy leaves nothing half-done.
+  const fs::path tmp = out.string() + ".partial";
+  fs::remove_all(tmp, ec);
+  fs::copy(source, tmp, fs::copy_options::recursive, ec);
+  if (ec) {
+    fs::remove_all(tmp, ec);
+    throw base::IoError(source.string(), "cannot copy the case to " + out.string());
+  }
+  // The copy starts clean: no logs or reports of the source.
+  fs::remove_all(tmp / "logs", ec);
+  fs::remove_all(tmp / "reports", ec);
+  fs::rename(tmp, out, ec);
+  if (ec) throw base::IoError(out.string(), "cannot create: " + ec.message());
+}
+
+int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& context) {
+  base::CheckOptions(options, "demo");
+  const fs::path source = options.case_dir.empty() ? DefaultSampleCase() : fs::path(options.case_dir);
+  io::LoadCase(source);  // fail early, before copying, if it is not a valid case
+  const fs::path out = options.out;
+  base::Progress progress = context.progress();
+  progress.Report(0.0, "copying the case");
+  PrepareWorkingCopy(source, out, options.force);
+  const fs::path log = context.AttachCaseLog(out);
+  base::LogInfo() << "demo: working on a copy of " << source.string() << " in " << out.string();
+
+  base::Report report;
+  report.options = EffectiveOptions(sub);
+  report.inputs.push_back(base::RecordFile(out, out / "case.json"));
+  nlohmann::json ran = nlohmann::json::array(), not_built = nlohmann::json::array();
+  const int total = static_cast<int>(std::size(kPipeline));
+  int done = 0;
+  bool ok = true;
+  for (const Stage& stage : kPipeline) {
+    const base::Progress step =
+        progress.Sub(static_cast<double>(done) / total, static_cast<double>(done + 1) / total);
+    ++done;
+    if (!stage.built) {
+      step.Report(1.0, std::string("skipped ") + stage.name + ": not built yet");
+      not_built.push_back(stage.name);
+      continue;
+    }
+    step.Report(0.0, stage.name);
+    // The only built stage so far: describe the case.
+    const io::Description d = io::Describe(out);
+    context.console().Finish();
+    std::cout << d.ToText();
+    ran.push_back(stage.name);
+    if (!d.ok()) ok = false;
+    report.metrics["case_files_missing_or_invalid"] = static_cast<int>(d.errors.size());
+    report.metrics["case_warnings"] = static_cast<int>(d.warnings.size());
+  }
+  progress.Report(1.0, "done");
+  context.console().Finish();
+  report.metrics["stages_run"] = static_cast<int>(ran.size());
+  report.metrics["stages_not_built"] = static_cast<int>(not_built.size());
+  std::string names;
+  for (const auto& n : not_built) names += (names.empty() ? "" : ", ") + n.get<std::string>();
+  report.status = ok ? "ok" : "failed";
+  report.message = ok ? "ran " + std::to_string(ran.size()) + " stage(s); not built yet: " + names
+                      : "the case has missing or invalid files";
+  const fs::path report_path = context.WriteReport(out, report);
+  std::cout << "\nStages run: info.\nNot built yet in this version: " << names
+            << ".\nResults in " << out.string() << " (report " << report_path.string()
+            << ", log " << log.string() << ")" << std::endl;
+  if (!ok) {
+    std::cerr << "resectar demo: " << report.message << std::endl;
+    return kExitFailed;
+  }
+  return kExitOk;
+}
+}  // namespace
+
+Command DemoCommand() {
+  Command c;
+  c.name = "demo";
+  c.summary = "run the pipeline on a copy of a case (the bundled sample by default)";
+  c.setup = [](CLI::App* sub) {
+    auto options = std::make_shared<DemoOptions>();
+    sub->add_option("--case", options->case_dir, "source case folder (default: bundled sample)");
+    sub->add_option("--out", options->out, "folder for the working copy and results")
+        ->capture_default_str();
+    sub->add_flag("--force", options->force, "replace a previous demo output in --out");
+    return [options, sub](CommandContext& context) { return RunDemo(*options, *sub, context); };
+  };
+  return c;
+}
+
+}  // namespace resectar::app

@@ -1,0 +1,16 @@
+// The command table (DESIGN.md §3). Only commands that really work are listed; later issues add
+// theirs. Each command is one Run<Command>() in its own file.
+#pragma once
+
+#include <vector>
+
+#include "app/cli.h"
+
+namespace resectar::app {
+
+Command InfoCommand();
+Command DemoCommand();
+
+inline std::vector<Command> CommandTable() { return {InfoCommand(), DemoCommand()}; }
+
+}  // namespace resectar::app

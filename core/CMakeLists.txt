@@ -1,0 +1,4 @@
+# core/: every algorithm, headless. No Qt and no VTK rendering here (tests/layering checks).
+add_subdirectory(base)
+add_subdirectory(geometry)
+add_subdirectory(io)

@@ -1,0 +1,55 @@
+# Unit tests mirror the source tree; tests/app runs the executable; tests/bench are benchmarks.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+set(RESECTAR_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH
+    "public test data (tests skip when it is absent)")
+
+add_executable(resectar_unit_tests
+  core/base/base_test.cc
+  core/geometry/tri_mesh_test.cc
+  core/io/mesh_io_test.cc
+  core/io/label_volume_test.cc
+  core/io/other_io_test.cc
+  core/io/case_manifest_test.cc
+  test_util.cc test_util.h
+)
+target_include_directories(resectar_unit_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(resectar_unit_tests PRIVATE
+  RESECTAR_SHARED_DATA_DIR="${RESECTAR_SHARED_DATA_DIR}"
+  RESECTAR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+target_link_libraries(resectar_unit_tests PRIVATE resectar_io resectar_geometry resectar_base
+  opencv_videoio opencv_imgproc VTK::IOImage VTK::CommonCore GTest::gtest GTest::gtest_main)
+gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
+# Layering (DESIGN.md §1): no Qt or VTK rendering below ui/, no OpenCV or VTK in fem/.
+add_test(NAME layering
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/layering.cmake)
+# The check itself must catch a violation (a fixture tree with Qt in core/ and OpenCV in fem/).
+add_test(NAME layering_catches_violations
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/data/layering_violation
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering.cmake)
+set_tests_properties(layering_catches_violations PROPERTIES WILL_FAIL TRUE)
+
+# The executable: help, usage errors, info on every format, the bad-input corpus, demo.
+add_executable(resectar_make_test_files tools/make_test_files.cc)
+target_include_directories(resectar_make_test_files PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(resectar_make_test_files PRIVATE resectar_io opencv_videoio opencv_imgproc)
+add_test(NAME cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/cli_test.sh $<TARGET_FILE:resectar>
+          ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar_make_test_files>)
+set_tests_properties(cli PROPERTIES TIMEOUT 300)
+add_test(NAME bad_input_corpus
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/bad_input_test.sh $<TARGET_FILE:resectar>
+          ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
+set_tests_properties(bad_input_corpus PROPERTIES TIMEOUT 300)
+
+# The bundled sample case is made by project code: regenerate it and compare bytes.
+add_executable(resectar_make_sample_case ${PROJECT_SOURCE_DIR}/sample_cases/make_sample_case.cc)
+target_include_directories(resectar_make_sample_case PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(resectar_make_sample_case PRIVATE resectar_io resectar_geometry)
+add_test(NAME sample_case_reproducible
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/sample_case_test.sh
+          $<TARGET_FILE:resectar_make_sample_case> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)
+
+add_subdirectory(bench)

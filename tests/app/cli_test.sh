@@ -1,0 +1,95 @@
+#!/usr/bin/env bash
+# The `resectar` executable as a user meets it: help, usage errors, info on every supported
+# format, options files, and the demo (which must never write into sample_cases/).
+set -u
+resectar=$1
+source_dir=$2
+make_files=$3
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+pass=0
+fail=0
+check() {  # check NAME EXPECTED_RC COMMAND...   (stdout+stderr in $work/log)
+  local name=$1 expected=$2
+  shift 2
+  "$@" >"$work/log" 2>&1
+  local rc=$?
+  if [ $rc -eq "$expected" ]; then pass=$((pass + 1)); else
+    echo "FAIL $name: exit $rc, expected $expected"; sed 's/^/    /' "$work/log" | head -20
+    fail=$((fail + 1)); return 1
+  fi
+}
+contains() {  # contains NAME TEXT : the last check's output contains TEXT
+  if grep -qF -- "$2" "$work/log"; then pass=$((pass + 1)); else
+    echo "FAIL $1: output lacks '$2'"; sed 's/^/    /' "$work/log" | head -20
+    fail=$((fail + 1))
+  fi
+}
+
+check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo"
+# Only working commands are listed.
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 3 ]; then pass=$((pass + 1)); else
+  echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
+check no-command 2 "$resectar"
+check version 0 "$resectar" --version && contains version "resectar 0."
+check info-help 0 "$resectar" info --help && contains info-help "--json"
+check unknown-command 2 "$resectar" frobnicate
+check unknown-option 2 "$resectar" info --frobnicate x
+check missing-argument 2 "$resectar" info
+
+"$make_files" "$work/files" || { echo "FAIL: resectar_make_test_files"; exit 1; }
+for f in mesh.stl mesh_ascii.stl mesh.ply mesh.obj mesh.vtp mesh.vtk; do
+  check "info-$f" 0 "$resectar" info "$work/files/$f" && contains "kind-$f" "surface mesh"
+done
+check info-closed 0 "$resectar" info "$work/files/mesh.stl" && contains closed "closed: true"
+check info-space 0 "$resectar" info "$work/files/mesh.vtk" && contains space "space: LPS"
+check info-open 0 "$resectar" info "$work/files/mesh_ascii.stl" && contains open "not closed"
+check info-cloud 0 "$resectar" info "$work/files/cloud.ply" && contains cloud "point cloud"
+for f in labels.nii labels.nii.gz labels.nrrd labels.mha; do
+  check "info-$f" 0 "$resectar" info "$work/files/$f" && contains "kind-$f" "label volume"
+done
+check info-vtu 0 "$resectar" info "$work/files/fem.vtu" && contains vtu "tetrahedra: 1"
+check info-msh 0 "$resectar" info "$work/files/fem.msh" && contains msh "tetrahedra: 1"
+check info-yml 0 "$resectar" info "$work/files/camera.yml" && contains yml "camera calibration"
+check info-xml 0 "$resectar" info "$work/files/stereo.xml" && contains xml "baseline_mm: 5"
+check info-colmap-txt 0 "$resectar" info "$work/files/colmap_txt" && contains ctxt "COLMAP"
+check info-colmap-bin 0 "$resectar" info "$work/files/colmap_bin/images.bin" && contains cbin "points3D: 1"
+check info-video 0 "$resectar" info "$work/files/clip.avi" && contains video "frames: 10"
+check info-json 0 "$resectar" info --json "$work/files/mesh.stl" && contains json '"kind": "surface mesh"'
+check info-case 0 "$resectar" info "$source_dir/sample_cases/kidney" && contains case "stage_results"
+
+# Options from a JSON file; the command line wins; unknown keys are refused.
+echo '{"json": true}' >"$work/opts.json"
+check options-file 0 "$resectar" info --options "$work/opts.json" "$work/files/mesh.stl" \
+  && contains options-json '"kind": "surface mesh"'
+echo '{"spacing": 3}' >"$work/bad_opts.json"
+check options-unknown 2 "$resectar" info --options "$work/bad_opts.json" "$work/files/mesh.stl" \
+  && contains options-unknown-msg "'spacing' is not an option of \`info\`"
+
+# The demo works on a copy and never writes into sample_cases/.
+hash_samples() { (cd "$source_dir/sample_cases" && find . -type f -print0 | sort -z | xargs -0 sha256sum); }
+before=$(hash_samples)
+check demo 0 "$resectar" demo --out "$work/demo" && contains demo-not-built "Not built yet" \
+  && contains demo-prepare "prepare"
+for f in case.json reports/demo.json preop/organ.stl; do
+  if [ -f "$work/demo/$f" ]; then pass=$((pass + 1)); else echo "FAIL demo: no $f"; fail=$((fail + 1)); fi
+done
+if ls "$work/demo/logs/"demo-*.log >/dev/null 2>&1; then pass=$((pass + 1)); else
+  echo "FAIL demo: no log in logs/"; fail=$((fail + 1)); fi
+for field in '"command": "demo"' '"status": "ok"' '"elapsed_s"' '"version"' '"options"' '"inputs"' '"sha256"' '"metrics"'; do
+  if grep -qF "$field" "$work/demo/reports/demo.json"; then pass=$((pass + 1)); else
+    echo "FAIL demo report lacks $field"; fail=$((fail + 1)); fi
+done
+check demo-again 1 "$resectar" demo --out "$work/demo" && contains demo-again "--force"
+check demo-force 0 "$resectar" demo --out "$work/demo" --force
+check demo-into-samples 1 "$resectar" demo --out "$source_dir/sample_cases/kidney/out"
+mkdir -p "$work/other" && echo keep >"$work/other/file.txt"
+check demo-nonempty 1 "$resectar" demo --out "$work/other" --force
+if [ "$(cat "$work/other/file.txt")" = keep ]; then pass=$((pass + 1)); else
+  echo "FAIL demo overwrote a user folder"; fail=$((fail + 1)); fi
+after=$(hash_samples)
+if [ "$before" = "$after" ] && [ ! -e "$source_dir/sample_cases/kidney/out" ]; then pass=$((pass + 1)); else
+  echo "FAIL demo changed sample_cases/"; fail=$((fail + 1)); fi
+
+echo "$pass passed, $fail failed"
+[ $fail -eq 0 ]

@@ -1,0 +1,3 @@
+#pragma once
+#include <QWidget>
+#include <vtkRenderer.h>
