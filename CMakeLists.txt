@@ -25,6 +25,10 @@ option(RESECTAR_BUILD_TESTS "Build unit tests and benchmarks" ON)
 option(RESECTAR_FUZZ "Build libFuzzer targets (needs clang)" OFF)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(RESECTAR_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # --- Dependencies (Debian 12 packages only; scripts/setup.sh installs them) ---
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)

@@ -89,11 +89,14 @@ MeshStats AnalyzeMesh(const TriMesh& mesh) {
   return s;
 }
 
-std::string UnitsHint(double e) {
+std::string UnitsHint(double e, bool whole_organ) {
   std::ostringstream o;
   o.precision(3);
   if (!std::isfinite(e) || e <= 0.0) return "the surface has no extent";
-  if (e < 0.6) {
+  if (whole_organ && e >= 1.0 && e < 20.0) {
+    o << "extent " << e << " mm is too small for a whole organ: the file is probably in "
+      << "centimetres (multiply by 10) or decimetres";
+  } else if (e < 0.6) {
     o << "extent " << e << " mm is far too small for an organ or tumour: the file is "
       << "probably in metres (multiply by 1000)";
   } else if (e < 1.0) {

@@ -42,9 +42,10 @@ struct MeshStats {
 // Computes the statistics. O(#F log #F).
 MeshStats AnalyzeMesh(const TriMesh& mesh);
 
-// A plain-language hint on whether a size in millimetres is plausible for an organ or tumour,
-// e.g. "extent 0.11 mm: far too small for an organ; the file is probably in metres (×1000)".
-// Returns "" when the size is plausible (1 mm .. 600 mm).
-std::string UnitsHint(double largest_extent_mm);
+// A plain-language hint on whether a size in millimetres is plausible, e.g. "extent 0.11 mm is
+// far too small for an organ or tumour: the file is probably in metres (multiply by 1000)".
+// Returns "" when plausible: 1 .. 600 mm for any structure (a tumour can be a few mm), and
+// 20 .. 600 mm when the structure is known to be a whole organ.
+std::string UnitsHint(double largest_extent_mm, bool whole_organ = false);
 
 }  // namespace resectar::geometry

@@ -1,6 +1,7 @@
 #include "core/io/describe.h"
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -170,7 +171,7 @@ Description DescribeTets(const fs::path& path) {
   }
   if (flat > 0) d.warnings.push_back(std::to_string(flat) + " tetrahedra have zero volume");
   const auto extent = (f.mesh.V.colwise().maxCoeff() - f.mesh.V.colwise().minCoeff()).maxCoeff();
-  const std::string units = geometry::UnitsHint(extent);
+  const std::string units = geometry::UnitsHint(extent, /*whole_organ=*/true);
   if (!units.empty()) d.warnings.push_back(units);
   return d;
 }
@@ -292,7 +293,13 @@ Description DescribeCase(const fs::path& dir) {
       continue;
     }
     try {
-      const Description part = Describe(p);
+      Description part = Describe(p);
+      if (field == "preop.organ" && part.details.contains("size_mm")) {
+        double extent = 0;
+        for (const auto& v : part.details["size_mm"]) extent = std::max(extent, v.get<double>());
+        const std::string units = geometry::UnitsHint(extent, /*whole_organ=*/true);
+        if (!units.empty() && geometry::UnitsHint(extent).empty()) part.warnings.push_back(units);
+      }
       parts[field] = {{"path", rel}, {"status", "ok"}, {"summary", Summary(part)}};
       for (const auto& w : part.warnings) d.warnings.push_back(rel + ": " + w);
     } catch (const base::Error& e) {

@@ -93,6 +93,10 @@ TEST(UnitsHint, FlagsMetresAndMicrometres) {
   EXPECT_EQ(UnitsHint(4.0), "");
   EXPECT_NE(UnitsHint(0.11).find("metres"), std::string::npos);
   EXPECT_NE(UnitsHint(10000.0).find("micrometres"), std::string::npos);
+  // 6 mm is a plausible tumour but not a whole organ (the SOFA liver is in decimetres).
+  EXPECT_EQ(UnitsHint(6.0), "");
+  EXPECT_NE(UnitsHint(6.0, /*whole_organ=*/true).find("centimetres"), std::string::npos);
+  EXPECT_EQ(UnitsHint(110.0, /*whole_organ=*/true), "");
 }
 
 }  // namespace
