@@ -1,6 +1,10 @@
-# fem/: the mechanics leaf library (StVK, grid model, embeddings), plain Eigen API. It may link
-# nothing above Eigen (tests/layering checks the includes). Its sources arrive with the model
-# preparation issue; until then the target only carries the dependency rule.
-add_library(resectar_fem INTERFACE)
-target_include_directories(resectar_fem INTERFACE ${PROJECT_SOURCE_DIR})
-target_link_libraries(resectar_fem INTERFACE Eigen3::Eigen)
+# fem/: the mechanics leaf library (StVK, the grid model, embeddings, statics), plain Eigen API.
+# It links nothing above Eigen (tests/layering checks the includes); threads come from the
+# standard library.
+add_library(resectar_fem STATIC
+  grid_model.cc grid_model.h
+  statics.cc statics.h
+  stvk.cc stvk.h
+)
+target_include_directories(resectar_fem PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(resectar_fem PUBLIC Eigen3::Eigen Threads::Threads)

@@ -80,6 +80,9 @@ for field in '"command": "demo"' '"status": "ok"' '"elapsed_s"' '"version"' '"op
   if grep -qF "$field" "$work/demo/reports/demo.json"; then pass=$((pass + 1)); else
     echo "FAIL demo report lacks $field"; fail=$((fail + 1)); fi
 done
+"$resectar" -q demo --out "$work/demo-quiet" >"$work/quiet.out" 2>"$work/quiet.err"
+if [ $? -eq 0 ] && [ ! -s "$work/quiet.err" ]; then pass=$((pass + 1)); else
+  echo "FAIL --quiet still printed on stderr:"; head -5 "$work/quiet.err"; fail=$((fail + 1)); fi
 check demo-again 1 "$resectar" demo --out "$work/demo" && contains demo-again "--force"
 check demo-force 0 "$resectar" demo --out "$work/demo" --force
 check demo-into-samples 1 "$resectar" demo --out "$source_dir/sample_cases/kidney/out"
