@@ -119,10 +119,16 @@ void CommandContext::WarnIfStale(const fs::path& case_dir, const std::vector<std
 }
 
 fs::path CommandContext::WriteReport(const fs::path& case_dir, base::Report report) {
+  const fs::path path = case_dir / "reports" / (command_ + ".json");
+  WriteReportFile(path, std::move(report));
+  return path;
+}
+
+void CommandContext::WriteReportFile(const fs::path& path, base::Report report) {
   report.command = command_;
   report.version = base::Version();
   report.elapsed_s = elapsed_s();
-  return base::WriteReport(case_dir, report);
+  base::WriteReportFile(path, report);
 }
 
 std::vector<std::string> OptionsFileArguments(const fs::path& file, const CLI::App& sub) {

@@ -54,6 +54,8 @@ class CommandContext {
   void WarnIfStale(const fs::path& case_dir, const std::vector<std::string>& inputs);
   // Fills command, version, elapsed time and writes CASE/reports/<command>.json.
   fs::path WriteReport(const fs::path& case_dir, base::Report report);
+  // The same for a report at any path.
+  void WriteReportFile(const fs::path& path, base::Report report);
   ConsoleProgress& console() { return console_; }
 
  private:

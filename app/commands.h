@@ -10,7 +10,8 @@ namespace resectar::app {
 
 Command InfoCommand();
 Command DemoCommand();
+Command FemCommand();
 
-inline std::vector<Command> CommandTable() { return {InfoCommand(), DemoCommand()}; }
+inline std::vector<Command> CommandTable() { return {InfoCommand(), FemCommand(), DemoCommand()}; }
 
 }  // namespace resectar::app

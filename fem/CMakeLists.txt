@@ -3,6 +3,7 @@
 # standard library.
 add_library(resectar_fem STATIC
   grid_model.cc grid_model.h
+  quality.cc quality.h
   statics.cc statics.h
   stvk.cc stvk.h
 )

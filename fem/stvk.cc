@@ -213,20 +213,26 @@ void StvkModel::Hessian(const Eigen::MatrixX3d& X, Eigen::SparseMatrix<double>* 
       const Eigen::Matrix3d E = GreenStrain(F);
       const Eigen::Matrix3d S = 2.0 * d.mu * E + d.lambda * E.trace() * Eigen::Matrix3d::Identity();
       double* block = blocks.data() + static_cast<std::size_t>(t) * 144;
-      for (int b = 0; b < 4; ++b) {
-        const Eigen::Vector3d gb = d.grad.row(b).transpose();
-        for (int i = 0; i < 3; ++i) {
-          // Directional derivative for the perturbation dF = e_i g_bᵀ.
-          Eigen::Matrix3d dF = Eigen::Matrix3d::Zero();
-          dF.row(i) = gb.transpose();
-          const Eigen::Matrix3d dE = 0.5 * (dF.transpose() * F + F.transpose() * dF);
-          const Eigen::Matrix3d dS =
-              2.0 * d.mu * dE + d.lambda * dE.trace() * Eigen::Matrix3d::Identity();
-          const Eigen::Matrix3d dP = dF * S + F * dS;
-          for (int a = 0; a < 4; ++a) {
-            const Eigen::Vector3d col = volume_[t] * dP * d.grad.row(a).transpose();
-            for (int j = 0; j < 3; ++j) block[(3 * a + j) * 12 + (3 * b + i)] = col[j];
-          }
+      // Closed form of d(P g_a)/dx_b for P = F S:
+      //   H_ab = V [ (g_aᵀ S g_b) I + μ (g_a·g_b) F Fᵀ + μ (F g_b)(F g_a)ᵀ + λ (F g_a)(F g_b)ᵀ ].
+      Eigen::Matrix<double, 3, 4> Fg;
+      Eigen::Matrix<double, 3, 4> Sg;
+      for (int a = 0; a < 4; ++a) {
+        Fg.col(a) = F * d.grad.row(a).transpose();
+        Sg.col(a) = S * d.grad.row(a).transpose();
+      }
+      const Eigen::Matrix3d FFt = F * F.transpose();
+      const double vol = volume_[t];
+      for (int a = 0; a < 4; ++a) {
+        for (int b = 0; b < 4; ++b) {
+          const double gSg = d.grad.row(a).dot(Sg.col(b));
+          const double gg = d.grad.row(a).dot(d.grad.row(b));
+          Eigen::Matrix3d Hab = d.mu * gg * FFt + d.mu * Fg.col(b) * Fg.col(a).transpose() +
+                                d.lambda * Fg.col(a) * Fg.col(b).transpose();
+          Hab.diagonal().array() += gSg;
+          Hab *= vol;
+          for (int j = 0; j < 3; ++j)
+            for (int i = 0; i < 3; ++i) block[(3 * a + j) * 12 + (3 * b + i)] = Hab(j, i);
         }
       }
     }

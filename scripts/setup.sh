@@ -26,6 +26,7 @@ PACKAGES=(
   libgtest-dev        # unit tests
   libgmock-dev
   libbenchmark-dev    # tests/bench
+  python3-getfem      # independent StVK oracle for tests/fem (run with /usr/bin/python3)
   xvfb                # display-needing tests run under xvfb-run
   xauth
 )

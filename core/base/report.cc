@@ -85,8 +85,12 @@ FileRecord RecordFile(const fs::path& case_dir, const fs::path& file) {
 
 fs::path WriteReport(const fs::path& case_dir, const Report& report) {
   const fs::path path = case_dir / "reports" / (report.command + ".json");
-  WriteFileAtomic(path, report.ToJson().dump(2) + "\n");
+  WriteReportFile(path, report);
   return path;
+}
+
+void WriteReportFile(const fs::path& path, const Report& report) {
+  WriteFileAtomic(path, report.ToJson().dump(2) + "\n");
 }
 
 Report ReadReport(const fs::path& case_dir, const std::string& command) {

@@ -45,6 +45,9 @@ FileRecord RecordFile(const fs::path& case_dir, const fs::path& file);
 // Writes CASE/reports/<report.command>.json atomically; returns its path.
 fs::path WriteReport(const fs::path& case_dir, const Report& report);
 
+// Writes a report to any path atomically (for commands that work outside a case).
+void WriteReportFile(const fs::path& path, const Report& report);
+
 // Reads CASE/reports/<command>.json. Throws IoError / FormatError.
 Report ReadReport(const fs::path& case_dir, const std::string& command);
 

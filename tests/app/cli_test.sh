@@ -26,9 +26,10 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
   fi
 }
 
-check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo"
+check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
+  && contains help-fem "  fem"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 3 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 4 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -57,6 +58,21 @@ check info-colmap-bin 0 "$resectar" info "$work/files/colmap_bin/images.bin" && 
 check info-video 0 "$resectar" info "$work/files/clip.avi" && contains video "frames: 10"
 check info-json 0 "$resectar" info --json "$work/files/mesh.stl" && contains json '"kind": "surface mesh"'
 check info-case 0 "$resectar" info "$source_dir/sample_cases/kidney" && contains case "stage_results"
+
+# resectar fem: one tet of volume 1000/6 mm³ stretched 10 %: E11 = 0.105, E = 7 kPa, nu = 0.43
+# -> W = (mu + lambda/2) E11² = 0.1098645, energy = 18.31075 kPa·mm³.
+check fem 0 "$resectar" fem --rest "$work/files/fem.vtu" --deformed "$work/files/fem_stretched.vtu" \
+  --out "$work/fem_out.vtu" --report "$work/fem_report.json" && contains fem-energy "StVK energy: 18.310"
+if grep -qF '"energy_unit": "kPa·mm³"' "$work/fem_report.json" && grep -qF '"internal_force"' "$work/fem_report.json"; then
+  pass=$((pass + 1)); else echo "FAIL fem report"; cat "$work/fem_report.json"; fail=$((fail + 1)); fi
+check fem-out 0 "$resectar" info "$work/fem_out.vtu" && contains fem-out-data "internal_force"
+# Material from cell data (E = 96, nu = 0.45): W = (33.1034 + 331.0345/2) E11² = 2.00731 -> 334.552.
+check fem-material 0 "$resectar" fem --rest "$work/files/fem_material.vtu" --deformed "$work/files/fem_stretched.vtu" \
+  && contains fem-material-energy "StVK energy: 334.55"
+check fem-rest-is-zero 0 "$resectar" fem --rest "$work/files/fem.msh" --deformed "$work/files/fem.vtu" \
+  && contains fem-zero "StVK energy: 0 "
+check fem-not-tets 1 "$resectar" fem --rest "$work/files/fem.vtu" --deformed "$work/files/mesh.stl"
+check fem-bad-poisson 1 "$resectar" fem --rest "$work/files/fem.vtu" --deformed "$work/files/fem.vtu" --poisson 0.5
 
 # Options from a JSON file; the command line wins; unknown keys are refused.
 echo '{"json": true}' >"$work/opts.json"

@@ -47,6 +47,15 @@ int main(int argc, char** argv) {
     tets.T.resize(1, 4);
     tets.T << 0, 1, 2, 3;
     io::WriteTetMesh(out / "fem.vtu", tets);
+    // Stretched by 10 % along x: E11 = 0.105, an energy known in closed form.
+    io::TetMesh stretched = tets;
+    stretched.V.col(0) *= 1.1;
+    io::WriteTetMesh(out / "fem_stretched.vtu", stretched);
+    // Material as cell data (uterus-like): overrides the command's flags.
+    io::TetMesh with_material = tets;
+    with_material.cell_data["young_modulus"] = Eigen::MatrixXd::Constant(1, 1, 96.0);
+    with_material.cell_data["poisson_ratio"] = Eigen::MatrixXd::Constant(1, 1, 0.45);
+    io::WriteTetMesh(out / "fem_material.vtu", with_material);
     io::Calibration c;
     c.left.width = 640;
     c.left.height = 480;
