@@ -66,7 +66,7 @@ check fem 0 "$resectar" fem --rest "$work/files/fem.vtu" --deformed "$work/files
 if grep -qF '"energy_unit": "kPa·mm³"' "$work/fem_report.json" && grep -qF '"internal_force"' "$work/fem_report.json"; then
   pass=$((pass + 1)); else echo "FAIL fem report"; cat "$work/fem_report.json"; fail=$((fail + 1)); fi
 check fem-out 0 "$resectar" info "$work/fem_out.vtu" && contains fem-out-data "internal_force"
-# Material from cell data (E = 96, nu = 0.45): W = (33.1034 + 331.0345/2) E11² = 2.00731 -> 334.552.
+# Material from cell data (E = 96, nu = 0.45): W = (33.1034 + 297.9310/2) E11² = 2.00731 -> 334.552.
 check fem-material 0 "$resectar" fem --rest "$work/files/fem_material.vtu" --deformed "$work/files/fem_stretched.vtu" \
   && contains fem-material-energy "StVK energy: 334.55"
 check fem-rest-is-zero 0 "$resectar" fem --rest "$work/files/fem.msh" --deformed "$work/files/fem.vtu" \
