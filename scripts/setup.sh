@@ -22,6 +22,8 @@ PACKAGES=(
   mpi-default-dev     # Debian's VTK 9.1 CMake config needs MPI::MPI_C (DESIGN.md §7)
   zlib1g-dev          # gzip/zlib label volumes
   nlohmann-json3-dev  # case manifest, reports
+  libcgal-dev         # mesh repair, AABB trees (core/geometry/surface_repair.cc only)
+  tetgen              # conforming tet meshes, run as a program (AGPL-3: never linked)
   libcli11-dev        # command-line parsing
   libgtest-dev        # unit tests
   libgmock-dev

@@ -1,0 +1,61 @@
+// Validation and repair of segmented surfaces with CGAL's Polygon Mesh Processing (issue 3 of
+// model preparation): duplicate vertices merged, degenerate and duplicate triangles removed,
+// orientation made consistent and outward, small disconnected pieces removed, small holes
+// filled. What cannot be repaired safely — self-intersections, large holes, non-manifold
+// geometry — is a clear error naming the surface and the problem.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/geometry/tri_mesh.h"
+
+namespace resectar::geometry {
+
+struct RepairOptions {
+  double min_piece_fraction = 0.02;  // pieces with fewer faces than this × the largest go
+  int max_hole_edges = 24;           // holes bounded by up to this many edges are filled
+  bool Check() const {
+    return min_piece_fraction >= 0 && min_piece_fraction < 1 && max_hole_edges >= 0;
+  }
+};
+
+struct RepairReport {
+  int merged_vertices = 0;       // duplicate points merged
+  int removed_triangles = 0;     // degenerate or duplicate triangles dropped
+  int removed_pieces = 0;        // small disconnected pieces dropped
+  int removed_piece_triangles = 0;
+  int filled_holes = 0;
+  bool reoriented = false;       // faces reversed to point outwards
+  bool orientation_fixed = false;  // inconsistent triangle orders made consistent
+  std::vector<std::string> Actions() const;  // human lines, empty when nothing was done
+};
+
+// Returns a closed, manifold, outward-oriented surface without self-intersections, or throws
+// base::InputError("<name>: <problem>").
+TriMesh RepairSurface(const TriMesh& mesh, const std::string& name, const RepairOptions& options,
+                      RepairReport* report);
+
+// Point-in-solid and distance queries on a closed surface (CGAL AABB tree).
+class SurfaceQuery {
+ public:
+  explicit SurfaceQuery(const TriMesh& closed_surface);
+  ~SurfaceQuery();
+  SurfaceQuery(const SurfaceQuery&) = delete;
+  SurfaceQuery& operator=(const SurfaceQuery&) = delete;
+
+  bool Inside(const Eigen::Vector3d& p) const;           // on the surface counts as inside
+  double Distance(const Eigen::Vector3d& p) const;       // to the surface [mm]
+  double SignedDistance(const Eigen::Vector3d& p) const;  // negative inside [mm]
+  // True when the axis-aligned box [lo, hi] meets the surface itself.
+  bool BoxTouchesSurface(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace resectar::geometry
