@@ -11,7 +11,10 @@ namespace resectar::app {
 Command InfoCommand();
 Command DemoCommand();
 Command FemCommand();
+Command PrepareCommand();
 
-inline std::vector<Command> CommandTable() { return {InfoCommand(), FemCommand(), DemoCommand()}; }
+inline std::vector<Command> CommandTable() {
+  return {InfoCommand(), PrepareCommand(), FemCommand(), DemoCommand()};
+}
 
 }  // namespace resectar::app

@@ -2,3 +2,4 @@
 add_subdirectory(base)
 add_subdirectory(geometry)
 add_subdirectory(io)
+add_subdirectory(prep)

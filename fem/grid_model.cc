@@ -208,13 +208,28 @@ Embedding EmbedBarycentric(const Eigen::MatrixX3d& V, const Eigen::MatrixX4i& T,
       }
     }
     if (best_min < kInside) {
-      // Outside every tet: the nearest in barycentric terms, over all tets (rare).
-      for (Eigen::Index t = 0; t < T.rows(); ++t) {
-        const double m = barycentric(t, p).minCoeff();
-        if (m > best_min) {
-          best_min = m;
-          best = t;
-        }
+      // Outside every tet: search rings of bins around the (clamped) point, outwards, and take
+      // the tet whose smallest barycentric coordinate is largest among the first rings that
+      // hold any tet (one ring more than the first hit, as the nearest may sit just beyond).
+      const Eigen::Vector3d clamped = p.cwiseMax(box_lo).cwiseMin(box_hi);
+      const Eigen::Vector3i b = bin_of(clamped);
+      int found_ring = -1;
+      const int max_ring = nb.maxCoeff();
+      for (int ring = 0; ring <= max_ring && (found_ring < 0 || ring <= found_ring + 1); ++ring) {
+        for (int z = b.z() - ring; z <= b.z() + ring; ++z)
+          for (int y = b.y() - ring; y <= b.y() + ring; ++y)
+            for (int x = b.x() - ring; x <= b.x() + ring; ++x) {
+              if (std::max({std::abs(x - b.x()), std::abs(y - b.y()), std::abs(z - b.z())}) != ring) continue;
+              if (x < 0 || y < 0 || z < 0 || x >= nb.x() || y >= nb.y() || z >= nb.z()) continue;
+              for (int t : bins[x + nb.x() * (y + nb.y() * z)]) {
+                if (found_ring < 0) found_ring = ring;
+                const double m = barycentric(t, p).minCoeff();
+                if (m > best_min) {
+                  best_min = m;
+                  best = t;
+                }
+              }
+            }
       }
       if (best_min < kInside) e.extrapolated.push_back(static_cast<int>(i));
     }

@@ -120,6 +120,27 @@ TriMesh SurfaceFromLabels(const std::vector<std::int32_t>& voxels, const Eigen::
   return m;
 }
 
+TriMesh DecimateSurface(const TriMesh& mesh, int target_triangles) {
+  if (target_triangles <= 0 || mesh.num_faces() <= target_triangles) return mesh;
+  vtkNew<vtkPolyData> poly;
+  vtkNew<vtkPoints> points;
+  points->SetDataTypeToDouble();
+  for (Eigen::Index i = 0; i < mesh.V.rows(); ++i) points->InsertNextPoint(mesh.V(i, 0), mesh.V(i, 1), mesh.V(i, 2));
+  vtkNew<vtkCellArray> cells;
+  for (Eigen::Index f = 0; f < mesh.F.rows(); ++f) {
+    const vtkIdType ids[3] = {mesh.F(f, 0), mesh.F(f, 1), mesh.F(f, 2)};
+    cells->InsertNextCell(3, ids);
+  }
+  poly->SetPoints(points);
+  poly->SetPolys(cells);
+  vtkNew<vtkQuadricDecimation> decimate;
+  decimate->SetInputData(poly);
+  decimate->SetTargetReduction(1.0 - static_cast<double>(target_triangles) / mesh.num_faces());
+  decimate->VolumePreservationOn();
+  decimate->Update();
+  return FromPolyData(decimate->GetOutput());
+}
+
 TriMesh OffsetSurface(const TriMesh& closed, double w, double voxel) {
   if (!(w > 0.0) || !std::isfinite(w)) throw base::InputError("margin width must be positive");
   const Eigen::Vector3d lo = closed.V.colwise().minCoeff().transpose();

@@ -30,6 +30,10 @@ TriMesh SurfaceFromLabels(const std::vector<std::int32_t>& voxels, const Eigen::
                           const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& world_from_index,
                           const LabelSurfaceOptions& options);
 
+// Quadric decimation to about target_triangles (volume preserving); returns the input when it
+// already has fewer. The result may need RepairSurface before use as a closed solid.
+TriMesh DecimateSurface(const TriMesh& mesh, int target_triangles);
+
 // The outward offset of a closed surface by w [mm]: the level set {signed distance = w},
 // extracted from a signed-distance grid of spacing `voxel` [mm] (0: w/8, bounded so that the
 // grid has at most ~2.5M samples). Exact for convex and concave shapes alike (a vertex-normal

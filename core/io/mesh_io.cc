@@ -361,3 +361,15 @@ void WriteMesh(const std::filesystem::path& path, const TriMesh& mesh, Space spa
 }
 
 }  // namespace resectar::io
+
+namespace resectar::io {
+
+void WriteVtpWithData(const std::filesystem::path& path, const geometry::TriMesh& mesh, Space space,
+                      const std::map<std::string, Eigen::MatrixXd>& point_data) {
+  if (base::LowerExtension(path) != "vtp") {
+    throw base::InputError(path.string() + ": surfaces with point data are written as .vtp");
+  }
+  base::WriteFileAtomic(path, SerializeVtp(mesh, space, &point_data));
+}
+
+}  // namespace resectar::io

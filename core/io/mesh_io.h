@@ -5,6 +5,7 @@
 #pragma once
 
 #include <filesystem>
+#include <map>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -54,6 +55,10 @@ geometry::TriMesh ParseObj(std::string_view bytes, const std::string& source);
 // obj, vtp. Throws IoError, InputError for an unknown extension.
 void WriteMesh(const std::filesystem::path& path, const geometry::TriMesh& mesh,
                Space space = Space::kUnknown);
+
+// Writes a .vtp with point data arrays (name -> #V×k), atomically.
+void WriteVtpWithData(const std::filesystem::path& path, const geometry::TriMesh& mesh, Space space,
+                      const std::map<std::string, Eigen::MatrixXd>& point_data);
 
 std::string SerializeStl(const geometry::TriMesh& mesh, Space space);
 std::string SerializeObj(const geometry::TriMesh& mesh);

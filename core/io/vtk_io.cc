@@ -172,7 +172,8 @@ PolyMesh ParseVtkPolyData(std::string_view bytes, const std::string& source, boo
   return out;
 }
 
-std::string SerializeVtp(const geometry::TriMesh& mesh, Space space) {
+std::string SerializeVtp(const geometry::TriMesh& mesh, Space space,
+                         const std::map<std::string, Eigen::MatrixXd>* point_data) {
   vtkNew<vtkPolyData> poly;
   poly->SetPoints(EigenToPoints(mesh.V));
   vtkNew<vtkCellArray> cells;
@@ -181,6 +182,11 @@ std::string SerializeVtp(const geometry::TriMesh& mesh, Space space) {
     cells->InsertNextCell(3, ids);
   }
   poly->SetPolys(cells);
+  if (point_data) {
+    for (const auto& [name, m] : *point_data) {
+      if (m.rows() == mesh.V.rows()) poly->GetPointData()->AddArray(EigenToArray(name, m));
+    }
+  }
   if (space != Space::kUnknown) {
     vtkNew<vtkStringArray> s;
     s->SetName("SPACE");

@@ -3,6 +3,7 @@
 // observers rather than exceptions; these functions turn them into FormatError.
 #pragma once
 
+#include <map>
 #include <string>
 #include <string_view>
 
@@ -21,7 +22,9 @@ struct PolyMesh {
 
 // xml: VTK XML PolyData (.vtp); otherwise legacy VTK POLYDATA (.vtk).
 PolyMesh ParseVtkPolyData(std::string_view bytes, const std::string& source, bool xml);
-std::string SerializeVtp(const geometry::TriMesh& mesh, Space space);
+// point_data: name -> #V×k arrays written as VTK point data (may be null).
+std::string SerializeVtp(const geometry::TriMesh& mesh, Space space,
+                         const std::map<std::string, Eigen::MatrixXd>* point_data = nullptr);
 
 TetMeshFile ParseVtu(std::string_view bytes, const std::string& source);
 std::string SerializeVtu(const TetMesh& mesh);

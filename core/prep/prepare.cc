@@ -1,0 +1,482 @@
+#include "core/prep/prepare.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+
+#include <Eigen/Dense>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/log.h"
+#include "core/base/options.h"
+#include "core/base/sha256.h"
+#include "core/geometry/tri_mesh.h"
+#include "core/io/case_manifest.h"
+#include "core/io/label_volume.h"
+#include "core/io/mesh_io.h"
+#include "core/io/tet_mesh_io.h"
+#include "core/prep/materials.h"
+#include "fem/grid_model.h"
+#include "fem/quality.h"
+#include "fem/stvk.h"
+
+namespace resectar::prep {
+
+namespace fs = std::filesystem;
+using geometry::TriMesh;
+using nlohmann::json;
+
+bool PrepareOptions::Check() const {
+  RESECTAR_CHECK_OPTION(mesher == "grid" || mesher == "tetgen");
+  RESECTAR_CHECK_OPTION(spacing_mm > 0.5 && spacing_mm <= 50.0);
+  RESECTAR_CHECK_OPTION(margin_mm < 0 || (margin_mm > 0 && margin_mm <= 50.0));
+  RESECTAR_CHECK_OPTION(margin_voxel_mm >= 0);
+  RESECTAR_CHECK_OPTION(tetgen.Check());
+  RESECTAR_CHECK_OPTION(tetgen_surface_triangles >= 100);
+  RESECTAR_CHECK_OPTION(repair.Check());
+  RESECTAR_CHECK_OPTION(label_surface.Check());
+  return true;
+}
+
+namespace {
+
+struct Structure {
+  std::string name;
+  std::string source;  // case-relative input
+  TriMesh mesh;
+  geometry::RepairReport repair;
+  double margin_mm = 5.0;
+};
+
+class Timer {
+ public:
+  double Lap() {
+    const auto now = std::chrono::steady_clock::now();
+    const double s = std::chrono::duration<double>(now - last_).count();
+    last_ = now;
+    return s;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double Round(double v, int digits) {
+  const double s = std::pow(10.0, digits);
+  return std::round(v * s) / s;
+}
+
+// Embedding rows as point data: K node ids and K weights per vertex.
+std::map<std::string, Eigen::MatrixXd> EmbeddingData(const fem::Embedding& e, int k) {
+  Eigen::MatrixXd nodes = Eigen::MatrixXd::Zero(e.W.rows(), k), weights = Eigen::MatrixXd::Zero(e.W.rows(), k);
+  for (int r = 0; r < e.W.rows(); ++r) {
+    int c = 0;
+    for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(e.W, r); it && c < k; ++it, ++c) {
+      nodes(r, c) = it.col();
+      weights(r, c) = it.value();
+    }
+  }
+  return {{"embedding_nodes", nodes}, {"embedding_weights", weights}};
+}
+
+}  // namespace
+
+PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options,
+                         const base::Progress& progress) {
+  base::CheckOptions(options, "prepare");
+  Timer timer;
+  json timings = json::object();
+  PrepareResult result;
+  const io::CaseManifest manifest = io::LoadCase(case_dir);
+  const io::Space space = io::ParseSpace(manifest.preop_space);
+  const MaterialPresets presets = DefaultMaterialPresets();
+  const auto [healthy, tumour_material] = presets.ForOrgan(manifest.organ_type);
+
+  // ---- 1. Surfaces, from files or from the label volume.
+  progress.Report(0.0, "reading the segmentation");
+  Structure organ;
+  std::vector<Structure> tumours;
+  io::MeshReadOptions read;
+  read.assume_space = space;
+  read.convert_to = space;
+  auto margin_for = [&](const io::TumourEntry* entry) {
+    if (options.margin_mm > 0) return options.margin_mm;
+    return entry ? entry->margin_mm : 5.0;
+  };
+  json label_volumes = json::object();
+  if (!manifest.organ.empty()) {
+    organ.name = "organ";
+    organ.source = manifest.organ;
+    organ.mesh = io::ReadMesh(case_dir / manifest.organ, read).mesh;
+    result.inputs.push_back(manifest.organ);
+    for (const auto& t : manifest.tumours) {
+      if (t.surface.empty()) {
+        if (manifest.label_volume.empty()) {
+          throw base::InputError((case_dir / "case.json").string() + ": tumour '" + t.name +
+                                 "' has no surface and the case has no label volume");
+        }
+        continue;  // from the label volume below
+      }
+      Structure s;
+      s.name = t.name;
+      s.source = t.surface;
+      s.mesh = io::ReadMesh(case_dir / t.surface, read).mesh;
+      s.margin_mm = margin_for(&t);
+      tumours.push_back(std::move(s));
+      result.inputs.push_back(t.surface);
+    }
+  }
+  if (!manifest.label_volume.empty()) {
+    io::LabelVolume volume = io::ReadLabelVolume(case_dir / manifest.label_volume);
+    result.inputs.push_back(manifest.label_volume);
+    if (space != io::Space::kUnknown && volume.space != io::Space::kUnknown) volume.ConvertTo(space);
+    const auto counts = volume.LabelCounts();
+    std::vector<std::int32_t> organ_labels, all_tissue;
+    for (const auto& [label, entry] : manifest.labels) {
+      if (!counts.count(label)) {
+        throw base::InputError((case_dir / manifest.label_volume).string() + ": label " +
+                               std::to_string(label) + " ('" + entry.name +
+                               "') of case.json does not occur in the volume");
+      }
+      if (entry.role == "organ") organ_labels.push_back(label);
+      if (entry.role != "other") all_tissue.push_back(label);
+    }
+    auto world = [&](const Eigen::Vector3d& ijk) { return volume.WorldFromIndex(ijk); };
+    const double voxel_ml = volume.spacing.prod() / 1000.0;
+    if (manifest.organ.empty()) {
+      if (organ_labels.empty()) {
+        throw base::InputError((case_dir / "case.json").string() +
+                               ": the label table names no label with role 'organ'");
+      }
+      organ.name = "organ";
+      organ.source = manifest.label_volume;
+      // The organ is its own tissue plus the tumours inside it.
+      organ.mesh = geometry::SurfaceFromLabels(volume.labels, volume.size, all_tissue, world,
+                                               options.label_surface);
+    }
+    for (const auto& [label, entry] : manifest.labels) {
+      if (entry.role != "tumour") continue;
+      const io::TumourEntry* t = nullptr;
+      for (const auto& e : manifest.tumours) {
+        if (e.name == entry.name) t = &e;
+      }
+      if (t && !t->surface.empty()) continue;  // given as a surface
+      Structure s;
+      s.name = entry.name;
+      s.source = manifest.label_volume;
+      geometry::LabelSurfaceOptions small = options.label_surface;
+      small.target_triangles = std::min(small.target_triangles == 0 ? 4000 : small.target_triangles, 4000);
+      s.mesh = geometry::SurfaceFromLabels(volume.labels, volume.size, {label}, world, small);
+      s.margin_mm = margin_for(t);
+      label_volumes[entry.name] = Round(counts.at(label) * voxel_ml, 4);
+      tumours.push_back(std::move(s));
+    }
+  }
+  timings["read_s"] = timer.Lap();
+
+  // ---- 2. Validation and repair.
+  progress.Report(0.15, "checking and repairing surfaces");
+  auto repair = [&](Structure& s) {
+    s.mesh = geometry::RepairSurface(s.mesh, (case_dir / s.source).string() +
+                                                 (s.name == "organ" ? "" : " (" + s.name + ")"),
+                                     options.repair, &s.repair);
+    for (const auto& a : s.repair.Actions()) {
+      base::LogInfo() << s.name << ": " << a;
+    }
+  };
+  repair(organ);
+  for (auto& t : tumours) repair(t);
+  const geometry::MeshStats organ_stats = geometry::AnalyzeMesh(organ.mesh);
+  const double organ_extent = organ_stats.extent().maxCoeff();
+  const std::string units = geometry::UnitsHint(organ_extent, /*whole_organ=*/true);
+  if (!units.empty()) {
+    if (options.units_check) {
+      throw base::InputError((case_dir / organ.source).string() + ": " + units +
+                             " (if the size is right, run with --no-units-check)");
+    }
+    result.warnings.push_back(organ.source + ": " + units);
+  }
+  timings["repair_s"] = timer.Lap();
+
+  // ---- 3. Tumour positions and safe margins.
+  progress.Report(0.3, "tumour positions and safe margins");
+  const geometry::SurfaceQuery organ_query(organ.mesh);
+  json tumours_json = json::array();
+  std::vector<TriMesh> margins;
+  for (std::size_t i = 0; i < tumours.size(); ++i) {
+    const Structure& t = tumours[i];
+    int inside = 0;
+    for (Eigen::Index v = 0; v < t.mesh.V.rows(); ++v) inside += organ_query.Inside(t.mesh.V.row(v).transpose());
+    const double fraction_outside = 1.0 - static_cast<double>(inside) / static_cast<double>(t.mesh.V.rows());
+    std::string position = "inside";
+    if (inside == 0) {
+      throw base::InputError((case_dir / t.source).string() + ": tumour '" + t.name +
+                             "' lies entirely outside the organ (check the space: RAS vs LPS)");
+    }
+    if (inside < t.mesh.V.rows()) {
+      position = "exophytic";
+      result.warnings.push_back("tumour '" + t.name + "' is exophytic: " +
+                                std::to_string(static_cast<int>(std::round(100 * fraction_outside))) +
+                                " % of its surface lies outside the organ");
+    }
+    progress.Sub(0.3, 0.55).Report(static_cast<double>(i) / tumours.size(), "safe margin of " + t.name);
+    margins.push_back(geometry::OffsetSurface(t.mesh, t.margin_mm, options.margin_voxel_mm));
+    const geometry::MeshStats ts = geometry::AnalyzeMesh(t.mesh);
+    const geometry::MeshStats ms = geometry::AnalyzeMesh(margins.back());
+    json tj;
+    tj["name"] = t.name;
+    tj["source"] = t.source;
+    tj["position"] = position;
+    tj["fraction_of_surface_outside"] = Round(fraction_outside, 4);
+    tj["margin_mm"] = t.margin_mm;
+    tj["volume_ml"] = Round(std::abs(ts.signed_volume) / 1000.0, 4);
+    tj["margin_volume_ml"] = Round(std::abs(ms.signed_volume) / 1000.0, 4);
+    tj["centroid_mm"] = {Round(t.mesh.V.col(0).mean(), 3), Round(t.mesh.V.col(1).mean(), 3),
+                         Round(t.mesh.V.col(2).mean(), 3)};
+    if (label_volumes.contains(t.name)) tj["label_volume_ml"] = label_volumes[t.name];
+    tj["repairs"] = t.repair.Actions();
+    tumours_json.push_back(tj);
+    progress.ThrowIfCancelled();
+  }
+  timings["margins_s"] = timer.Lap();
+
+  // ---- 4. The FEM.
+  progress.Report(0.55, "building the FEM (" + options.mesher + ")");
+  std::vector<std::unique_ptr<geometry::SurfaceQuery>> tumour_queries;
+  for (const auto& t : tumours) tumour_queries.push_back(std::make_unique<geometry::SurfaceQuery>(t.mesh));
+  Eigen::MatrixX3d V;
+  Eigen::MatrixX4i T;
+  fem::GridModel grid;
+  json mesher = {{"type", options.mesher}};
+  if (options.mesher == "grid") {
+    Eigen::Vector3d lo = organ_stats.bbox_min, hi = organ_stats.bbox_max;
+    for (const auto& t : tumours) {
+      lo = lo.cwiseMin(t.mesh.V.colwise().minCoeff().transpose());
+      hi = hi.cwiseMax(t.mesh.V.colwise().maxCoeff().transpose());
+    }
+    auto touches = [&](const geometry::SurfaceQuery& q, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+      return q.BoxTouchesSurface(a, b) || q.Inside(0.5 * (a + b));
+    };
+    try {
+      grid = fem::BuildGridModel(lo, hi, options.spacing_mm, [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+        if (touches(organ_query, a, b)) return true;
+        for (const auto& q : tumour_queries) {
+          if (touches(*q, a, b)) return true;
+        }
+        return false;
+      });
+    } catch (const std::invalid_argument& e) {
+      throw base::InputError(std::string("grid model: ") + e.what());
+    }
+    V = grid.V;
+    T = grid.T;
+    mesher["spacing_mm"] = options.spacing_mm;
+    mesher["origin_mm"] = {grid.origin.x(), grid.origin.y(), grid.origin.z()};
+    mesher["num_cells"] = {grid.num_cells.x(), grid.num_cells.y(), grid.num_cells.z()};
+    mesher["kept_cells"] = grid.num_kept_cells();
+  } else {
+    const fs::path work = fs::temp_directory_path() / ("resectar-tetgen-" + std::to_string(::getpid()));
+    TetgenMesh m;
+    try {
+      TriMesh coarse = organ.mesh;
+      if (coarse.num_faces() > options.tetgen_surface_triangles) {
+        coarse = geometry::RepairSurface(geometry::DecimateSurface(coarse, options.tetgen_surface_triangles),
+                                         organ.source + " (decimated for TetGen)", options.repair, nullptr);
+        mesher["surface_triangles"] = coarse.num_faces();
+      }
+      m = RunTetgen(coarse, organ.source, options.tetgen, work, progress.Sub(0.55, 0.75));
+    } catch (...) {
+      std::error_code ec;
+      fs::remove_all(work, ec);
+      throw;
+    }
+    std::error_code ec;
+    fs::remove_all(work, ec);
+    base::LogDebug() << m.log;
+    V = m.V;
+    T = m.T;
+    mesher["radius_edge_ratio"] = options.tetgen.radius_edge_ratio;
+    mesher["max_volume_mm3"] = options.tetgen.max_volume_mm3;
+  }
+  timings["mesh_s"] = timer.Lap();
+
+  // ---- 5. Materials: each tet blends healthy and tumour material by its tumour fraction.
+  progress.Report(0.75, "materials");
+  Eigen::VectorXd fraction = Eigen::VectorXd::Zero(T.rows());
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> tumour_boxes;
+  for (const auto& t : tumours) {
+    tumour_boxes.emplace_back(t.mesh.V.colwise().minCoeff().transpose(), t.mesh.V.colwise().maxCoeff().transpose());
+  }
+  // 20 sample points per tet: the barycentric lattice of order 3.
+  std::vector<Eigen::Vector4d> lattice;
+  for (int a = 0; a <= 3; ++a)
+    for (int b = 0; a + b <= 3; ++b)
+      for (int c = 0; a + b + c <= 3; ++c) lattice.emplace_back(a / 3.0, b / 3.0, c / 3.0, (3 - a - b - c) / 3.0);
+  for (Eigen::Index t = 0; t < T.rows(); ++t) {
+    Eigen::Vector3d lo = V.row(T(t, 0)).transpose(), hi = lo;
+    for (int k = 1; k < 4; ++k) {
+      lo = lo.cwiseMin(V.row(T(t, k)).transpose());
+      hi = hi.cwiseMax(V.row(T(t, k)).transpose());
+    }
+    for (std::size_t i = 0; i < tumours.size(); ++i) {
+      if ((hi.array() < tumour_boxes[i].first.array()).any() || (lo.array() > tumour_boxes[i].second.array()).any()) continue;
+      int in = 0;
+      for (const auto& w : lattice) {
+        Eigen::Vector3d p = Eigen::Vector3d::Zero();
+        for (int k = 0; k < 4; ++k) p += w[k] * V.row(T(t, k)).transpose();
+        in += tumour_queries[i]->Inside(p);
+      }
+      fraction[t] = std::min(1.0, fraction[t] + static_cast<double>(in) / lattice.size());
+    }
+  }
+  const Eigen::VectorXd young = (1.0 - fraction.array()) * healthy.young_modulus_kpa + fraction.array() * tumour_material.young_modulus_kpa;
+  const Eigen::VectorXd poisson = (1.0 - fraction.array()) * healthy.poisson_ratio + fraction.array() * tumour_material.poisson_ratio;
+  try {
+    const fem::StvkModel check(V, T, young, poisson);  // validates the mesh as the registration will
+  } catch (const std::invalid_argument& e) {
+    throw base::InputError(std::string("the tetrahedral mesh is unusable: ") + e.what());
+  }
+  const Eigen::VectorXd quality = fem::TetQuality(V, T);
+  const Eigen::VectorXd volumes = fem::TetSignedVolumes(V, T);
+  timings["materials_s"] = timer.Lap();
+
+  // ---- 6. Embeddings.
+  progress.Report(0.85, "embedding the surfaces");
+  const bool trilinear = options.mesher == "grid";
+  auto embed = [&](const TriMesh& m) {
+    return trilinear ? fem::EmbedTrilinear(grid, m.V) : fem::EmbedBarycentric(V, T, m.V);
+  };
+  const int k = trilinear ? 8 : 4;
+  const fem::Embedding organ_embedding = embed(organ.mesh);
+  std::vector<fem::Embedding> tumour_embeddings, margin_embeddings;
+  int extrapolated_tumour = 0, extrapolated_margin = 0;
+  for (std::size_t i = 0; i < tumours.size(); ++i) {
+    tumour_embeddings.push_back(embed(tumours[i].mesh));
+    margin_embeddings.push_back(embed(margins[i]));
+    extrapolated_tumour += static_cast<int>(tumour_embeddings.back().extrapolated.size());
+    extrapolated_margin += static_cast<int>(margin_embeddings.back().extrapolated.size());
+    tumours_json[i]["margin_vertices_extrapolated"] = margin_embeddings.back().extrapolated.size();
+  }
+  if (!organ_embedding.extrapolated.empty()) {
+    result.warnings.push_back(std::to_string(organ_embedding.extrapolated.size()) +
+                              " organ surface vertices lie outside the FEM and are extrapolated" +
+                              (trilinear ? "" : " (the TetGen mesh follows the decimated surface)"));
+  }
+  if (extrapolated_tumour > 0) {
+    result.warnings.push_back(std::to_string(extrapolated_tumour) +
+                              " tumour surface vertices lie outside the FEM and are extrapolated");
+  }
+  timings["embedding_s"] = timer.Lap();
+
+  // ---- 7. The package, written beside the old one and swapped in when complete.
+  progress.Report(0.92, "writing the model package");
+  const fs::path final_dir = case_dir / "model";
+  const fs::path tmp_dir = case_dir / ".model.partial";
+  std::error_code ec;
+  fs::remove_all(tmp_dir, ec);
+  fs::create_directories(tmp_dir);
+  try {
+    auto name = [](const char* stem, std::size_t i) {
+      char buf[32];
+      std::snprintf(buf, sizeof(buf), "%s_%02zu.vtp", stem, i + 1);
+      return std::string(buf);
+    };
+    io::WriteVtpWithData(tmp_dir / "organ.vtp", organ.mesh, space, EmbeddingData(organ_embedding, k));
+    for (std::size_t i = 0; i < tumours.size(); ++i) {
+      io::WriteVtpWithData(tmp_dir / name("tumour", i), tumours[i].mesh, space, EmbeddingData(tumour_embeddings[i], k));
+      io::WriteVtpWithData(tmp_dir / name("margin", i), margins[i], space, EmbeddingData(margin_embeddings[i], k));
+      tumours_json[i]["surface"] = name("tumour", i);
+      tumours_json[i]["margin"] = name("margin", i);
+    }
+    io::TetMesh fem_mesh;
+    fem_mesh.V = V;
+    fem_mesh.T = T;
+    fem_mesh.cell_data["young_modulus"] = young;
+    fem_mesh.cell_data["poisson_ratio"] = poisson;
+    fem_mesh.cell_data["tumour_fraction"] = fraction;
+    fem_mesh.cell_data["region"] = (fraction.array() >= 0.5).cast<double>().matrix();
+    fem_mesh.cell_data["quality"] = quality;
+    io::WriteTetMesh(tmp_dir / "fem.vtu", fem_mesh);
+    json model;
+    model["schema_version"] = 1;
+    model["units"] = "mm";
+    model["space"] = io::SpaceName(space);
+    model["organ_type"] = manifest.organ_type;
+    model["materials"] = {
+        {"healthy", {{"preset", healthy.name}, {"young_modulus_kpa", healthy.young_modulus_kpa},
+                     {"poisson_ratio", healthy.poisson_ratio}, {"source", healthy.source}}},
+        {"tumour", {{"preset", tumour_material.name}, {"young_modulus_kpa", tumour_material.young_modulus_kpa},
+                    {"poisson_ratio", tumour_material.poisson_ratio}, {"source", tumour_material.source}}},
+        {"blend", "per tet, by the fraction of its volume inside a tumour (20 samples)"}};
+    model["mesher"] = mesher;
+    model["fem"] = {{"file", "fem.vtu"}, {"nodes", V.rows()}, {"tets", T.rows()},
+                    {"embedding", trilinear ? "trilinear" : "barycentric"},
+                    {"embedding_point_data", {"embedding_nodes", "embedding_weights"}}};
+    model["organ"] = {{"surface", "organ.vtp"}, {"source", organ.source},
+                      {"volume_ml", Round(organ_stats.signed_volume / 1000.0, 4)},
+                      {"size_mm", {Round(organ_stats.extent().x(), 3), Round(organ_stats.extent().y(), 3),
+                                   Round(organ_stats.extent().z(), 3)}},
+                      {"repairs", organ.repair.Actions()}};
+    model["tumours"] = tumours_json;
+    json inputs = json::array();
+    for (const auto& in : result.inputs) inputs.push_back({{"path", in}, {"sha256", base::Sha256File(case_dir / in)}});
+    model["inputs"] = inputs;
+    base::WriteFileAtomic(tmp_dir / "model.json", model.dump(2) + "\n");
+    fs::remove_all(final_dir, ec);
+    fs::rename(tmp_dir, final_dir, ec);
+    if (ec) throw base::IoError(final_dir.string(), "cannot replace the model package: " + ec.message());
+  } catch (...) {
+    fs::remove_all(tmp_dir, ec);
+    throw;
+  }
+  for (const auto& e : fs::directory_iterator(final_dir)) {
+    result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
+  }
+  std::sort(result.outputs.begin(), result.outputs.end());
+  timings["write_s"] = timer.Lap();
+
+  // ---- 8. Metrics.
+  std::vector<double> q(quality.data(), quality.data() + quality.size());
+  auto& m = result.metrics;
+  m["nodes"] = static_cast<int>(V.rows());
+  m["tets"] = static_cast<int>(T.rows());
+  m["tumours"] = static_cast<int>(tumours.size());
+  m["quality_min"] = Round(quality.minCoeff(), 4);
+  m["quality_median"] = Round(Median(q), 4);
+  m["fem_volume_ml"] = Round(volumes.cwiseAbs().sum() / 1000.0, 4);
+  m["organ_volume_ml"] = Round(organ_stats.signed_volume / 1000.0, 4);
+  double tumour_ml = 0, margin_ml = 0;
+  for (const auto& t : tumours_json) {
+    tumour_ml += t["volume_ml"].get<double>();
+    margin_ml += t["margin_volume_ml"].get<double>();
+  }
+  m["tumour_volume_ml"] = Round(tumour_ml, 4);
+  m["margin_volume_ml"] = Round(margin_ml, 4);
+  m["exophytic_tumours"] = static_cast<int>(std::count_if(tumours_json.begin(), tumours_json.end(),
+                                                          [](const json& t) { return t["position"] == "exophytic"; }));
+  m["organ_vertices_extrapolated"] = static_cast<int>(organ_embedding.extrapolated.size());
+  m["tumour_vertices_extrapolated"] = extrapolated_tumour;
+  m["margin_vertices_extrapolated"] = extrapolated_margin;
+  int repairs = static_cast<int>(organ.repair.Actions().size());
+  for (const auto& t : tumours) repairs += static_cast<int>(t.repair.Actions().size());
+  m["repairs"] = repairs;
+  for (const auto& [key, value] : timings.items()) m["time_" + key] = Round(value.get<double>(), 4);
+  result.ok = true;
+  result.message = "model with " + std::to_string(T.rows()) + " tets (" + options.mesher + "), " +
+                   std::to_string(tumours.size()) + " tumour(s) with safe margins";
+  progress.Report(1.0, "done");
+  return result;
+}
+
+}  // namespace resectar::prep
