@@ -119,13 +119,14 @@ void CommandContext::WarnIfStale(const fs::path& case_dir, const std::vector<std
 }
 
 fs::path CommandContext::WriteReport(const fs::path& case_dir, base::Report report) {
-  const fs::path path = case_dir / "reports" / (command_ + ".json");
+  if (report.command.empty()) report.command = command_;
+  const fs::path path = case_dir / "reports" / (report.command + ".json");
   WriteReportFile(path, std::move(report));
   return path;
 }
 
 void CommandContext::WriteReportFile(const fs::path& path, base::Report report) {
-  report.command = command_;
+  if (report.command.empty()) report.command = command_;
   report.version = base::Version();
   report.elapsed_s = elapsed_s();
   base::WriteReportFile(path, report);

@@ -52,7 +52,8 @@ class CommandContext {
   double elapsed_s() const;
   // Logs a warning for each stale input (see base::FindStaleInputs).
   void WarnIfStale(const fs::path& case_dir, const std::vector<std::string>& inputs);
-  // Fills command, version, elapsed time and writes CASE/reports/<command>.json.
+  // Fills version, elapsed time and the command (this one, unless report.command names the
+  // stage, as when demo runs prepare) and writes CASE/reports/<command>.json.
   fs::path WriteReport(const fs::path& case_dir, base::Report report);
   // The same for a report at any path.
   void WriteReportFile(const fs::path& path, base::Report report);

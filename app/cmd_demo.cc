@@ -24,7 +24,7 @@ struct Stage {
   const char* name;
   bool built;
 };
-constexpr Stage kPipeline[] = {{"info", true},      {"prepare", false},  {"reconstruct", false},
+constexpr Stage kPipeline[] = {{"info", true},      {"prepare", true},   {"reconstruct", false},
                                {"annotate", false}, {"register", false}, {"track", false},
                                {"overlay", false},  {"evaluate", false}};
 
@@ -118,14 +118,24 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       continue;
     }
     step.Report(0.0, stage.name);
-    // The only built stage so far: describe the case.
-    const io::Description d = io::Describe(out);
-    context.console().Finish();
-    std::cout << d.ToText();
+    const std::string name = stage.name;
+    if (name == "info") {
+      const io::Description d = io::Describe(out);
+      context.console().Finish();
+      std::cout << d.ToText();
+      if (!d.ok()) ok = false;
+      report.metrics["case_files_missing_or_invalid"] = static_cast<int>(d.errors.size());
+      report.metrics["case_warnings"] = static_cast<int>(d.warnings.size());
+    } else if (name == "prepare") {
+      if (!ok) break;  // a case with missing files cannot be prepared
+      const prep::PrepareOptions defaults;
+      RunPrepareStage(out, defaults, {{"case", out.string()}, {"mesher", defaults.mesher},
+                                      {"spacing", defaults.spacing_mm}}, context);
+      const base::Report prepared = base::ReadReport(out, "prepare");
+      report.metrics["prepare_tets"] = prepared.metrics["tets"];
+      report.metrics["prepare_nodes"] = prepared.metrics["nodes"];
+    }
     ran.push_back(stage.name);
-    if (!d.ok()) ok = false;
-    report.metrics["case_files_missing_or_invalid"] = static_cast<int>(d.errors.size());
-    report.metrics["case_warnings"] = static_cast<int>(d.warnings.size());
   }
   progress.Report(1.0, "done");
   context.console().Finish();
@@ -137,7 +147,9 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   report.message = ok ? "ran " + std::to_string(ran.size()) + " stage(s); not built yet: " + names
                       : "the case has missing or invalid files";
   const fs::path report_path = context.WriteReport(out, report);
-  std::cout << "\nStages run: info.\nNot built yet in this version: " << names
+  std::string ran_names;
+  for (const auto& n : ran) ran_names += (ran_names.empty() ? "" : ", ") + n.get<std::string>();
+  std::cout << "\nStages run: " << ran_names << ".\nNot built yet in this version: " << names
             << ".\nResults in " << out.string() << " (report " << report_path.string()
             << ", log " << log.string() << ")" << std::endl;
   if (!ok) {

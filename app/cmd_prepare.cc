@@ -18,15 +18,15 @@ struct PrepareCli {
   bool no_units_check = false;
 };
 
-int RunPrepareCommand(PrepareCli& cli, const CLI::App& sub, CommandContext& context) {
-  const fs::path case_dir = cli.case_dir;
-  io::LoadCase(case_dir);  // a missing or invalid case is reported before anything is written
-  cli.options.units_check = !cli.no_units_check;
-  context.AttachCaseLog(case_dir);
+}  // namespace
+
+int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& options,
+                    const nlohmann::json& effective_options, CommandContext& context) {
   base::Report report;
-  report.options = EffectiveOptions(sub);
+  report.command = "prepare";
+  report.options = effective_options;
   try {
-    const prep::PrepareResult r = prep::RunPrepare(case_dir, cli.options, context.progress());
+    const prep::PrepareResult r = prep::RunPrepare(case_dir, options, context.progress());
     context.console().Finish();
     for (const auto& w : r.warnings) base::LogWarning() << w;
     for (const auto& in : r.inputs) report.inputs.push_back(base::RecordFile(case_dir, in));
@@ -51,6 +51,16 @@ int RunPrepareCommand(PrepareCli& cli, const CLI::App& sub, CommandContext& cont
     context.WriteReport(case_dir, report);
     throw;
   }
+}
+
+namespace {
+
+int RunPrepareCommand(PrepareCli& cli, const CLI::App& sub, CommandContext& context) {
+  const fs::path case_dir = cli.case_dir;
+  io::LoadCase(case_dir);  // a missing or invalid case is reported before anything is written
+  cli.options.units_check = !cli.no_units_check;
+  context.AttachCaseLog(case_dir);
+  return RunPrepareStage(case_dir, cli.options, EffectiveOptions(sub), context);
 }
 
 }  // namespace

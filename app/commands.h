@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "app/cli.h"
+#include "core/prep/prepare.h"
 
 namespace resectar::app {
 
@@ -12,6 +13,11 @@ Command InfoCommand();
 Command DemoCommand();
 Command FemCommand();
 Command PrepareCommand();
+
+// The prepare stage on a case, with its report (reports/prepare.json); used by `prepare` and
+// `demo`. Rethrows errors after writing a failed report.
+int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& options,
+                    const nlohmann::json& effective_options, CommandContext& context);
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(), PrepareCommand(), FemCommand(), DemoCommand()};

@@ -25,7 +25,7 @@ struct PrepareOptions {
   double margin_voxel_mm = 0.0;  // distance-grid spacing for margins [mm]; 0: w/8
   bool units_check = true;       // refuse organs whose size says "wrong unit"
   TetgenOptions tetgen;
-  int tetgen_surface_triangles = 4000;  // the organ surface is decimated to this for TetGen
+  int tetgen_surface_triangles = 2000;  // the organ surface is decimated to this for TetGen
                                         // (the FEM need not follow every segmentation voxel)
   geometry::RepairOptions repair;
   geometry::LabelSurfaceOptions label_surface;

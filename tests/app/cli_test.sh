@@ -27,9 +27,9 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 }
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
-  && contains help-fem "  fem"
+  && contains help-fem "  fem" && contains help-prepare "  prepare"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 4 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 5 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -73,6 +73,23 @@ check fem-rest-is-zero 0 "$resectar" fem --rest "$work/files/fem.msh" --deformed
   && contains fem-zero "StVK energy: 0 "
 check fem-not-tets 1 "$resectar" fem --rest "$work/files/fem.vtu" --deformed "$work/files/mesh.stl"
 check fem-bad-poisson 1 "$resectar" fem --rest "$work/files/fem.vtu" --deformed "$work/files/fem.vtu" --poisson 0.5
+
+# resectar prepare on a copy of the sample case; bad cases and options are refused.
+cp -r "$source_dir/sample_cases/kidney" "$work/prep"
+check prepare 0 "$resectar" prepare --case "$work/prep" && contains prepare-out "tets"
+for f in model/model.json model/fem.vtu model/organ.vtp model/tumour_01.vtp model/margin_01.vtp reports/prepare.json; do
+  if [ -f "$work/prep/$f" ]; then pass=$((pass + 1)); else echo "FAIL prepare: no $f"; fail=$((fail + 1)); fi
+done
+check prepare-fem 0 "$resectar" fem --rest "$work/prep/model/fem.vtu" --deformed "$work/prep/model/fem.vtu" \
+  && contains prepare-fem-zero "StVK energy: 0 "
+check prepare-bad-mesher 2 "$resectar" prepare --case "$work/prep" --mesher magic
+check prepare-no-case 1 "$resectar" prepare --case "$work/nowhere"
+mkdir -p "$work/broken/preop" && cp "$work/prep/case.json" "$work/broken/" && cp -r "$work/prep/calibration" "$work/broken/"
+head -c 3000 "$work/prep/preop/organ.stl" >"$work/broken/preop/organ.stl"
+cp "$work/prep/preop/tumour_01.stl" "$work/broken/preop/"
+check prepare-truncated 1 "$resectar" prepare --case "$work/broken" && contains prepare-truncated-msg "organ.stl"
+if [ ! -e "$work/broken/model" ] && grep -qF '"status": "failed"' "$work/broken/reports/prepare.json"; then
+  pass=$((pass + 1)); else echo "FAIL prepare wrote a model or no failed report"; fail=$((fail + 1)); fi
 
 # Options from a JSON file; the command line wins; unknown keys are refused.
 echo '{"json": true}' >"$work/opts.json"
