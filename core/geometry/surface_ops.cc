@@ -156,18 +156,38 @@ TriMesh OffsetSurface(const TriMesh& closed, double w, double voxel) {
   Eigen::Vector3i dims;
   for (int a = 0; a < 3; ++a) dims[a] = static_cast<int>(std::ceil((hi[a] - lo[a] + 2 * w + 4 * voxel) / voxel)) + 1;
   const SurfaceQuery query(closed);
+  // Exact distances are needed only near the level set: a coarse pass (every 4th sample) bounds
+  // the rest, since distance is 1-Lipschitz. A fine sample p whose nearest coarse node c has
+  // |d(c) − w| > |p − c| + 2·voxel is more than a voxel from the level set, and so are the
+  // grid edges at p: its value is taken from c (same side), not computed.
+  constexpr int kCoarse = 4;
+  const Eigen::Vector3i cdims = (dims.array() + kCoarse - 1) / kCoarse + 1;
+  std::vector<float> coarse(static_cast<std::size_t>(cdims.prod()));
+  for (int k = 0; k < cdims.z(); ++k)
+    for (int j = 0; j < cdims.y(); ++j)
+      for (int i = 0; i < cdims.x(); ++i) {
+        coarse[i + static_cast<std::size_t>(cdims.x()) * (j + static_cast<std::size_t>(cdims.y()) * k)] =
+            static_cast<float>(query.Distance(origin + voxel * kCoarse * Eigen::Vector3d(i, j, k)));
+      }
   std::vector<float> sdf(static_cast<std::size_t>(dims.x()) * dims.y() * dims.z());
   for (int k = 0; k < dims.z(); ++k)
-    for (int j = 0; j < dims.y(); ++j)
+    for (int j = 0; j < dims.y(); ++j) {
+      // Inside/outside of the whole row by the parity of the surface crossings before x.
+      const double y = origin.y() + voxel * j, z = origin.z() + voxel * k;
+      const std::vector<double> crossings = query.CrossingsAlongX(y, z);
+      std::size_t before = 0;
+      const int cj = (j + kCoarse / 2) / kCoarse, ck = (k + kCoarse / 2) / kCoarse;
       for (int i = 0; i < dims.x(); ++i) {
         const Eigen::Vector3d p = origin + voxel * Eigen::Vector3d(i, j, k);
-        const double d = query.Distance(p);
-        // Outside the surface's box a point is outside; inside it the (slower) ray test decides.
-        const bool in_box = (p.array() >= lo.array()).all() && (p.array() <= hi.array()).all();
-        const double signed_d = in_box && query.Inside(p) ? -d : d;
+        while (before < crossings.size() && crossings[before] < p.x()) ++before;
+        const int ci = (i + kCoarse / 2) / kCoarse;
+        const double dc = coarse[ci + static_cast<std::size_t>(cdims.x()) * (cj + static_cast<std::size_t>(cdims.y()) * ck)];
+        const double offset = voxel * Eigen::Vector3d(i - ci * kCoarse, j - cj * kCoarse, k - ck * kCoarse).norm();
+        const double d = std::abs(dc - w) > offset + 2 * voxel ? dc : query.Distance(p);
         sdf[i + static_cast<std::size_t>(dims.x()) * (j + static_cast<std::size_t>(dims.y()) * k)] =
-            static_cast<float>(signed_d);
+            static_cast<float>(before % 2 == 1 ? -d : d);
       }
+    }
   vtkSmartPointer<vtkPolyData> poly = IsoSurface(sdf, dims, origin, voxel, w);
   return FromPolyData(poly);
 }

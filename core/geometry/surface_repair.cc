@@ -210,6 +210,23 @@ double SurfaceQuery::SignedDistance(const Eigen::Vector3d& p) const {
   return Inside(p) ? -d : d;
 }
 
+std::vector<double> SurfaceQuery::CrossingsAlongX(double y, double z) const {
+  const CGAL::Bbox_3 box = impl_->tree->bbox();
+  const double size = std::max({box.xmax() - box.xmin(), box.ymax() - box.ymin(), box.zmax() - box.zmin(), 1e-9});
+  y += 1.234567e-7 * size;
+  z += 2.345678e-7 * size;
+  const K::Line_3 line(Point(0, y, z), K::Vector_3(1, 0, 0));
+  std::vector<Tree::Intersection_and_primitive_id<K::Line_3>::Type> hits;
+  impl_->tree->all_intersections(line, std::back_inserter(hits));
+  std::vector<double> xs;
+  xs.reserve(hits.size());
+  for (const auto& h : hits) {
+    if (const Point* p = boost::get<Point>(&h.first)) xs.push_back(p->x());
+  }
+  std::sort(xs.begin(), xs.end());
+  return xs;
+}
+
 bool SurfaceQuery::BoxTouchesSurface(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) const {
   return impl_->tree->do_intersect(CGAL::Bbox_3(lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z()));
 }

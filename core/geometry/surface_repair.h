@@ -50,6 +50,10 @@ class SurfaceQuery {
   bool Inside(const Eigen::Vector3d& p) const;           // on the surface counts as inside
   double Distance(const Eigen::Vector3d& p) const;       // to the surface [mm]
   double SignedDistance(const Eigen::Vector3d& p) const;  // negative inside [mm]
+  // Sorted x coordinates where the line {(x, y, z) : x ∈ ℝ} crosses the surface (for inside
+  // tests of whole grid rows by parity). The line is nudged by ~1e-7 of the surface's size so
+  // that it does not run exactly through vertices or edges.
+  std::vector<double> CrossingsAlongX(double y, double z) const;
   // True when the axis-aligned box [lo, hi] meets the surface itself.
   bool BoxTouchesSurface(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) const;
 

@@ -189,5 +189,31 @@ TEST(Prepare, BadInputsGiveClearErrorsAndKeepThePreviousModel) {
   ExpectPrepareFails(dir.path(), "intersects itself");
 }
 
+// Every broken surface of the foundation's corpus, used as the organ, gets its clear error.
+TEST(Prepare, CorpusSurfacesAreRefusedWithTheirReason) {
+  const fs::path corpus = fs::path(RESECTAR_TEST_DATA_DIR) / "bad";
+  int tried = 0;
+  for (const auto& e : fs::directory_iterator(corpus)) {
+    const std::string ext = base::LowerExtension(e.path());
+    if (!io::IsMeshExtension(ext) || e.path().filename() == "empty_cloud.ply") continue;
+    TempDir dir;
+    SurfaceCase(dir.path());
+    const std::string organ = "preop/broken_organ." + ext;
+    fs::copy_file(e.path(), dir / organ);
+    io::CaseManifest m = io::LoadCase(dir.path());
+    m.organ = organ;
+    io::SaveCase(dir.path(), m);
+    try {
+      RunPrepare(dir.path(), {});
+      ADD_FAILURE() << e.path().filename() << ": accepted";
+    } catch (const base::Error& err) {
+      EXPECT_NE(std::string(err.what()).find("broken_organ." + ext), std::string::npos) << err.what();
+    }
+    EXPECT_FALSE(fs::exists(dir / "model"));
+    ++tried;
+  }
+  EXPECT_GT(tried, 15);
+}
+
 }  // namespace
 }  // namespace resectar::prep
