@@ -7,6 +7,7 @@ set(RESECTAR_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH
 
 add_executable(resectar_unit_tests
   core/base/base_test.cc
+  core/geometry/rasterizer_test.cc
   core/geometry/surface_repair_test.cc
   core/geometry/tri_mesh_test.cc
   core/io/mesh_io_test.cc

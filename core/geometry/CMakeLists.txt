@@ -1,6 +1,7 @@
 # core/geometry: triangle meshes and their analysis; later AABB queries, repair (CGAL, few TUs)
 # and the CPU rasterizer.
 add_library(resectar_geometry STATIC
+  rasterizer.cc rasterizer.h
   shapes.cc shapes.h
   surface_ops.cc surface_ops.h
   surface_repair.cc surface_repair.h

@@ -1,0 +1,116 @@
+#include "core/geometry/rasterizer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace resectar::geometry {
+
+namespace {
+
+// Edge function of the directed edge a→b at p (twice the signed area of a, b, p).
+inline double Edge(const Eigen::Vector2d& a, const Eigen::Vector2d& b, double px, double py) {
+  return (b.x() - a.x()) * (py - a.y()) - (b.y() - a.y()) * (px - a.x());
+}
+
+// Top-left rule for a triangle whose edge functions are positive inside (after orientation
+// normalisation): with y down, a "top" edge is horizontal with the inside below it, a "left"
+// edge goes upwards.
+inline bool TopLeft(const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+  const double dx = b.x() - a.x(), dy = b.y() - a.y();
+  return (dy == 0.0 && dx > 0.0) || dy < 0.0;
+}
+
+}  // namespace
+
+void Rasterize(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_model,
+               const PinholeCamera& cam, RenderBuffers* out, const RasterOptions& options) {
+  out->width = cam.width;
+  out->height = cam.height;
+  const std::size_t n = static_cast<std::size_t>(cam.width) * cam.height;
+  out->depth.assign(n, std::numeric_limits<float>::infinity());
+  out->face.assign(n, -1);
+  out->bary.resize(2 * n);  // meaningful only where face >= 0: not cleared
+  out->skipped_near = 0;
+  // Vertices in camera coordinates and pixels, once.
+  const Eigen::Index nv = mesh.V.rows();
+  std::vector<Eigen::Vector3d> pc(static_cast<std::size_t>(nv));
+  std::vector<Eigen::Vector2d> px(static_cast<std::size_t>(nv));
+  for (Eigen::Index i = 0; i < nv; ++i) {
+    pc[i] = camera_from_model * Eigen::Vector3d(mesh.V.row(i).transpose());
+    px[i] = pc[i].z() > 0 ? cam.Project(pc[i]) : Eigen::Vector2d::Zero();
+  }
+  for (Eigen::Index f = 0; f < mesh.F.rows(); ++f) {
+    int i0 = mesh.F(f, 0), i1 = mesh.F(f, 1), i2 = mesh.F(f, 2);
+    const double z0 = pc[i0].z(), z1 = pc[i1].z(), z2 = pc[i2].z();
+    if (z0 < options.near_mm || z1 < options.near_mm || z2 < options.near_mm) {
+      if (z0 > 0 || z1 > 0 || z2 > 0) ++out->skipped_near;
+      continue;
+    }
+    Eigen::Vector2d a = px[i0], b = px[i1], c = px[i2];
+    double area = Edge(a, b, c.x(), c.y());
+    if (area == 0.0) continue;
+    // Seen from the camera, an outward face of a closed surface runs clockwise in the image
+    // (y down) when it faces away: positive area here.
+    if (options.cull_back_faces && area > 0) continue;
+    // Normalise to positive area; remember the swap so barycentrics refer to the face's order.
+    bool swapped = false;
+    if (area < 0) {
+      std::swap(b, c);
+      area = -area;
+      swapped = true;
+    }
+    const double za = z0, zb = swapped ? z2 : z1, zc = swapped ? z1 : z2;
+    const int x_lo = std::max(0, static_cast<int>(std::ceil(std::min({a.x(), b.x(), c.x()}))));
+    const int x_hi = std::min(cam.width - 1, static_cast<int>(std::floor(std::max({a.x(), b.x(), c.x()}))));
+    const int y_lo = std::max(0, static_cast<int>(std::ceil(std::min({a.y(), b.y(), c.y()}))));
+    const int y_hi = std::min(cam.height - 1, static_cast<int>(std::floor(std::max({a.y(), b.y(), c.y()}))));
+    if (x_lo > x_hi || y_lo > y_hi) continue;
+    const bool tl_bc = TopLeft(b, c), tl_ca = TopLeft(c, a), tl_ab = TopLeft(a, b);
+    const double inv_area = 1.0 / area;
+    // Edge functions are affine in (x, y): evaluate at each row start, then step along x.
+    const double da = -(c.y() - b.y()), db = -(a.y() - c.y()), dc = -(b.y() - a.y());
+    const double ka = inv_area / za, kb = inv_area / zb, kc = inv_area / zc;
+    for (int y = y_lo; y <= y_hi; ++y) {
+      double wa = Edge(b, c, x_lo, y), wb = Edge(c, a, x_lo, y), wc = Edge(a, b, x_lo, y);
+      std::size_t k = out->index(x_lo, y);
+      for (int x = x_lo; x <= x_hi; ++x, ++k, wa += da, wb += db, wc += dc) {
+        if (wa < 0 || wb < 0 || wc < 0) continue;
+        if ((wa == 0 && !tl_bc) || (wb == 0 && !tl_ca) || (wc == 0 && !tl_ab)) continue;
+        // Perspective-correct interpolation: screen weights / depth, renormalised.
+        const double la = wa * ka, lb = wb * kb, lc = wc * kc;
+        const double z = 1.0 / (la + lb + lc);
+        if (z >= out->depth[k]) continue;
+        out->depth[k] = static_cast<float>(z);
+        out->face[k] = static_cast<std::int32_t>(f);
+        // Weights of the face's vertices 1 and 2.
+        out->bary[2 * k] = static_cast<float>((swapped ? lc : lb) * z);
+        out->bary[2 * k + 1] = static_cast<float>((swapped ? lb : lc) * z);
+      }
+    }
+  }
+}
+
+std::vector<Eigen::Vector2i> SilhouetteBoundary(const RenderBuffers& b) {
+  std::vector<Eigen::Vector2i> out;
+  for (int y = 0; y < b.height; ++y) {
+    for (int x = 0; x < b.width; ++x) {
+      if (!b.covered(x, y)) continue;
+      const bool edge = x == 0 || y == 0 || x == b.width - 1 || y == b.height - 1 ||
+                        !b.covered(x - 1, y) || !b.covered(x + 1, y) || !b.covered(x, y - 1) ||
+                        !b.covered(x, y + 1);
+      if (edge) out.emplace_back(x, y);
+    }
+  }
+  return out;
+}
+
+Eigen::Vector3d SurfacePoint(const TriMesh& mesh, const RenderBuffers& b, int x, int y) {
+  const std::size_t k = b.index(x, y);
+  const int f = b.face[k];
+  const double w1 = b.bary[2 * k], w2 = b.bary[2 * k + 1];
+  return (1.0 - w1 - w2) * mesh.V.row(mesh.F(f, 0)).transpose() + w1 * mesh.V.row(mesh.F(f, 1)).transpose() +
+         w2 * mesh.V.row(mesh.F(f, 2)).transpose();
+}
+
+}  // namespace resectar::geometry
