@@ -8,6 +8,7 @@ set(RESECTAR_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH
 add_executable(resectar_unit_tests
   core/base/base_test.cc
   core/geometry/rasterizer_test.cc
+  core/geometry/shading_test.cc
   core/geometry/surface_repair_test.cc
   core/geometry/tri_mesh_test.cc
   core/io/mesh_io_test.cc
@@ -26,7 +27,7 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 target_link_libraries(resectar_unit_tests PRIVATE resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
-  opencv_videoio opencv_imgproc VTK::IOImage VTK::CommonCore GTest::gtest GTest::gtest_main)
+  opencv_videoio opencv_imgproc opencv_calib3d VTK::IOImage VTK::CommonCore GTest::gtest GTest::gtest_main)
 gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # Layering (DESIGN.md §1): no Qt or VTK rendering below ui/, no OpenCV or VTK in fem/.

@@ -1,0 +1,84 @@
+#include "core/geometry/shading.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace resectar::geometry {
+
+cv::Mat ShadeImage(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_model,
+                   const PinholeCamera& cam, const RenderBuffers& b, const AlbedoFn& albedo,
+                   const ShadingOptions& o, const cv::Mat& background) {
+  cv::Mat image;
+  if (!background.empty() && background.cols == cam.width && background.rows == cam.height &&
+      background.type() == CV_8UC3) {
+    image = background.clone();
+  } else {
+    image = cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar(0, 0, 0));
+  }
+  // Area-weighted vertex normals in the model frame.
+  Eigen::MatrixX3d normals = Eigen::MatrixX3d::Zero(mesh.V.rows(), 3);
+  for (Eigen::Index f = 0; f < mesh.F.rows(); ++f) {
+    const Eigen::RowVector3d n = (mesh.V.row(mesh.F(f, 1)) - mesh.V.row(mesh.F(f, 0)))
+                                     .cross(mesh.V.row(mesh.F(f, 2)) - mesh.V.row(mesh.F(f, 0)));
+    for (int k = 0; k < 3; ++k) normals.row(mesh.F(f, k)) += n;
+  }
+  normals.rowwise().normalize();
+  const Eigen::Matrix3d R = camera_from_model.linear();
+  const double half_diag2 = 0.25 * (static_cast<double>(cam.width) * cam.width + static_cast<double>(cam.height) * cam.height);
+  for (int y = 0; y < cam.height; ++y) {
+    auto* row = image.ptr<cv::Vec3b>(y);
+    for (int x = 0; x < cam.width; ++x) {
+      const std::size_t k = b.index(x, y);
+      const int f = b.face[k];
+      if (f < 0) continue;
+      const double w1 = b.bary[2 * k], w2 = b.bary[2 * k + 1], w0 = 1.0 - w1 - w2;
+      const Eigen::Vector3d p = w0 * mesh.V.row(mesh.F(f, 0)).transpose() + w1 * mesh.V.row(mesh.F(f, 1)).transpose() +
+                                w2 * mesh.V.row(mesh.F(f, 2)).transpose();
+      Eigen::Vector3d n = R * (w0 * normals.row(mesh.F(f, 0)).transpose() + w1 * normals.row(mesh.F(f, 1)).transpose() +
+                               w2 * normals.row(mesh.F(f, 2)).transpose()).normalized();
+      const Eigen::Vector3d pc = camera_from_model * p;
+      const double dist = pc.norm();
+      const Eigen::Vector3d l = -pc / dist;  // towards the light at the camera
+      double ndl = n.dot(l);
+      if (ndl < 0) {  // the inside of an open or back-facing patch: light it from its side
+        n = -n;
+        ndl = -ndl;
+      }
+      const double falloff = std::min(2.0, std::pow(o.reference_distance_mm / dist, 2));
+      // Viewer and light coincide: the half vector is l.
+      const double spec = o.specular * std::pow(ndl, o.shininess) * falloff;
+      const double r2 = ((x - cam.cx) * (x - cam.cx) + (y - cam.cy) * (y - cam.cy)) / half_diag2;
+      const double vignette = 1.0 - o.vignetting * std::min(1.0, r2);
+      const Eigen::Vector3f a = albedo(f, p);
+      for (int c = 0; c < 3; ++c) {
+        const double v = (a[c] * (o.ambient + (1.0 - o.ambient) * ndl * falloff) + spec) * vignette;
+        row[x][2 - c] = cv::saturate_cast<unsigned char>(255.0 * v);  // RGB -> BGR
+      }
+    }
+  }
+  return image;
+}
+
+cv::Mat ApplyLensDistortion(const cv::Mat& pinhole, const Eigen::Matrix3d& K, const Eigen::VectorXd& dist) {
+  if (dist.size() == 0 || dist.cwiseAbs().maxCoeff() == 0.0) return pinhole.clone();
+  cv::Mat Kcv, dcv;
+  cv::eigen2cv(K, Kcv);
+  cv::eigen2cv(Eigen::MatrixXd(dist.transpose()), dcv);
+  // For every pixel of the distorted image, where it comes from in the pinhole image.
+  std::vector<cv::Point2f> pixels;
+  pixels.reserve(static_cast<std::size_t>(pinhole.rows) * pinhole.cols);
+  for (int y = 0; y < pinhole.rows; ++y)
+    for (int x = 0; x < pinhole.cols; ++x) pixels.emplace_back(static_cast<float>(x), static_cast<float>(y));
+  std::vector<cv::Point2f> ideal;
+  cv::undistortPoints(pixels, ideal, Kcv, dcv, cv::noArray(), Kcv);
+  cv::Mat map(pinhole.rows, pinhole.cols, CV_32FC2, ideal.data());
+  cv::Mat out;
+  cv::remap(pinhole, out, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  return out;
+}
+
+}  // namespace resectar::geometry
