@@ -4,6 +4,7 @@ add_executable(resectar
   cmd_demo.cc
   cmd_fem.cc
   cmd_info.cc
+  cmd_phantom.cc
   cmd_prepare.cc
   commands.h
   main.cc
@@ -11,4 +12,4 @@ add_executable(resectar
 target_include_directories(resectar PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(resectar PRIVATE
   RESECTAR_SAMPLE_CASES_DIR="${PROJECT_SOURCE_DIR}/sample_cases")
-target_link_libraries(resectar PRIVATE resectar_base resectar_io resectar_fem resectar_prep CLI11::CLI11)
+target_link_libraries(resectar PRIVATE resectar_base resectar_io resectar_fem resectar_prep resectar_phantom CLI11::CLI11)

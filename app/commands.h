@@ -13,6 +13,7 @@ Command InfoCommand();
 Command DemoCommand();
 Command FemCommand();
 Command PrepareCommand();
+Command PhantomCommand();
 
 // The prepare stage on a case, with its report (reports/prepare.json); used by `prepare` and
 // `demo`. Rethrows errors after writing a failed report.
@@ -20,7 +21,7 @@ int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& option
                     const nlohmann::json& effective_options, CommandContext& context);
 
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(), PrepareCommand(), FemCommand(), DemoCommand()};
+  return {InfoCommand(), PhantomCommand(), PrepareCommand(), FemCommand(), DemoCommand()};
 }
 
 }  // namespace resectar::app

@@ -27,9 +27,9 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 }
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
-  && contains help-fem "  fem" && contains help-prepare "  prepare"
+  && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 5 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 6 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -90,6 +90,13 @@ cp "$work/prep/preop/tumour_01.stl" "$work/broken/preop/"
 check prepare-truncated 1 "$resectar" prepare --case "$work/broken" && contains prepare-truncated-msg "organ.stl"
 if [ ! -e "$work/broken/model" ] && grep -qF '"status": "failed"' "$work/broken/reports/prepare.json"; then
   pass=$((pass + 1)); else echo "FAIL prepare wrote a model or no failed report"; fail=$((fail + 1)); fi
+
+# resectar phantom: a small case, then info and prepare on it; a non-empty --out is refused.
+check phantom 0 "$resectar" phantom --out "$work/phantom" --width 320 --height 180 --exploration-s 3 --live-s 3 --fps 5 \
+  && contains phantom-out "exploration"
+check phantom-info 0 "$resectar" info "$work/phantom" && contains phantom-video "video.exploration"
+check phantom-again 1 "$resectar" phantom --out "$work/phantom"
+check phantom-bad 1 "$resectar" phantom --out "$work/phantom2" --tumours 7
 
 # Options from a JSON file; the command line wins; unknown keys are refused.
 echo '{"json": true}' >"$work/opts.json"

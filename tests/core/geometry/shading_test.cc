@@ -32,7 +32,7 @@ TEST(Shading, LightAtTheCameraPeaksWhereTheSurfaceFacesIt) {
   Rasterize(sphere, pose, cam, &b);
   const cv::Mat background(cam.height, cam.width, CV_8UC3, cv::Scalar(10, 20, 30));
   const cv::Mat img = ShadeImage(sphere, pose, cam, b,
-                                 [](int, const Eigen::Vector3d&) { return Eigen::Vector3f(0.8f, 0.4f, 0.3f); },
+                                 [](int, const Eigen::Vector3d&, const Eigen::Vector3d&) { return Eigen::Vector3f(0.8f, 0.4f, 0.3f); },
                                  ShadingOptions(), background);
   cv::Mat gray;
   cv::cvtColor(img, gray, cv::COLOR_BGR2GRAY);

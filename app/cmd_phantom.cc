@@ -1,0 +1,63 @@
+// `resectar phantom --out DIR [--seed N] [--organ kidney|uterus|FILE] [options]`: a synthetic
+// case with ground truth (videos, deformation, ports), for tests, benchmarks and rehearsals.
+#include <iostream>
+
+#include "app/commands.h"
+#include "core/base/error.h"
+#include "core/base/log.h"
+#include "core/phantom/phantom.h"
+
+namespace resectar::app {
+
+namespace {
+struct PhantomCli {
+  std::string out;
+  phantom::PhantomOptions options;
+};
+
+int RunPhantom(PhantomCli& cli, const CLI::App& sub, CommandContext& context) {
+  const fs::path out = cli.out;
+  const phantom::PhantomResult r = phantom::GeneratePhantom(out, cli.options, context.progress());
+  context.console().Finish();
+  context.AttachCaseLog(out);
+  base::Report report;
+  report.options = EffectiveOptions(sub);
+  report.metrics = r.metrics;
+  for (const auto& f : r.outputs) report.outputs.push_back(base::RecordFile(out, f));
+  report.message = "phantom case with " + std::to_string(r.metrics["tumours"].get<int>()) + " tumour(s)";
+  const fs::path path = context.WriteReport(out, report);
+  std::cout << "phantom: " << out.string() << " (" << r.metrics["exploration_frames"] << " exploration and "
+            << r.metrics["live_frames"] << " live frames, " << r.metrics["tumours"] << " tumours, max strain "
+            << r.metrics["max_edge_strain"] << "); report " << path.string() << std::endl;
+  return kExitOk;
+}
+}  // namespace
+
+Command PhantomCommand() {
+  Command c;
+  c.name = "phantom";
+  c.summary = "generate a synthetic case with ground truth (organ, tumours, videos, ports)";
+  c.setup = [](CLI::App* sub) {
+    auto cli = std::make_shared<PhantomCli>();
+    auto& o = cli->options;
+    sub->add_option("--out", cli->out, "new or empty folder for the case")->required();
+    sub->add_option("--seed", o.seed, "random seed (same seed and options, same bytes)")->capture_default_str();
+    sub->add_option("--organ", o.organ, "kidney, uterus, or a closed surface file [mm]")->capture_default_str();
+    sub->add_option("--tumours", o.num_tumours, "number of tumours (1-4)")->capture_default_str();
+    sub->add_flag("--lobulated", o.lobulated, "bumpy tumours");
+    sub->add_option("--deformation", o.deformation, "intra-operative deformation magnitude (0 = rigid, 1 = default)")
+        ->capture_default_str();
+    sub->add_option("--exploration-s", o.exploration_s, "exploration video length [s]")->capture_default_str();
+    sub->add_option("--live-s", o.live_s, "live video length [s]")->capture_default_str();
+    sub->add_option("--fps", o.fps, "frame rate")->capture_default_str();
+    sub->add_option("--width", o.width, "image width [px]")->capture_default_str();
+    sub->add_option("--height", o.height, "image height [px]")->capture_default_str();
+    sub->add_option("--noise", o.noise_sigma, "sensor noise [grey levels]")->capture_default_str();
+    sub->add_option("--occlusion", o.occlusion, "tool occlusion amount in the live video (0-1)")->capture_default_str();
+    sub->add_flag("--label-volume", o.label_volume, "also write preop/labels.nii.gz");
+    return [cli, sub](CommandContext& context) { return RunPhantom(*cli, *sub, context); };
+  };
+  return c;
+}
+
+}  // namespace resectar::app

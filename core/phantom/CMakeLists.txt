@@ -1,0 +1,7 @@
+# core/phantom: synthetic cases with ground truth (textured scene, videos, deformation truth).
+add_library(resectar_phantom STATIC
+  noise.cc noise.h
+  phantom.cc phantom.h
+)
+target_link_libraries(resectar_phantom PUBLIC resectar_base resectar_geometry resectar_io
+  PRIVATE opencv_imgproc opencv_videoio)

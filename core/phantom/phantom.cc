@@ -1,0 +1,737 @@
+#include "core/phantom/phantom.h"
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <sstream>
+
+#include <Eigen/Dense>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/options.h"
+#include "core/geometry/rasterizer.h"
+#include "core/geometry/shading.h"
+#include "core/geometry/shapes.h"
+#include "core/geometry/surface_ops.h"
+#include "core/geometry/surface_repair.h"
+#include "core/io/calibration.h"
+#include "core/io/case_manifest.h"
+#include "core/io/label_volume.h"
+#include "core/io/mesh_io.h"
+#include "core/phantom/noise.h"
+
+namespace resectar::phantom {
+
+namespace fs = std::filesystem;
+using geometry::TriMesh;
+using nlohmann::json;
+
+bool PhantomOptions::Check() const {
+  RESECTAR_CHECK_OPTION(!organ.empty());
+  RESECTAR_CHECK_OPTION(num_tumours >= 1 && num_tumours <= 4);
+  RESECTAR_CHECK_OPTION(tumour_min_diameter_mm >= 2 && tumour_min_diameter_mm <= tumour_max_diameter_mm);
+  RESECTAR_CHECK_OPTION(tumour_max_diameter_mm <= 30);
+  RESECTAR_CHECK_OPTION(tumour_min_depth_mm >= 0 && tumour_min_depth_mm <= tumour_max_depth_mm);
+  RESECTAR_CHECK_OPTION(deformation >= 0 && deformation <= 2);
+  RESECTAR_CHECK_OPTION(exploration_s >= 2 && exploration_s <= 120 && live_s >= 2 && live_s <= 120);
+  RESECTAR_CHECK_OPTION(fps >= 5 && fps <= 60);
+  RESECTAR_CHECK_OPTION(width >= 160 && height >= 120 && width <= 4096 && height <= 4096);
+  RESECTAR_CHECK_OPTION(fov_deg > 20 && fov_deg < 120);
+  RESECTAR_CHECK_OPTION(noise_sigma >= 0 && noise_sigma <= 30 && occlusion >= 0 && occlusion <= 1);
+  return true;
+}
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+
+// ---------------------------------------------------------------- shapes
+
+// The organ in its canonical frame: centred, long axis x, the side the camera sees is +z.
+TriMesh MakeOrgan(const PhantomOptions& o, std::uint32_t seed) {
+  TriMesh m;
+  if (o.organ == "kidney") {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> s(0.95, 1.05);
+    // The bean of geometry::MakeKidneyBean has its hilum on −y; here the camera looks from +z.
+    m = geometry::MakeKidneyBean({55.0 * s(rng), 30.0 * s(rng), 22.5 * s(rng)}, 5);
+  } else if (o.organ == "uterus") {
+    // A pear: wider fundus (+x), narrower towards the cervix.
+    m = geometry::MakeIcosphere(5, 1.0);
+    for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
+      Eigen::Vector3d p = m.V.row(i).transpose();
+      const double taper = 0.75 + 0.25 * p.x();
+      m.V.row(i) << 40.0 * p.x(), 30.0 * taper * p.y(), 25.0 * taper * p.z();
+    }
+  } else {
+    m = io::ReadMesh(o.organ).mesh;
+    m = geometry::RepairSurface(m, o.organ, {}, nullptr);
+    // Principal axes: long axis to x.
+    const Eigen::RowVector3d c = m.V.colwise().mean();
+    Eigen::MatrixX3d q = m.V.rowwise() - c;
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(q.transpose() * q);
+    Eigen::Matrix3d axes = eig.eigenvectors().rowwise().reverse();  // largest first
+    if (axes.determinant() < 0) axes.col(2) *= -1;
+    m.V = q * axes;
+  }
+  // Seeded low-frequency bumps: every seed gives its own organ, still smooth.
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
+    const Eigen::Vector3d p = m.V.row(i).transpose();
+    const double bump = 1.0 + 0.04 * ValueNoise(p / 25.0, seed + 7);
+    m.V.row(i) = (p * bump).transpose();
+  }
+  m.V = m.V.rowwise() - m.V.colwise().mean();
+  return m;
+}
+
+TriMesh MakeTumour(double radius, const Eigen::Vector3d& centre, bool lobulated, std::uint32_t seed) {
+  TriMesh t = geometry::MakeIcosphere(3, 1.0);
+  for (Eigen::Index i = 0; i < t.V.rows(); ++i) {
+    const Eigen::Vector3d u = t.V.row(i).transpose();
+    const double r = radius * (lobulated ? 1.0 + 0.28 * ValueNoise(u * 1.6, seed) : 1.0);
+    t.V.row(i) = (centre + r * u).transpose();
+  }
+  return t;
+}
+
+// ---------------------------------------------------------------- deformation
+
+// Smooth intra-operative deformation of the canonical frame (not StVK): bending of the long
+// axis in the x-z plane, compression along z (volume kept), and a Gaussian indentation.
+struct Deformation {
+  double magnitude = 1.0;
+  double bend_radius = 300.0;    // [mm] at magnitude 1
+  double compression = 0.05;     // along z at magnitude 1
+  double dent_depth = 3.0;       // [mm] at magnitude 1
+  double dent_sigma = 12.0;      // [mm]
+  Eigen::Vector3d dent_centre = Eigen::Vector3d::Zero();
+  Eigen::Vector3d dent_normal = Eigen::Vector3d::UnitZ();
+
+  Eigen::Vector3d Apply(const Eigen::Vector3d& p) const {
+    if (magnitude <= 0) return p;
+    Eigen::Vector3d q = p;
+    const double R = bend_radius / magnitude;
+    const double theta = q.x() / R;
+    q = Eigen::Vector3d((R - q.z()) * std::sin(theta), q.y(), R - (R - q.z()) * std::cos(theta));
+    const double cz = 1.0 - compression * magnitude;
+    q.z() *= cz;
+    q.x() /= std::sqrt(cz);
+    q.y() /= std::sqrt(cz);
+    const double g = std::exp(-(q - Apply0(dent_centre)).squaredNorm() / (2 * dent_sigma * dent_sigma));
+    return q - dent_depth * magnitude * g * dent_normal;
+  }
+  // The dent centre moved by bending and compression only (so the dent sits where chosen).
+  Eigen::Vector3d Apply0(const Eigen::Vector3d& p) const {
+    const double R = bend_radius / magnitude;
+    const double theta = p.x() / R;
+    Eigen::Vector3d q((R - p.z()) * std::sin(theta), p.y(), R - (R - p.z()) * std::cos(theta));
+    const double cz = 1.0 - compression * magnitude;
+    return Eigen::Vector3d(q.x() / std::sqrt(cz), q.y() / std::sqrt(cz), q.z() * cz);
+  }
+  TriMesh Apply(const TriMesh& m) const {
+    TriMesh out = m;
+    for (Eigen::Index i = 0; i < m.V.rows(); ++i) out.V.row(i) = Apply(Eigen::Vector3d(m.V.row(i).transpose())).transpose();
+    return out;
+  }
+};
+
+// ---------------------------------------------------------------- textures
+
+// A square texture image (RGB floats in [0,1]) sampled with mirrored repeat, bilinear.
+struct Texture {
+  int size = 0;
+  double mm_per_texel = 0.25;
+  std::vector<Eigen::Vector3f> texels;
+  Eigen::Vector3f Sample(double u_mm, double v_mm) const {
+    const double inv = 1.0 / mm_per_texel;
+    double u = std::abs(u_mm * inv), v = std::abs(v_mm * inv);
+    const double period = 2.0 * (size - 1);
+    auto mirror = [&](double t) {
+      t -= period * std::floor(t / period);
+      return t > size - 1 ? period - t : t;
+    };
+    u = mirror(u);
+    v = mirror(v);
+    const int x0 = std::min(size - 2, static_cast<int>(u)), y0 = std::min(size - 2, static_cast<int>(v));
+    const float fx = static_cast<float>(u - x0), fy = static_cast<float>(v - y0);
+    const auto& a = texels[y0 * size + x0];
+    const auto& b = texels[y0 * size + x0 + 1];
+    const auto& c = texels[(y0 + 1) * size + x0];
+    const auto& d = texels[(y0 + 1) * size + x0 + 1];
+    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy;
+  }
+};
+
+// Capsule of the organ: colour variation, a vessel network (ridged noise), fine speckle.
+Texture OrganTexture(std::uint32_t seed) {
+  Texture t;
+  t.size = 768;
+  t.mm_per_texel = 0.16;
+  t.texels.resize(static_cast<std::size_t>(t.size) * t.size);
+  for (int y = 0; y < t.size; ++y)
+    for (int x = 0; x < t.size; ++x) {
+      const Eigen::Vector3d p(x * t.mm_per_texel, y * t.mm_per_texel, 0.0);
+      const double variation = FractalNoise(p / 9.0, seed + 1, 3);
+      const double speckle = FractalNoise(p / 0.6, seed + 2, 2);
+      const double ridge1 = std::abs(FractalNoise(p / 7.0, seed + 3, 3));
+      const double ridge2 = std::abs(FractalNoise(p / 3.0, seed + 4, 2));
+      const double r1 = ridge1 / 0.035, r2 = ridge2 / 0.03;
+      const double vessel = std::max(std::exp(-r1 * r1), 0.6 * std::exp(-r2 * r2));
+      Eigen::Vector3f c(0.62f, 0.17f, 0.15f);
+      c *= static_cast<float>(0.82 + 0.30 * variation + 0.12 * speckle);
+      const Eigen::Vector3f vessel_colour(0.28f, 0.04f, 0.16f);
+      c = c * static_cast<float>(1 - 0.85 * vessel) + vessel_colour * static_cast<float>(0.85 * vessel);
+      t.texels[y * t.size + x] = c.cwiseMax(0.0f).cwiseMin(1.0f);
+    }
+  return t;
+}
+
+// The tray and surroundings: fat lobules (yellow), red vessels, darker neighbouring tissue.
+Texture BackgroundTexture(std::uint32_t seed) {
+  Texture t;
+  t.size = 1024;
+  t.mm_per_texel = 0.45;
+  t.texels.resize(static_cast<std::size_t>(t.size) * t.size);
+  for (int y = 0; y < t.size; ++y)
+    for (int x = 0; x < t.size; ++x) {
+      const Eigen::Vector3d p(x * t.mm_per_texel, y * t.mm_per_texel, 0.0);
+      const double lobules = FractalNoise(p / 5.0, seed + 11, 3);
+      const double tissue = FractalNoise(p / 40.0, seed + 12, 2);
+      const double rv = FractalNoise(p / 12.0, seed + 13, 3) / 0.03;
+      const double vessel = std::exp(-rv * rv);
+      Eigen::Vector3f fat(0.86f, 0.62f, 0.26f);
+      fat *= static_cast<float>(0.8 + 0.25 * lobules);
+      const Eigen::Vector3f dark(0.45f, 0.22f, 0.25f);
+      const float mix = static_cast<float>(std::clamp(0.5 + 1.5 * tissue, 0.0, 1.0));
+      Eigen::Vector3f c = fat * mix + dark * (1 - mix);
+      c = c * static_cast<float>(1 - 0.6 * vessel) + Eigen::Vector3f(0.6f, 0.08f, 0.08f) * static_cast<float>(0.6 * vessel);
+      t.texels[y * t.size + x] = c.cwiseMax(0.0f).cwiseMin(1.0f);
+    }
+  return t;
+}
+
+// ---------------------------------------------------------------- cameras
+
+Eigen::Isometry3d LookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, double roll) {
+  const Eigen::Vector3d z = (target - eye).normalized();
+  Eigen::Vector3d up(0, 0, 1);
+  if (std::abs(z.dot(up)) > 0.99) up = Eigen::Vector3d(0, 1, 0);
+  Eigen::Vector3d x = z.cross(up).normalized();
+  Eigen::Vector3d y = z.cross(x);
+  const Eigen::AngleAxisd r(roll, z);
+  x = r * x;
+  y = r * y;
+  Eigen::Matrix3d R;
+  R.row(0) = x.transpose();
+  R.row(1) = y.transpose();
+  R.row(2) = z.transpose();
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = R;
+  T.translation() = -R * eye;
+  return T;  // camera_from_scene
+}
+
+// The exploration survey at time tau: azimuth, elevation and distance wander smoothly.
+Eigen::Isometry3d ExplorationPose(double tau, double length, double phase, const Eigen::Vector3d& centre) {
+  const double s = tau / length;
+  const double azimuth = phase + 100.0 * kDeg * std::sin(2 * kPi * 0.8 * s) + 25.0 * kDeg * std::sin(2 * kPi * 2.3 * s);
+  const double elevation = 50.0 * kDeg + 20.0 * kDeg * std::sin(2 * kPi * 1.3 * s + 0.7);
+  const double distance = 105.0 + 42.0 * std::sin(2 * kPi * 1.1 * s + 0.4);
+  const Eigen::Vector3d dir(std::cos(elevation) * std::cos(azimuth), std::cos(elevation) * std::sin(azimuth), std::sin(elevation));
+  const Eigen::Vector3d target = centre + Eigen::Vector3d(12.0 * std::sin(2 * kPi * 1.7 * s), 8.0 * std::sin(2 * kPi * 1.9 * s + 1), 0);
+  return LookAt(target + distance * dir, target, 8.0 * kDeg * std::sin(2 * kPi * 0.9 * s));
+}
+
+// The exploration's time warp: two fast sweeps (3× speed) where motion blur appears.
+double ExplorationTau(double t, double length) {
+  const double a0 = 0.30 * length, a1 = 0.36 * length, b0 = 0.68 * length, b1 = 0.73 * length;
+  auto fast = [&](double x, double lo, double hi) { return std::clamp(x, lo, hi) - lo; };
+  const double tau = t + 2.0 * (fast(t, a0, a1) + fast(t, b0, b1));
+  return tau * length / (length + 2.0 * ((a1 - a0) + (b1 - b0)));
+}
+
+struct LiveEvents {
+  double out_of_view_start, out_of_view_end, blackout_start, blackout_end;
+};
+
+Eigen::Isometry3d LivePose(double t, double length, const LiveEvents& e, const Eigen::Vector3d& centre) {
+  const double s = t / length;
+  const double azimuth = -40.0 * kDeg + 18.0 * kDeg * std::sin(2 * kPi * 0.9 * s);
+  const double elevation = 58.0 * kDeg + 8.0 * kDeg * std::sin(2 * kPi * 1.4 * s);
+  const double distance = 95.0 + 15.0 * std::sin(2 * kPi * 1.2 * s);
+  Eigen::Vector3d target = centre;
+  // Out of view: the scope pans ~130 mm away and comes back (smooth in and out).
+  if (t > e.out_of_view_start - 1.0 && t < e.out_of_view_end + 1.0) {
+    const double u = std::clamp(std::min(t - (e.out_of_view_start - 1.0), (e.out_of_view_end + 1.0) - t), 0.0, 1.0);
+    target += u * u * (3 - 2 * u) * Eigen::Vector3d(0, 130, 0);
+  }
+  const Eigen::Vector3d dir(std::cos(elevation) * std::cos(azimuth), std::cos(elevation) * std::sin(azimuth), std::sin(elevation));
+  return LookAt(target + distance * dir, target, 0.0);
+}
+
+// ---------------------------------------------------------------- output helpers
+
+std::string PoseRow(int frame, double time, const Eigen::Isometry3d& T) {
+  std::ostringstream o;
+  o.precision(10);
+  o << frame << ',' << time;
+  const Eigen::Matrix3d R = T.linear();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) o << ',' << R(r, c);
+  for (int k = 0; k < 3; ++k) o << ',' << T.translation()[k];
+  return o.str();
+}
+
+json Matrix4(const Eigen::Isometry3d& T) {
+  json m = json::array();
+  for (int r = 0; r < 4; ++r) {
+    json row = json::array();
+    for (int c = 0; c < 4; ++c) row.push_back(T.matrix()(r, c));
+    m.push_back(row);
+  }
+  return m;
+}
+
+}  // namespace
+
+PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, const base::Progress& progress) {
+  base::CheckOptions(o, "phantom");
+  std::error_code ec;
+  if (fs::exists(out, ec) && (!fs::is_directory(out, ec) || !fs::is_empty(out, ec))) {
+    throw base::InputError(out.string() + ": exists and is not an empty folder; the phantom is written only into a new or empty one");
+  }
+  fs::create_directories(out, ec);
+  if (ec) throw base::IoError(out.string(), "cannot create: " + ec.message());
+  std::mt19937 rng(o.seed);
+  PhantomResult result;
+  progress.Report(0.0, "organ and tumours");
+
+  // ---- Pre-operative model in the canonical frame, then the scanner's frame.
+  const TriMesh organ = MakeOrgan(o, o.seed);
+  const geometry::SurfaceQuery organ_query(organ);
+  Eigen::MatrixX3d normals = Eigen::MatrixX3d::Zero(organ.V.rows(), 3);
+  for (Eigen::Index f = 0; f < organ.F.rows(); ++f) {
+    const Eigen::RowVector3d n = (organ.V.row(organ.F(f, 1)) - organ.V.row(organ.F(f, 0)))
+                                     .cross(organ.V.row(organ.F(f, 2)) - organ.V.row(organ.F(f, 0)));
+    for (int k = 0; k < 3; ++k) normals.row(organ.F(f, k)) += n;
+  }
+  normals.rowwise().normalize();
+  std::vector<TriMesh> tumours;
+  std::vector<double> radii;
+  std::uniform_real_distribution<double> diameter(o.tumour_min_diameter_mm, o.tumour_max_diameter_mm);
+  std::uniform_real_distribution<double> depth(o.tumour_min_depth_mm, o.tumour_max_depth_mm);
+  std::uniform_int_distribution<int> vertex(0, static_cast<int>(organ.V.rows()) - 1);
+  for (int i = 0; i < o.num_tumours; ++i) {
+    bool placed = false;
+    for (int attempt = 0; attempt < 500 && !placed; ++attempt) {
+      const int v = vertex(rng);
+      const double r = 0.5 * diameter(rng), d = depth(rng);
+      if (normals(v, 2) < 0.3) continue;  // on the side the camera sees
+      const Eigen::Vector3d centre = organ.V.row(v).transpose() - (d + r) * normals.row(v).transpose();
+      // Inside with its depth, and apart from the other tumours.
+      if (organ_query.SignedDistance(centre) > -(r + 0.8 * d)) continue;
+      bool clear = true;
+      for (std::size_t k = 0; k < tumours.size(); ++k) {
+        if ((Eigen::Vector3d(tumours[k].V.colwise().mean()) - centre).norm() < r + radii[k] + 6.0) clear = false;
+      }
+      if (!clear) continue;
+      TriMesh t = MakeTumour(r, centre, o.lobulated, o.seed + 31 * i);
+      bool inside = true;
+      for (Eigen::Index k = 0; k < t.V.rows() && inside; ++k) inside = organ_query.Inside(t.V.row(k).transpose());
+      if (!inside) continue;
+      tumours.push_back(t);
+      radii.push_back(r);
+      placed = true;
+    }
+    if (!placed) {
+      throw base::InputError("phantom: cannot place tumour " + std::to_string(i + 1) +
+                             " with these sizes and depths inside the organ");
+    }
+  }
+  // The scanner frame of the pre-operative files: a rotation and an offset, as a CT would give.
+  Eigen::Isometry3d preop_from_canonical = Eigen::Isometry3d::Identity();
+  preop_from_canonical.linear() = (Eigen::AngleAxisd(0.35, Eigen::Vector3d::UnitZ()) *
+                                   Eigen::AngleAxisd(-0.2, Eigen::Vector3d::UnitX())).toRotationMatrix();
+  preop_from_canonical.translation() = Eigen::Vector3d(-68.0, -171.0, -242.0);
+  auto to_preop = [&](TriMesh m) {
+    for (Eigen::Index i = 0; i < m.V.rows(); ++i) m.V.row(i) = (preop_from_canonical * Eigen::Vector3d(m.V.row(i).transpose())).transpose();
+    return m;
+  };
+  io::WriteMesh(out / "preop" / "organ.stl", to_preop(organ), io::Space::kRAS);
+  io::CaseManifest manifest;
+  manifest.name = "phantom-" + (o.organ == "kidney" || o.organ == "uterus" ? o.organ : std::string("custom")) +
+                  "-seed" + std::to_string(o.seed);
+  manifest.organ_type = o.organ == "uterus" ? "uterus" : "kidney";
+  manifest.preop_space = "RAS";
+  manifest.organ = "preop/organ.stl";
+  for (std::size_t i = 0; i < tumours.size(); ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "preop/tumour_%02zu.stl", i + 1);
+    io::WriteMesh(out / name, to_preop(tumours[i]), io::Space::kRAS);
+    manifest.tumours.push_back({"T" + std::to_string(i + 1), name, 5.0});
+  }
+
+  // ---- Intra-operative truth: deformed, resting on the tray (z = 0) in the scene frame.
+  Deformation deformation;
+  deformation.magnitude = o.deformation;
+  {
+    int top = 0;
+    organ.V.col(2).maxCoeff(&top);
+    std::uniform_int_distribution<int> near_top(0, static_cast<int>(organ.V.rows()) - 1);
+    for (int k = 0; k < 200; ++k) {
+      const int v = near_top(rng);
+      if (normals(v, 2) > 0.7 && std::abs(organ.V(v, 0)) > 15.0) {
+        top = v;
+        break;
+      }
+    }
+    deformation.dent_centre = organ.V.row(top).transpose();
+    deformation.dent_normal = normals.row(top).transpose();  // outward; Apply pushes against it
+  }
+  TriMesh organ_scene = deformation.Apply(organ);
+  const double lift = -organ_scene.V.col(2).minCoeff();
+  organ_scene.V.col(2).array() += lift;
+  std::vector<TriMesh> tumours_scene;
+  for (const auto& t : tumours) {
+    TriMesh s = deformation.Apply(t);
+    s.V.col(2).array() += lift;
+    tumours_scene.push_back(s);
+  }
+  const Eigen::Vector3d centre = organ_scene.V.colwise().mean();
+  // Strain of the field: the largest stretch of organ edges.
+  double max_strain = 0.0;
+  for (Eigen::Index f = 0; f < organ.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const int a = organ.F(f, k), b = organ.F(f, (k + 1) % 3);
+      const double l0 = (organ.V.row(a) - organ.V.row(b)).norm();
+      const double l1 = (organ_scene.V.row(a) - organ_scene.V.row(b)).norm();
+      if (l0 > 0) max_strain = std::max(max_strain, std::abs(l1 / l0 - 1.0));
+    }
+
+  // ---- Scene: organ + tray, textures.
+  progress.Report(0.05, "textures");
+  const Texture organ_tex = OrganTexture(o.seed);
+  const Texture background_tex = BackgroundTexture(o.seed);
+  TriMesh scene = organ_scene;
+  const int organ_faces = scene.num_faces();
+  {
+    const Eigen::Index nv = scene.V.rows();
+    scene.V.conservativeResize(nv + 4, 3);
+    const double h = 230.0;
+    scene.V.row(nv) << centre.x() - h, centre.y() - h, -0.5;
+    scene.V.row(nv + 1) << centre.x() + h, centre.y() - h, -0.5;
+    scene.V.row(nv + 2) << centre.x() + h, centre.y() + h, -0.5;
+    scene.V.row(nv + 3) << centre.x() - h, centre.y() + h, -0.5;
+    scene.F.conservativeResize(scene.F.rows() + 2, 3);
+    scene.F.row(scene.F.rows() - 2) << nv, nv + 1, nv + 2;
+    scene.F.row(scene.F.rows() - 1) << nv, nv + 2, nv + 3;
+  }
+  // Material coordinates of organ vertices (canonical pre-op positions) and their normals for
+  // a triplanar texture that sticks to the tissue; weakly textured patches from a smooth mask.
+  std::vector<float> detail(static_cast<std::size_t>(organ.V.rows()));
+  for (Eigen::Index i = 0; i < organ.V.rows(); ++i) {
+    const double mask = ValueNoise(organ.V.row(i).transpose() / 22.0, o.seed + 41);
+    detail[i] = static_cast<float>(std::clamp(0.5 + 1.6 * mask, 0.15, 1.0));
+  }
+  const Eigen::Vector3f smooth_colour(0.50f, 0.15f, 0.13f);
+  const geometry::AlbedoFn albedo = [&](int f, const Eigen::Vector3d& w, const Eigen::Vector3d& p) -> Eigen::Vector3f {
+    if (f >= organ_faces) return background_tex.Sample(p.x() + 400.0, p.y() + 400.0);
+    Eigen::Vector3d m = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
+    float d = 0;
+    for (int k = 0; k < 3; ++k) {
+      const int v = organ.F(f, k);
+      m += w[k] * organ.V.row(v).transpose();
+      n += w[k] * normals.row(v).transpose();
+      d += static_cast<float>(w[k]) * detail[v];
+    }
+    // Triplanar: the projections along the axes, weighted by the normal (one when it dominates).
+    const Eigen::Vector3d a = n.cwiseAbs() / (n.cwiseAbs().sum() + 1e-12);
+    Eigen::Vector3f tex = Eigen::Vector3f::Zero();
+    if (a.x() > 0.08) tex += static_cast<float>(a.x()) * organ_tex.Sample(m.y() + 200, m.z() + 200);
+    if (a.y() > 0.08) tex += static_cast<float>(a.y()) * organ_tex.Sample(m.x() + 200, m.z() + 300);
+    if (a.z() > 0.08) tex += static_cast<float>(a.z()) * organ_tex.Sample(m.x() + 300, m.y() + 200);
+    tex /= static_cast<float>((a.x() > 0.08 ? a.x() : 0) + (a.y() > 0.08 ? a.y() : 0) + (a.z() > 0.08 ? a.z() : 0));
+    return tex * d + smooth_colour * (1 - d);
+  };
+
+  // ---- Camera.
+  io::Calibration calibration;
+  calibration.left.width = o.width;
+  calibration.left.height = o.height;
+  const double f = 0.5 * o.width / std::tan(0.5 * o.fov_deg * kDeg);
+  calibration.left.K << f, 0, 0.5 * (o.width - 1) + 3.2, 0, f, 0.5 * (o.height - 1) - 2.1, 0, 0, 1;
+  calibration.left.distortion.resize(5);
+  calibration.left.distortion << -0.12, 0.05, 0.0005, -0.0003, 0.0;
+  io::WriteCalibration(out / "calibration" / "camera.yml", calibration);
+  manifest.calibration = "calibration/camera.yml";
+  geometry::PinholeCamera pinhole;
+  pinhole.width = o.width;
+  pinhole.height = o.height;
+  pinhole.fx = calibration.left.fx();
+  pinhole.fy = calibration.left.fy();
+  pinhole.cx = calibration.left.cx();
+  pinhole.cy = calibration.left.cy();
+  const geometry::LensDistortion lens(calibration.left.K, calibration.left.distortion, o.width, o.height);
+  // The scope's circular field stop, as in real laparoscopic images.
+  cv::Mat field_stop(o.height, o.width, CV_32F);
+  {
+    const double r = 0.58 * o.width, soft = 0.02 * o.width;
+    for (int y = 0; y < o.height; ++y)
+      for (int x = 0; x < o.width; ++x) {
+        const double d = std::hypot(x - 0.5 * o.width, y - 0.5 * o.height);
+        field_stop.at<float>(y, x) = static_cast<float>(std::clamp((r - d) / soft, 0.0, 1.0));
+      }
+  }
+  // Organ sample points for the visible fraction.
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> samples;
+  for (Eigen::Index i = 0; i < organ_scene.V.rows(); i += 5) {
+    samples.emplace_back(organ_scene.V.row(i).transpose(), Eigen::Vector3d::Zero());
+  }
+  {
+    Eigen::MatrixX3d n = Eigen::MatrixX3d::Zero(organ_scene.V.rows(), 3);
+    for (Eigen::Index f2 = 0; f2 < organ_scene.F.rows(); ++f2) {
+      const Eigen::RowVector3d nn = (organ_scene.V.row(organ_scene.F(f2, 1)) - organ_scene.V.row(organ_scene.F(f2, 0)))
+                                        .cross(organ_scene.V.row(organ_scene.F(f2, 2)) - organ_scene.V.row(organ_scene.F(f2, 0)));
+      for (int k = 0; k < 3; ++k) n.row(organ_scene.F(f2, k)) += nn;
+    }
+    n.rowwise().normalize();
+    for (std::size_t s = 0; s < samples.size(); ++s) samples[s].second = n.row(5 * s).transpose();
+  }
+
+  // Sensor noise: a few pre-drawn noise fields, one per frame shifted by a random offset, so
+  // that noise is cheap and still changes every frame.
+  cv::RNG cvrng(o.seed);
+  std::vector<cv::Mat> noise_fields;
+  if (o.noise_sigma > 0) {
+    for (int k = 0; k < 4; ++k) {
+      cv::Mat n(o.height, o.width, CV_32FC3);
+      cvrng.fill(n, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(o.noise_sigma));
+      noise_fields.push_back(n);
+    }
+  }
+  cv::Mat field_stop3;
+  cv::merge(std::vector<cv::Mat>{field_stop, field_stop, field_stop}, field_stop3);
+  geometry::ShadingOptions shading;
+  shading.ambient = 0.12;
+  shading.reference_distance_mm = 120.0;
+  geometry::RenderBuffers buffers;
+  auto render = [&](const Eigen::Isometry3d& camera_from_scene) {
+    geometry::Rasterize(scene, camera_from_scene, pinhole, &buffers);
+    return geometry::ShadeImage(scene, camera_from_scene, pinhole, buffers, albedo, shading);
+  };
+  auto finish = [&](cv::Mat img, bool blackout) {
+    if (blackout) img.setTo(cv::Scalar(0, 0, 0));
+    img = lens.Apply(img);
+    cv::Mat f32;
+    img.convertTo(f32, CV_32FC3);
+    cv::multiply(f32, field_stop3, f32);
+    if (!noise_fields.empty()) {
+      const cv::Mat& n = noise_fields[cvrng.uniform(0, static_cast<int>(noise_fields.size()))];
+      const int shift = cvrng.uniform(0, o.height);
+      f32.rowRange(0, o.height - shift) += n.rowRange(shift, o.height);
+      if (shift > 0) f32.rowRange(o.height - shift, o.height) += n.rowRange(0, shift);
+    }
+    f32.convertTo(img, CV_8UC3);
+    return img;
+  };
+  auto visible_fraction = [&](const Eigen::Isometry3d& T, const cv::Mat& occluder) {
+    int facing = 0, seen = 0;
+    for (const auto& [p, n] : samples) {
+      const Eigen::Vector3d pc = T * p;
+      if (pc.z() <= 1.0 || (T.linear() * n).dot(-pc) <= 0) continue;
+      ++facing;
+      const Eigen::Vector2d px = pinhole.Project(pc);
+      const int x = static_cast<int>(std::lround(px.x())), y = static_cast<int>(std::lround(px.y()));
+      if (x < 0 || y < 0 || x >= o.width || y >= o.height) continue;
+      if (std::hypot(x - 0.5 * o.width, y - 0.5 * o.height) > 0.58 * o.width) continue;
+      if (buffers.depth[buffers.index(x, y)] < pc.z() - 1.0) continue;
+      if (!occluder.empty() && occluder.at<unsigned char>(y, x)) continue;
+      ++seen;
+    }
+    return facing ? static_cast<double>(seen) / facing : 0.0;
+  };
+  auto open_writer = [&](const fs::path& path) {
+    fs::create_directories(path.parent_path());
+    cv::VideoWriter w(path.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), o.fps, cv::Size(o.width, o.height));
+    if (!w.isOpened()) throw base::IoError(path.string(), "cannot open a video writer (OpenCV without MJPG?)");
+    w.set(cv::VIDEOWRITER_PROP_QUALITY, 92);
+    return w;
+  };
+
+  // ---- Exploration video.
+  const int n_explore = static_cast<int>(std::lround(o.exploration_s * o.fps));
+  const double phase = std::uniform_real_distribution<double>(-kPi, kPi)(rng);
+  std::ostringstream explore_poses, visibility;
+  explore_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
+  visibility << "video,frame,visible_fraction\n";
+  {
+    cv::VideoWriter w = open_writer(out / "video" / "exploration.avi");
+    for (int i = 0; i < n_explore; ++i) {
+      progress.Sub(0.1, 0.6).Report(static_cast<double>(i) / n_explore, "exploration video");
+      progress.ThrowIfCancelled();
+      const double t = i / o.fps;
+      const double tau = ExplorationTau(t, o.exploration_s);
+      const double dtau = ExplorationTau(t + 1.0 / o.fps, o.exploration_s) - tau;
+      const Eigen::Isometry3d T = ExplorationPose(tau, o.exploration_s, phase, centre);
+      cv::Mat img;
+      if (dtau > 1.5 / o.fps) {
+        // Fast sweep: motion blur over the exposure (half a frame interval).
+        cv::Mat acc = cv::Mat::zeros(o.height, o.width, CV_32FC3);
+        constexpr int kSub = 4;
+        for (int s = 0; s < kSub; ++s) {
+          const double ts = tau + (s / static_cast<double>(kSub) - 0.5) * 0.5 * dtau;
+          cv::Mat sub;
+          render(ExplorationPose(ts, o.exploration_s, phase, centre)).convertTo(sub, CV_32FC3);
+          acc += sub;
+        }
+        acc /= kSub;
+        acc.convertTo(img, CV_8UC3);
+      }
+      cv::Mat sharp = render(T);  // also leaves the buffers of the frame's own pose
+      if (img.empty()) img = sharp;
+      w.write(finish(img, false));
+      explore_poses << PoseRow(i, t, T) << "\n";
+      visibility << "exploration," << i << ',' << visible_fraction(T, cv::Mat()) << "\n";
+    }
+  }
+  // ---- Live video: tools, the organ out of view, a lens-cleaning blackout.
+  const int n_live = static_cast<int>(std::lround(o.live_s * o.fps));
+  const LiveEvents events{0.42 * o.live_s, 0.50 * o.live_s, 0.72 * o.live_s, 0.77 * o.live_s};
+  std::ostringstream live_poses;
+  live_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
+  {
+    cv::VideoWriter w = open_writer(out / "video" / "live.avi");
+    for (int i = 0; i < n_live; ++i) {
+      progress.Sub(0.6, 0.97).Report(static_cast<double>(i) / n_live, "live video");
+      progress.ThrowIfCancelled();
+      const double t = i / o.fps, s = t / o.live_s;
+      const Eigen::Isometry3d T = LivePose(t, o.live_s, events, centre);
+      cv::Mat img = render(T);
+      // Tool shafts from the image border, moving in and out (drawn in the pinhole image).
+      cv::Mat occluder = cv::Mat::zeros(o.height, o.width, CV_8U);
+      for (int k = 0; k < 2; ++k) {
+        const double on = k == 0 ? (s > 0.08 && s < 0.38) : (s > 0.25 && s < 0.66);
+        if (!on || o.occlusion <= 0) continue;
+        const double reach = 0.5 + 0.25 * std::sin(2 * kPi * (1.5 + k) * s) ;
+        const cv::Point2d from(k == 0 ? -40.0 : o.width + 40.0, o.height * (k == 0 ? 0.85 : 0.2));
+        const cv::Point2d dir = cv::Point2d(0.5 * o.width, 0.5 * o.height) - from;
+        const cv::Point2d to = from + dir * (o.occlusion * reach);
+        const int thick = static_cast<int>(0.05 * o.width);
+        cv::line(occluder, from, to, cv::Scalar(255), thick);
+        cv::line(img, from, to, cv::Scalar(95, 100, 105), thick, cv::LINE_AA);
+        cv::line(img, from + cv::Point2d(0, -0.2 * thick), to + cv::Point2d(0, -0.2 * thick), cv::Scalar(190, 195, 200), thick / 5, cv::LINE_AA);
+      }
+      const bool blackout = t >= events.blackout_start && t < events.blackout_end;
+      w.write(finish(img, blackout));
+      live_poses << PoseRow(i, t, T) << "\n";
+      visibility << "live," << i << ',' << (blackout ? 0.0 : visible_fraction(T, occluder)) << "\n";
+    }
+  }
+  manifest.exploration_video = "video/exploration.avi";
+  manifest.live_video = "video/live.avi";
+
+  // ---- Ports: two incision ports above the organ, in the camera frame of exploration frame 0.
+  const Eigen::Isometry3d T0 = ExplorationPose(ExplorationTau(0.0, o.exploration_s), o.exploration_s, phase, centre);
+  json ports = {{"frame", 0}, {"units", "mm"}, {"frame_of_reference", "laparoscope at exploration frame 0"}};
+  json port_list = json::array();
+  const Eigen::Vector3d port_scene[2] = {centre + Eigen::Vector3d(-70, 60, 150), centre + Eigen::Vector3d(70, 60, 150)};
+  const char* port_names[2] = {"left", "right"};
+  for (int k = 0; k < 2; ++k) {
+    const Eigen::Vector3d p = T0 * port_scene[k];
+    port_list.push_back({{"name", port_names[k]}, {"position_mm", {p.x(), p.y(), p.z()}}});
+  }
+  ports["ports"] = port_list;
+  base::WriteFileAtomic(out / "ports.json", ports.dump(2) + "\n");
+  manifest.ports = "ports.json";
+
+  // ---- Ground truth.
+  progress.Report(0.97, "ground truth");
+  const fs::path gt = out / "ground_truth";
+  base::WriteFileAtomic(gt / "exploration_camera_from_scene.csv", explore_poses.str());
+  base::WriteFileAtomic(gt / "live_camera_from_scene.csv", live_poses.str());
+  base::WriteFileAtomic(gt / "visible_fraction.csv", visibility.str());
+  io::WriteMesh(gt / "organ.vtp", organ_scene);
+  json tumours_json = json::array();
+  for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "tumour_%02zu.vtp", i + 1);
+    io::WriteMesh(gt / name, tumours_scene[i]);
+    std::snprintf(name, sizeof(name), "margin_%02zu.vtp", i + 1);
+    io::WriteMesh(gt / name, geometry::OffsetSurface(tumours_scene[i], 5.0));
+    const Eigen::Vector3d c = tumours_scene[i].V.colwise().mean();
+    const Eigen::Vector3d c_pre = preop_from_canonical * Eigen::Vector3d(tumours[i].V.colwise().mean().transpose());
+    const double top_depth = organ_query.Distance(Eigen::Vector3d(tumours[i].V.colwise().mean().transpose())) - radii[i];
+    tumours_json.push_back({{"name", "T" + std::to_string(i + 1)}, {"centroid_scene_mm", {c.x(), c.y(), c.z()}},
+                            {"centroid_preop_mm", {c_pre.x(), c_pre.y(), c_pre.z()}},
+                            {"diameter_mm", 2 * radii[i]}, {"depth_mm", top_depth}});
+  }
+  const Eigen::Isometry3d scene_from_preop_rigid = [&] {
+    Eigen::Isometry3d lift_T = Eigen::Isometry3d::Identity();
+    lift_T.translation() = Eigen::Vector3d(0, 0, lift);
+    return lift_T * preop_from_canonical.inverse();
+  }();
+  json truth = {{"units", "mm"},
+                {"frame", "scene: tray plane z = -0.5, organ resting on it"},
+                {"tumours", tumours_json},
+                {"scene_from_preop_without_deformation", Matrix4(scene_from_preop_rigid)},
+                {"deformation", {{"magnitude", o.deformation}, {"bend_radius_mm", deformation.bend_radius / std::max(1e-9, o.deformation)},
+                                 {"compression", deformation.compression * o.deformation},
+                                 {"indentation_mm", deformation.dent_depth * o.deformation},
+                                 {"indentation_sigma_mm", deformation.dent_sigma}, {"max_edge_strain", max_strain}}},
+                {"live_events_s", {{"out_of_view", {events.out_of_view_start, events.out_of_view_end}},
+                                   {"blackout", {events.blackout_start, events.blackout_end}}}},
+                {"videos", {{"exploration", {{"frames", n_explore}, {"fps", o.fps}}}, {"live", {{"frames", n_live}, {"fps", o.fps}}}}}};
+  base::WriteFileAtomic(gt / "truth.json", truth.dump(2) + "\n");
+  manifest.ground_truth = "ground_truth";
+  json options = {{"seed", o.seed}, {"organ", o.organ}, {"num_tumours", o.num_tumours},
+                  {"deformation", o.deformation}, {"exploration_s", o.exploration_s}, {"live_s", o.live_s},
+                  {"fps", o.fps}, {"width", o.width}, {"height", o.height}, {"noise_sigma", o.noise_sigma},
+                  {"occlusion", o.occlusion}, {"lobulated", o.lobulated}};
+  base::WriteFileAtomic(out / "phantom.json", options.dump(2) + "\n");
+  if (o.label_volume) {
+    // A label map of the pre-operative organ (1) and tumours (2, 3, ...), 0.8 mm voxels.
+    io::LabelVolume v;
+    const TriMesh organ_pre = to_preop(organ);
+    const Eigen::Vector3d lo = organ_pre.V.colwise().minCoeff().transpose().array() - 3.0;
+    const Eigen::Vector3d hi = organ_pre.V.colwise().maxCoeff().transpose().array() + 3.0;
+    v.spacing = Eigen::Vector3d::Constant(0.8);
+    v.origin = lo;
+    v.space = io::Space::kRAS;
+    for (int a = 0; a < 3; ++a) v.size[a] = static_cast<int>(std::ceil((hi[a] - lo[a]) / 0.8));
+    v.labels.assign(v.num_voxels(), 0);
+    const geometry::SurfaceQuery q(organ_pre);
+    std::vector<std::unique_ptr<geometry::SurfaceQuery>> tq;
+    for (const auto& t : tumours) tq.push_back(std::make_unique<geometry::SurfaceQuery>(to_preop(t)));
+    for (int k = 0; k < v.size.z(); ++k)
+      for (int j = 0; j < v.size.y(); ++j)
+        for (int i = 0; i < v.size.x(); ++i) {
+          const Eigen::Vector3d p = v.WorldFromIndex(Eigen::Vector3d(i, j, k));
+          auto& l = v.labels[i + static_cast<std::size_t>(v.size.x()) * (j + static_cast<std::size_t>(v.size.y()) * k)];
+          if (!q.Inside(p)) continue;
+          l = 1;
+          for (std::size_t t = 0; t < tq.size(); ++t) {
+            if (tq[t]->Inside(p)) l = static_cast<std::int32_t>(2 + t);
+          }
+        }
+    io::WriteLabelVolume(out / "preop" / "labels.nii.gz", v);
+    result.outputs.push_back("preop/labels.nii.gz");
+  }
+  io::SaveCase(out, manifest);
+  for (const auto& e : fs::recursive_directory_iterator(out)) {
+    if (e.is_regular_file()) result.outputs.push_back(fs::relative(e.path(), out).generic_string());
+  }
+  std::sort(result.outputs.begin(), result.outputs.end());
+  result.outputs.erase(std::unique(result.outputs.begin(), result.outputs.end()), result.outputs.end());
+  result.metrics["exploration_frames"] = n_explore;
+  result.metrics["live_frames"] = n_live;
+  result.metrics["tumours"] = static_cast<int>(tumours.size());
+  result.metrics["max_edge_strain"] = max_strain;
+  progress.Report(1.0, "done");
+  return result;
+}
+
+}  // namespace resectar::phantom

@@ -1,0 +1,51 @@
+// Synthetic cases with ground truth (issue "phantoms"): the digital equivalent of the core
+// paper's ex-vivo kidneys with pseudo-tumours (§3.1). A pre-operative organ with sub-surface
+// tumours; an intra-operative state deformed by a smooth analytic field (bending, compression,
+// a local indentation — not the StVK model, so registration is not tested against its own
+// prior); a textured scene lit from the scope; exploration and live videos through a
+// calibrated, mildly distorted laparoscope; ports; and the truth in ground_truth/.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/base/progress.h"
+
+namespace resectar::phantom {
+
+struct PhantomOptions {
+  std::uint32_t seed = 1;
+  std::string organ = "kidney";  // "kidney", "uterus", or a closed surface file [mm]
+  int num_tumours = 2;           // 1 .. 4
+  double tumour_min_diameter_mm = 4.0;
+  double tumour_max_diameter_mm = 10.0;
+  double tumour_min_depth_mm = 2.0;    // sub-surface depth of the tumour's top [mm]
+  double tumour_max_depth_mm = 20.0;
+  bool lobulated = false;          // bumpy tumours instead of round ones
+  double deformation = 1.0;        // magnitude of the intra-operative deformation (0 = rigid)
+  double exploration_s = 24.0;     // exploration video length [s]
+  double live_s = 20.0;            // live video length [s]
+  double fps = 15.0;               // frame rate of both videos
+  int width = 1280, height = 720;  // [px]
+  double fov_deg = 70.0;           // horizontal field of view
+  double noise_sigma = 2.0;        // sensor noise [grey levels, 0-255]
+  double occlusion = 1.0;          // amount of tool occlusion in the live video (0 = none)
+  bool label_volume = false;       // also write preop/labels.nii.gz
+  bool Check() const;
+};
+
+struct PhantomResult {
+  nlohmann::json metrics = nlohmann::json::object();
+  std::vector<std::string> outputs;  // case-relative
+};
+
+// Writes a complete case into `out` (created, or existing and empty). Same options, same
+// bytes: no absolute paths, times or host names in any file. Throws base::Error.
+PhantomResult GeneratePhantom(const std::filesystem::path& out, const PhantomOptions& options,
+                              const base::Progress& progress = base::Progress());
+
+}  // namespace resectar::phantom
