@@ -21,14 +21,7 @@ cv::Mat ShadeImage(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_mod
   } else {
     image = cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar(0, 0, 0));
   }
-  // Area-weighted vertex normals in the model frame.
-  Eigen::MatrixX3d normals = Eigen::MatrixX3d::Zero(mesh.V.rows(), 3);
-  for (Eigen::Index f = 0; f < mesh.F.rows(); ++f) {
-    const Eigen::RowVector3d n = (mesh.V.row(mesh.F(f, 1)) - mesh.V.row(mesh.F(f, 0)))
-                                     .cross(mesh.V.row(mesh.F(f, 2)) - mesh.V.row(mesh.F(f, 0)));
-    for (int k = 0; k < 3; ++k) normals.row(mesh.F(f, k)) += n;
-  }
-  normals.rowwise().normalize();
+  const Eigen::MatrixX3d normals = VertexNormals(mesh);  // model frame
   const Eigen::Matrix3d R = camera_from_model.linear();
   const double half_diag2 = 0.25 * (static_cast<double>(cam.width) * cam.width + static_cast<double>(cam.height) * cam.height);
   // Below this n·l the specular term is < 1e-6 of its peak: skip its pow().

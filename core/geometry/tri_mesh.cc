@@ -23,6 +23,17 @@ struct UnionFind {
 
 }  // namespace
 
+Eigen::MatrixX3d VertexNormals(const TriMesh& mesh) {
+  Eigen::MatrixX3d normals = Eigen::MatrixX3d::Zero(mesh.V.rows(), 3);
+  for (Eigen::Index f = 0; f < mesh.F.rows(); ++f) {
+    const Eigen::RowVector3d n = (mesh.V.row(mesh.F(f, 1)) - mesh.V.row(mesh.F(f, 0)))
+                                     .cross(mesh.V.row(mesh.F(f, 2)) - mesh.V.row(mesh.F(f, 0)));
+    for (int k = 0; k < 3; ++k) normals.row(mesh.F(f, k)) += n;
+  }
+  normals.rowwise().normalize();
+  return normals;
+}
+
 MeshStats AnalyzeMesh(const TriMesh& mesh) {
   MeshStats s;
   s.num_vertices = mesh.num_vertices();

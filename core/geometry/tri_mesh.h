@@ -39,6 +39,9 @@ struct MeshStats {
   Eigen::Vector3d extent() const { return bbox_max - bbox_min; }
 };
 
+// Area-weighted unit vertex normals (#V×3), outward for an outward-oriented surface.
+Eigen::MatrixX3d VertexNormals(const TriMesh& mesh);
+
 // Computes the statistics. O(#F log #F).
 MeshStats AnalyzeMesh(const TriMesh& mesh);
 

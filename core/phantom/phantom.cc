@@ -313,13 +313,7 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   // ---- Pre-operative model in the canonical frame, then the scanner's frame.
   const TriMesh organ = MakeOrgan(o, o.seed);
   const geometry::SurfaceQuery organ_query(organ);
-  Eigen::MatrixX3d normals = Eigen::MatrixX3d::Zero(organ.V.rows(), 3);
-  for (Eigen::Index f = 0; f < organ.F.rows(); ++f) {
-    const Eigen::RowVector3d n = (organ.V.row(organ.F(f, 1)) - organ.V.row(organ.F(f, 0)))
-                                     .cross(organ.V.row(organ.F(f, 2)) - organ.V.row(organ.F(f, 0)));
-    for (int k = 0; k < 3; ++k) normals.row(organ.F(f, k)) += n;
-  }
-  normals.rowwise().normalize();
+  const Eigen::MatrixX3d normals = geometry::VertexNormals(organ);
   std::vector<TriMesh> tumours;
   std::vector<double> radii;
   std::uniform_real_distribution<double> diameter(o.tumour_min_diameter_mm, o.tumour_max_diameter_mm);
@@ -492,13 +486,7 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
     samples.emplace_back(organ_scene.V.row(i).transpose(), Eigen::Vector3d::Zero());
   }
   {
-    Eigen::MatrixX3d n = Eigen::MatrixX3d::Zero(organ_scene.V.rows(), 3);
-    for (Eigen::Index f2 = 0; f2 < organ_scene.F.rows(); ++f2) {
-      const Eigen::RowVector3d nn = (organ_scene.V.row(organ_scene.F(f2, 1)) - organ_scene.V.row(organ_scene.F(f2, 0)))
-                                        .cross(organ_scene.V.row(organ_scene.F(f2, 2)) - organ_scene.V.row(organ_scene.F(f2, 0)));
-      for (int k = 0; k < 3; ++k) n.row(organ_scene.F(f2, k)) += nn;
-    }
-    n.rowwise().normalize();
+    const Eigen::MatrixX3d n = geometry::VertexNormals(organ_scene);
     for (std::size_t s = 0; s < samples.size(); ++s) samples[s].second = n.row(5 * s).transpose();
   }
 
