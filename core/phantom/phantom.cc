@@ -413,16 +413,25 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   TriMesh scene = organ_scene;
   const int organ_faces = scene.num_faces();
   {
+    // The tray and surroundings: a large plane in 50 mm cells, so that cells crossing the
+    // camera's near plane (skipped by the rasterizer) are small and out of view.
+    constexpr int kCells = 60;
+    constexpr double kHalf = 1500.0;
     const Eigen::Index nv = scene.V.rows();
-    scene.V.conservativeResize(nv + 4, 3);
-    const double h = 230.0;
-    scene.V.row(nv) << centre.x() - h, centre.y() - h, -0.5;
-    scene.V.row(nv + 1) << centre.x() + h, centre.y() - h, -0.5;
-    scene.V.row(nv + 2) << centre.x() + h, centre.y() + h, -0.5;
-    scene.V.row(nv + 3) << centre.x() - h, centre.y() + h, -0.5;
-    scene.F.conservativeResize(scene.F.rows() + 2, 3);
-    scene.F.row(scene.F.rows() - 2) << nv, nv + 1, nv + 2;
-    scene.F.row(scene.F.rows() - 1) << nv, nv + 2, nv + 3;
+    scene.V.conservativeResize(nv + (kCells + 1) * (kCells + 1), 3);
+    for (int j = 0; j <= kCells; ++j)
+      for (int i = 0; i <= kCells; ++i) {
+        scene.V.row(nv + j * (kCells + 1) + i) << centre.x() - kHalf + 2 * kHalf * i / kCells,
+            centre.y() - kHalf + 2 * kHalf * j / kCells, -0.5;
+      }
+    const Eigen::Index nf = scene.F.rows();
+    scene.F.conservativeResize(nf + 2 * kCells * kCells, 3);
+    for (int j = 0; j < kCells; ++j)
+      for (int i = 0; i < kCells; ++i) {
+        const int a = static_cast<int>(nv) + j * (kCells + 1) + i, b = a + 1, c = a + kCells + 1, d = c + 1;
+        scene.F.row(nf + 2 * (j * kCells + i)) << a, b, d;
+        scene.F.row(nf + 2 * (j * kCells + i) + 1) << a, d, c;
+      }
   }
   // Material coordinates of organ vertices (canonical pre-op positions) and their normals for
   // a triplanar texture that sticks to the tissue; weakly textured patches from a smooth mask.
