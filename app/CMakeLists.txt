@@ -2,6 +2,7 @@
 add_executable(resectar
   cli.cc cli.h
   cmd_demo.cc
+  cmd_evaluate.cc
   cmd_fem.cc
   cmd_info.cc
   cmd_phantom.cc
@@ -12,4 +13,4 @@ add_executable(resectar
 target_include_directories(resectar PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(resectar PRIVATE
   RESECTAR_SAMPLE_CASES_DIR="${PROJECT_SOURCE_DIR}/sample_cases")
-target_link_libraries(resectar PRIVATE resectar_base resectar_io resectar_fem resectar_prep resectar_phantom CLI11::CLI11)
+target_link_libraries(resectar PRIVATE resectar_base resectar_io resectar_fem resectar_prep resectar_phantom resectar_eval CLI11::CLI11)

@@ -9,6 +9,7 @@
 #include "core/base/log.h"
 #include "core/base/options.h"
 #include "core/io/case_manifest.h"
+#include "core/eval/evaluate.h"
 #include "core/io/describe.h"
 
 #ifndef RESECTAR_SAMPLE_CASES_DIR
@@ -26,7 +27,7 @@ struct Stage {
 };
 constexpr Stage kPipeline[] = {{"info", true},      {"prepare", true},   {"reconstruct", false},
                                {"annotate", false}, {"register", false}, {"track", false},
-                               {"overlay", false},  {"evaluate", false}};
+                               {"overlay", false},  {"evaluate", true}};
 
 struct DemoOptions {
   std::string case_dir;             // source case; empty: the bundled sample
@@ -105,6 +106,7 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   report.options = EffectiveOptions(sub);
   report.inputs.push_back(base::RecordFile(out, out / "case.json"));
   nlohmann::json ran = nlohmann::json::array(), not_built = nlohmann::json::array();
+  nlohmann::json skipped = nlohmann::json::array();  // built, but the case lacks their inputs
   const int total = static_cast<int>(std::size(kPipeline));
   int done = 0;
   bool ok = true;
@@ -134,6 +136,20 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       const base::Report prepared = base::ReadReport(out, "prepare");
       report.metrics["prepare_tets"] = prepared.metrics["tets"];
       report.metrics["prepare_nodes"] = prepared.metrics["nodes"];
+    } else if (name == "evaluate") {
+      if (io::LoadCase(out).ground_truth.empty()) {
+        step.Report(1.0, "skipped evaluate: the case has no ground truth");
+        skipped.push_back(stage.name);
+        continue;
+      }
+      const eval::EvaluateResult r = eval::RunEvaluate(out, {}, step);
+      base::Report er;
+      er.command = "evaluate";
+      er.metrics = r.metrics;
+      er.status = r.ok ? "ok" : "failed";
+      er.message = r.message;
+      context.WriteReport(out, er);
+      if (!r.ok) ok = false;
     }
     ran.push_back(stage.name);
   }
@@ -141,6 +157,7 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   context.console().Finish();
   report.metrics["stages_run"] = static_cast<int>(ran.size());
   report.metrics["stages_not_built"] = static_cast<int>(not_built.size());
+  report.metrics["stages_skipped"] = static_cast<int>(skipped.size());
   std::string names;
   for (const auto& n : not_built) names += (names.empty() ? "" : ", ") + n.get<std::string>();
   report.status = ok ? "ok" : "failed";
@@ -149,7 +166,11 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   const fs::path report_path = context.WriteReport(out, report);
   std::string ran_names;
   for (const auto& n : ran) ran_names += (ran_names.empty() ? "" : ", ") + n.get<std::string>();
-  std::cout << "\nStages run: " << ran_names << ".\nNot built yet in this version: " << names
+  std::string skipped_names;
+  for (const auto& n : skipped) skipped_names += (skipped_names.empty() ? "" : ", ") + n.get<std::string>();
+  std::cout << "\nStages run: " << ran_names << "."
+            << (skipped_names.empty() ? "" : "\nSkipped (the case lacks their inputs): " + skipped_names + ".")
+            << "\nNot built yet in this version: " << names
             << ".\nResults in " << out.string() << " (report " << report_path.string()
             << ", log " << log.string() << ")" << std::endl;
   if (!ok) {

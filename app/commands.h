@@ -14,6 +14,7 @@ Command DemoCommand();
 Command FemCommand();
 Command PrepareCommand();
 Command PhantomCommand();
+Command EvaluateCommand();
 
 // The prepare stage on a case, with its report (reports/prepare.json); used by `prepare` and
 // `demo`. Rethrows errors after writing a failed report.
@@ -21,7 +22,7 @@ int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& option
                     const nlohmann::json& effective_options, CommandContext& context);
 
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(), PhantomCommand(), PrepareCommand(), FemCommand(), DemoCommand()};
+  return {InfoCommand(), PhantomCommand(), PrepareCommand(), FemCommand(), EvaluateCommand(), DemoCommand()};
 }
 
 }  // namespace resectar::app

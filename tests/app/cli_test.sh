@@ -29,7 +29,7 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 6 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 7 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -96,6 +96,10 @@ check phantom 0 "$resectar" phantom --out "$work/phantom" --width 320 --height 1
   && contains phantom-out "exploration"
 check phantom-info 0 "$resectar" info "$work/phantom" && contains phantom-video "video.exploration"
 check phantom-again 1 "$resectar" phantom --out "$work/phantom"
+check evaluate 0 "$resectar" evaluate --case "$work/phantom" && contains evaluate-consistent "consistent"
+if grep -qF '"truth_video_silhouette_iou"' "$work/phantom/reports/evaluate.json"; then pass=$((pass + 1)); else
+  echo "FAIL evaluate report"; fail=$((fail + 1)); fi
+check evaluate-no-truth 1 "$resectar" evaluate --case "$work/prep"
 check phantom-bad 1 "$resectar" phantom --out "$work/phantom2" --tumours 7
 
 # Options from a JSON file; the command line wins; unknown keys are refused.

@@ -1,0 +1,6 @@
+# core/eval: metrics against ground truth, study statistics.
+add_library(resectar_eval STATIC
+  evaluate.cc evaluate.h
+)
+target_link_libraries(resectar_eval PUBLIC resectar_base resectar_geometry resectar_io
+  PRIVATE opencv_imgproc)

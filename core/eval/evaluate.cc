@@ -1,0 +1,156 @@
+#include "core/eval/evaluate.h"
+
+#include <cmath>
+#include <sstream>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/options.h"
+#include "core/base/report.h"
+#include "core/geometry/rasterizer.h"
+#include "core/geometry/shading.h"
+#include "core/geometry/surface_repair.h"
+#include "core/io/calibration.h"
+#include "core/io/case_manifest.h"
+#include "core/io/mesh_io.h"
+#include "core/io/video.h"
+
+namespace resectar::eval {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+std::vector<Eigen::Isometry3d> ReadPoses(const fs::path& path) {
+  std::istringstream in(base::ReadFileBytes(path));
+  std::string line;
+  std::getline(in, line);
+  std::vector<Eigen::Isometry3d> poses;
+  int row = 1;
+  while (std::getline(in, line)) {
+    ++row;
+    std::vector<double> v;
+    std::stringstream ls(line);
+    std::string cell;
+    while (std::getline(ls, cell, ',')) v.push_back(std::atof(cell.c_str()));
+    if (v.size() != 14) throw base::FormatError(path.string(), "needs 14 columns", "line " + std::to_string(row));
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) T.linear()(r, c) = v[2 + 3 * r + c];
+    T.translation() = Eigen::Vector3d(v[11], v[12], v[13]);
+    poses.push_back(T);
+  }
+  return poses;
+}
+
+}  // namespace
+
+EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& options,
+                           const base::Progress& progress) {
+  base::CheckOptions(options, "evaluate");
+  const io::CaseManifest m = io::LoadCase(case_dir);
+  if (m.ground_truth.empty()) {
+    throw base::InputError((case_dir / "case.json").string() + ": the case has no ground_truth (only phantoms do)");
+  }
+  const fs::path gt = case_dir / m.ground_truth;
+  EvaluateResult r;
+  auto& metrics = r.metrics;
+  // Truth surfaces: closed, tumours inside the organ.
+  const auto organ = io::ReadMesh(gt / "organ.vtp").mesh;
+  r.inputs.push_back(m.ground_truth + "/organ.vtp");
+  const geometry::SurfaceQuery organ_query(organ);
+  int surfaces = 1, closed = geometry::AnalyzeMesh(organ).closed ? 1 : 0, inside = 0, tumours = 0;
+  for (std::size_t i = 0; i < m.tumours.size(); ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "tumour_%02zu.vtp", i + 1);
+    if (!fs::exists(gt / name)) continue;
+    const auto t = io::ReadMesh(gt / name).mesh;
+    ++tumours;
+    ++surfaces;
+    closed += geometry::AnalyzeMesh(t).closed;
+    bool all = true;
+    for (Eigen::Index v = 0; v < t.V.rows() && all; ++v) all = organ_query.Inside(t.V.row(v).transpose());
+    inside += all;
+    if (!all) r.problems.push_back(std::string(name) + " is not inside the truth organ");
+  }
+  metrics["truth_surfaces"] = surfaces;
+  metrics["truth_surfaces_closed"] = closed;
+  metrics["truth_tumours_inside_organ"] = inside;
+  metrics["truth_tumours"] = tumours;
+  if (closed != surfaces) r.problems.push_back("a truth surface is not closed");
+
+  // Truth poses against the videos: the organ rendered with the truth pose must cover the
+  // red organ pixels of the recorded frame (silhouette IoU).
+  const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
+  geometry::PinholeCamera cam;
+  cam.width = calibration.left.width;
+  cam.height = calibration.left.height;
+  cam.fx = calibration.left.fx();
+  cam.fy = calibration.left.fy();
+  cam.cx = calibration.left.cx();
+  cam.cy = calibration.left.cy();
+  const geometry::LensDistortion lens(calibration.left.K, calibration.left.distortion, cam.width, cam.height);
+  std::vector<double> ious;
+  const std::pair<std::string, std::string> videos[] = {{"exploration", m.exploration_video}, {"live", m.live_video}};
+  int mismatched = 0;
+  for (const auto& [name, rel] : videos) {
+    if (rel.empty()) continue;
+    const fs::path poses_path = gt / (name + "_camera_from_scene.csv");
+    const auto poses = ReadPoses(poses_path);
+    r.inputs.push_back(m.ground_truth + "/" + name + "_camera_from_scene.csv");
+    io::VideoReader video = io::VideoReader::OpenFile(case_dir / rel);
+    r.inputs.push_back(rel);
+    if (static_cast<std::int64_t>(poses.size()) != video.info().frame_count) {
+      ++mismatched;
+      r.problems.push_back(name + ": " + std::to_string(poses.size()) + " truth poses for " +
+                           std::to_string(video.info().frame_count) + " frames");
+    }
+    if (name != "exploration") continue;  // the live video has tools over the organ
+    geometry::RenderBuffers b;
+    for (int k = 0; k < options.frames_per_video; ++k) {
+      progress.Report(static_cast<double>(k) / options.frames_per_video, "checking truth poses");
+      const int frame = static_cast<int>((poses.size() - 1) * k / std::max(1, options.frames_per_video - 1));
+      video.Seek(frame);
+      cv::Mat img;
+      if (!video.Read(&img)) break;
+      geometry::Rasterize(organ, poses[frame], cam, &b);
+      cv::Mat mask(cam.height, cam.width, CV_8UC3, cv::Scalar(0, 0, 0));
+      for (int y = 0; y < cam.height; ++y)
+        for (int x = 0; x < cam.width; ++x)
+          if (b.covered(x, y)) mask.at<cv::Vec3b>(y, x) = cv::Vec3b(255, 255, 255);
+      cv::Mat rendered;
+      cv::cvtColor(lens.Apply(mask), rendered, cv::COLOR_BGR2GRAY);
+      // The organ's capsule is deep red (R > 2.6 G; the neighbouring tissue is about 2 G, fat
+      // 1.4 G). Thin red vessels of the surroundings are
+      // removed by an opening; both masks are compared where the image is lit (R > 40), as the
+      // grazing rim and the field stop are dark in the video.
+      cv::Mat f;
+      img.convertTo(f, CV_32FC3);
+      std::vector<cv::Mat> ch;
+      cv::split(f, ch);
+      const cv::Mat lit = ch[2] > 40;
+      cv::Mat red = (ch[2] > 2.6 * ch[1]) & lit;
+      cv::morphologyEx(red, red, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(9, 9)));
+      const cv::Mat organ_px = (rendered > 127) & lit;
+      const double inter = cv::countNonZero(red & organ_px);
+      const double uni = cv::countNonZero(red | organ_px);
+      if (uni > 0) ious.push_back(inter / uni);
+    }
+  }
+  metrics["truth_pose_frame_mismatches"] = mismatched;
+  metrics["truth_video_silhouette_iou"] = base::Distribution(ious);
+  if (!ious.empty()) {
+    double lo = 1.0;
+    for (double v : ious) lo = std::min(lo, v);
+    if (lo < 0.8) r.problems.push_back("a truth pose does not match its video frame (silhouette IoU " + std::to_string(lo) + ")");
+  }
+  r.ok = r.problems.empty();
+  r.message = r.ok ? "the case's ground truth is consistent" : r.problems.front();
+  progress.Report(1.0, "done");
+  return r;
+}
+
+}  // namespace resectar::eval

@@ -1,0 +1,35 @@
+// `evaluate`: compares a case's results with its ground_truth/ (DESIGN.md §3, §6). Errors a
+// surgeon would see are measured in camera frames, never after fitting the result to the
+// truth. This version checks the phantom's own consistency (truth poses against its videos,
+// tumours inside the organ, closed truth surfaces); the registration, tracking and guidance
+// metrics arrive with those stages.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/base/progress.h"
+
+namespace resectar::eval {
+
+struct EvaluateOptions {
+  int frames_per_video = 6;  // frames checked against the truth poses per video
+  bool Check() const { return frames_per_video >= 1; }
+};
+
+struct EvaluateResult {
+  bool ok = false;
+  std::string message;
+  nlohmann::json metrics = nlohmann::json::object();
+  std::vector<std::string> inputs;
+  std::vector<std::string> problems;  // consistency failures, one line each
+};
+
+// Throws base::Error when the case or its ground truth cannot be read.
+EvaluateResult RunEvaluate(const std::filesystem::path& case_dir, const EvaluateOptions& options,
+                           const base::Progress& progress = base::Progress());
+
+}  // namespace resectar::eval
