@@ -57,9 +57,14 @@ namespace {
 
 int RunPrepareCommand(PrepareCli& cli, const CLI::App& sub, CommandContext& context) {
   const fs::path case_dir = cli.case_dir;
-  io::LoadCase(case_dir);  // a missing or invalid case is reported before anything is written
+  const io::CaseManifest manifest = io::LoadCase(case_dir);  // checked before anything is written
   cli.options.units_check = !cli.no_units_check;
   context.AttachCaseLog(case_dir);
+  std::vector<std::string> inputs;
+  for (const auto& [field, path] : manifest.ReferencedPaths()) {
+    if (field.rfind("preop.", 0) == 0) inputs.push_back(path);
+  }
+  context.WarnIfStale(case_dir, inputs);
   return RunPrepareStage(case_dir, cli.options, EffectiveOptions(sub), context);
 }
 

@@ -96,6 +96,12 @@ check phantom 0 "$resectar" phantom --out "$work/phantom" --width 320 --height 1
   && contains phantom-out "exploration"
 check phantom-info 0 "$resectar" info "$work/phantom" && contains phantom-video "video.exploration"
 check phantom-again 1 "$resectar" phantom --out "$work/phantom"
+# A pre-operative file edited after `phantom` wrote it: prepare warns that it is stale.
+cp "$work/phantom/preop/tumour_01.stl" "$work/phantom/preop/tumour_01.bak"
+printf 'x' >>"$work/phantom/preop/tumour_01.stl"
+"$resectar" prepare --case "$work/phantom" >"$work/log" 2>&1
+contains stale-warning "changed since \`phantom\` wrote it"
+mv "$work/phantom/preop/tumour_01.bak" "$work/phantom/preop/tumour_01.stl"
 check evaluate 0 "$resectar" evaluate --case "$work/phantom" && contains evaluate-consistent "consistent"
 if grep -qF '"truth_video_silhouette_iou"' "$work/phantom/reports/evaluate.json"; then pass=$((pass + 1)); else
   echo "FAIL evaluate report"; fail=$((fail + 1)); fi
