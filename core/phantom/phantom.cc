@@ -715,7 +715,11 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
           }
         }
     io::WriteLabelVolume(out / "preop" / "labels.nii.gz", v);
-    result.outputs.push_back("preop/labels.nii.gz");
+    manifest.label_volume = "preop/labels.nii.gz";
+    manifest.labels[1] = {"organ", manifest.organ_type};
+    for (std::size_t t = 0; t < tumours.size(); ++t) {
+      manifest.labels[static_cast<int>(2 + t)] = {"tumour", "T" + std::to_string(t + 1)};
+    }
   }
   io::SaveCase(out, manifest);
   for (const auto& e : fs::recursive_directory_iterator(out)) {
