@@ -85,13 +85,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // Truth poses against the videos: the organ rendered with the truth pose must cover the
   // red organ pixels of the recorded frame (silhouette IoU).
   const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
-  geometry::PinholeCamera cam;
-  cam.width = calibration.left.width;
-  cam.height = calibration.left.height;
-  cam.fx = calibration.left.fx();
-  cam.fy = calibration.left.fy();
-  cam.cx = calibration.left.cx();
-  cam.cy = calibration.left.cy();
+  const geometry::PinholeCamera cam = io::ToPinhole(calibration.left);
   const geometry::LensDistortion lens(calibration.left.K, calibration.left.distortion, cam.width, cam.height);
   std::vector<double> ious;
   const std::pair<std::string, std::string> videos[] = {{"exploration", m.exploration_video}, {"live", m.live_video}};

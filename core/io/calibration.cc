@@ -11,6 +11,17 @@
 
 namespace resectar::io {
 
+geometry::PinholeCamera ToPinhole(const CameraIntrinsics& c) {
+  geometry::PinholeCamera p;
+  p.width = c.width;
+  p.height = c.height;
+  p.fx = c.fx();
+  p.fy = c.fy();
+  p.cx = c.cx();
+  p.cy = c.cy();
+  return p;
+}
+
 double CameraIntrinsics::HorizontalFov() const { return 2.0 * std::atan2(0.5 * width, fx()); }
 double CameraIntrinsics::VerticalFov() const { return 2.0 * std::atan2(0.5 * height, fy()); }
 

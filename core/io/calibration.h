@@ -11,6 +11,8 @@
 
 #include <Eigen/Core>
 
+#include "core/geometry/rasterizer.h"
+
 namespace resectar::io {
 
 struct CameraIntrinsics {
@@ -40,6 +42,10 @@ struct Calibration {
   std::optional<StereoExtrinsics> stereo;
   bool is_stereo() const { return right.has_value() && stereo.has_value(); }
 };
+
+// The undistorted pinhole of a calibrated camera, for the rasterizer (distortion is applied to
+// rendered images separately, geometry::LensDistortion).
+geometry::PinholeCamera ToPinhole(const CameraIntrinsics& camera);
 
 // Reads .yml/.yaml/.xml; throws IoError / FormatError naming the file and the field.
 Calibration ReadCalibration(const std::filesystem::path& path);

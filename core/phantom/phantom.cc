@@ -471,13 +471,7 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   calibration.left.distortion << -0.12, 0.05, 0.0005, -0.0003, 0.0;
   io::WriteCalibration(out / "calibration" / "camera.yml", calibration);
   manifest.calibration = "calibration/camera.yml";
-  geometry::PinholeCamera pinhole;
-  pinhole.width = o.width;
-  pinhole.height = o.height;
-  pinhole.fx = calibration.left.fx();
-  pinhole.fy = calibration.left.fy();
-  pinhole.cx = calibration.left.cx();
-  pinhole.cy = calibration.left.cy();
+  const geometry::PinholeCamera pinhole = io::ToPinhole(calibration.left);
   const geometry::LensDistortion lens(calibration.left.K, calibration.left.distortion, o.width, o.height);
   // The scope's circular field stop, as in real laparoscopic images.
   cv::Mat field_stop(o.height, o.width, CV_32F);
