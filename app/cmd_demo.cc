@@ -9,7 +9,6 @@
 #include "core/base/log.h"
 #include "core/base/options.h"
 #include "core/io/case_manifest.h"
-#include "core/eval/evaluate.h"
 #include "core/io/describe.h"
 
 #ifndef RESECTAR_SAMPLE_CASES_DIR
@@ -142,13 +141,9 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
         skipped.push_back(stage.name);
         continue;
       }
-      const eval::EvaluateResult r = eval::RunEvaluate(out, {}, step);
-      base::Report er;
-      er.command = "evaluate";
-      er.metrics = r.metrics;
-      er.status = r.ok ? "ok" : "failed";
-      er.message = r.message;
-      context.WriteReport(out, er);
+      const eval::EvaluateOptions defaults;
+      const eval::EvaluateResult r = RunEvaluateStage(
+          out, defaults, {{"case", out.string()}, {"frames", defaults.frames_per_video}}, context);
       if (!r.ok) ok = false;
     }
     ran.push_back(stage.name);

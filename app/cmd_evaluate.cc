@@ -16,22 +16,33 @@ struct EvaluateCli {
   eval::EvaluateOptions options;
 };
 
-int RunEvaluateCommand(EvaluateCli& cli, const CLI::App& sub, CommandContext& context) {
-  const fs::path case_dir = cli.case_dir;
-  io::LoadCase(case_dir);
-  context.AttachCaseLog(case_dir);
-  const eval::EvaluateResult r = eval::RunEvaluate(case_dir, cli.options, context.progress());
+}  // namespace
+
+eval::EvaluateResult RunEvaluateStage(const fs::path& case_dir, const eval::EvaluateOptions& options,
+                                      const nlohmann::json& effective_options, CommandContext& context) {
+  const eval::EvaluateResult r = eval::RunEvaluate(case_dir, options, context.progress());
   context.console().Finish();
   base::Report report;
-  report.options = EffectiveOptions(sub);
+  report.command = "evaluate";
+  report.options = effective_options;
   for (const auto& in : r.inputs) report.inputs.push_back(base::RecordFile(case_dir, in));
   report.metrics = r.metrics;
   report.status = r.ok ? "ok" : "failed";
   report.message = r.message;
-  const fs::path path = context.WriteReport(case_dir, report);
-  std::cout << "evaluate: " << r.message << "\n" << r.metrics.dump(2) << "\nreport " << path.string() << std::endl;
+  context.WriteReport(case_dir, report);
+  for (const auto& p : r.problems) base::LogError() << p;
+  return r;
+}
+
+namespace {
+int RunEvaluateCommand(EvaluateCli& cli, const CLI::App& sub, CommandContext& context) {
+  const fs::path case_dir = cli.case_dir;
+  io::LoadCase(case_dir);
+  context.AttachCaseLog(case_dir);
+  const eval::EvaluateResult r = RunEvaluateStage(case_dir, cli.options, EffectiveOptions(sub), context);
+  std::cout << "evaluate: " << r.message << "\n" << r.metrics.dump(2) << "\nreport "
+            << (case_dir / "reports" / "evaluate.json").string() << std::endl;
   if (!r.ok) {
-    for (const auto& p : r.problems) base::LogError() << p;
     std::cerr << "resectar evaluate: " << r.message << std::endl;
     return kExitFailed;
   }

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "app/cli.h"
+#include "core/eval/evaluate.h"
 #include "core/prep/prepare.h"
 
 namespace resectar::app {
@@ -20,6 +21,11 @@ Command EvaluateCommand();
 // `demo`. Rethrows errors after writing a failed report.
 int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& options,
                     const nlohmann::json& effective_options, CommandContext& context);
+
+// The evaluate stage on a case, with its report (reports/evaluate.json); used by `evaluate`
+// and `demo`. Consistency problems are logged and returned, not thrown.
+eval::EvaluateResult RunEvaluateStage(const fs::path& case_dir, const eval::EvaluateOptions& options,
+                                      const nlohmann::json& effective_options, CommandContext& context);
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(), PhantomCommand(), PrepareCommand(), FemCommand(), EvaluateCommand(), DemoCommand()};
