@@ -113,4 +113,22 @@ Eigen::Vector3d SurfacePoint(const TriMesh& mesh, const RenderBuffers& b, int x,
          w2 * mesh.V.row(mesh.F(f, 2)).transpose();
 }
 
+Eigen::Isometry3d CameraLookingAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
+                                  double roll, const Eigen::Vector3d& up_hint) {
+  const Eigen::Vector3d z = (target - eye).normalized();
+  Eigen::Vector3d up = up_hint.normalized();
+  if (std::abs(z.dot(up)) > 0.99) up = z.unitOrthogonal();
+  Eigen::Vector3d x = z.cross(up).normalized();
+  Eigen::Vector3d y = z.cross(x);
+  const Eigen::AngleAxisd r(roll, z);
+  x = r * x;
+  y = r * y;
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear().row(0) = x.transpose();
+  T.linear().row(1) = y.transpose();
+  T.linear().row(2) = z.transpose();
+  T.translation() = -T.linear() * eye;
+  return T;
+}
+
 }  // namespace resectar::geometry

@@ -30,6 +30,12 @@ struct PinholeCamera {
   }
 };
 
+// camera_from_world of a camera at `eye` looking at `target` (OpenCV axes), its x axis
+// horizontal with respect to `up` and then turned by `roll` [rad] about the viewing axis.
+Eigen::Isometry3d CameraLookingAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
+                                  double roll = 0.0,
+                                  const Eigen::Vector3d& up = Eigen::Vector3d::UnitZ());
+
 struct RenderBuffers {
   int width = 0, height = 0;
   std::vector<float> depth;         // camera z [mm] of the nearest surface; +inf where empty

@@ -3,5 +3,5 @@ add_library(resectar_phantom STATIC
   noise.cc noise.h
   phantom.cc phantom.h
 )
-target_link_libraries(resectar_phantom PUBLIC resectar_base resectar_geometry resectar_io
+target_link_libraries(resectar_phantom PUBLIC resectar_base resectar_geometry resectar_io resectar_guide
   PRIVATE opencv_imgproc opencv_videoio)

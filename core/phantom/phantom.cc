@@ -217,22 +217,10 @@ Texture BackgroundTexture(std::uint32_t seed) {
 // ---------------------------------------------------------------- cameras
 
 Eigen::Isometry3d LookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, double roll) {
+  // Near-vertical views fall back to +y as "up", as they always have (keeps phantom bytes).
   const Eigen::Vector3d z = (target - eye).normalized();
-  Eigen::Vector3d up(0, 0, 1);
-  if (std::abs(z.dot(up)) > 0.99) up = Eigen::Vector3d(0, 1, 0);
-  Eigen::Vector3d x = z.cross(up).normalized();
-  Eigen::Vector3d y = z.cross(x);
-  const Eigen::AngleAxisd r(roll, z);
-  x = r * x;
-  y = r * y;
-  Eigen::Matrix3d R;
-  R.row(0) = x.transpose();
-  R.row(1) = y.transpose();
-  R.row(2) = z.transpose();
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  T.linear() = R;
-  T.translation() = -R * eye;
-  return T;  // camera_from_scene
+  const Eigen::Vector3d up = std::abs(z.z()) > 0.99 ? Eigen::Vector3d(0, 1, 0) : Eigen::Vector3d(0, 0, 1);
+  return geometry::CameraLookingAt(eye, target, roll, up);
 }
 
 // The exploration survey at time tau: azimuth, elevation and distance wander smoothly.
@@ -363,7 +351,7 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   manifest.preop_space = "RAS";
   manifest.organ = "preop/organ.stl";
   for (std::size_t i = 0; i < tumours.size(); ++i) {
-    char name[32];
+    char name[48];
     std::snprintf(name, sizeof(name), "preop/tumour_%02zu.stl", i + 1);
     io::WriteMesh(out / name, to_preop(tumours[i]), io::Space::kRAS);
     manifest.tumours.push_back({"T" + std::to_string(i + 1), name, 5.0});
@@ -648,7 +636,7 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   io::WriteMesh(gt / "organ.vtp", organ_scene);
   json tumours_json = json::array();
   for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
-    char name[32];
+    char name[48];
     std::snprintf(name, sizeof(name), "tumour_%02zu.vtp", i + 1);
     io::WriteMesh(gt / name, tumours_scene[i]);
     std::snprintf(name, sizeof(name), "margin_%02zu.vtp", i + 1);
