@@ -26,8 +26,12 @@ int RunPhantom(PhantomCli& cli, const CLI::App& sub, CommandContext& context) {
   for (const auto& f : r.outputs) report.outputs.push_back(base::RecordFile(out, f));
   report.message = "phantom case with " + std::to_string(r.metrics["tumours"].get<int>()) + " tumour(s)";
   const fs::path path = context.WriteReport(out, report);
-  std::cout << "phantom: " << out.string() << " (" << r.metrics["exploration_frames"] << " exploration and "
-            << r.metrics["live_frames"] << " live frames, " << r.metrics["tumours"] << " tumours, max strain "
+  std::cout << "phantom: " << out.string() << " ("
+            << (cli.options.preop_only ? std::string("pre-operative files only, ")
+                                       : r.metrics["exploration_frames"].dump() + " exploration and " +
+                                             r.metrics["live_frames"].dump() + " live frames" +
+                                             (cli.options.stereo ? " per eye, " : ", "))
+            << r.metrics["tumours"] << " tumours, max strain "
             << r.metrics["max_edge_strain"] << "); report " << path.string() << std::endl;
   return kExitOk;
 }
@@ -55,6 +59,14 @@ Command PhantomCommand() {
     sub->add_option("--noise", o.noise_sigma, "sensor noise [grey levels]")->capture_default_str();
     sub->add_option("--occlusion", o.occlusion, "tool occlusion amount in the live video (0-1)")->capture_default_str();
     sub->add_flag("--label-volume", o.label_volume, "also write preop/labels.nii.gz");
+    sub->add_flag("--stereo", o.stereo, "add a right camera and right-eye videos");
+    sub->add_option("--baseline", o.stereo_baseline_mm, "stereo baseline [mm]")->capture_default_str();
+    sub->add_option("--background-detail", o.background_detail,
+                    "texture contrast of the surroundings (0 = featureless, 1 = full): the share of "
+                    "reconstructed points off the organ")->capture_default_str();
+    sub->add_flag("--preop-only", o.preop_only,
+                  "write only case.json, preop/, calibration/, ports.json and phantom.json (no videos or "
+                  "ground truth), as the bundled sample case is committed");
     return [cli, sub](CommandContext& context) { return RunPhantom(*cli, *sub, context); };
   };
   return c;

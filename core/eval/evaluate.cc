@@ -1,5 +1,6 @@
 #include "core/eval/evaluate.h"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -85,16 +86,39 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // Truth poses against the videos: the organ rendered with the truth pose must cover the
   // red organ pixels of the recorded frame (silhouette IoU).
   const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
-  const geometry::PinholeCamera cam = io::ToPinhole(calibration.left);
-  const geometry::LensDistortion lens(calibration.left.K, calibration.left.distortion, cam.width, cam.height);
+  // Every video with its eye: the right eye's truth pose is the stereo extrinsics composed with
+  // the left's (camera_from_scene is the left camera's).
+  struct EyeVideo {
+    std::string name, rel, poses;
+    const io::CameraIntrinsics* intrinsics;
+    Eigen::Isometry3d from_left = Eigen::Isometry3d::Identity();
+  };
+  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+  if (calibration.is_stereo()) {
+    right_from_left.linear() = calibration.stereo->right_from_left_R;
+    right_from_left.translation() = calibration.stereo->right_from_left_t;
+  }
+  std::vector<EyeVideo> videos = {{"exploration", m.exploration_video, "exploration", &calibration.left},
+                                  {"live", m.live_video, "live", &calibration.left}};
+  if (!m.exploration_video_right.empty() || !m.live_video_right.empty()) {
+    if (!calibration.is_stereo()) {
+      throw base::FormatError((case_dir / m.calibration).string(), "has no right camera, but case.json names right-eye videos");
+    }
+    videos.push_back({"exploration_right", m.exploration_video_right, "exploration", &*calibration.right, right_from_left});
+    videos.push_back({"live_right", m.live_video_right, "live", &*calibration.right, right_from_left});
+  }
   std::vector<double> ious;
-  const std::pair<std::string, std::string> videos[] = {{"exploration", m.exploration_video}, {"live", m.live_video}};
   int mismatched = 0;
-  for (const auto& [name, rel] : videos) {
+  for (const EyeVideo& eye : videos) {
+    const std::string& name = eye.name;
+    const std::string& rel = eye.rel;
     if (rel.empty()) continue;
-    const fs::path poses_path = gt / (name + "_camera_from_scene.csv");
-    const auto poses = ReadPoses(poses_path);
-    r.inputs.push_back(m.ground_truth + "/" + name + "_camera_from_scene.csv");
+    const geometry::PinholeCamera cam = io::ToPinhole(*eye.intrinsics);
+    const geometry::LensDistortion lens(eye.intrinsics->K, eye.intrinsics->distortion, cam.width, cam.height);
+    const fs::path poses_path = gt / (eye.poses + "_camera_from_scene.csv");
+    std::vector<Eigen::Isometry3d> poses = ReadPoses(poses_path);
+    for (auto& T : poses) T = eye.from_left * T;
+    r.inputs.push_back(m.ground_truth + "/" + eye.poses + "_camera_from_scene.csv");
     io::VideoReader video = io::VideoReader::OpenFile(case_dir / rel);
     r.inputs.push_back(rel);
     if (static_cast<std::int64_t>(poses.size()) != video.info().frame_count) {
@@ -102,7 +126,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       r.problems.push_back(name + ": " + std::to_string(poses.size()) + " truth poses for " +
                            std::to_string(video.info().frame_count) + " frames");
     }
-    if (name != "exploration") continue;  // the live video has tools over the organ
+    if (eye.poses != "exploration") continue;  // the live video has tools over the organ
     geometry::RenderBuffers b;
     for (int k = 0; k < options.frames_per_video; ++k) {
       progress.Report(static_cast<double>(k) / options.frames_per_video, "checking truth poses");
@@ -135,6 +159,37 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     }
   }
   metrics["truth_pose_frame_mismatches"] = mismatched;
+  metrics["truth_videos"] = static_cast<int>(std::count_if(videos.begin(), videos.end(),
+                                                           [](const EyeVideo& v) { return !v.rel.empty(); }));
+
+  // True guidance rings: on the true organ surface, and as many as tumours × ports.
+  if (fs::exists(gt / "rings.json")) {
+    r.inputs.push_back(m.ground_truth + "/rings.json");
+    json rings;
+    try {
+      rings = json::parse(base::ReadFileBytes(gt / "rings.json"));
+    } catch (const json::exception& e) {
+      throw base::FormatError((gt / "rings.json").string(), std::string("invalid JSON: ") + e.what());
+    }
+    std::vector<double> off;
+    int drawn = 0, unreachable = 0;
+    for (const json& ring : rings.value("rings", json::array())) {
+      if (ring.value("status", "") != "ok" && ring.value("status", "") != "blocked") ++unreachable;
+      for (const json& loop : ring.value("loops", json::array())) {
+        ++drawn;
+        for (const json& q : loop) {
+          off.push_back(organ_query.Distance(Eigen::Vector3d(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>())));
+        }
+      }
+    }
+    metrics["truth_ring_loops"] = drawn;
+    metrics["truth_rings_unreachable"] = unreachable;
+    metrics["truth_ring_off_organ_mm"] = base::Distribution(off);
+    if (!off.empty() && *std::max_element(off.begin(), off.end()) > 0.1) {
+      r.problems.push_back("a true guidance ring leaves the true organ surface (by " +
+                           std::to_string(*std::max_element(off.begin(), off.end())) + " mm)");
+    }
+  }
   metrics["truth_video_silhouette_iou"] = base::Distribution(ious);
   if (!ious.empty()) {
     double lo = 1.0;

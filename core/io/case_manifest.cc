@@ -140,6 +140,9 @@ CaseManifest CaseManifest::FromJson(const json& j, const std::string& source) {
     if (!v.is_object()) throw FormatError(source, "must be an object", "field 'video'");
     m.exploration_video = OptionalPath(v, "exploration", source, "video.");
     m.live_video = OptionalPath(v, "live", source, "video.");
+    // Stereo laparoscopes: the right eye's videos as separate files, frame-synchronous.
+    m.exploration_video_right = OptionalPath(v, "exploration_right", source, "video.");
+    m.live_video_right = OptionalPath(v, "live_right", source, "video.");
   }
   m.ports = OptionalPath(j, "ports", source, "");
   m.ground_truth = OptionalPath(j, "ground_truth", source, "");
@@ -179,6 +182,8 @@ json CaseManifest::ToJson() const {
   json video = json::object();
   if (!exploration_video.empty()) video["exploration"] = exploration_video;
   if (!live_video.empty()) video["live"] = live_video;
+  if (!exploration_video_right.empty()) video["exploration_right"] = exploration_video_right;
+  if (!live_video_right.empty()) video["live_right"] = live_video_right;
   if (!video.empty()) j["video"] = video;
   if (!ports.empty()) j["ports"] = ports;
   if (!ground_truth.empty()) j["ground_truth"] = ground_truth;
@@ -197,6 +202,8 @@ std::vector<std::pair<std::string, std::string>> CaseManifest::ReferencedPaths()
   out.emplace_back("calibration", calibration);
   if (!exploration_video.empty()) out.emplace_back("video.exploration", exploration_video);
   if (!live_video.empty()) out.emplace_back("video.live", live_video);
+  if (!exploration_video_right.empty()) out.emplace_back("video.exploration_right", exploration_video_right);
+  if (!live_video_right.empty()) out.emplace_back("video.live_right", live_video_right);
   if (!ports.empty()) out.emplace_back("ports", ports);
   if (!ground_truth.empty()) out.emplace_back("ground_truth", ground_truth);
   return out;

@@ -58,6 +58,8 @@ struct CaseManifest {
   std::string calibration;
   std::string exploration_video;
   std::string live_video;
+  std::string exploration_video_right;  // stereo: right-eye videos (empty for mono)
+  std::string live_video_right;
   std::string ports;
   std::string ground_truth;
   nlohmann::json extra = nlohmann::json::object();  // unknown top-level keys, kept on save

@@ -17,6 +17,7 @@
 #include "core/geometry/shapes.h"
 #include "core/geometry/surface_ops.h"
 #include "core/geometry/surface_repair.h"
+#include "core/guide/rings.h"
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
 #include "core/io/label_volume.h"
@@ -41,7 +42,74 @@ bool PhantomOptions::Check() const {
   RESECTAR_CHECK_OPTION(width >= 160 && height >= 120 && width <= 4096 && height <= 4096);
   RESECTAR_CHECK_OPTION(fov_deg > 20 && fov_deg < 120);
   RESECTAR_CHECK_OPTION(noise_sigma >= 0 && noise_sigma <= 30 && occlusion >= 0 && occlusion <= 1);
+  RESECTAR_CHECK_OPTION(stereo_baseline_mm >= 1 && stereo_baseline_mm <= 20);
+  RESECTAR_CHECK_OPTION(background_detail >= 0 && background_detail <= 1);
   return true;
+}
+
+json PhantomOptions::ToJson() const {
+  const bool builtin = organ == "kidney" || organ == "uterus";
+  json j = {{"seed", seed}, {"organ", builtin ? organ : fs::path(organ).filename().string()},
+            {"num_tumours", num_tumours},
+            {"tumour_diameter_mm", {tumour_min_diameter_mm, tumour_max_diameter_mm}},
+            {"tumour_depth_mm", {tumour_min_depth_mm, tumour_max_depth_mm}}, {"lobulated", lobulated},
+            {"deformation", deformation}, {"exploration_s", exploration_s}, {"live_s", live_s},
+            {"fps", fps}, {"width", width}, {"height", height}, {"fov_deg", fov_deg},
+            {"noise_sigma", noise_sigma}, {"occlusion", occlusion}, {"label_volume", label_volume},
+            {"stereo", stereo}, {"stereo_baseline_mm", stereo_baseline_mm},
+            {"background_detail", background_detail}};
+  if (!builtin) j["organ_is_file"] = true;  // the file itself is not part of the case's options
+  return j;
+}
+
+PhantomOptions PhantomOptions::FromJson(const json& j, const std::string& source) {
+  if (!j.is_object()) throw base::FormatError(source, "must be a JSON object of phantom options");
+  PhantomOptions o;
+  auto get = [&](const char* key, auto& value) {
+    if (!j.contains(key)) return;
+    try {
+      j.at(key).get_to(value);
+    } catch (const json::exception&) {
+      throw base::FormatError(source, "has the wrong type", std::string("field '") + key + "'");
+    }
+  };
+  auto get_range = [&](const char* key, double& lo, double& hi) {
+    if (!j.contains(key)) return;
+    const json& r = j.at(key);
+    if (!r.is_array() || r.size() != 2 || !r[0].is_number() || !r[1].is_number()) {
+      throw base::FormatError(source, "must be [min, max]", std::string("field '") + key + "'");
+    }
+    lo = r[0].get<double>();
+    hi = r[1].get<double>();
+  };
+  get("seed", o.seed);
+  get("organ", o.organ);
+  if (j.value("organ_is_file", false)) {
+    throw base::FormatError(source, "names a custom organ surface (" + o.organ +
+                                        "); regenerate with resectar phantom --organ FILE",
+                            "field 'organ'");
+  }
+  get("num_tumours", o.num_tumours);
+  get_range("tumour_diameter_mm", o.tumour_min_diameter_mm, o.tumour_max_diameter_mm);
+  get_range("tumour_depth_mm", o.tumour_min_depth_mm, o.tumour_max_depth_mm);
+  get("lobulated", o.lobulated);
+  get("deformation", o.deformation);
+  get("exploration_s", o.exploration_s);
+  get("live_s", o.live_s);
+  get("fps", o.fps);
+  get("width", o.width);
+  get("height", o.height);
+  get("fov_deg", o.fov_deg);
+  get("noise_sigma", o.noise_sigma);
+  get("occlusion", o.occlusion);
+  get("label_volume", o.label_volume);
+  get("stereo", o.stereo);
+  get("stereo_baseline_mm", o.stereo_baseline_mm);
+  get("background_detail", o.background_detail);
+  if (!o.Check()) {
+    throw base::FormatError(source, "holds invalid phantom options: " + base::LastOptionFailure());
+  }
+  return o;
 }
 
 namespace {
@@ -398,6 +466,9 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   progress.Report(0.05, "textures");
   const Texture organ_tex = OrganTexture(o.seed);
   const Texture background_tex = BackgroundTexture(o.seed);
+  Eigen::Vector3f background_mean = Eigen::Vector3f::Zero();
+  for (const auto& t : background_tex.texels) background_mean += t;
+  background_mean /= static_cast<float>(background_tex.texels.size());
   TriMesh scene = organ_scene;
   const int organ_faces = scene.num_faces();
   {
@@ -430,7 +501,11 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   }
   const Eigen::Vector3f smooth_colour(0.50f, 0.15f, 0.13f);
   const geometry::AlbedoFn albedo = [&](int f, const Eigen::Vector3d& w, const Eigen::Vector3d& p) -> Eigen::Vector3f {
-    if (f >= organ_faces) return background_tex.Sample(p.x() + 400.0, p.y() + 400.0);
+    if (f >= organ_faces) {
+      const Eigen::Vector3f b = background_tex.Sample(p.x() + 400.0, p.y() + 400.0);
+      if (o.background_detail >= 1.0) return b;
+      return background_mean + static_cast<float>(o.background_detail) * (b - background_mean);
+    }
     Eigen::Vector3d m = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
     float d = 0;
     for (int k = 0; k < 3; ++k) {
@@ -457,10 +532,40 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   calibration.left.K << f, 0, 0.5 * (o.width - 1) + 3.2, 0, f, 0.5 * (o.height - 1) - 2.1, 0, 0, 1;
   calibration.left.distortion.resize(5);
   calibration.left.distortion << -0.12, 0.05, 0.0005, -0.0003, 0.0;
+  // The eyes: the left camera, and with --stereo a right one `stereo_baseline_mm` to its right,
+  // toed in slightly, with its own small differences of intrinsics (as a calibration finds).
+  struct Eye {
+    Eigen::Isometry3d from_left = Eigen::Isometry3d::Identity();
+    geometry::PinholeCamera pinhole;
+    std::unique_ptr<geometry::LensDistortion> lens;
+    double tool_shift_px = 0.0;  // disparity of the tool shafts (drawn in the image) [px]
+  };
+  std::vector<Eye> eyes(o.stereo ? 2 : 1);
+  if (o.stereo) {
+    io::CameraIntrinsics right = calibration.left;
+    right.K(0, 0) *= 1.004;
+    right.K(1, 1) *= 1.004;
+    right.K(0, 2) -= 4.1;
+    right.K(1, 2) += 1.3;
+    right.distortion << -0.115, 0.048, -0.0004, 0.0002, 0.0;
+    io::StereoExtrinsics x;
+    x.right_from_left_R = Eigen::AngleAxisd(-0.3 * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    x.right_from_left_t = -x.right_from_left_R * Eigen::Vector3d(o.stereo_baseline_mm, 0, 0);
+    calibration.right = right;
+    calibration.stereo = x;
+    eyes[1].from_left.linear() = x.right_from_left_R;
+    eyes[1].from_left.translation() = x.right_from_left_t;
+    eyes[1].tool_shift_px = -right.K(0, 0) * o.stereo_baseline_mm / 70.0;  // tools ~70 mm away
+  }
   io::WriteCalibration(out / "calibration" / "camera.yml", calibration);
   manifest.calibration = "calibration/camera.yml";
-  const geometry::PinholeCamera pinhole = io::ToPinhole(calibration.left);
-  const geometry::LensDistortion lens(calibration.left.K, calibration.left.distortion, o.width, o.height);
+  eyes[0].pinhole = io::ToPinhole(calibration.left);
+  eyes[0].lens = std::make_unique<geometry::LensDistortion>(calibration.left.K, calibration.left.distortion, o.width, o.height);
+  if (o.stereo) {
+    eyes[1].pinhole = io::ToPinhole(*calibration.right);
+    eyes[1].lens = std::make_unique<geometry::LensDistortion>(calibration.right->K, calibration.right->distortion, o.width, o.height);
+  }
+  const geometry::PinholeCamera& pinhole = eyes[0].pinhole;
   // The scope's circular field stop, as in real laparoscopic images.
   cv::Mat field_stop(o.height, o.width, CV_32F);
   {
@@ -498,11 +603,11 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   shading.ambient = 0.12;
   shading.reference_distance_mm = 120.0;
   geometry::RenderBuffers buffers;
-  auto render = [&](const Eigen::Isometry3d& camera_from_scene) {
-    geometry::Rasterize(scene, camera_from_scene, pinhole, &buffers);
-    return geometry::ShadeImage(scene, camera_from_scene, pinhole, buffers, albedo, shading);
+  auto render = [&](const Eigen::Isometry3d& camera_from_scene, const geometry::PinholeCamera& camera) {
+    geometry::Rasterize(scene, camera_from_scene, camera, &buffers);
+    return geometry::ShadeImage(scene, camera_from_scene, camera, buffers, albedo, shading);
   };
-  auto finish = [&](cv::Mat img, bool blackout) {
+  auto finish = [&](cv::Mat img, bool blackout, const geometry::LensDistortion& lens) {
     if (blackout) img.setTo(cv::Scalar(0, 0, 0));
     img = lens.Apply(img);
     cv::Mat f32;
@@ -547,8 +652,14 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   std::ostringstream explore_poses, visibility;
   explore_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
   visibility << "video,frame,visible_fraction\n";
-  {
-    cv::VideoWriter w = open_writer(out / "video" / "exploration.avi");
+  auto open_writers = [&](const char* name) {
+    std::vector<cv::VideoWriter> w;
+    w.push_back(open_writer(out / "video" / (std::string(name) + ".avi")));
+    if (o.stereo) w.push_back(open_writer(out / "video" / (std::string(name) + "_right.avi")));
+    return w;
+  };
+  if (!o.preop_only) {
+    std::vector<cv::VideoWriter> writers = open_writers("exploration");
     for (int i = 0; i < n_explore; ++i) {
       progress.Sub(0.1, 0.6).Report(static_cast<double>(i) / n_explore, "exploration video");
       progress.ThrowIfCancelled();
@@ -556,23 +667,27 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
       const double tau = ExplorationTau(t, o.exploration_s);
       const double dtau = ExplorationTau(t + 1.0 / o.fps, o.exploration_s) - tau;
       const Eigen::Isometry3d T = ExplorationPose(tau, o.exploration_s, phase, centre);
-      cv::Mat img;
-      if (dtau > 1.5 / o.fps) {
-        // Fast sweep: motion blur over the exposure (half a frame interval).
-        cv::Mat acc = cv::Mat::zeros(o.height, o.width, CV_32FC3);
-        constexpr int kSub = 4;
-        for (int s = 0; s < kSub; ++s) {
-          const double ts = tau + (s / static_cast<double>(kSub) - 0.5) * 0.5 * dtau;
-          cv::Mat sub;
-          render(ExplorationPose(ts, o.exploration_s, phase, centre)).convertTo(sub, CV_32FC3);
-          acc += sub;
+      // The right eye first, so that the buffers left behind are the left eye's sharp frame.
+      for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
+        const Eye& eye = eyes[e];
+        cv::Mat img;
+        if (dtau > 1.5 / o.fps) {
+          // Fast sweep: motion blur over the exposure (half a frame interval).
+          cv::Mat acc = cv::Mat::zeros(o.height, o.width, CV_32FC3);
+          constexpr int kSub = 4;
+          for (int k = 0; k < kSub; ++k) {
+            const double ts = tau + (k / static_cast<double>(kSub) - 0.5) * 0.5 * dtau;
+            cv::Mat sub;
+            render(eye.from_left * ExplorationPose(ts, o.exploration_s, phase, centre), eye.pinhole).convertTo(sub, CV_32FC3);
+            acc += sub;
+          }
+          acc /= kSub;
+          acc.convertTo(img, CV_8UC3);
         }
-        acc /= kSub;
-        acc.convertTo(img, CV_8UC3);
+        cv::Mat sharp = render(eye.from_left * T, eye.pinhole);  // also leaves the buffers of this pose
+        if (img.empty()) img = sharp;
+        writers[e].write(finish(img, false, *eye.lens));
       }
-      cv::Mat sharp = render(T);  // also leaves the buffers of the frame's own pose
-      if (img.empty()) img = sharp;
-      w.write(finish(img, false));
       explore_poses << PoseRow(i, t, T) << "\n";
       visibility << "exploration," << i << ',' << visible_fraction(T, cv::Mat()) << "\n";
     }
@@ -582,36 +697,45 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   const LiveEvents events{0.42 * o.live_s, 0.50 * o.live_s, 0.72 * o.live_s, 0.77 * o.live_s};
   std::ostringstream live_poses;
   live_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
-  {
-    cv::VideoWriter w = open_writer(out / "video" / "live.avi");
+  if (!o.preop_only) {
+    std::vector<cv::VideoWriter> writers = open_writers("live");
     for (int i = 0; i < n_live; ++i) {
       progress.Sub(0.6, 0.97).Report(static_cast<double>(i) / n_live, "live video");
       progress.ThrowIfCancelled();
       const double t = i / o.fps, s = t / o.live_s;
       const Eigen::Isometry3d T = LivePose(t, o.live_s, events, centre);
-      cv::Mat img = render(T);
-      // Tool shafts from the image border, moving in and out (drawn in the pinhole image).
-      cv::Mat occluder = cv::Mat::zeros(o.height, o.width, CV_8U);
-      for (int k = 0; k < 2; ++k) {
-        const double on = k == 0 ? (s > 0.08 && s < 0.38) : (s > 0.25 && s < 0.66);
-        if (!on || o.occlusion <= 0) continue;
-        const double reach = 0.5 + 0.25 * std::sin(2 * kPi * (1.5 + k) * s) ;
-        const cv::Point2d from(k == 0 ? -40.0 : o.width + 40.0, o.height * (k == 0 ? 0.85 : 0.2));
-        const cv::Point2d dir = cv::Point2d(0.5 * o.width, 0.5 * o.height) - from;
-        const cv::Point2d to = from + dir * (o.occlusion * reach);
-        const int thick = static_cast<int>(0.05 * o.width);
-        cv::line(occluder, from, to, cv::Scalar(255), thick);
-        cv::line(img, from, to, cv::Scalar(95, 100, 105), thick, cv::LINE_AA);
-        cv::line(img, from + cv::Point2d(0, -0.2 * thick), to + cv::Point2d(0, -0.2 * thick), cv::Scalar(190, 195, 200), thick / 5, cv::LINE_AA);
-      }
       const bool blackout = t >= events.blackout_start && t < events.blackout_end;
-      w.write(finish(img, blackout));
+      cv::Mat occluder = cv::Mat::zeros(o.height, o.width, CV_8U);
+      for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
+        const Eye& eye = eyes[e];
+        cv::Mat img = render(eye.from_left * T, eye.pinhole);
+        // Tool shafts from the image border, moving in and out (drawn in the pinhole image).
+        for (int k = 0; k < 2; ++k) {
+          const double on = k == 0 ? (s > 0.08 && s < 0.38) : (s > 0.25 && s < 0.66);
+          if (!on || o.occlusion <= 0) continue;
+          const double reach = 0.5 + 0.25 * std::sin(2 * kPi * (1.5 + k) * s);
+          const cv::Point2d from(k == 0 ? -40.0 : o.width + 40.0, o.height * (k == 0 ? 0.85 : 0.2));
+          const cv::Point2d dir = cv::Point2d(0.5 * o.width, 0.5 * o.height) - from;
+          const cv::Point2d shift(eye.tool_shift_px, 0.0);
+          const cv::Point2d to = from + dir * (o.occlusion * reach);
+          const int thick = static_cast<int>(0.05 * o.width);
+          if (e == 0) cv::line(occluder, from, to, cv::Scalar(255), thick);
+          cv::line(img, from + shift, to + shift, cv::Scalar(95, 100, 105), thick, cv::LINE_AA);
+          cv::line(img, from + shift + cv::Point2d(0, -0.2 * thick), to + shift + cv::Point2d(0, -0.2 * thick),
+                   cv::Scalar(190, 195, 200), thick / 5, cv::LINE_AA);
+        }
+        writers[e].write(finish(img, blackout, *eye.lens));
+      }
       live_poses << PoseRow(i, t, T) << "\n";
       visibility << "live," << i << ',' << (blackout ? 0.0 : visible_fraction(T, occluder)) << "\n";
     }
   }
   manifest.exploration_video = "video/exploration.avi";
   manifest.live_video = "video/live.avi";
+  if (o.stereo) {
+    manifest.exploration_video_right = "video/exploration_right.avi";
+    manifest.live_video_right = "video/live_right.avi";
+  }
 
   // ---- Ports: two incision ports above the organ, in the camera frame of exploration frame 0.
   const Eigen::Isometry3d T0 = ExplorationPose(ExplorationTau(0.0, o.exploration_s), o.exploration_s, phase, centre);
@@ -628,12 +752,22 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   manifest.ports = "ports.json";
 
   // ---- Ground truth.
+  manifest.ground_truth = "ground_truth";
+  if (!o.preop_only) {
   progress.Report(0.97, "ground truth");
   const fs::path gt = out / "ground_truth";
   base::WriteFileAtomic(gt / "exploration_camera_from_scene.csv", explore_poses.str());
   base::WriteFileAtomic(gt / "live_camera_from_scene.csv", live_poses.str());
   base::WriteFileAtomic(gt / "visible_fraction.csv", visibility.str());
-  io::WriteMesh(gt / "organ.vtp", organ_scene);
+  // The organ with each vertex's pre-operative position: the correspondence a simulated
+  // operator uses to pick model points (annotate --simulate), and that evaluate can use.
+  {
+    Eigen::MatrixXd preop_position(organ.V.rows(), 3);
+    for (Eigen::Index v = 0; v < organ.V.rows(); ++v) {
+      preop_position.row(v) = (preop_from_canonical * Eigen::Vector3d(organ.V.row(v).transpose())).transpose();
+    }
+    io::WriteVtpWithData(gt / "organ.vtp", organ_scene, io::Space::kUnknown, {{"preop_position", preop_position}});
+  }
   json tumours_json = json::array();
   for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
     char name[48];
@@ -665,12 +799,31 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
                                    {"blackout", {events.blackout_start, events.blackout_end}}}},
                 {"videos", {{"exploration", {{"frames", n_explore}, {"fps", o.fps}}}, {"live", {{"frames", n_live}, {"fps", o.fps}}}}}};
   base::WriteFileAtomic(gt / "truth.json", truth.dump(2) + "\n");
-  manifest.ground_truth = "ground_truth";
-  json options = {{"seed", o.seed}, {"organ", o.organ}, {"num_tumours", o.num_tumours},
-                  {"deformation", o.deformation}, {"exploration_s", o.exploration_s}, {"live_s", o.live_s},
-                  {"fps", o.fps}, {"width", o.width}, {"height", o.height}, {"noise_sigma", o.noise_sigma},
-                  {"occlusion", o.occlusion}, {"lobulated", o.lobulated}};
-  base::WriteFileAtomic(out / "phantom.json", options.dump(2) + "\n");
+  // The true guidance rings (DESIGN.md §4) of each tumour's margin from each port, on the true
+  // intra-operative shapes; the other tumours are the structures a tool must not cross.
+  progress.Report(0.98, "guidance rings");
+  json rings = json::array();
+  for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
+    const TriMesh margin = geometry::OffsetSurface(tumours_scene[i], 5.0);
+    std::vector<const TriMesh*> others;
+    for (std::size_t k = 0; k < tumours_scene.size(); ++k) if (k != i) others.push_back(&tumours_scene[k]);
+    for (int k = 0; k < 2; ++k) {
+      const guide::RingResult ring = guide::ComputeGuidanceRing(organ_scene, margin, port_scene[k], others);
+      json loops = json::array();
+      for (const auto& loop : ring.loops) {
+        json l = json::array();
+        for (const Eigen::Vector3d& q : loop) l.push_back({q.x(), q.y(), q.z()});
+        loops.push_back(l);
+      }
+      rings.push_back({{"tumour", "T" + std::to_string(i + 1)}, {"port", port_names[k]},
+                       {"status", guide::RingStatusName(ring.status)}, {"message", ring.message},
+                       {"perimeter_mm", ring.perimeter_mm}, {"loops", loops}});
+    }
+  }
+  base::WriteFileAtomic(gt / "rings.json", json({{"units", "mm"}, {"frame", "scene"}, {"margin_mm", 5.0},
+                                                  {"rings", rings}}).dump(1) + "\n");
+  }
+  base::WriteFileAtomic(out / "phantom.json", o.ToJson().dump(2) + "\n");
   if (o.label_volume) {
     // A label map of the pre-operative organ (1) and tumours (2, 3, ...), 0.8 mm voxels.
     io::LabelVolume v;

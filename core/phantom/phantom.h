@@ -35,7 +35,20 @@ struct PhantomOptions {
   double noise_sigma = 2.0;        // sensor noise [grey levels, 0-255]
   double occlusion = 1.0;          // amount of tool occlusion in the live video (0 = none)
   bool label_volume = false;       // also write preop/labels.nii.gz
+  bool stereo = false;             // add a right camera and right-eye videos
+  double stereo_baseline_mm = 5.0;  // [mm]
+  // Texture contrast of the surroundings (tray, fat, neighbouring tissue), 0 = featureless:
+  // sets the share of reconstructed and tracked points that lie off the organ.
+  double background_detail = 1.0;
+  // Only the small files (case.json, preop/, calibration/, ports.json, phantom.json), not the
+  // videos and ground truth: how the bundled sample case is committed (`demo` regenerates the
+  // rest from phantom.json).
+  bool preop_only = false;
   bool Check() const;
+  // phantom.json: every option that changes the case's bytes (preop_only excluded).
+  nlohmann::json ToJson() const;
+  // Throws base::FormatError naming `source` and the field.
+  static PhantomOptions FromJson(const nlohmann::json& j, const std::string& source);
 };
 
 struct PhantomResult {

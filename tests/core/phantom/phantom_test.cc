@@ -2,11 +2,13 @@
 #include <sstream>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
 #include <nlohmann/json.hpp>
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
 #include "core/geometry/surface_repair.h"
+#include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
 #include "core/io/describe.h"
 #include "core/io/mesh_io.h"
@@ -108,6 +110,97 @@ TEST(Phantom, CaseIsCompleteAndConsistent) {
   // The model preparation runs on it.
   const prep::PrepareResult r = prep::RunPrepare(out, {});
   EXPECT_TRUE(r.ok);
+}
+
+TEST(Phantom, TrueRingsLieOnTheTrueOrganForEveryTumourAndPort) {
+  TempDir dir;
+  GeneratePhantom(dir / "case", Small());
+  const auto organ = io::ReadMesh(dir / "case" / "ground_truth" / "organ.vtp").mesh;
+  const geometry::SurfaceQuery q(organ);
+  const nlohmann::json rings = nlohmann::json::parse(base::ReadFileBytes(dir / "case" / "ground_truth" / "rings.json"));
+  ASSERT_EQ(rings["rings"].size(), 4u);  // 2 tumours × 2 ports
+  for (const auto& ring : rings["rings"]) {
+    ASSERT_EQ(ring["status"], "ok") << ring["message"];
+    ASSERT_GE(ring["loops"].size(), 1u);
+    // A ring around a margin of 2 + 5 mm radius or more: tens of mm long.
+    EXPECT_GT(ring["perimeter_mm"].get<double>(), 2 * M_PI * 7.0 * 0.9);
+    for (const auto& p : ring["loops"][0]) {
+      EXPECT_LT(q.Distance(Eigen::Vector3d(p[0], p[1], p[2])), 0.01);  // [mm]
+    }
+  }
+}
+
+TEST(Phantom, StereoAddsARightCameraAndRightEyeVideos) {
+  TempDir dir;
+  PhantomOptions o = Small();
+  o.stereo = true;
+  o.live_s = 2;
+  GeneratePhantom(dir / "case", o);
+  const io::CaseManifest m = io::LoadCase(dir / "case");
+  ASSERT_FALSE(m.exploration_video_right.empty());
+  const io::Calibration c = io::ReadCalibration(dir / "case" / m.calibration);
+  ASSERT_TRUE(c.is_stereo());
+  EXPECT_NEAR(c.stereo->baseline_mm(), 5.0, 1e-9);
+  EXPECT_EQ(io::VideoReader::OpenFile(dir / "case" / m.exploration_video_right).info().frame_count, 20);
+  EXPECT_EQ(io::VideoReader::OpenFile(dir / "case" / m.live_video_right).info().frame_count, 10);
+  // The two eyes see the scene from different places: their frames differ.
+  cv::Mat l, r;
+  io::VideoReader::OpenFile(dir / "case" / m.exploration_video).Read(&l);
+  io::VideoReader::OpenFile(dir / "case" / m.exploration_video_right).Read(&r);
+  EXPECT_GT(cv::norm(l, r, cv::NORM_L1) / l.total(), 5.0);
+}
+
+TEST(Phantom, PreopOnlyWritesTheSameSmallFilesAsTheFullCase) {
+  TempDir a, b;
+  GeneratePhantom(a / "case", Small());
+  PhantomOptions o = Small();
+  o.preop_only = true;
+  const PhantomResult r = GeneratePhantom(b / "case", o);
+  EXPECT_FALSE(fs::exists(b / "case" / "video"));
+  EXPECT_FALSE(fs::exists(b / "case" / "ground_truth"));
+  int compared = 0;
+  for (const auto& rel : r.outputs) {
+    EXPECT_EQ(base::ReadFileBytes(a / "case" / rel), base::ReadFileBytes(b / "case" / rel)) << rel;
+    ++compared;
+  }
+  EXPECT_GE(compared, 6);  // case.json, phantom.json, ports.json, calibration, organ, 2 tumours
+  // phantom.json gives back the options.
+  const PhantomOptions back = PhantomOptions::FromJson(
+      nlohmann::json::parse(base::ReadFileBytes(b / "case" / "phantom.json")), "phantom.json");
+  EXPECT_EQ(back.ToJson(), Small().ToJson());
+  EXPECT_THROW(PhantomOptions::FromJson(nlohmann::json{{"num_tumours", 9}}, "p.json"), base::FormatError);
+  EXPECT_THROW(PhantomOptions::FromJson(nlohmann::json{{"fps", "fast"}}, "p.json"), base::FormatError);
+}
+
+TEST(Phantom, BackgroundDetailZeroMakesTheSurroundingsFeatureless) {
+  TempDir a, b;
+  PhantomOptions o = Small();
+  o.noise_sigma = 0;
+  o.live_s = 2;
+  GeneratePhantom(a / "case", o);
+  o.background_detail = 0.0;
+  GeneratePhantom(b / "case", o);
+  cv::Mat full, flat;
+  io::VideoReader::OpenFile(a / "case" / "video" / "live.avi").Read(&full);
+  io::VideoReader::OpenFile(b / "case" / "video" / "live.avi").Read(&flat);
+  // Texture strength off the organ: the mean gradient magnitude over lit, not-red pixels (the
+  // organ is deep red), away from the organ's edge and the field stop.
+  auto detail = [](const cv::Mat& img) {
+    cv::Mat g, dx, dy, f;
+    cv::cvtColor(img, g, cv::COLOR_BGR2GRAY);
+    cv::Sobel(g, dx, CV_32F, 1, 0);
+    cv::Sobel(g, dy, CV_32F, 0, 1);
+    cv::Mat mag;
+    cv::magnitude(dx, dy, mag);
+    img.convertTo(f, CV_32FC3);
+    std::vector<cv::Mat> ch;
+    cv::split(f, ch);
+    cv::Mat background = (ch[2] > 40) & (ch[2] < 2.0 * ch[1]);
+    cv::erode(background, background, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(9, 9)));
+    EXPECT_GT(cv::countNonZero(background), 500);
+    return cv::mean(mag, background)[0];
+  };
+  EXPECT_LT(detail(flat), 0.5 * detail(full));
 }
 
 TEST(Phantom, RefusesANonEmptyFolderAndBadOptions) {
