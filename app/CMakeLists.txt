@@ -1,6 +1,7 @@
 # app/: the `resectar` executable — a command table, one Run<Command>() per command.
 add_executable(resectar
   cli.cc cli.h
+  cmd_annotate.cc
   cmd_demo.cc
   cmd_evaluate.cc
   cmd_fem.cc

@@ -10,6 +10,7 @@
 #include "core/base/options.h"
 #include "core/io/case_manifest.h"
 #include "core/io/describe.h"
+#include "core/phantom/phantom.h"
 
 #ifndef RESECTAR_SAMPLE_CASES_DIR
 #define RESECTAR_SAMPLE_CASES_DIR ""
@@ -100,6 +101,14 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   PrepareWorkingCopy(source, out, options.force);
   const fs::path log = context.AttachCaseLog(out);
   base::LogInfo() << "demo: working on a copy of " << source.string() << " in " << out.string();
+  // The bundled sample is committed without its videos and ground truth: regenerate them on the
+  // copy (deterministic, about a minute and a half for the default phantom).
+  const std::vector<std::string> restored =
+      phantom::RestorePhantomCase(out, progress.Sub(0.0, 0.6));
+  if (!restored.empty()) {
+    base::LogInfo() << "demo: regenerated " << restored.size() << " file(s) from phantom.json";
+  }
+  progress = progress.Sub(restored.empty() ? 0.0 : 0.6, 1.0);
 
   base::Report report;
   report.options = EffectiveOptions(sub);
@@ -151,6 +160,7 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   progress.Report(1.0, "done");
   context.console().Finish();
   report.metrics["stages_run"] = static_cast<int>(ran.size());
+  report.metrics["regenerated_files"] = static_cast<int>(restored.size());
   report.metrics["stages_not_built"] = static_cast<int>(not_built.size());
   report.metrics["stages_skipped"] = static_cast<int>(skipped.size());
   std::string names;

@@ -16,6 +16,7 @@ Command FemCommand();
 Command PrepareCommand();
 Command PhantomCommand();
 Command EvaluateCommand();
+Command AnnotateCommand();
 
 // The prepare stage on a case, with its report (reports/prepare.json); used by `prepare` and
 // `demo`. Rethrows errors after writing a failed report.
@@ -28,7 +29,8 @@ eval::EvaluateResult RunEvaluateStage(const fs::path& case_dir, const eval::Eval
                                       const nlohmann::json& effective_options, CommandContext& context);
 
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(), PhantomCommand(), PrepareCommand(), FemCommand(), EvaluateCommand(), DemoCommand()};
+  return {InfoCommand(),   PhantomCommand(),  PrepareCommand(), AnnotateCommand(),
+          FemCommand(),    EvaluateCommand(), DemoCommand()};
 }
 
 }  // namespace resectar::app

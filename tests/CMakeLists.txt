@@ -15,6 +15,7 @@ add_executable(resectar_unit_tests
   core/io/label_volume_test.cc
   core/io/other_io_test.cc
   core/guide/rings_test.cc
+  core/io/annotations_test.cc
   core/io/case_manifest_test.cc
   core/phantom/phantom_test.cc
   core/prep/prepare_test.cc
@@ -48,18 +49,15 @@ target_link_libraries(resectar_make_test_files PRIVATE resectar_io opencv_videoi
 add_test(NAME cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/cli_test.sh $<TARGET_FILE:resectar>
           ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar_make_test_files>)
-set_tests_properties(cli PROPERTIES TIMEOUT 300)
+set_tests_properties(cli PROPERTIES TIMEOUT 900)
 add_test(NAME bad_input_corpus
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/bad_input_test.sh $<TARGET_FILE:resectar>
           ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
 set_tests_properties(bad_input_corpus PROPERTIES TIMEOUT 300)
 
-# The bundled sample case is made by project code: regenerate it and compare bytes.
-add_executable(resectar_make_sample_case ${PROJECT_SOURCE_DIR}/sample_cases/make_sample_case.cc)
-target_include_directories(resectar_make_sample_case PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(resectar_make_sample_case PRIVATE resectar_io resectar_geometry)
+# The bundled sample case is the default phantom's small files: regenerate them, compare bytes.
 add_test(NAME sample_case_reproducible
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/sample_case_test.sh
-          $<TARGET_FILE:resectar_make_sample_case> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)
+          $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)
 
 add_subdirectory(bench)

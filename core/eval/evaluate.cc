@@ -16,6 +16,7 @@
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
 #include "core/io/mesh_io.h"
+#include "core/io/pose_csv.h"
 #include "core/io/video.h"
 
 namespace resectar::eval {
@@ -26,24 +27,8 @@ using nlohmann::json;
 namespace {
 
 std::vector<Eigen::Isometry3d> ReadPoses(const fs::path& path) {
-  std::istringstream in(base::ReadFileBytes(path));
-  std::string line;
-  std::getline(in, line);
   std::vector<Eigen::Isometry3d> poses;
-  int row = 1;
-  while (std::getline(in, line)) {
-    ++row;
-    std::vector<double> v;
-    std::stringstream ls(line);
-    std::string cell;
-    while (std::getline(ls, cell, ',')) v.push_back(std::atof(cell.c_str()));
-    if (v.size() != 14) throw base::FormatError(path.string(), "needs 14 columns", "line " + std::to_string(row));
-    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) T.linear()(r, c) = v[2 + 3 * r + c];
-    T.translation() = Eigen::Vector3d(v[11], v[12], v[13]);
-    poses.push_back(T);
-  }
+  for (const io::PoseRow& r : io::ReadPoseCsv(path)) poses.push_back(r.camera_from_scene);
   return poses;
 }
 

@@ -3,6 +3,7 @@
 # in vtk_io.cc.
 add_library(resectar_io STATIC
   calibration.cc calibration.h
+  annotations.cc annotations.h
   case_manifest.cc case_manifest.h
   colmap_model.cc colmap_model.h
   describe.cc describe.h
@@ -10,6 +11,7 @@ add_library(resectar_io STATIC
   mesh_io.cc mesh_io.h
   parse_util.cc parse_util.h
   ply.cc ply.h
+  pose_csv.cc pose_csv.h
   point_cloud.cc point_cloud.h
   tet_mesh_io.cc tet_mesh_io.h
   video.cc video.h

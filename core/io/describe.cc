@@ -284,6 +284,15 @@ Description DescribeCase(const fs::path& dir) {
     const fs::path p = dir / rel;
     std::error_code ec;
     if (!fs::exists(p, ec)) {
+      // A phantom committed without its bulky parts (the bundled sample): its videos and ground
+      // truth are regenerated from phantom.json (by `demo`), so their absence is not an error.
+      const bool regenerable = fs::exists(dir / "phantom.json", ec) &&
+                               (field.rfind("video.", 0) == 0 || field == "ground_truth");
+      if (regenerable) {
+        d.warnings.push_back(field + ": " + rel + " is not here yet (regenerated from phantom.json by demo)");
+        parts[field] = {{"path", rel}, {"status", "regenerable"}};
+        continue;
+      }
       d.errors.push_back(field + ": " + rel + " is missing");
       parts[field] = {{"path", rel}, {"status", "missing"}};
       continue;

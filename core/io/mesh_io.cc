@@ -270,6 +270,7 @@ MeshFile ParseMesh(std::string_view bytes, const std::string& source, const std:
     out.mesh = std::move(pm.mesh);
     out.format = ext == "vtp" ? "vtp" : "vtk-legacy";
     out.declared_space = pm.space;
+    out.point_data = std::move(pm.point_data);
     if (pm.num_split_polygons > 0) {
       out.notes.push_back(std::to_string(pm.num_split_polygons) + " polygons split into triangles");
     }

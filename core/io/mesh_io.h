@@ -34,6 +34,9 @@ struct MeshFile {
   Space space = Space::kUnknown;  // the space of mesh.V (after conversion)
   Space declared_space = Space::kUnknown;  // what the file itself said
   std::vector<std::string> notes;  // things worth telling the user (e.g. polygons split)
+  // VTK formats: numeric point-data arrays (name -> #V×k), in the file's coordinates (not
+  // converted between spaces).
+  std::map<std::string, Eigen::MatrixXd> point_data;
 };
 
 // Extensions ReadMesh understands: stl, obj, ply, vtp, vtk.

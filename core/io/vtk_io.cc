@@ -9,6 +9,7 @@
 #include <vtkFieldData.h>
 #include <vtkIdList.h>
 #include <vtkNew.h>
+#include <vtkDataArray.h>
 #include <vtkPointData.h>
 #include <vtkPoints.h>
 #include <vtkPolyData.h>
@@ -147,6 +148,17 @@ PolyMesh ParseVtkPolyData(std::string_view bytes, const std::string& source, boo
     }
   }
   out.mesh.V = PointsToEigen(poly->GetPoints(), source);
+  if (vtkPointData* pd = poly->GetPointData()) {
+    for (int a = 0; a < pd->GetNumberOfArrays(); ++a) {
+      vtkDataArray* array = pd->GetArray(a);  // null for non-numeric arrays
+      if (!array || !array->GetName() || array->GetNumberOfTuples() != poly->GetNumberOfPoints()) continue;
+      Eigen::MatrixXd m(array->GetNumberOfTuples(), array->GetNumberOfComponents());
+      for (vtkIdType i = 0; i < array->GetNumberOfTuples(); ++i)
+        for (int c = 0; c < array->GetNumberOfComponents(); ++c) m(i, c) = array->GetComponent(i, c);
+      if (!m.allFinite()) throw base::FormatError(source, "has non-finite values", std::string("point data '") + array->GetName() + "'");
+      out.point_data[array->GetName()] = std::move(m);
+    }
+  }
   std::vector<Eigen::Vector3i> tris;
   vtkCellArray* polys = poly->GetPolys();
   vtkNew<vtkIdList> ids;

@@ -18,6 +18,7 @@ struct PolyMesh {
   Space space = Space::kUnknown;  // from a "SPACE" field-data string or a SPACE= comment
   int num_split_polygons = 0;
   int num_ignored_cells = 0;
+  std::map<std::string, Eigen::MatrixXd> point_data;  // numeric point-data arrays, #V×k
 };
 
 // xml: VTK XML PolyData (.vtp); otherwise legacy VTK POLYDATA (.vtk).

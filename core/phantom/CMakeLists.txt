@@ -1,5 +1,6 @@
 # core/phantom: synthetic cases with ground truth (textured scene, videos, deformation truth).
 add_library(resectar_phantom STATIC
+  annotate_sim.cc annotate_sim.h
   noise.cc noise.h
   phantom.cc phantom.h
 )

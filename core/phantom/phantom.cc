@@ -870,4 +870,51 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   return result;
 }
 
+std::vector<std::string> RestorePhantomCase(const fs::path& case_dir, const base::Progress& progress) {
+  std::error_code ec;
+  const fs::path options_path = case_dir / "phantom.json";
+  if (!fs::exists(options_path, ec)) return {};
+  const io::CaseManifest m = io::LoadCase(case_dir);
+  std::vector<std::string> wanted;
+  for (const auto& [field, rel] : m.ReferencedPaths()) {
+    if ((field.rfind("video.", 0) == 0 || field == "ground_truth") && !fs::exists(case_dir / rel, ec)) wanted.push_back(rel);
+  }
+  if (wanted.empty()) return {};
+  json j = json::parse(base::ReadFileBytes(options_path), nullptr, false);
+  if (j.is_discarded()) throw base::FormatError(options_path.string(), "is not valid JSON");
+  PhantomOptions o = PhantomOptions::FromJson(j, options_path.string());
+  o.preop_only = false;
+  const fs::path tmp = case_dir / ".phantom-regenerate";
+  fs::remove_all(tmp, ec);
+  struct Cleanup {
+    fs::path dir;
+    ~Cleanup() {
+      std::error_code e;
+      fs::remove_all(dir, e);
+    }
+  } cleanup{tmp};
+  const PhantomResult generated = GeneratePhantom(tmp, o, progress);
+  // The case's own files must be what phantom.json makes, or the truth would not be theirs.
+  for (const std::string& rel : generated.outputs) {
+    if (rel.rfind("video/", 0) == 0 || rel.rfind("ground_truth/", 0) == 0) continue;
+    const fs::path mine = case_dir / rel;
+    if (!fs::exists(mine, ec) || base::ReadFileBytes(mine) != base::ReadFileBytes(tmp / rel)) {
+      throw base::InputError(mine.string() + (fs::exists(mine, ec) ? " differs from" : " is missing from the case but in") +
+                             " what " + options_path.string() +
+                             " generates, so its videos and ground truth cannot be regenerated; regenerate the whole case with resectar phantom");
+    }
+  }
+  std::vector<std::string> added;
+  for (const std::string& rel : generated.outputs) {
+    if (rel.rfind("video/", 0) != 0 && rel.rfind("ground_truth/", 0) != 0) continue;
+    const fs::path target = case_dir / rel;
+    if (fs::exists(target, ec)) continue;  // never replace what the case has
+    fs::create_directories(target.parent_path(), ec);
+    fs::rename(tmp / rel, target, ec);
+    if (ec) throw base::IoError(target.string(), "cannot move the regenerated file into the case: " + ec.message());
+    added.push_back(rel);
+  }
+  return added;
+}
+
 }  // namespace resectar::phantom

@@ -61,4 +61,12 @@ struct PhantomResult {
 PhantomResult GeneratePhantom(const std::filesystem::path& out, const PhantomOptions& options,
                               const base::Progress& progress = base::Progress());
 
+// For a case written with `preop_only` (the bundled sample): regenerates its missing videos
+// and ground truth from its phantom.json, after checking that the case's own files are those
+// phantom.json gives (so that the regenerated truth belongs to them). Returns the case-relative
+// paths added; none when nothing is missing or the case has no phantom.json. Throws
+// base::InputError when the case's files differ from phantom.json's, base::Error otherwise.
+std::vector<std::string> RestorePhantomCase(const std::filesystem::path& case_dir,
+                                            const base::Progress& progress = base::Progress());
+
 }  // namespace resectar::phantom

@@ -29,7 +29,7 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 7 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 8 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -86,7 +86,7 @@ check prepare-bad-mesher 2 "$resectar" prepare --case "$work/prep" --mesher magi
 check prepare-no-case 1 "$resectar" prepare --case "$work/nowhere"
 mkdir -p "$work/broken/preop" && cp "$work/prep/case.json" "$work/broken/" && cp -r "$work/prep/calibration" "$work/broken/"
 head -c 3000 "$work/prep/preop/organ.stl" >"$work/broken/preop/organ.stl"
-cp "$work/prep/preop/tumour_01.stl" "$work/broken/preop/"
+cp "$work/prep/preop/tumour_"*.stl "$work/broken/preop/"
 check prepare-truncated 1 "$resectar" prepare --case "$work/broken" && contains prepare-truncated-msg "organ.stl"
 if [ ! -e "$work/broken/model" ] && grep -qF '"status": "failed"' "$work/broken/reports/prepare.json"; then
   pass=$((pass + 1)); else echo "FAIL prepare wrote a model or no failed report"; fail=$((fail + 1)); fi
@@ -105,7 +105,30 @@ mv "$work/phantom/preop/tumour_01.bak" "$work/phantom/preop/tumour_01.stl"
 check evaluate 0 "$resectar" evaluate --case "$work/phantom" && contains evaluate-consistent "consistent"
 if grep -qF '"truth_video_silhouette_iou"' "$work/phantom/reports/evaluate.json"; then pass=$((pass + 1)); else
   echo "FAIL evaluate report"; fail=$((fail + 1)); fi
-check evaluate-no-truth 1 "$resectar" evaluate --case "$work/prep"
+cp -r "$work/prep" "$work/nogt" && sed -i '/"ground_truth"/d' "$work/nogt/case.json"
+check evaluate-no-truth 1 "$resectar" evaluate --case "$work/nogt" && contains evaluate-no-truth-msg "has no ground_truth"
+
+# resectar annotate: simulated on the phantom's (hand-chosen) keyframes, validated, imported;
+# a person's annotations are never replaced without --force, and bad files change nothing.
+check annotate-sim 0 "$resectar" annotate --case "$work/phantom" --simulate --keyframes 0,4,8,12,14 \
+  && contains annotate-sim-msg "initialisation pairs"
+for f in contours.json init.json crop.json; do
+  if [ -f "$work/phantom/annotations/$f" ]; then pass=$((pass + 1)); else echo "FAIL annotate: no $f"; fail=$((fail + 1)); fi
+done
+check annotate-check 0 "$resectar" annotate --case "$work/phantom" && contains annotate-check-msg "3 annotation file(s) valid"
+check annotate-no-force 1 "$resectar" annotate --case "$work/phantom" --simulate --keyframes 0,4 \
+  && contains annotate-no-force-msg "--force"
+cp "$work/phantom/annotations/init.json" "$work/init_ok.json"
+sed 's/"frame": 0/"frame": 999/' "$work/init_ok.json" >"$work/init_bad.json"
+before_init=$(sha256sum <"$work/phantom/annotations/init.json")
+check annotate-import-bad 1 "$resectar" annotate --case "$work/phantom" --init "$work/init_bad.json" --force \
+  && contains annotate-import-bad-msg "init_bad.json" && contains annotate-import-bad-why "past the exploration video"
+if [ "$before_init" = "$(sha256sum <"$work/phantom/annotations/init.json")" ]; then pass=$((pass + 1)); else
+  echo "FAIL a refused import changed annotations/init.json"; fail=$((fail + 1)); fi
+check annotate-import 0 "$resectar" annotate --case "$work/phantom" --init "$work/init_ok.json" --force \
+  && contains annotate-import-msg "imported 1"
+check annotate-no-truth 1 "$resectar" annotate --case "$work/nogt" --simulate --keyframes 0 \
+  && contains annotate-no-truth-msg "phantoms only"
 check phantom-bad 1 "$resectar" phantom --out "$work/phantom2" --tumours 7
 
 # Options from a JSON file; the command line wins; unknown keys are refused.
@@ -119,9 +142,12 @@ check options-unknown 2 "$resectar" info --options "$work/bad_opts.json" "$work/
 # The demo works on a copy and never writes into sample_cases/.
 hash_samples() { (cd "$source_dir/sample_cases" && find . -type f -print0 | sort -z | xargs -0 sha256sum); }
 before=$(hash_samples)
+# The first demo regenerates the sample's videos and ground truth (about 1.5 min); the others
+# run on the small phantom made above.
 check demo 0 "$resectar" demo --out "$work/demo" && contains demo-not-built "Not built yet" \
   && contains demo-prepare "prepare"
-for f in case.json reports/demo.json preop/organ.stl; do
+for f in case.json reports/demo.json preop/organ.stl video/exploration.avi video/live.avi ground_truth/rings.json \
+         reports/evaluate.json; do
   if [ -f "$work/demo/$f" ]; then pass=$((pass + 1)); else echo "FAIL demo: no $f"; fail=$((fail + 1)); fi
 done
 if ls "$work/demo/logs/"demo-*.log >/dev/null 2>&1; then pass=$((pass + 1)); else
@@ -130,11 +156,13 @@ for field in '"command": "demo"' '"status": "ok"' '"elapsed_s"' '"version"' '"op
   if grep -qF "$field" "$work/demo/reports/demo.json"; then pass=$((pass + 1)); else
     echo "FAIL demo report lacks $field"; fail=$((fail + 1)); fi
 done
-"$resectar" -q demo --out "$work/demo-quiet" >"$work/quiet.out" 2>"$work/quiet.err"
+if grep -qF '"status": "ok"' "$work/demo/reports/evaluate.json"; then pass=$((pass + 1)); else
+  echo "FAIL demo: evaluate of the regenerated sample is not ok"; fail=$((fail + 1)); fi
+"$resectar" -q demo --case "$work/phantom" --out "$work/demo-quiet" >"$work/quiet.out" 2>"$work/quiet.err"
 if [ $? -eq 0 ] && [ ! -s "$work/quiet.err" ]; then pass=$((pass + 1)); else
   echo "FAIL --quiet still printed on stderr:"; head -5 "$work/quiet.err"; fail=$((fail + 1)); fi
-check demo-again 1 "$resectar" demo --out "$work/demo" && contains demo-again "--force"
-check demo-force 0 "$resectar" demo --out "$work/demo" --force
+check demo-again 1 "$resectar" demo --case "$work/phantom" --out "$work/demo" && contains demo-again "--force"
+check demo-force 0 "$resectar" demo --case "$work/phantom" --out "$work/demo" --force
 check demo-into-samples 1 "$resectar" demo --out "$source_dir/sample_cases/kidney/out"
 mkdir -p "$work/other" && echo keep >"$work/other/file.txt"
 check demo-nonempty 1 "$resectar" demo --out "$work/other" --force

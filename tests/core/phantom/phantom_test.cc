@@ -13,6 +13,9 @@
 #include "core/io/describe.h"
 #include "core/io/mesh_io.h"
 #include "core/io/video.h"
+#include "core/geometry/rasterizer.h"
+#include "core/io/pose_csv.h"
+#include "core/phantom/annotate_sim.h"
 #include "core/phantom/phantom.h"
 #include "core/prep/prepare.h"
 #include "tests/test_util.h"
@@ -201,6 +204,68 @@ TEST(Phantom, BackgroundDetailZeroMakesTheSurroundingsFeatureless) {
     return cv::mean(mag, background)[0];
   };
   EXPECT_LT(detail(flat), 0.5 * detail(full));
+}
+
+TEST(SimulatedOperator, WritesValidAnnotationsCloseToTheTruth) {
+  TempDir dir;
+  PhantomOptions po = Small();
+  po.width = 640;
+  po.height = 360;
+  po.live_s = 2;
+  GeneratePhantom(dir / "case", po);
+  SimulateAnnotationOptions o;
+  o.keyframes = {0, 5, 10, 15, 19};
+  const SimulatedAnnotations a = SimulateAnnotations(dir / "case", o);
+  io::AnnotationContext ctx = io::CaseAnnotationContext(dir / "case");
+  ctx.keyframes = {0, 5, 10, 15, 19};
+  // Valid as a person's files would have to be.
+  io::ParseContours(io::ToJson(a.contours), "contours.json", ctx);
+  io::ParseInit(io::ToJson(a.init), "init.json", ctx);
+  io::ParseCrop(io::ToJson(a.crop), "crop.json", ctx);
+  EXPECT_EQ(a.contours.keyframes.size(), 4u);
+  EXPECT_EQ(a.init.frame, 0);  // ports.json's frame is a keyframe: the reference
+  EXPECT_GE(a.init.pairs.size(), 4u);
+  // Strokes run along the true silhouette: a few px off, never on it exactly, never far.
+  const auto poses = io::ReadPoseCsv(dir / "case" / "ground_truth" / "exploration_camera_from_scene.csv");
+  const auto organ = io::ReadMesh(dir / "case" / "ground_truth" / "organ.vtp").mesh;
+  const geometry::PinholeCamera cam = io::ToPinhole(io::ReadCalibration(dir / "case" / "calibration" / "camera.yml").left);
+  double sum = 0;
+  int n = 0;
+  for (const auto& k : a.contours.keyframes) {
+    geometry::RenderBuffers b;
+    geometry::Rasterize(organ, poses[k.frame].camera_from_scene, cam, &b);
+    cv::Mat outside(cam.height, cam.width, CV_8U);
+    for (int y = 0; y < cam.height; ++y)
+      for (int x = 0; x < cam.width; ++x) outside.at<unsigned char>(y, x) = b.covered(x, y) ? 255 : 0;
+    cv::Mat edge, dist;
+    cv::Canny(outside, edge, 50, 150);
+    cv::distanceTransform(255 - edge, dist, cv::DIST_L2, 3);
+    for (const auto& s : k.strokes)
+      for (const auto& p : s) {
+        const float d = dist.at<float>(static_cast<int>(std::lround(p.y())), static_cast<int>(std::lround(p.x())));
+        EXPECT_LT(d, 4.5 * o.stroke_offset_px);
+        sum += d;
+        ++n;
+      }
+  }
+  ASSERT_GT(n, 50);
+  EXPECT_GT(sum / n, 0.3);                     // a person's imprecision
+  EXPECT_LT(sum / n, 1.5 * o.stroke_offset_px);  // but along the silhouette
+  // The lasso keeps the whole organ of the reference keyframe.
+  geometry::RenderBuffers b;
+  geometry::Rasterize(organ, poses[a.init.frame].camera_from_scene, cam, &b);
+  std::vector<cv::Point2f> poly;
+  for (const auto& p : a.crop.lassos[0].polygon) poly.emplace_back(p.x(), p.y());
+  int organ_px = 0, kept = 0;
+  for (int y = 0; y < cam.height; y += 3)
+    for (int x = 0; x < cam.width; x += 3)
+      if (b.covered(x, y)) {
+        ++organ_px;
+        kept += cv::pointPolygonTest(poly, cv::Point2f(x, y), false) >= 0;
+      }
+  EXPECT_GE(kept, 0.995 * organ_px);
+  // Same seed, same annotations.
+  EXPECT_EQ(io::ToJson(SimulateAnnotations(dir / "case", o).contours), io::ToJson(a.contours));
 }
 
 TEST(Phantom, RefusesANonEmptyFolderAndBadOptions) {
