@@ -8,8 +8,10 @@
 #include "core/base/file_util.h"
 #include "core/base/log.h"
 #include "core/base/options.h"
+#include "core/io/annotations.h"
 #include "core/io/case_manifest.h"
 #include "core/io/describe.h"
+#include "core/phantom/annotate_sim.h"
 #include "core/phantom/phantom.h"
 
 #ifndef RESECTAR_SAMPLE_CASES_DIR
@@ -26,7 +28,7 @@ struct Stage {
   bool built;
 };
 constexpr Stage kPipeline[] = {{"info", true},      {"prepare", true},   {"reconstruct", false},
-                               {"annotate", false}, {"register", false}, {"track", false},
+                               {"annotate", true}, {"register", false}, {"track", false},
                                {"overlay", false},  {"evaluate", true}};
 
 struct DemoOptions {
@@ -144,6 +146,19 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       const base::Report prepared = base::ReadReport(out, "prepare");
       report.metrics["prepare_tets"] = prepared.metrics["tets"];
       report.metrics["prepare_nodes"] = prepared.metrics["nodes"];
+    } else if (name == "annotate") {
+      // The operator's input needs the keyframes that reconstruct chooses.
+      if (!fs::exists(out / "keyframes" / "keyframes.json") || io::LoadCase(out).ground_truth.empty()) {
+        step.Report(1.0, "skipped annotate: it needs keyframes (reconstruct) and, to simulate, ground truth");
+        skipped.push_back(stage.name);
+        continue;
+      }
+      const phantom::SimulatedAnnotations a = phantom::SimulateAnnotations(out, {});
+      const fs::path dir = out / "annotations";
+      io::WriteAnnotation(dir / "contours.json", io::ToJson(a.contours));
+      io::WriteAnnotation(dir / "init.json", io::ToJson(a.init));
+      io::WriteAnnotation(dir / "crop.json", io::ToJson(a.crop));
+      report.metrics["annotate_init_pairs"] = a.metrics["init_pairs"];
     } else if (name == "evaluate") {
       if (io::LoadCase(out).ground_truth.empty()) {
         step.Report(1.0, "skipped evaluate: the case has no ground truth");
