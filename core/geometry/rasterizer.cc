@@ -71,21 +71,52 @@ void Rasterize(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_model,
     // Edge functions are affine in (x, y): evaluate at each row start, then step along x.
     const double da = -(c.y() - b.y()), db = -(a.y() - c.y()), dc = -(b.y() - a.y());
     const double ka = inv_area / za, kb = inv_area / zb, kc = inv_area / zc;
-    for (int y = y_lo; y <= y_hi; ++y) {
-      double wa = Edge(b, c, x_lo, y), wb = Edge(c, a, x_lo, y), wc = Edge(a, b, x_lo, y);
-      std::size_t k = out->index(x_lo, y);
-      for (int x = x_lo; x <= x_hi; ++x, ++k, wa += da, wb += db, wc += dc) {
-        if (wa < 0 || wb < 0 || wc < 0) continue;
-        if ((wa == 0 && !tl_bc) || (wb == 0 && !tl_ca) || (wc == 0 && !tl_ab)) continue;
-        // Perspective-correct interpolation: screen weights / depth, renormalised.
-        const double la = wa * ka, lb = wb * kb, lc = wc * kc;
-        const double z = 1.0 / (la + lb + lc);
+    const float fka = static_cast<float>(ka), fkb = static_cast<float>(kb), fkc = static_cast<float>(kc);
+    // The fill rule as thresholds: a pixel is inside an edge when w > 0, or w == 0 on a top or
+    // left edge; w > 0 is w >= the smallest positive double, so one comparison per edge.
+    constexpr double kTiny = std::numeric_limits<double>::denorm_min();
+    const double ta = tl_bc ? 0.0 : kTiny, tb = tl_ca ? 0.0 : kTiny, tc = tl_ab ? 0.0 : kTiny;
+    const double d[3] = {da, db, dc};
+    const double inv_d[3] = {da != 0 ? 1.0 / da : 0.0, db != 0 ? 1.0 / db : 0.0, dc != 0 ? 1.0 / dc : 0.0};
+    // Row steps of the edge functions (they are affine in y too).
+    const double ey[3] = {c.x() - b.x(), a.x() - c.x(), b.x() - a.x()};
+    double r0[3] = {Edge(b, c, x_lo, y_lo), Edge(c, a, x_lo, y_lo), Edge(a, b, x_lo, y_lo)};
+    for (int y = y_lo; y <= y_hi; ++y, r0[0] += ey[0], r0[1] += ey[1], r0[2] += ey[2]) {
+      const double* w0 = r0;
+      // The row's span inside all three edges, from the edge functions' zero crossings, widened
+      // by a pixel on each side: the exact per-pixel test below (with the fill rule) decides, so
+      // the result is the same as testing the whole bounding box, without visiting its empty
+      // half.
+      double lo = 0.0, hi = x_hi - x_lo;
+      bool empty = false;
+      for (int e = 0; e < 3; ++e) {
+        if (d[e] > 0) {
+          lo = std::max(lo, -w0[e] * inv_d[e]);
+        } else if (d[e] < 0) {
+          hi = std::min(hi, -w0[e] * inv_d[e]);
+        } else if (w0[e] < 0) {
+          empty = true;
+        }
+      }
+      if (empty || lo > hi + 2.0) continue;
+      const int s0 = x_lo + std::max(0, static_cast<int>(std::floor(lo)) - 1);
+      const int s1 = x_lo + std::min(x_hi - x_lo, static_cast<int>(std::ceil(hi)) + 1);
+      // Evaluated directly at the span start (not stepped) so rounding matches a fresh Edge().
+      double wa = Edge(b, c, s0, y), wb = Edge(c, a, s0, y), wc = Edge(a, b, s0, y);
+      std::size_t k = out->index(s0, y);
+      for (int x = s0; x <= s1; ++x, ++k, wa += da, wb += db, wc += dc) {
+        if (!((wa >= ta) & (wb >= tb) & (wc >= tc))) continue;
+        // Perspective-correct interpolation: screen weights / depth, renormalised. In float:
+        // the outputs are floats, and float division is about twice as fast (the inside test
+        // above stays in double, so coverage is exact).
+        const float la = static_cast<float>(wa) * fka, lb = static_cast<float>(wb) * fkb, lc = static_cast<float>(wc) * fkc;
+        const float z = 1.0f / (la + lb + lc);
         if (z >= out->depth[k]) continue;
-        out->depth[k] = static_cast<float>(z);
+        out->depth[k] = z;
         out->face[k] = static_cast<std::int32_t>(f);
         // Weights of the face's vertices 1 and 2.
-        out->bary[2 * k] = static_cast<float>((swapped ? lc : lb) * z);
-        out->bary[2 * k + 1] = static_cast<float>((swapped ? lb : lc) * z);
+        out->bary[2 * k] = (swapped ? lc : lb) * z;
+        out->bary[2 * k + 1] = (swapped ? lb : lc) * z;
       }
     }
   }
