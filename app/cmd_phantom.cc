@@ -49,7 +49,7 @@ Command PhantomCommand() {
     sub->add_option("--organ", o.organ, "kidney, uterus, or a closed surface file [mm]")->capture_default_str();
     sub->add_option("--tumours", o.num_tumours, "number of tumours (1-4)")->capture_default_str();
     sub->add_flag("--lobulated", o.lobulated, "bumpy tumours");
-    sub->add_option("--deformation", o.deformation, "intra-operative deformation magnitude (0 = rigid, 1 = default)")
+    sub->add_option("--deformation", o.deformation, "intra-operative deformation magnitude (0 = rigid, 1 = default, 1.25 = strongest)")
         ->capture_default_str();
     sub->add_option("--exploration-s", o.exploration_s, "exploration video length [s]")->capture_default_str();
     sub->add_option("--live-s", o.live_s, "live video length [s]")->capture_default_str();

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <sstream>
 
+#include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
@@ -67,6 +68,36 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   metrics["truth_tumours_inside_organ"] = inside;
   metrics["truth_tumours"] = tumours;
   if (closed != surfaces) r.problems.push_back("a truth surface is not closed");
+
+  // How much the deformation matters: the best rigid fit of the pre-operative organ to the true
+  // intra-operative one (least squares over the known vertex correspondence, Kabsch — what no
+  // rigid registration can beat), and the tumour centroid errors it leaves.
+  const io::MeshFile organ_file = io::ReadMesh(gt / "organ.vtp");
+  const auto preop_it = organ_file.point_data.find("preop_position");
+  const fs::path truth_path = gt / "truth.json";
+  if (preop_it != organ_file.point_data.end() && preop_it->second.cols() == 3 && fs::exists(truth_path)) {
+    const Eigen::MatrixXd& P = preop_it->second;
+    const Eigen::MatrixXd& Q = organ.V;
+    const Eigen::RowVector3d pc = P.colwise().mean(), qc = Q.colwise().mean();
+    const Eigen::Matrix3d H = (P.rowwise() - pc).transpose() * (Q.rowwise() - qc);
+    Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+    D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+    const Eigen::Matrix3d R = svd.matrixV() * D * svd.matrixU().transpose();
+    const Eigen::Vector3d t = qc.transpose() - R * pc.transpose();
+    const json truth = json::parse(base::ReadFileBytes(truth_path), nullptr, false);
+    std::vector<double> errors;
+    if (truth.is_object()) {
+      for (const json& tj : truth.value("tumours", json::array())) {
+        if (!tj.contains("centroid_preop_mm") || !tj.contains("centroid_scene_mm")) continue;
+        const Eigen::Vector3d a(tj["centroid_preop_mm"][0].get<double>(), tj["centroid_preop_mm"][1].get<double>(), tj["centroid_preop_mm"][2].get<double>());
+        const Eigen::Vector3d b(tj["centroid_scene_mm"][0].get<double>(), tj["centroid_scene_mm"][1].get<double>(), tj["centroid_scene_mm"][2].get<double>());
+        errors.push_back((R * a + t - b).norm());
+      }
+    }
+    r.inputs.push_back(m.ground_truth + "/truth.json");
+    metrics["truth_rigid_fit_tumour_error_mm"] = base::Distribution(errors);
+  }
 
   // Truth poses against the videos: the organ rendered with the truth pose must cover the
   // red organ pixels of the recorded frame (silhouette IoU).

@@ -36,7 +36,7 @@ bool PhantomOptions::Check() const {
   RESECTAR_CHECK_OPTION(tumour_min_diameter_mm >= 2 && tumour_min_diameter_mm <= tumour_max_diameter_mm);
   RESECTAR_CHECK_OPTION(tumour_max_diameter_mm <= 30);
   RESECTAR_CHECK_OPTION(tumour_min_depth_mm >= 0 && tumour_min_depth_mm <= tumour_max_depth_mm);
-  RESECTAR_CHECK_OPTION(deformation >= 0 && deformation <= 2);
+  RESECTAR_CHECK_OPTION(deformation >= 0 && deformation <= 1.25);  // 1.25: ≈ 16 % surface strain
   RESECTAR_CHECK_OPTION(exploration_s >= 2 && exploration_s <= 120 && live_s >= 2 && live_s <= 120);
   RESECTAR_CHECK_OPTION(fps >= 5 && fps <= 60);
   RESECTAR_CHECK_OPTION(width >= 160 && height >= 120 && width <= 4096 && height <= 4096);
@@ -169,30 +169,44 @@ TriMesh MakeTumour(double radius, const Eigen::Vector3d& centre, bool lobulated,
 // ---------------------------------------------------------------- deformation
 
 // Smooth intra-operative deformation of the canonical frame (not StVK): bending of the long
-// axis in the x-z plane, compression along z (volume kept), and a Gaussian indentation.
+// axis in the x-z plane, compression along z (volume kept), and local indentations (a
+// retractor or the tray pressing), one over each tumour's region. An indentation is Gaussian
+// across the surface and decays slowly into the depth, as under a load on an elastic body, so
+// that it moves sub-surface tumours by millimetres that no rigid motion explains (the issue:
+// a rigid registration of the default case must leave ≥ 4 mm tumour errors) while stretching
+// the surface by a few per cent.
+struct Dent {
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();  // on the surface (canonical frame)
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // outward; the dent pushes against it
+};
+
 struct Deformation {
   double magnitude = 1.0;
-  double bend_radius = 300.0;    // [mm] at magnitude 1
-  double compression = 0.05;     // along z at magnitude 1
-  double dent_depth = 3.0;       // [mm] at magnitude 1
-  double dent_sigma = 12.0;      // [mm]
-  Eigen::Vector3d dent_centre = Eigen::Vector3d::Zero();
-  Eigen::Vector3d dent_normal = Eigen::Vector3d::UnitZ();
+  double bend_radius = 600.0;    // [mm] at magnitude 1
+  double compression = 0.02;     // along z at magnitude 1
+  double dent_depth = 7.0;       // [mm] at magnitude 1
+  double dent_sigma = 20.0;      // across the surface [mm]
+  double dent_decay = 100.0;     // into the depth [mm]
+  std::vector<Dent> dents;
 
   Eigen::Vector3d Apply(const Eigen::Vector3d& p) const {
     if (magnitude <= 0) return p;
-    Eigen::Vector3d q = p;
-    const double R = bend_radius / magnitude;
-    const double theta = q.x() / R;
-    q = Eigen::Vector3d((R - q.z()) * std::sin(theta), q.y(), R - (R - q.z()) * std::cos(theta));
-    const double cz = 1.0 - compression * magnitude;
-    q.z() *= cz;
-    q.x() /= std::sqrt(cz);
-    q.y() /= std::sqrt(cz);
-    const double g = std::exp(-(q - Apply0(dent_centre)).squaredNorm() / (2 * dent_sigma * dent_sigma));
-    return q - dent_depth * magnitude * g * dent_normal;
+    Eigen::Vector3d q = Apply0(p);
+    Eigen::Vector3d push = Eigen::Vector3d::Zero();
+    for (const Dent& d : dents) {
+      // Measured in the rest frame, so that each dent sits where it was chosen.
+      const Eigen::Vector3d r = p - d.centre;
+      const double depth = std::max(0.0, -r.dot(d.normal));
+      const Eigen::Vector3d across = r - r.dot(d.normal) * d.normal;
+      const double g = std::exp(-across.squaredNorm() / (2 * dent_sigma * dent_sigma)) * std::exp(-depth / dent_decay);
+      // The dent's direction moved with the bending (its normal rotated by the bend angle).
+      const double theta = d.centre.x() / (bend_radius / magnitude);
+      const Eigen::Vector3d n = Eigen::AngleAxisd(-theta, Eigen::Vector3d::UnitY()) * d.normal;
+      push += dent_depth * magnitude * g * n;
+    }
+    return q - push;
   }
-  // The dent centre moved by bending and compression only (so the dent sits where chosen).
+  // Bending and compression only.
   Eigen::Vector3d Apply0(const Eigen::Vector3d& p) const {
     const double R = bend_radius / magnitude;
     const double theta = p.x() / R;
@@ -428,19 +442,19 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   // ---- Intra-operative truth: deformed, resting on the tray (z = 0) in the scene frame.
   Deformation deformation;
   deformation.magnitude = o.deformation;
-  {
-    int top = 0;
-    organ.V.col(2).maxCoeff(&top);
-    std::uniform_int_distribution<int> near_top(0, static_cast<int>(organ.V.rows()) - 1);
-    for (int k = 0; k < 200; ++k) {
-      const int v = near_top(rng);
-      if (normals(v, 2) > 0.7 && std::abs(organ.V(v, 0)) > 15.0) {
-        top = v;
-        break;
-      }
+  // One indentation over each tumour: centred on the organ surface near the point above it
+  // (a few mm off), pushing along the surface normal there.
+  for (std::size_t i = 0; i < tumours.size(); ++i) {
+    const Eigen::Vector3d c = tumours[i].V.colwise().mean().transpose();
+    std::vector<std::pair<double, int>> nearest;
+    for (Eigen::Index v = 0; v < organ.V.rows(); ++v) {
+      if (normals(v, 2) < 0.3) continue;
+      nearest.emplace_back((Eigen::Vector3d(organ.V.row(v).transpose()) - c).squaredNorm(), static_cast<int>(v));
     }
-    deformation.dent_centre = organ.V.row(top).transpose();
-    deformation.dent_normal = normals.row(top).transpose();  // outward; Apply pushes against it
+    const std::size_t keep = std::min<std::size_t>(40, nearest.size());
+    std::partial_sort(nearest.begin(), nearest.begin() + keep, nearest.end());
+    const int v = nearest[std::uniform_int_distribution<std::size_t>(0, keep - 1)(rng)].second;
+    deformation.dents.push_back({organ.V.row(v).transpose(), normals.row(v).transpose()});
   }
   TriMesh organ_scene = deformation.Apply(organ);
   const double lift = -organ_scene.V.col(2).minCoeff();
@@ -794,7 +808,9 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
                 {"deformation", {{"magnitude", o.deformation}, {"bend_radius_mm", deformation.bend_radius / std::max(1e-9, o.deformation)},
                                  {"compression", deformation.compression * o.deformation},
                                  {"indentation_mm", deformation.dent_depth * o.deformation},
-                                 {"indentation_sigma_mm", deformation.dent_sigma}, {"max_edge_strain", max_strain}}},
+                                 {"indentations", static_cast<int>(deformation.dents.size())},
+                                 {"indentation_sigma_mm", deformation.dent_sigma},
+                                 {"indentation_decay_mm", deformation.dent_decay}, {"max_edge_strain", max_strain}}},
                 {"live_events_s", {{"out_of_view", {events.out_of_view_start, events.out_of_view_end}},
                                    {"blackout", {events.blackout_start, events.blackout_end}}}},
                 {"videos", {{"exploration", {{"frames", n_explore}, {"fps", o.fps}}}, {"live", {{"frames", n_live}, {"fps", o.fps}}}}}};

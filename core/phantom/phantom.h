@@ -26,7 +26,9 @@ struct PhantomOptions {
   double tumour_min_depth_mm = 2.0;    // sub-surface depth of the tumour's top [mm]
   double tumour_max_depth_mm = 20.0;
   bool lobulated = false;          // bumpy tumours instead of round ones
-  double deformation = 1.0;        // magnitude of the intra-operative deformation (0 = rigid)
+  // Magnitude of the intra-operative deformation: 0 = rigid, 1 = default (≈ 13 % largest surface
+  // strain, tumours 3-7 mm off any rigid fit), 1.25 = strongest (≈ 16 %).
+  double deformation = 1.0;
   double exploration_s = 24.0;     // exploration video length [s]
   double live_s = 20.0;            // live video length [s]
   double fps = 15.0;               // frame rate of both videos
