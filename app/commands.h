@@ -7,6 +7,7 @@
 #include "app/cli.h"
 #include "core/eval/evaluate.h"
 #include "core/prep/prepare.h"
+#include "core/recon/reconstruct.h"
 
 namespace resectar::app {
 
@@ -17,6 +18,7 @@ Command PrepareCommand();
 Command PhantomCommand();
 Command EvaluateCommand();
 Command AnnotateCommand();
+Command ReconstructCommand();
 
 // The prepare stage on a case, with its report (reports/prepare.json); used by `prepare` and
 // `demo`. Rethrows errors after writing a failed report.
@@ -28,8 +30,12 @@ int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& option
 eval::EvaluateResult RunEvaluateStage(const fs::path& case_dir, const eval::EvaluateOptions& options,
                                       const nlohmann::json& effective_options, CommandContext& context);
 
+// The reconstruct stage with its report; used by `reconstruct` and `demo`. Returns the exit code.
+int RunReconstructStage(const fs::path& case_dir, const recon::ReconstructOptions& options,
+                        const nlohmann::json& effective_options, CommandContext& context);
+
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(),   PhantomCommand(),  PrepareCommand(), AnnotateCommand(),
+  return {InfoCommand(),   PhantomCommand(),  PrepareCommand(), ReconstructCommand(), AnnotateCommand(),
           FemCommand(),    EvaluateCommand(), DemoCommand()};
 }
 

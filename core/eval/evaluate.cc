@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include <Eigen/Dense>
+#include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
@@ -17,7 +18,9 @@
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
 #include "core/io/mesh_io.h"
+#include "core/io/point_cloud.h"
 #include "core/io/pose_csv.h"
+#include "core/recon/reconstruct.h"
 #include "core/io/video.h"
 
 namespace resectar::eval {
@@ -212,6 +215,40 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     for (double v : ious) lo = std::min(lo, v);
     if (lo < 0.8) r.problems.push_back("a truth pose does not match its video frame (silhouette IoU " + std::to_string(lo) + ")");
   }
+  // ---- Reconstruction (when the case has one): posed keyframes, and the cloud's shape after a
+  // similarity alignment of the SfM camera centres to the true ones (SfM has no scale).
+  if (fs::exists(case_dir / "keyframes" / "keyframes.json")) {
+    const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
+    r.inputs.push_back("keyframes/keyframes.json");
+    metrics["keyframes_posed"] = static_cast<int>(keyframes.size());
+    const std::vector<io::PoseRow> truth_poses = io::ReadPoseCsv(gt / "exploration_camera_from_scene.csv");
+    Eigen::Matrix3Xd sfm_c(3, keyframes.size()), true_c(3, keyframes.size());
+    int n = 0;
+    for (const auto& k : keyframes) {
+      if (k.frame < 0 || k.frame >= static_cast<int>(truth_poses.size())) continue;
+      sfm_c.col(n) = k.camera_from_world.inverse().translation();
+      true_c.col(n) = truth_poses[k.frame].camera_from_scene.inverse().translation();
+      ++n;
+    }
+    const fs::path cloud_path = case_dir / "cloud" / "dense.ply";
+    if (n >= 3 && fs::exists(cloud_path)) {
+      const Eigen::Matrix4d scene_from_sfm = Eigen::umeyama(sfm_c.leftCols(n), true_c.leftCols(n), true);
+      const Eigen::Matrix3Xd aligned = (scene_from_sfm * sfm_c.leftCols(n).colwise().homogeneous()).topRows(3);
+      metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
+      const io::PointCloud cloud = io::ReadPointCloud(cloud_path);
+      r.inputs.push_back("cloud/dense.ply");
+      std::vector<double> errors;
+      for (Eigen::Index i = 0; i < cloud.points.rows(); ++i) {
+        const Eigen::Vector3d q = (scene_from_sfm * cloud.points.row(i).transpose().homogeneous()).head<3>();
+        const double d = organ_query.Distance(q);
+        if (d <= 5.0) errors.push_back(d);
+      }
+      metrics["cloud_error_mm"] = base::Distribution(errors);
+      metrics["cloud_organ_points"] = static_cast<int>(errors.size());
+      metrics["cloud_off_organ_fraction"] = cloud.size() ? 1.0 - static_cast<double>(errors.size()) / cloud.size() : 0.0;
+    }
+  }
+
   r.ok = r.problems.empty();
   r.message = r.ok ? "the case's ground truth is consistent" : r.problems.front();
   progress.Report(1.0, "done");

@@ -51,4 +51,24 @@ double FractalNoise(const Eigen::Vector3d& p, std::uint32_t seed, int octaves) {
   return sum / norm;
 }
 
+Cell CellNoise(double x, double y, std::uint32_t seed) {
+  const int cx = static_cast<int>(std::floor(x)), cy = static_cast<int>(std::floor(y));
+  Cell c;
+  c.f1 = c.f2 = 1e9;
+  for (int j = -1; j <= 1; ++j)
+    for (int i = -1; i <= 1; ++i) {
+      const double px = cx + i + 0.5 + 0.45 * Lattice(cx + i, cy + j, 0, seed);
+      const double py = cy + j + 0.5 + 0.45 * Lattice(cx + i, cy + j, 1, seed);
+      const double d = std::hypot(px - x, py - y);
+      if (d < c.f1) {
+        c.f2 = c.f1;
+        c.f1 = d;
+        c.value = Lattice(cx + i, cy + j, 2, seed);
+      } else if (d < c.f2) {
+        c.f2 = d;
+      }
+    }
+  return c;
+}
+
 }  // namespace resectar::phantom

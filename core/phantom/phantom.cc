@@ -265,6 +265,11 @@ Texture OrganTexture(std::uint32_t seed) {
       const double vessel = std::max(std::exp(-r1 * r1), 0.6 * std::exp(-r2 * r2));
       Eigen::Vector3f c(0.62f, 0.17f, 0.15f);
       c *= static_cast<float>(0.82 + 0.30 * variation + 0.12 * speckle);
+      // Capsule micro-texture: small pale and dark spots (~1 mm), the blob-like detail that SIFT
+      // and SfM lock on to (a smooth capsule alone gives a few dozen features per frame).
+      const Cell spots = CellNoise(p.x() / 1.3, p.y() / 1.3, seed + 5);
+      const double spot = std::exp(-std::pow(spots.f1 / 0.28, 2)) * spots.value;
+      c *= static_cast<float>(1.0 + 0.32 * spot);
       const Eigen::Vector3f vessel_colour(0.28f, 0.04f, 0.16f);
       c = c * static_cast<float>(1 - 0.85 * vessel) + vessel_colour * static_cast<float>(0.85 * vessel);
       t.texels[y * t.size + x] = c.cwiseMax(0.0f).cwiseMin(1.0f);
@@ -290,6 +295,11 @@ Texture BackgroundTexture(std::uint32_t seed) {
       const Eigen::Vector3f dark(0.45f, 0.22f, 0.25f);
       const float mix = static_cast<float>(std::clamp(0.5 + 1.5 * tissue, 0.0, 1.0));
       Eigen::Vector3f c = fat * mix + dark * (1 - mix);
+      // Fat lobules: cells of ~4 mm with their own brightness and darker, reddish septa.
+      const Cell lobule = CellNoise(p.x() / 4.0, p.y() / 4.0, seed + 14);
+      const double septum = std::exp(-std::pow((lobule.f2 - lobule.f1) / 0.09, 2));
+      c *= static_cast<float>(1.0 + 0.12 * lobule.value);
+      c = c * static_cast<float>(1 - 0.45 * septum) + Eigen::Vector3f(0.55f, 0.18f, 0.14f) * static_cast<float>(0.45 * septum);
       c = c * static_cast<float>(1 - 0.6 * vessel) + Eigen::Vector3f(0.6f, 0.08f, 0.08f) * static_cast<float>(0.6 * vessel);
       t.texels[y * t.size + x] = c.cwiseMax(0.0f).cwiseMin(1.0f);
     }

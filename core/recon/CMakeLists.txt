@@ -1,0 +1,10 @@
+# core/recon: keyframes, the COLMAP SfM driver, densification, stereo, point-cloud cropping.
+add_library(resectar_recon STATIC
+  crop.cc crop.h
+  dense.cc dense.h
+  keyframes.cc keyframes.h
+  reconstruct.cc reconstruct.h
+  sfm.cc sfm.h
+)
+target_link_libraries(resectar_recon PUBLIC resectar_base resectar_io opencv_core
+  PRIVATE opencv_imgproc opencv_features2d opencv_imgcodecs opencv_calib3d opencv_videoio)

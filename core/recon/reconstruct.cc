@@ -1,0 +1,309 @@
+#include "core/recon/reconstruct.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/options.h"
+#include "core/io/calibration.h"
+#include "core/io/case_manifest.h"
+
+namespace resectar::recon {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+bool ReconstructOptions::Check() const {
+  RESECTAR_CHECK_OPTION(keyframes.Check() && sfm.Check() && dense.Check());
+  RESECTAR_CHECK_OPTION(stereo == "auto" || stereo == "off" || stereo == "side-by-side" || stereo == "interlaced");
+  RESECTAR_CHECK_OPTION(min_texture >= 0);
+  return true;
+}
+
+namespace {
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+json PoseJson(const Eigen::Isometry3d& T) {
+  json m = json::array();
+  for (int r = 0; r < 4; ++r) {
+    json row = json::array();
+    for (int c = 0; c < 4; ++c) row.push_back(T.matrix()(r, c));
+    m.push_back(row);
+  }
+  return m;
+}
+
+Eigen::Matrix3d Intrinsics(const io::CameraIntrinsics& c) { return c.K; }
+
+}  // namespace
+
+std::vector<KeyframeRecord> ReadKeyframes(const fs::path& case_dir) {
+  const fs::path path = case_dir / "keyframes" / "keyframes.json";
+  const json j = json::parse(base::ReadFileBytes(path), nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("keyframes") || !j["keyframes"].is_array()) {
+    throw base::FormatError(path.string(), "is not a keyframes file (no 'keyframes' array)");
+  }
+  std::vector<KeyframeRecord> out;
+  for (std::size_t i = 0; i < j["keyframes"].size(); ++i) {
+    const json& k = j["keyframes"][i];
+    const std::string where = "keyframes[" + std::to_string(i) + "]";
+    try {
+      KeyframeRecord r;
+      r.frame = k.at("frame").get<int>();
+      r.time_s = k.value("time_s", 0.0);
+      r.score = k.value("score", 0.0);
+      r.image = k.at("image").get<std::string>();
+      const json& m = k.at("camera_from_world");
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 4; ++b) r.camera_from_world.matrix()(a, b) = m.at(a).at(b).get<double>();
+      out.push_back(r);
+    } catch (const json::exception&) {
+      throw base::FormatError(path.string(), "needs frame, image and camera_from_world (4×4)", where);
+    }
+  }
+  return out;
+}
+
+ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOptions& o, const base::Progress& progress,
+                                 const std::function<void(const std::string&)>& log_line) {
+  base::CheckOptions(o, "reconstruct");
+  const auto t_start = std::chrono::steady_clock::now();
+  const io::CaseManifest m = io::LoadCase(case_dir);
+  if (m.exploration_video.empty()) {
+    throw base::InputError((case_dir / "case.json").string() + ": the case names no exploration video (field 'video.exploration')");
+  }
+  if (m.calibration.empty()) throw base::InputError((case_dir / "case.json").string() + ": the case has no calibration");
+  const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
+  ReconstructResult result;
+  result.inputs = {"case.json", m.calibration, m.exploration_video};
+  // Stereo: two files named in case.json, or one video holding both views.
+  StereoLayout layout = StereoLayout::kMono;
+  if (o.stereo == "auto" && !m.exploration_video_right.empty()) layout = StereoLayout::kTwoFiles;
+  if (o.stereo == "side-by-side") layout = StereoLayout::kSideBySide;
+  if (o.stereo == "interlaced") layout = StereoLayout::kInterlaced;
+  if (layout != StereoLayout::kMono && !calibration.is_stereo()) {
+    throw base::InputError((case_dir / m.calibration).string() + ": stereo video but the calibration has no right camera "
+                           "(camera_matrix_right, distortion_coefficients_right, R, T); use --stereo off");
+  }
+  if (layout == StereoLayout::kTwoFiles) result.inputs.push_back(m.exploration_video_right);
+  // The frame ports.json names enters the keyframes.
+  KeyframeOptions kopt = o.keyframes;
+  if (!m.ports.empty() && fs::exists(case_dir / m.ports)) {
+    const json ports = json::parse(base::ReadFileBytes(case_dir / m.ports), nullptr, false);
+    if (ports.is_object() && ports.contains("frame") && ports["frame"].is_number_integer()) {
+      kopt.extra_frame = ports["frame"].get<int>();
+      result.inputs.push_back(m.ports);
+    }
+  }
+  const fs::path stage = case_dir / ".reconstruct.partial";
+  std::error_code ec;
+  fs::remove_all(stage, ec);
+  struct Cleanup {
+    fs::path dir;
+    ~Cleanup() {
+      std::error_code e;
+      fs::remove_all(dir, e);
+    }
+  } cleanup{stage};
+
+  std::vector<Keyframe> keyframes;
+  SfmResult sfm;
+  double t_keyframes = 0, t_sfm = 0;
+  int attempts = 0;
+  for (;;) {
+    ++attempts;
+    const base::Progress p = progress.Sub(attempts == 1 ? 0.0 : 0.35, attempts == 1 ? 0.35 : 0.7);
+    auto t0 = std::chrono::steady_clock::now();
+    keyframes = SelectKeyframes(case_dir / m.exploration_video, calibration, kopt, layout,
+                                layout == StereoLayout::kTwoFiles ? case_dir / m.exploration_video_right : fs::path(),
+                                p.Sub(0.0, 0.15));
+    // A video without texture cannot be reconstructed; say so before COLMAP does obscurely.
+    std::vector<double> texture;
+    for (const auto& k : keyframes) texture.push_back(TextureStrength(k.image));
+    std::sort(texture.begin(), texture.end());
+    const double median_texture = texture[texture.size() / 2];
+    result.metrics["keyframe_texture"] = median_texture;
+    if (median_texture < o.min_texture) {
+      result.message = (case_dir / m.exploration_video).string() + ": the keyframes show almost no texture (median " +
+                       std::to_string(static_cast<int>(median_texture)) + " corners per megapixel, below " +
+                       std::to_string(static_cast<int>(o.min_texture)) + "); SfM needs surface detail";
+      result.metrics["keyframes_asked"] = kopt.intervals;
+      return result;
+    }
+    fs::create_directories(stage / "keyframes" / "images", ec);
+    if (layout != StereoLayout::kMono) fs::create_directories(stage / "keyframes" / "images_right", ec);
+    std::vector<int> frames;
+    for (const auto& k : keyframes) {
+      frames.push_back(k.frame);
+      if (!cv::imwrite((stage / "keyframes" / "images" / KeyframeImageName(k.frame)).string(), k.image)) {
+        throw base::IoError((stage / "keyframes" / "images").string(), "cannot write keyframe images");
+      }
+      if (!k.image_right.empty()) cv::imwrite((stage / "keyframes" / "images_right" / KeyframeImageName(k.frame)).string(), k.image_right);
+    }
+    t_keyframes += Seconds(t0);
+    t0 = std::chrono::steady_clock::now();
+    sfm = RunColmapSfm(stage / "sfm", stage / "keyframes" / "images", calibration.left, frames, o.sfm, p.Sub(0.15, 1.0), log_line);
+    t_sfm += Seconds(t0);
+    const bool enough = sfm.ok && sfm.camera_from_world.size() * 2 >= frames.size();
+    if (enough) break;
+    if (!o.retry || attempts >= 2) {
+      if (sfm.ok) {
+        sfm.ok = false;
+        sfm.message = "SfM posed only " + std::to_string(sfm.camera_from_world.size()) + " of " +
+                      std::to_string(frames.size()) + " keyframes";
+      }
+      result.message = sfm.message + (attempts > 1 ? " (also after retrying with " + std::to_string(kopt.intervals) + " intervals)" : "");
+      result.metrics["keyframes_asked"] = kopt.intervals;
+      result.metrics["sfm_attempts"] = attempts;
+      return result;
+    }
+    if (log_line) log_line("reconstruct: " + sfm.message + "; retrying with " + std::to_string(2 * kopt.intervals) + " intervals");
+    result.warnings.push_back("SfM failed with " + std::to_string(kopt.intervals) + " keyframe intervals (" + sfm.message +
+                              "); retried with " + std::to_string(2 * kopt.intervals));
+    kopt.intervals *= 2;
+    fs::remove_all(stage, ec);
+  }
+  if (!sfm.unposed.empty()) {
+    std::string list;
+    for (int f : sfm.unposed) list += (list.empty() ? "" : ", ") + std::to_string(f);
+    result.warnings.push_back("keyframes without a pose, dropped: " + list);
+  }
+
+  // ---- Dense cloud.
+  const auto t_dense0 = std::chrono::steady_clock::now();
+  const base::Progress pd = progress.Sub(0.7, 0.97);
+  std::vector<Eigen::Vector3d> sparse;
+  for (const auto& [id, p] : sfm.model.points) sparse.push_back(p.xyz);
+  DenseResult dense;
+  double scale_mm = 0.0;  // mm per SfM unit (stereo only)
+  if (layout == StereoLayout::kMono) {
+    std::vector<PosedView> views;
+    for (const auto& k : keyframes) {
+      if (!sfm.camera_from_world.count(k.frame)) continue;
+      views.push_back({k.frame, k.image, Intrinsics(calibration.left), sfm.camera_from_world.at(k.frame)});
+    }
+    dense = DensifyKeyframes(views, sparse, o.dense, pd);
+  } else {
+    // Each keyframe's own stereo pair, in mm; the SfM frame's scale from the sparse points.
+    Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+    right_from_left.linear() = calibration.stereo->right_from_left_R;
+    right_from_left.translation() = calibration.stereo->right_from_left_t;
+    std::vector<DepthMap> maps;
+    std::vector<double> ratios;
+    for (std::size_t i = 0; i < keyframes.size(); ++i) {
+      pd.Sub(0.0, 0.8).Report(static_cast<double>(i) / keyframes.size(), "stereo depth maps");
+      const Keyframe& k = keyframes[i];
+      if (!sfm.camera_from_world.count(k.frame) || k.image_right.empty()) continue;
+      DepthMap map = DepthFromPair(k.image, calibration.left.K, k.image_right, calibration.right->K, right_from_left,
+                                   20.0, 400.0, o.dense);
+      if (map.points.empty()) continue;
+      map.frame = k.frame;
+      map.camera_from_world = sfm.camera_from_world.at(k.frame);
+      for (const auto& p : sparse) {
+        const Eigen::Vector3d q = map.camera_from_world * p;
+        if (q.z() <= 0) continue;
+        const Eigen::Vector3d h = map.K_scaled * q;
+        const int x = static_cast<int>(std::lround(h.x() / h.z())), y = static_cast<int>(std::lround(h.y() / h.z()));
+        if (x < 0 || y < 0 || x >= map.depth.cols || y >= map.depth.rows) continue;
+        const float d = map.depth.at<float>(y, x);
+        if (d > 0) ratios.push_back(d / q.z());
+      }
+      maps.push_back(std::move(map));
+    }
+    if (ratios.size() < 20 || maps.empty()) {
+      result.message = "stereo: too few sparse SfM points fall on valid stereo depth to fix the scale";
+      return result;
+    }
+    std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+    scale_mm = ratios[ratios.size() / 2];
+    std::vector<double> medians;
+    for (auto& map : maps) {
+      const Eigen::Isometry3d world_from_cam = map.camera_from_world.inverse();
+      std::vector<double> z;
+      for (auto& p : map.points) {
+        z.push_back(p.z());
+        p = world_from_cam * (p / scale_mm);
+      }
+      for (auto& n : map.normals) n = world_from_cam.linear() * n;
+      map.depth /= scale_mm;
+      std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
+      medians.push_back(z[z.size() / 2] / scale_mm / map.K_scaled(0, 0));
+    }
+    std::sort(medians.begin(), medians.end());
+    dense = FuseDepthMaps(std::move(maps), o.dense.voxel_px * medians[medians.size() / 2], o.dense, pd.Sub(0.8, 1.0));
+    result.metrics["scale_mm_per_sfm_unit"] = scale_mm;
+  }
+  const double t_dense = Seconds(t_dense0);
+  if (!dense.ok) {
+    result.message = "densification failed: " + dense.message;
+    return result;
+  }
+
+  // ---- Write, then move into the case.
+  json kf = json::array(), unposed = json::array();
+  for (const auto& k : keyframes) {
+    if (!sfm.camera_from_world.count(k.frame)) {
+      unposed.push_back(k.frame);
+      continue;
+    }
+    json e = {{"frame", k.frame}, {"time_s", k.time_s}, {"score", k.score}, {"forced", k.forced},
+              {"image", "keyframes/images/" + KeyframeImageName(k.frame)},
+              {"camera_from_world", PoseJson(sfm.camera_from_world.at(k.frame))}};
+    if (!k.image_right.empty()) e["image_right"] = "keyframes/images_right/" + KeyframeImageName(k.frame);
+    kf.push_back(e);
+  }
+  json camera = json::array();
+  for (int r = 0; r < 3; ++r) camera.push_back({calibration.left.K(r, 0), calibration.left.K(r, 1), calibration.left.K(r, 2)});
+  json kj = {{"schema_version", 1},
+             {"video", m.exploration_video},
+             {"intervals", kopt.intervals},
+             {"images", "undistorted with the calibration: camera_matrix below, zero distortion"},
+             {"camera_matrix", camera},
+             {"world", "the SfM frame (arbitrary scale; the registration's reference frame is it scaled by s)"},
+             {"keyframes", kf},
+             {"unposed", unposed}};
+  if (scale_mm > 0) kj["scale_mm_per_sfm_unit"] = scale_mm;
+  base::WriteFileAtomic(stage / "keyframes" / "keyframes.json", kj.dump(1) + "\n");
+  io::WritePointCloud(stage / "cloud" / "dense.ply", dense.cloud);
+  for (const char* dir : {"keyframes", "sfm", "cloud"}) {
+    fs::remove_all(case_dir / dir, ec);
+    fs::rename(stage / dir, case_dir / dir, ec);
+    if (ec) throw base::IoError((case_dir / dir).string(), "cannot move the reconstruction into the case: " + ec.message());
+  }
+  for (const char* dir : {"keyframes", "cloud"}) {
+    for (const auto& e : fs::recursive_directory_iterator(case_dir / dir)) {
+      if (e.is_regular_file()) result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
+    }
+  }
+  std::sort(result.outputs.begin(), result.outputs.end());
+  auto& mt = result.metrics;
+  mt["keyframes_asked"] = kopt.intervals;
+  mt["keyframes_chosen"] = static_cast<int>(keyframes.size());
+  mt["keyframes_posed"] = static_cast<int>(sfm.camera_from_world.size());
+  mt["sfm_attempts"] = attempts;
+  mt["sfm_models"] = sfm.models_found;
+  mt["sparse_points"] = static_cast<int>(sfm.model.points.size());
+  mt["mean_reprojection_error_px"] = sfm.mean_reprojection_error_px;
+  mt["dense_points"] = dense.cloud.size();
+  mt["depth_maps"] = dense.depth_maps;
+  mt["depth_points_consistent_fraction"] = dense.raw_points ? static_cast<double>(dense.consistent_points) / dense.raw_points : 0.0;
+  mt["stereo"] = layout != StereoLayout::kMono;
+  mt["seconds_keyframes"] = t_keyframes;
+  for (const auto& [step, s] : sfm.seconds) mt["seconds_colmap_" + step] = s;
+  mt["seconds_sfm"] = t_sfm;
+  mt["seconds_dense"] = t_dense;
+  mt["seconds_total"] = Seconds(t_start);
+  result.ok = true;
+  result.message = sfm.message + ", " + std::to_string(dense.cloud.size()) + " dense points";
+  progress.Report(1.0, "reconstructed");
+  return result;
+}
+
+}  // namespace resectar::recon

@@ -1,0 +1,54 @@
+// `reconstruct`: exploratory video → keyframes → COLMAP SfM → dense cloud (core paper §2.3,
+// DESIGN.md §3/§4), or with a stereo laparoscope, keyframe stereo pairs in millimetres. Writes
+// keyframes/ (keyframes.json + undistorted images), sfm/ (the COLMAP workspace) and
+// cloud/dense.ply, all staged in a hidden folder and moved into the case only when complete.
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/base/progress.h"
+#include "core/recon/dense.h"
+#include "core/recon/keyframes.h"
+#include "core/recon/sfm.h"
+
+namespace resectar::recon {
+
+struct ReconstructOptions {
+  KeyframeOptions keyframes;
+  SfmOptions sfm;
+  DenseOptions dense;
+  std::string stereo = "auto";  // auto (two videos in case.json), off, side-by-side, interlaced
+  bool retry = true;            // when SfM fails, double the intervals and retry once (§2.3)
+  double min_texture = 50.0;    // keyframes' median corners per megapixel below this: refuse
+  bool Check() const;
+};
+
+struct ReconstructResult {
+  bool ok = false;
+  std::string message;
+  nlohmann::json metrics = nlohmann::json::object();
+  std::vector<std::string> inputs, outputs;  // case-relative
+  std::vector<std::string> warnings;
+};
+
+// Throws base::Error for bad input (no exploration video, unreadable files, missing colmap);
+// SfM failures are a result with ok == false, and leave the case's earlier results untouched.
+ReconstructResult RunReconstruct(const std::filesystem::path& case_dir, const ReconstructOptions& options,
+                                 const base::Progress& progress = base::Progress(),
+                                 const std::function<void(const std::string&)>& log_line = {});
+
+// keyframes/keyframes.json of a case: the posed keyframes with camera_from_world [SfM units].
+struct KeyframeRecord {
+  int frame = 0;
+  double time_s = 0.0, score = 0.0;
+  std::string image;  // case-relative
+  Eigen::Isometry3d camera_from_world = Eigen::Isometry3d::Identity();
+};
+std::vector<KeyframeRecord> ReadKeyframes(const std::filesystem::path& case_dir);
+
+}  // namespace resectar::recon
