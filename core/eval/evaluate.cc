@@ -237,13 +237,18 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
       const io::PointCloud cloud = io::ReadPointCloud(cloud_path);
       r.inputs.push_back("cloud/dense.ply");
-      std::vector<double> errors;
+      // The phantom's tray is the plane z = −0.5 mm of the scene; tray points beside the organ's
+      // base are within 5 mm of it too, so the error is also given without them.
+      std::vector<double> errors, above_tray;
       for (Eigen::Index i = 0; i < cloud.points.rows(); ++i) {
         const Eigen::Vector3d q = (scene_from_sfm * cloud.points.row(i).transpose().homogeneous()).head<3>();
         const double d = organ_query.Distance(q);
-        if (d <= 5.0) errors.push_back(d);
+        if (d > 5.0) continue;
+        errors.push_back(d);
+        if (q.z() > 1.5) above_tray.push_back(d);
       }
       metrics["cloud_error_mm"] = base::Distribution(errors);
+      metrics["cloud_error_above_tray_mm"] = base::Distribution(above_tray);
       metrics["cloud_organ_points"] = static_cast<int>(errors.size());
       metrics["cloud_off_organ_fraction"] = cloud.size() ? 1.0 - static_cast<double>(errors.size()) / cloud.size() : 0.0;
     }

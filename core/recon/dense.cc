@@ -17,6 +17,8 @@ bool DenseOptions::Check() const {
   RESECTAR_CHECK_OPTION(min_angle_deg > 0 && min_angle_deg < max_angle_deg && max_angle_deg < 90);
   RESECTAR_CHECK_OPTION(consistency > 0 && consistency < 0.2 && min_agreeing_views >= 0);
   RESECTAR_CHECK_OPTION(voxel_px > 0 && min_neighbours >= 0 && min_neighbours <= 26);
+  RESECTAR_CHECK_OPTION(edge_jump > 0 && edge_jump < 1);
+  RESECTAR_CHECK_OPTION(max_along >= 0 && max_along < 1 && max_axis_angle_deg > 0);
   return true;
 }
 
@@ -131,6 +133,15 @@ DepthMap DepthFromPair(const cv::Mat& image_a, const Eigen::Matrix3d& K_a_full, 
         return Eigen::Vector3d(q[0], q[1], q[2]);
       };
       const Eigen::Vector3d p = P(u, v);
+      // Depth edges (the organ's silhouette against the tray): semi-global matching fattens the
+      // foreground there, so points whose neighbours jump in depth are dropped.
+      bool jump = false;
+      for (int dv = -1; dv <= 1 && !jump; ++dv)
+        for (int du = -1; du <= 1 && !jump; ++du) {
+          const float zn = pts.at<cv::Vec3f>(v + dv, u + du)[2];
+          jump = zn <= 0.f || std::abs(zn - p.z()) > o.edge_jump * p.z();
+        }
+      if (jump) continue;
       Eigen::Vector3d n = (P(u + 1, v) - P(u - 1, v)).cross(P(u, v + 1) - P(u, v - 1));
       if (n.norm() < 1e-12) continue;
       n.normalize();
@@ -241,7 +252,7 @@ int ChoosePartner(const Eigen::Isometry3d& a, double depth, const std::vector<Ei
     // Rectification needs a baseline across the view, not along it (forward motion has its
     // epipole in the image, where no rectified pair exists).
     const double along = std::abs((cb - ca).normalized().dot(axis_a));
-    if (angle < o.min_angle_deg || angle > o.max_angle_deg || axes > o.max_axis_angle_deg || along > 0.25) continue;
+    if (angle < o.min_angle_deg || angle > o.max_angle_deg || axes > o.max_axis_angle_deg || along > o.max_along) continue;
     const double cost = std::abs(angle - 8.0) + 0.2 * axes + 40.0 * along;
     if (cost < best_cost) {
       best_cost = cost;

@@ -18,12 +18,14 @@
 namespace resectar::recon {
 
 struct DenseOptions {
-  double image_scale = 0.5;        // matching resolution (of 1280×720: 640×360)
+  double image_scale = 0.75;       // matching resolution (of 1280×720: 960×540)
   int block_size = 5;              // SGBM block [px]
   double min_angle_deg = 4.0;      // triangulation angle of a keyframe pair at the scene
   double max_angle_deg = 25.0;
-  double max_axis_angle_deg = 40.0;  // between the two optical axes
-  double consistency = 0.01;       // depths agree within this fraction
+  double max_axis_angle_deg = 45.0;  // between the two optical axes
+  double max_along = 0.25;         // |cos| of the angle between baseline and optical axis
+  double edge_jump = 0.01;         // drop points whose 3×3 neighbours differ in depth by more
+  double consistency = 0.005;       // depths agree within this fraction
   int min_agreeing_views = 1;      // other depth maps that must agree
   double voxel_px = 1.0;           // fusion voxel: this many matching pixels at the median depth
   int min_neighbours = 3;          // isolated voxels (fewer occupied neighbours of 26) removed

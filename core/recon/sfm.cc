@@ -16,6 +16,9 @@ bool SfmOptions::Check() const {
   RESECTAR_CHECK_OPTION(timeout_s > 0);
   RESECTAR_CHECK_OPTION(max_image_size >= 320 && max_num_features >= 500);
   RESECTAR_CHECK_OPTION(exhaustive_up_to >= 2 && threads >= 1);
+  RESECTAR_CHECK_OPTION(peak_threshold > 0 && peak_threshold < 0.1);
+  RESECTAR_CHECK_OPTION(init_min_num_inliers >= 10 && abs_pose_min_num_inliers >= 6);
+  RESECTAR_CHECK_OPTION(init_min_tri_angle_deg > 0 && init_min_tri_angle_deg < 60);
   return true;
 }
 
@@ -68,7 +71,8 @@ SfmResult RunColmapSfm(const fs::path& workspace, const fs::path& image_dir, con
         "--image_list_path", (workspace / "image_list.txt").string(), "--ImageReader.camera_model", "PINHOLE",
         "--ImageReader.single_camera", "1", "--ImageReader.camera_params", params, "--SiftExtraction.use_gpu", "0",
         "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(options.max_image_size),
-        "--SiftExtraction.max_num_features", std::to_string(options.max_num_features)},
+        "--SiftExtraction.max_num_features", std::to_string(options.max_num_features),
+        "--SiftExtraction.peak_threshold", Num(options.peak_threshold)},
        0.3},
       {exhaustive ? "exhaustive_matcher" : "sequential_matcher",
        {"colmap", exhaustive ? "exhaustive_matcher" : "sequential_matcher", "--database_path", db,
@@ -77,7 +81,10 @@ SfmResult RunColmapSfm(const fs::path& workspace, const fs::path& image_dir, con
       {"mapper",
        {"colmap", "mapper", "--database_path", db, "--image_path", image_dir.string(), "--output_path",
         (workspace / "sparse").string(), "--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_principal_point",
-        "0", "--Mapper.ba_refine_extra_params", "0", "--Mapper.num_threads", threads},
+        "0", "--Mapper.ba_refine_extra_params", "0", "--Mapper.num_threads", threads,
+        "--Mapper.init_min_num_inliers", std::to_string(options.init_min_num_inliers),
+        "--Mapper.abs_pose_min_num_inliers", std::to_string(options.abs_pose_min_num_inliers),
+        "--Mapper.init_min_tri_angle", Num(options.init_min_tri_angle_deg)},
        0.4},
   };
   double done = 0.0;

@@ -24,6 +24,12 @@ struct SfmOptions {
   double timeout_s = 900.0;      // per COLMAP step [s]
   int max_image_size = 1280;     // [px] for SIFT
   int max_num_features = 8192;
+  // Laparoscopic tissue is low in contrast: a lower SIFT peak threshold than COLMAP's 0.0067
+  // finds more features, and the mapper may start from, and add images with, fewer inliers.
+  double peak_threshold = 0.004;
+  int init_min_num_inliers = 50;     // COLMAP: 100
+  int abs_pose_min_num_inliers = 15;  // COLMAP: 30
+  double init_min_tri_angle_deg = 8.0;  // COLMAP: 16 (keyframes of a survey are close together)
   int exhaustive_up_to = 40;     // images; sequential matching above
   int threads = 2;
   bool Check() const;
