@@ -234,6 +234,12 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     if (n >= 3 && fs::exists(cloud_path)) {
       const Eigen::Matrix4d scene_from_sfm = Eigen::umeyama(sfm_c.leftCols(n), true_c.leftCols(n), true);
       const Eigen::Matrix3Xd aligned = (scene_from_sfm * sfm_c.leftCols(n).colwise().homogeneous()).topRows(3);
+      // A stereo reconstruction knows its scale: compare it with the alignment's.
+      const json kj = json::parse(base::ReadFileBytes(case_dir / "keyframes" / "keyframes.json"), nullptr, false);
+      if (kj.is_object() && kj.contains("scale_mm_per_sfm_unit") && kj["scale_mm_per_sfm_unit"].is_number()) {
+        const double aligned_scale = std::cbrt(scene_from_sfm.topLeftCorner<3, 3>().determinant());
+        metrics["stereo_scale_error"] = std::abs(kj["scale_mm_per_sfm_unit"].get<double>() / aligned_scale - 1.0);
+      }
       metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
       const io::PointCloud cloud = io::ReadPointCloud(cloud_path);
       r.inputs.push_back("cloud/dense.ply");

@@ -1,6 +1,8 @@
 // Depth from a pair of posed views against the phantom's rendered truth depth, and the cloud
 // crop. The phantom is small (640×360) so that the test is quick.
 #include <cmath>
+#include <fstream>
+#include <iostream>
 
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
@@ -85,6 +87,60 @@ TEST(DepthFromPair, MatchesTheRenderedTruthDepth) {
   // Single pair, before the cross-view consistency filter: median depth error below 1 % (about
   // 1 mm at this distance); gross mismatches (weakly textured patches) are left to the filter.
   EXPECT_LT(rel[rel.size() / 2], 0.01);
+}
+
+Eigen::Matrix3d ReadMatrix3(const fs::path& path) {
+  std::ifstream in(path);
+  Eigen::Matrix3d m;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) in >> m(r, c);
+  return m;
+}
+
+// Real stereo images of a silicone heart (no depth truth): the share of the mask with a valid
+// depth and the left-right consistency (left depths confirmed by the right view's own map).
+TEST(DepthFromPair, HamlynHeartPhantomStereoFrame) {
+  RESECTAR_REQUIRE_SHARED(dir, "hamlyn-heart-stereo");
+  const cv::Mat left = cv::imread((dir / "f7_dynamic_deint_L_0100.png").string());
+  const cv::Mat right = cv::imread((dir / "f7_dynamic_deint_R_0100.png").string());
+  const cv::Mat mask = cv::imread((dir / "f7_dynamic_deint_mask_0100.png").string(), cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(left.empty() || right.empty() || mask.empty());
+  const Eigen::Matrix3d Kl = ReadMatrix3(dir / "calib.left.intrinsic.txt"), Kr = ReadMatrix3(dir / "calib.right.intrinsic.txt");
+  Eigen::Matrix4d l2r;
+  std::ifstream in(dir / "calib.l2r.4x4");
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) in >> l2r(r, c);
+  const Eigen::Isometry3d right_from_left(l2r);
+  DenseOptions o;
+  o.image_scale = 1.0;
+  // The heart is some 40-150 mm from the scope.
+  const DepthMap l = DepthFromPair(left, Kl, right, Kr, right_from_left, 30.0, 200.0, o);
+  const DepthMap r = DepthFromPair(right, Kr, left, Kl, right_from_left.inverse(), 30.0, 200.0, o);
+  int in_mask = 0, valid = 0, checked = 0, consistent = 0;
+  for (int y = 0; y < mask.rows; ++y)
+    for (int x = 0; x < mask.cols; ++x) {
+      if (!mask.at<unsigned char>(y, x)) continue;
+      ++in_mask;
+      const float z = l.depth.at<float>(y, x);
+      if (z <= 0) continue;
+      ++valid;
+      // The point seen from the right camera, against the right view's own depth.
+      const Eigen::Vector3d p = Kl.inverse() * Eigen::Vector3d(x, y, 1.0) * z;
+      const Eigen::Vector3d q = right_from_left * p;
+      const Eigen::Vector3d h = Kr * q;
+      const int u = static_cast<int>(std::lround(h.x() / h.z())), v = static_cast<int>(std::lround(h.y() / h.z()));
+      if (u < 0 || v < 0 || u >= r.depth.cols || v >= r.depth.rows || r.depth.at<float>(v, u) <= 0) continue;
+      ++checked;
+      consistent += std::abs(r.depth.at<float>(v, u) - q.z()) < 0.01 * q.z();
+    }
+  ASSERT_GT(in_mask, 1000);
+  const double valid_share = static_cast<double>(valid) / in_mask;
+  const double lr = checked ? static_cast<double>(consistent) / checked : 0.0;
+  RecordProperty("valid_share_in_mask", std::to_string(valid_share));
+  RecordProperty("left_right_consistency", std::to_string(lr));
+  std::cout << "Hamlyn heart: valid depth in mask " << valid_share << ", left-right consistent " << lr << std::endl;
+  EXPECT_GT(valid_share, 0.5);
+  EXPECT_GT(lr, 0.9);  // depths agreeing within 1 % (about 0.8 mm at 80 mm)
 }
 
 TEST(CropCloud, KeepsPointsInsideEveryLassoThatSeesThem) {
