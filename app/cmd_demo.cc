@@ -27,7 +27,7 @@ struct Stage {
   const char* name;
   bool built;
 };
-constexpr Stage kPipeline[] = {{"info", true},      {"prepare", true},   {"reconstruct", false},
+constexpr Stage kPipeline[] = {{"info", true},      {"prepare", true},   {"reconstruct", true},
                                {"annotate", true}, {"register", false}, {"track", false},
                                {"overlay", false},  {"evaluate", true}};
 
@@ -146,6 +146,25 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       const base::Report prepared = base::ReadReport(out, "prepare");
       report.metrics["prepare_tets"] = prepared.metrics["tets"];
       report.metrics["prepare_nodes"] = prepared.metrics["nodes"];
+    } else if (name == "reconstruct") {
+      const io::CaseManifest cm = io::LoadCase(out);
+      if (cm.exploration_video.empty()) {
+        step.Report(1.0, "skipped reconstruct: the case has no exploration video");
+        skipped.push_back(stage.name);
+        continue;
+      }
+      const recon::ReconstructOptions defaults;
+      const int rc = RunReconstructStage(out, defaults, {{"case", out.string()}, {"keyframes", defaults.keyframes.intervals}},
+                                         context);
+      const base::Report rr = base::ReadReport(out, "reconstruct");
+      if (rc != kExitOk) {
+        ok = false;
+        report.message = "reconstruct failed: " + rr.message;
+        ran.push_back(stage.name);
+        break;
+      }
+      report.metrics["reconstruct_keyframes_posed"] = rr.metrics["keyframes_posed"];
+      report.metrics["reconstruct_dense_points"] = rr.metrics["dense_points"];
     } else if (name == "annotate") {
       // The operator's input needs the keyframes that reconstruct chooses.
       if (!fs::exists(out / "keyframes" / "keyframes.json") || io::LoadCase(out).ground_truth.empty()) {
@@ -181,8 +200,11 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   std::string names;
   for (const auto& n : not_built) names += (names.empty() ? "" : ", ") + n.get<std::string>();
   report.status = ok ? "ok" : "failed";
-  report.message = ok ? "ran " + std::to_string(ran.size()) + " stage(s); not built yet: " + names
-                      : "the case has missing or invalid files";
+  if (ok) {
+    report.message = "ran " + std::to_string(ran.size()) + " stage(s); not built yet: " + names;
+  } else if (report.message.empty()) {
+    report.message = "the case has missing or invalid files";
+  }
   const fs::path report_path = context.WriteReport(out, report);
   std::string ran_names;
   for (const auto& n : ran) ran_names += (ran_names.empty() ? "" : ", ") + n.get<std::string>();

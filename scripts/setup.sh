@@ -23,6 +23,7 @@ PACKAGES=(
   zlib1g-dev          # gzip/zlib label volumes
   nlohmann-json3-dev  # case manifest, reports
   libcgal-dev         # mesh repair, AABB trees (core/geometry/surface_repair.cc only)
+  colmap              # Structure-from-Motion (reconstruct; the executable, CPU only)
   tetgen              # conforming tet meshes, run as a program (AGPL-3: never linked)
   libcli11-dev        # command-line parsing
   libgtest-dev        # unit tests

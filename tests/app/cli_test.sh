@@ -29,7 +29,7 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 8 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 9 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -142,12 +142,19 @@ check options-unknown 2 "$resectar" info --options "$work/bad_opts.json" "$work/
 # The demo works on a copy and never writes into sample_cases/.
 hash_samples() { (cd "$source_dir/sample_cases" && find . -type f -print0 | sort -z | xargs -0 sha256sum); }
 before=$(hash_samples)
-# The first demo regenerates the sample's videos and ground truth (about 1.5 min); the others
-# run on the small phantom made above.
+# The first demo regenerates the sample's videos and ground truth (about 1.5 min) and runs the
+# whole built pipeline; the others run on a case with only pre-operative files.
+mkdir -p "$work/static" && cp -r "$work/prep/preop" "$work/prep/calibration" "$work/static/"
+cat >"$work/static/case.json" <<'JSON'
+{"schema_version": 1, "units": "mm", "name": "static", "organ_type": "kidney",
+ "preop": {"organ": "preop/organ.stl", "space": "RAS",
+           "tumours": [{"name": "T1", "surface": "preop/tumour_01.stl", "margin_mm": 5.0}]},
+ "calibration": "calibration/camera.yml"}
+JSON
 check demo 0 "$resectar" demo --out "$work/demo" && contains demo-not-built "Not built yet" \
   && contains demo-prepare "prepare"
 for f in case.json reports/demo.json preop/organ.stl video/exploration.avi video/live.avi ground_truth/rings.json \
-         reports/evaluate.json; do
+         reports/evaluate.json keyframes/keyframes.json cloud/dense.ply annotations/init.json; do
   if [ -f "$work/demo/$f" ]; then pass=$((pass + 1)); else echo "FAIL demo: no $f"; fail=$((fail + 1)); fi
 done
 if ls "$work/demo/logs/"demo-*.log >/dev/null 2>&1; then pass=$((pass + 1)); else
@@ -158,11 +165,13 @@ for field in '"command": "demo"' '"status": "ok"' '"elapsed_s"' '"version"' '"op
 done
 if grep -qF '"status": "ok"' "$work/demo/reports/evaluate.json"; then pass=$((pass + 1)); else
   echo "FAIL demo: evaluate of the regenerated sample is not ok"; fail=$((fail + 1)); fi
-"$resectar" -q demo --case "$work/phantom" --out "$work/demo-quiet" >"$work/quiet.out" 2>"$work/quiet.err"
+if grep -qF '"keyframes_posed"' "$work/demo/reports/evaluate.json"; then pass=$((pass + 1)); else
+  echo "FAIL demo: evaluate has no keyframes_posed"; fail=$((fail + 1)); fi
+"$resectar" -q demo --case "$work/static" --out "$work/demo-quiet" >"$work/quiet.out" 2>"$work/quiet.err"
 if [ $? -eq 0 ] && [ ! -s "$work/quiet.err" ]; then pass=$((pass + 1)); else
   echo "FAIL --quiet still printed on stderr:"; head -5 "$work/quiet.err"; fail=$((fail + 1)); fi
-check demo-again 1 "$resectar" demo --case "$work/phantom" --out "$work/demo" && contains demo-again "--force"
-check demo-force 0 "$resectar" demo --case "$work/phantom" --out "$work/demo" --force
+check demo-again 1 "$resectar" demo --case "$work/static" --out "$work/demo" && contains demo-again "--force"
+check demo-force 0 "$resectar" demo --case "$work/static" --out "$work/demo" --force
 check demo-into-samples 1 "$resectar" demo --out "$source_dir/sample_cases/kidney/out"
 mkdir -p "$work/other" && echo keep >"$work/other/file.txt"
 check demo-nonempty 1 "$resectar" demo --out "$work/other" --force
