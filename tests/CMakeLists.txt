@@ -17,6 +17,7 @@ add_executable(resectar_unit_tests
   core/guide/rings_test.cc
   core/io/annotations_test.cc
   core/recon/dense_test.cc
+  core/reg/init_test.cc
   core/recon/reconstruct_test.cc
   core/io/case_manifest_test.cc
   core/phantom/phantom_test.cc
@@ -31,7 +32,7 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_SHARED_DATA_DIR="${RESECTAR_SHARED_DATA_DIR}"
   RESECTAR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
-target_link_libraries(resectar_unit_tests PRIVATE resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
+target_link_libraries(resectar_unit_tests PRIVATE resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
   opencv_videoio opencv_imgproc opencv_calib3d VTK::IOImage VTK::CommonCore GTest::gtest GTest::gtest_main)
 gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 

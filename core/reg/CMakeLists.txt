@@ -1,0 +1,8 @@
+# core/reg: initialisation (PnP + scale), contour fragments; later the energy terms and the
+# stiff-to-flexible solver (DESIGN.md §4).
+add_library(resectar_reg STATIC
+  contours.cc contours.h
+  init.cc init.h
+)
+target_link_libraries(resectar_reg PUBLIC resectar_base resectar_geometry resectar_io opencv_core
+  PRIVATE opencv_imgproc opencv_calib3d)
