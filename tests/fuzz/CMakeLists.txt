@@ -5,7 +5,7 @@
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   message(FATAL_ERROR "RESECTAR_FUZZ needs clang (CC=clang CXX=clang++)")
 endif()
-set(readers stl ply obj nifti nrrd metaimage colmap_bin gmsh)
+set(readers stl ply obj nifti nrrd metaimage colmap_bin gmsh annotations)
 set(id 1)
 foreach(reader ${readers})
   add_executable(fuzz_${reader} fuzz_readers.cc)

@@ -6,6 +6,7 @@
 #include <string_view>
 
 #include "core/base/error.h"
+#include "core/io/annotations.h"
 #include "core/io/colmap_model.h"
 #include "core/io/label_volume.h"
 #include "core/io/mesh_io.h"
@@ -40,6 +41,18 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     io::ValidateColmapModel(m, "model");
 #elif RESECTAR_FUZZ_TARGET == 8
     io::ParseGmsh(bytes, "fuzz.msh");
+#elif RESECTAR_FUZZ_TARGET == 9
+    // The operator's annotation files (contours, init pairs, crop lasso) as any JSON.
+    const nlohmann::json j = nlohmann::json::parse(bytes, nullptr, /*allow_exceptions=*/false);
+    if (!j.is_discarded()) {
+      io::AnnotationContext c;
+      c.width = 1280;
+      c.height = 720;
+      c.keyframes = {0, 5, 30};
+      try { io::ParseContours(j, "contours.json", c); } catch (const base::Error&) {}
+      try { io::ParseInit(j, "init.json", c); } catch (const base::Error&) {}
+      io::ParseCrop(j, "crop.json", c);
+    }
 #else
 #error "RESECTAR_FUZZ_TARGET must name a reader"
 #endif

@@ -10,7 +10,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 bad="$here/../data/bad"
 declare -A patterns=(
   [stl]="*.stl" [ply]="*.ply" [obj]="*.obj" [nifti]="*.nii *.nii.gz" [nrrd]="*.nrrd"
-  [metaimage]="*.mha *.mhd" [colmap_bin]="colmap_*/*.bin" [gmsh]="*.msh")
+  [metaimage]="*.mha *.mhd" [colmap_bin]="colmap_*/*.bin" [gmsh]="*.msh" [annotations]="*.json")
 run_one() {
   local t=$1
   local seeds="$build/seeds-$t"
@@ -26,7 +26,7 @@ run_one() {
   echo "fuzz_$t: exit $? $(grep -E 'stat::number_of_executed_units' "$build/fuzz-$t.log" | tail -1)" \
        "findings: $(ls "$found" | wc -l)"
 }
-targets=(stl ply obj nifti nrrd metaimage colmap_bin gmsh)
+targets=(stl ply obj nifti nrrd metaimage colmap_bin gmsh annotations)
 jobs=${JOBS:-2}
 for ((i = 0; i < ${#targets[@]}; i += jobs)); do
   for ((k = i; k < i + jobs && k < ${#targets[@]}; ++k)); do run_one "${targets[k]}" & done

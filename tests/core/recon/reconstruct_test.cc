@@ -148,5 +148,19 @@ TEST(Reconstruct, ColmapFindingNoModelIsAFailedResultAfterOneRetry) {
   EXPECT_FALSE(HasResults(dir / "case"));
 }
 
+TEST(Reconstruct, ColmapTimeoutStopsItAndFails) {
+  if (base::FindProgram("colmap").empty()) GTEST_SKIP() << "colmap is not installed (scripts/setup.sh installs it)";
+  test::TempDir dir;
+  MakeVideoCase(dir / "case", 30, RandomBlobs);
+  ReconstructOptions o;
+  o.keyframes.intervals = 6;
+  o.sfm.timeout_s = 0.05;
+  o.retry = false;
+  const ReconstructResult r = RunReconstruct(dir / "case", o);
+  EXPECT_FALSE(r.ok);
+  EXPECT_NE(r.message.find("timed out"), std::string::npos) << r.message;
+  EXPECT_FALSE(HasResults(dir / "case"));
+}
+
 }  // namespace
 }  // namespace resectar::recon
