@@ -32,6 +32,12 @@ void Rasterize(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_model,
   out->face.assign(n, -1);
   out->bary.resize(2 * n);  // meaningful only where face >= 0: not cleared
   out->skipped_near = 0;
+  // Raw pointers: stores through the vectors' elements could otherwise alias their own data
+  // pointers, and the compiler would reload them for every pixel.
+  float* const depth_buf = out->depth.data();
+  std::int32_t* const face_buf = out->face.data();
+  float* const bary_buf = out->bary.data();
+  const int width = cam.width;
   // Vertices in camera coordinates and pixels, once.
   const Eigen::Index nv = mesh.V.rows();
   std::vector<Eigen::Vector3d> pc(static_cast<std::size_t>(nv));
@@ -103,7 +109,7 @@ void Rasterize(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_model,
       const int s1 = x_lo + std::min(x_hi - x_lo, static_cast<int>(std::ceil(hi)) + 1);
       // Evaluated directly at the span start (not stepped) so rounding matches a fresh Edge().
       double wa = Edge(b, c, s0, y), wb = Edge(c, a, s0, y), wc = Edge(a, b, s0, y);
-      std::size_t k = out->index(s0, y);
+      std::size_t k = static_cast<std::size_t>(y) * width + s0;
       for (int x = s0; x <= s1; ++x, ++k, wa += da, wb += db, wc += dc) {
         if (!((wa >= ta) & (wb >= tb) & (wc >= tc))) continue;
         // Perspective-correct interpolation: screen weights / depth, renormalised. In float:
@@ -111,12 +117,12 @@ void Rasterize(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_model,
         // above stays in double, so coverage is exact).
         const float la = static_cast<float>(wa) * fka, lb = static_cast<float>(wb) * fkb, lc = static_cast<float>(wc) * fkc;
         const float z = 1.0f / (la + lb + lc);
-        if (z >= out->depth[k]) continue;
-        out->depth[k] = z;
-        out->face[k] = static_cast<std::int32_t>(f);
+        if (z >= depth_buf[k]) continue;
+        depth_buf[k] = z;
+        face_buf[k] = static_cast<std::int32_t>(f);
         // Weights of the face's vertices 1 and 2.
-        out->bary[2 * k] = (swapped ? lc : lb) * z;
-        out->bary[2 * k + 1] = (swapped ? lb : lc) * z;
+        bary_buf[2 * k] = (swapped ? lc : lb) * z;
+        bary_buf[2 * k + 1] = (swapped ? lb : lc) * z;
       }
     }
   }
