@@ -241,6 +241,29 @@ void StvkModel::Hessian(const Eigen::MatrixX3d& X, Eigen::SparseMatrix<double>* 
   for (std::size_t k = 0; k < n; ++k) values[hessian_slots_[k]] += blocks[k];
 }
 
+void StvkModel::TetResiduals(int t, const Eigen::Matrix<double, 4, 3>& x, Eigen::Matrix<double, 6, 1>* r,
+                             Eigen::Matrix<double, 6, 12>* jacobian) const {
+  if (t < 0 || t >= num_tets()) throw std::invalid_argument("StVK model: tet index out of range");
+  const TetData& d = data_[t];
+  Eigen::Matrix3d Ds;
+  Ds.col(0) = (x.row(1) - x.row(0)).transpose();
+  Ds.col(1) = (x.row(2) - x.row(0)).transpose();
+  Ds.col(2) = (x.row(3) - x.row(0)).transpose();
+  const Eigen::Matrix3d F = Ds * d.Dm_inv;
+  if (r) *r = d.Lt * StrainVector(GreenStrain(F));
+  if (!jacobian) return;
+  Eigen::Matrix<double, 6, 12> de;
+  for (int m = 0; m < 4; ++m) {
+    const Eigen::Vector3d g = d.grad.row(m).transpose();
+    for (int i = 0; i < 3; ++i) {
+      const Eigen::Vector3d Fi = F.row(i).transpose();
+      const Eigen::Matrix3d dE = 0.5 * (g * Fi.transpose() + Fi * g.transpose());
+      de.col(3 * m + i) = StrainVector(dE);
+    }
+  }
+  *jacobian = d.Lt * de;
+}
+
 void StvkModel::Residuals(const Eigen::MatrixX3d& X, Eigen::VectorXd* residuals,
                           Eigen::SparseMatrix<double, Eigen::RowMajor>* jacobian) const {
   if (X.rows() != num_nodes_) throw std::invalid_argument("StVK model: X has the wrong node count");

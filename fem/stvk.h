@@ -61,6 +61,11 @@ class StvkModel {
   // storage, 12 entries per row). Either output may be null.
   void Residuals(const Eigen::MatrixX3d& X, Eigen::VectorXd* residuals,
                  Eigen::SparseMatrix<double, Eigen::RowMajor>* jacobian) const;
+  // One tet's 6 residuals (|r|² = its energy) at the positions x of its 4 nodes (rows, in
+  // tets() order), and dr/dx (column 3·m + i: node m, axis i). Either output may be null. For
+  // solvers that assemble per element (Ceres residual blocks).
+  void TetResiduals(int t, const Eigen::Matrix<double, 4, 3>& x, Eigen::Matrix<double, 6, 1>* r,
+                    Eigen::Matrix<double, 6, 12>* jacobian) const;
 
  private:
   struct TetData {

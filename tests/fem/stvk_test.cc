@@ -110,6 +110,31 @@ TEST(Stvk, ResidualsSquareToTheEnergyAndTheirJacobianIsExact) {
   EXPECT_LT((2.0 * J.transpose() * r - grad).norm(), 1e-9 * grad.norm());
 }
 
+TEST(Stvk, PerTetResidualsMatchTheAssembledOnes) {
+  const GridModel g = Ball(8.0, 4.0);
+  const StvkModel model = MakeModel(g, 6);
+  const Eigen::MatrixX3d X = Perturbed(g.V, 1.0, 6);
+  Eigen::VectorXd r;
+  Eigen::SparseMatrix<double, Eigen::RowMajor> J;
+  model.Residuals(X, &r, &J);
+  const Eigen::MatrixXd Jd = Eigen::MatrixXd(J);
+  for (int t = 0; t < model.num_tets(); t += 7) {
+    Eigen::Matrix<double, 4, 3> x;
+    for (int m = 0; m < 4; ++m) x.row(m) = X.row(model.tets()(t, m));
+    Eigen::Matrix<double, 6, 1> rt;
+    Eigen::Matrix<double, 6, 12> Jt;
+    model.TetResiduals(t, x, &rt, &Jt);
+    EXPECT_LT((rt - r.segment<6>(6 * t)).norm(), 1e-12 * (1 + rt.norm()));
+    for (int m = 0; m < 4; ++m)
+      for (int i = 0; i < 3; ++i) {
+        const Eigen::VectorXd col = Jd.block(6 * t, 3 * model.tets()(t, m) + i, 6, 1);
+        EXPECT_LT((Jt.col(3 * m + i) - col).norm(), 1e-12 * (1 + col.norm()));
+      }
+  }
+  EXPECT_THROW(model.TetResiduals(model.num_tets(), Eigen::Matrix<double, 4, 3>::Zero(), nullptr, nullptr),
+               std::invalid_argument);
+}
+
 TEST(Stvk, RigidMotionsHaveNoEnergyAndNoForce) {
   const GridModel g = Ball(10.0, 3.0);
   const StvkModel model = MakeModel(g, 8);
