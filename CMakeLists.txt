@@ -38,6 +38,7 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CGAL 5.5 REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(Ceres 2.1 REQUIRED)  # registration: residual blocks evaluated by ceres::Problem (DESIGN.md §4)
 # Debian's VTK 9.1 config needs MPI::MPI_C to exist before it is loaded (DESIGN.md §7).
 find_package(MPI COMPONENTS C REQUIRED)
 find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel IOXML IOLegacy IOImage FiltersCore)

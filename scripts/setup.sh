@@ -24,6 +24,7 @@ PACKAGES=(
   nlohmann-json3-dev  # case manifest, reports
   libcgal-dev         # mesh repair, AABB trees (core/geometry/surface_repair.cc only)
   colmap              # Structure-from-Motion (reconstruct; the executable, CPU only)
+  libceres-dev        # least squares: the registration's residual blocks (core/reg)
   tetgen              # conforming tet meshes, run as a program (AGPL-3: never linked)
   libcli11-dev        # command-line parsing
   libgtest-dev        # unit tests

@@ -18,6 +18,7 @@ add_executable(resectar_unit_tests
   core/io/annotations_test.cc
   core/recon/dense_test.cc
   core/reg/init_test.cc
+  core/reg/terms_test.cc
   core/recon/reconstruct_test.cc
   core/io/case_manifest_test.cc
   core/phantom/phantom_test.cc
@@ -33,7 +34,7 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 target_link_libraries(resectar_unit_tests PRIVATE resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
-  opencv_videoio opencv_imgproc opencv_calib3d VTK::IOImage VTK::CommonCore GTest::gtest GTest::gtest_main)
+  opencv_videoio opencv_imgproc opencv_calib3d VTK::IOImage VTK::CommonCore Ceres::ceres GTest::gtest GTest::gtest_main)
 gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # Layering (DESIGN.md §1): no Qt or VTK rendering below ui/, no OpenCV or VTK in fem/.

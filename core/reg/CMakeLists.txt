@@ -3,6 +3,7 @@
 add_library(resectar_reg STATIC
   contours.cc contours.h
   init.cc init.h
+  terms.cc terms.h
 )
-target_link_libraries(resectar_reg PUBLIC resectar_base resectar_geometry resectar_io opencv_core
-  PRIVATE opencv_imgproc opencv_calib3d)
+target_link_libraries(resectar_reg PUBLIC resectar_base resectar_geometry resectar_io resectar_fem opencv_core
+  PRIVATE opencv_imgproc opencv_calib3d Ceres::ceres)
