@@ -57,9 +57,8 @@ int RunReconstructStage(const fs::path& case_dir, const recon::ReconstructOption
 namespace {
 int RunReconstructCommand(ReconstructCli& cli, const CLI::App& sub, CommandContext& context) {
   const fs::path case_dir = cli.case_dir;
-  io::LoadCase(case_dir);
+  const io::CaseManifest m = io::LoadCase(case_dir);  // checked before anything is written
   context.AttachCaseLog(case_dir);
-  const io::CaseManifest m = io::LoadCase(case_dir);
   context.WarnIfStale(case_dir, {m.exploration_video, m.calibration});
   return RunReconstructStage(case_dir, cli.options, EffectiveOptions(sub), context);
 }
