@@ -186,10 +186,25 @@ struct SurfaceQuery::Impl {
   Mesh mesh;
   std::unique_ptr<Tree> tree;
   std::unique_ptr<CGAL::Side_of_triangle_mesh<Mesh, K>> side;
+  TriMesh input;                // for barycentrics in the input's face numbering
+  std::vector<int> input_face;  // CGAL face index -> input face index
 };
 
 SurfaceQuery::SurfaceQuery(const TriMesh& closed) : impl_(std::make_unique<Impl>()) {
-  impl_->mesh = ToCgal(closed);
+  // As ToCgal, remembering which input face each CGAL face is (a face CGAL refuses to add,
+  // e.g. a non-manifold one, would otherwise shift the numbering).
+  impl_->input = closed;
+  {
+    std::vector<Mesh::Vertex_index> v(static_cast<std::size_t>(closed.V.rows()));
+    for (Eigen::Index i = 0; i < closed.V.rows(); ++i) {
+      v[i] = impl_->mesh.add_vertex(Point(closed.V(i, 0), closed.V(i, 1), closed.V(i, 2)));
+    }
+    for (Eigen::Index f = 0; f < closed.F.rows(); ++f) {
+      if (impl_->mesh.add_face(v[closed.F(f, 0)], v[closed.F(f, 1)], v[closed.F(f, 2)]) != Mesh::null_face()) {
+        impl_->input_face.push_back(static_cast<int>(f));
+      }
+    }
+  }
   impl_->tree = std::make_unique<Tree>(faces(impl_->mesh).first, faces(impl_->mesh).second, impl_->mesh);
   impl_->tree->accelerate_distance_queries();
   impl_->side = std::make_unique<CGAL::Side_of_triangle_mesh<Mesh, K>>(*impl_->tree);
@@ -203,6 +218,28 @@ bool SurfaceQuery::Inside(const Eigen::Vector3d& p) const {
 
 double SurfaceQuery::Distance(const Eigen::Vector3d& p) const {
   return std::sqrt(impl_->tree->squared_distance(Point(p.x(), p.y(), p.z())));
+}
+
+SurfaceQuery::ClosestHit SurfaceQuery::Closest(const Eigen::Vector3d& p) const {
+  const auto [q, fd] = impl_->tree->closest_point_and_primitive(Point(p.x(), p.y(), p.z()));
+  ClosestHit hit;
+  hit.point = Eigen::Vector3d(q.x(), q.y(), q.z());
+  hit.face = impl_->input_face[static_cast<std::size_t>(fd.idx())];
+  const auto& V = impl_->input.V;
+  const auto& F = impl_->input.F;
+  const Eigen::Vector3d a = V.row(F(hit.face, 0)).transpose(), b = V.row(F(hit.face, 1)).transpose(),
+                        c = V.row(F(hit.face, 2)).transpose();
+  // Barycentrics of the (in-plane) closest point.
+  const Eigen::Vector3d v0 = b - a, v1 = c - a, v2 = hit.point - a;
+  const double d00 = v0.dot(v0), d01 = v0.dot(v1), d11 = v1.dot(v1), d20 = v2.dot(v0), d21 = v2.dot(v1);
+  const double den = d00 * d11 - d01 * d01;
+  if (den > 0) {
+    const double w1 = (d11 * d20 - d01 * d21) / den, w2 = (d00 * d21 - d01 * d20) / den;
+    hit.bary = Eigen::Vector3d(1.0 - w1 - w2, w1, w2);
+  } else {
+    hit.bary = Eigen::Vector3d(1.0, 0.0, 0.0);  // degenerate face: its first vertex
+  }
+  return hit;
 }
 
 double SurfaceQuery::SignedDistance(const Eigen::Vector3d& p) const {

@@ -57,6 +57,16 @@ class SurfaceQuery {
   // True when the axis-aligned box [lo, hi] meets the surface itself.
   bool BoxTouchesSurface(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) const;
 
+  // The closest surface point to p: its position, the input mesh's face index and the
+  // barycentric weights of that face's vertices 0, 1, 2 (they sum to 1; the registration's
+  // point term writes the point as their combination).
+  struct ClosestHit {
+    Eigen::Vector3d point = Eigen::Vector3d::Zero();
+    int face = -1;
+    Eigen::Vector3d bary = Eigen::Vector3d::Zero();
+  };
+  ClosestHit Closest(const Eigen::Vector3d& p) const;
+
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;

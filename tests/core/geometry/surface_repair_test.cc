@@ -108,6 +108,26 @@ TEST(SurfaceQuery, InsideAndDistance) {
   EXPECT_FALSE(q.BoxTouchesSurface({4, 4, 4}, {6, 6, 6}));
 }
 
+TEST(SurfaceQuery, ClosestPointWithFaceAndBarycentrics) {
+  const TriMesh cube = Cube(10);
+  const SurfaceQuery q(cube);
+  for (const Eigen::Vector3d p : {Eigen::Vector3d(15, 3, 4), Eigen::Vector3d(2, 7, -6), Eigen::Vector3d(5, 5, 5.5),
+                                  Eigen::Vector3d(13, 14, 3)}) {
+    const SurfaceQuery::ClosestHit h = q.Closest(p);
+    ASSERT_GE(h.face, 0);
+    ASSERT_LT(h.face, cube.num_faces());
+    EXPECT_NEAR((h.point - p).norm(), q.Distance(p), 1e-12);
+    EXPECT_NEAR(h.bary.sum(), 1.0, 1e-12);
+    EXPECT_GE(h.bary.minCoeff(), -1e-12);
+    // The point is the face's vertices combined with the barycentrics.
+    Eigen::Vector3d combined = Eigen::Vector3d::Zero();
+    for (int k = 0; k < 3; ++k) combined += h.bary[k] * cube.V.row(cube.F(h.face, k)).transpose();
+    EXPECT_LT((combined - h.point).norm(), 1e-9);
+  }
+  EXPECT_NEAR(q.Closest({15, 3, 4}).point.x(), 10.0, 1e-12);
+  EXPECT_NEAR(q.Closest({13, 14, 3}).point.y(), 10.0, 1e-12);  // the edge x = y = 10
+}
+
 // The safe margin must be the true offset: for a cube of side a the offset volume is
 // a³ + 6a²w + 3πaw² + 4πw³/3 (faces, quarter-cylinder edges, sphere-octant corners).
 TEST(OffsetSurface, CubeAndSphereVolumesWithinTwoPercent) {
