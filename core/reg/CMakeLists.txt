@@ -2,6 +2,7 @@
 # stiff-to-flexible solver (DESIGN.md §4).
 add_library(resectar_reg STATIC
   contours.cc contours.h
+  correspondences.cc correspondences.h
   gauss_newton.cc gauss_newton.h
   init.cc init.h
   terms.cc terms.h

@@ -8,6 +8,7 @@
 #include "core/base/error.h"
 #include "core/geometry/shapes.h"
 #include "core/reg/contours.h"
+#include "core/reg/correspondences.h"
 #include "core/reg/init.h"
 
 namespace resectar::reg {
@@ -124,6 +125,38 @@ TEST(SnapStroke, RoughStrokeSnapsToTheEdge) {
   // In the stroke's direction: it starts near the stroke's start.
   EXPECT_LT((fragment.front() - stroke.front()).norm(), 8.0);
   EXPECT_LT((fragment.back() - stroke.back()).norm(), 8.0);
+}
+
+TEST(MatchContours, ContourPixelsMeetTheNearestSilhouetteAndTheSurfaceUnderIt) {
+  // A sphere of radius 20 mm at 100 mm: its silhouette is a circle of about 914 · 20 / 98 px.
+  const geometry::TriMesh sphere = geometry::MakeIcosphere(5, 20.0);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.translation() = Eigen::Vector3d(0, 0, 100);
+  geometry::PinholeCamera cam;
+  cam.width = 640;
+  cam.height = 480;
+  cam.fx = cam.fy = 914;
+  cam.cx = 319.5;
+  cam.cy = 239.5;
+  const double radius = 914 * 20 / std::sqrt(100.0 * 100.0 - 20.0 * 20.0);
+  io::Polyline2d fragment;
+  for (int k = 0; k < 30; ++k) {
+    const double a = 0.1 * k;
+    fragment.emplace_back(319.5 + (radius + 5) * std::cos(a), 239.5 + (radius + 5) * std::sin(a));
+  }
+  const std::vector<ContourMatch> m = MatchContours(sphere, T, cam, {fragment});
+  ASSERT_EQ(m.size(), fragment.size());
+  for (const ContourMatch& c : m) {
+    EXPECT_NEAR(c.distance_px, 5.0, 1.5);
+    ASSERT_GE(c.face, 0);
+    // The surface point under the silhouette pixel projects onto that pixel.
+    Eigen::Vector3d p = Eigen::Vector3d::Zero();
+    for (int k = 0; k < 3; ++k) p += c.bary[k] * sphere.V.row(sphere.F(c.face, k)).transpose();
+    const Eigen::Vector2d px = cam.Project(T * p);
+    EXPECT_LT((px - c.silhouette.cast<double>()).norm(), 0.75);
+  }
+  // Far from the silhouette: left out.
+  EXPECT_TRUE(MatchContours(sphere, T, cam, {{Eigen::Vector2d(5, 5), Eigen::Vector2d(8, 5)}}, 40.0).empty());
 }
 
 }  // namespace
