@@ -18,6 +18,7 @@ add_executable(resectar_unit_tests
   core/io/annotations_test.cc
   core/recon/dense_test.cc
   core/reg/init_test.cc
+  core/reg/model_test.cc
   core/reg/gauss_newton_test.cc
   core/reg/terms_test.cc
   core/recon/reconstruct_test.cc

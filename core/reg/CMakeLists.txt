@@ -5,6 +5,7 @@ add_library(resectar_reg STATIC
   correspondences.cc correspondences.h
   gauss_newton.cc gauss_newton.h
   init.cc init.h
+  model.cc model.h
   terms.cc terms.h
 )
 target_link_libraries(resectar_reg PUBLIC resectar_base resectar_geometry resectar_io resectar_fem opencv_core
