@@ -191,4 +191,18 @@ nlohmann::json EffectiveOptions(const CLI::App& sub) {
   return j;
 }
 
+int RunWithFailureReport(const fs::path& case_dir, base::Report& report, CommandContext& context,
+                         const std::function<int()>& body) {
+  try {
+    return body();
+  } catch (const base::CancelledError&) {
+    throw;
+  } catch (const base::Error& e) {
+    report.status = "failed";
+    report.message = e.what();
+    context.WriteReport(case_dir, report);
+    throw;
+  }
+}
+
 }  // namespace resectar::app

@@ -84,4 +84,10 @@ std::vector<std::string> OptionsFileArguments(const fs::path& file, const CLI::A
 // The effective value of every option of `sub` (given, from a file, or default), for reports.
 nlohmann::json EffectiveOptions(const CLI::App& sub);
 
+// Runs a stage whose `body` fills and writes `report`. When the body throws a base::Error (not a
+// cancellation), the report is written as "failed" with the error's message and the error is
+// rethrown, so that every stage leaves a report saying why it stopped.
+int RunWithFailureReport(const fs::path& case_dir, base::Report& report, CommandContext& context,
+                         const std::function<int()>& body);
+
 }  // namespace resectar::app

@@ -25,7 +25,7 @@ int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& option
   base::Report report;
   report.command = "prepare";
   report.options = effective_options;
-  try {
+  return RunWithFailureReport(case_dir, report, context, [&] {
     const prep::PrepareResult r = prep::RunPrepare(case_dir, options, context.progress());
     context.console().Finish();
     for (const auto& w : r.warnings) base::LogWarning() << w;
@@ -43,14 +43,7 @@ int RunPrepareStage(const fs::path& case_dir, const prep::PrepareOptions& option
               << " ml\n  model in " << (case_dir / "model").string() << ", report " << path.string()
               << std::endl;
     return kExitOk;
-  } catch (const base::CancelledError&) {
-    throw;
-  } catch (const base::Error& e) {
-    report.status = "failed";
-    report.message = e.what();
-    context.WriteReport(case_dir, report);
-    throw;
-  }
+  });
 }
 
 namespace {

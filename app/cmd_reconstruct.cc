@@ -22,7 +22,7 @@ int RunReconstructStage(const fs::path& case_dir, const recon::ReconstructOption
   base::Report report;
   report.command = "reconstruct";
   report.options = effective_options;
-  try {
+  return RunWithFailureReport(case_dir, report, context, [&] {
     const recon::ReconstructResult r = recon::RunReconstruct(
         case_dir, options, context.progress(), [](const std::string& line) { base::LogDebug() << line; });
     context.console().Finish();
@@ -44,14 +44,7 @@ int RunReconstructStage(const fs::path& case_dir, const recon::ReconstructOption
               << " px, " << r.metrics["seconds_total"] << " s\n  cloud " << (case_dir / "cloud" / "dense.ply").string()
               << ", report " << path.string() << std::endl;
     return kExitOk;
-  } catch (const base::CancelledError&) {
-    throw;
-  } catch (const base::Error& e) {
-    report.status = "failed";
-    report.message = e.what();
-    context.WriteReport(case_dir, report);
-    throw;
-  }
+  });
 }
 
 namespace {

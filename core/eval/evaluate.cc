@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <sstream>
 
 #include <Eigen/Dense>
@@ -49,7 +50,8 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   EvaluateResult r;
   auto& metrics = r.metrics;
   // Truth surfaces: closed, tumours inside the organ.
-  const auto organ = io::ReadMesh(gt / "organ.vtp").mesh;
+  const io::MeshFile organ_file = io::ReadMesh(gt / "organ.vtp");
+  const geometry::TriMesh& organ = organ_file.mesh;
   r.inputs.push_back(m.ground_truth + "/organ.vtp");
   const geometry::SurfaceQuery organ_query(organ);
   int surfaces = 1, closed = geometry::AnalyzeMesh(organ).closed ? 1 : 0, inside = 0, tumours = 0;
@@ -75,7 +77,6 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // How much the deformation matters: the best rigid fit of the pre-operative organ to the true
   // intra-operative one (least squares over the known vertex correspondence, Kabsch — what no
   // rigid registration can beat), and the tumour centroid errors it leaves.
-  const io::MeshFile organ_file = io::ReadMesh(gt / "organ.vtp");
   const auto preop_it = organ_file.point_data.find("preop_position");
   const fs::path truth_path = gt / "truth.json";
   if (preop_it != organ_file.point_data.end() && preop_it->second.cols() == 3 && fs::exists(truth_path)) {
@@ -126,6 +127,13 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     videos.push_back({"exploration_right", m.exploration_video_right, "exploration", &*calibration.right, right_from_left});
     videos.push_back({"live_right", m.live_video_right, "live", &*calibration.right, right_from_left});
   }
+  // Truth trajectories, each read once (the keyframe checks below reuse the exploration one).
+  std::map<std::string, std::vector<Eigen::Isometry3d>> truth_poses;
+  auto truth = [&](const std::string& video) -> const std::vector<Eigen::Isometry3d>& {
+    auto it = truth_poses.find(video);
+    if (it == truth_poses.end()) it = truth_poses.emplace(video, ReadPoses(gt / (video + "_camera_from_scene.csv"))).first;
+    return it->second;
+  };
   std::vector<double> ious;
   int mismatched = 0;
   for (const EyeVideo& eye : videos) {
@@ -134,8 +142,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     if (rel.empty()) continue;
     const geometry::PinholeCamera cam = io::ToPinhole(*eye.intrinsics);
     const geometry::LensDistortion lens(eye.intrinsics->K, eye.intrinsics->distortion, cam.width, cam.height);
-    const fs::path poses_path = gt / (eye.poses + "_camera_from_scene.csv");
-    std::vector<Eigen::Isometry3d> poses = ReadPoses(poses_path);
+    std::vector<Eigen::Isometry3d> poses = truth(eye.poses);
     for (auto& T : poses) T = eye.from_left * T;
     r.inputs.push_back(m.ground_truth + "/" + eye.poses + "_camera_from_scene.csv");
     io::VideoReader video = io::VideoReader::OpenFile(case_dir / rel);
@@ -221,13 +228,13 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
     r.inputs.push_back("keyframes/keyframes.json");
     metrics["keyframes_posed"] = static_cast<int>(keyframes.size());
-    const std::vector<io::PoseRow> truth_poses = io::ReadPoseCsv(gt / "exploration_camera_from_scene.csv");
+    const std::vector<Eigen::Isometry3d>& exploration = truth("exploration");
     Eigen::Matrix3Xd sfm_c(3, keyframes.size()), true_c(3, keyframes.size());
     int n = 0;
     for (const auto& k : keyframes) {
-      if (k.frame < 0 || k.frame >= static_cast<int>(truth_poses.size())) continue;
+      if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
       sfm_c.col(n) = k.camera_from_world.inverse().translation();
-      true_c.col(n) = truth_poses[k.frame].camera_from_scene.inverse().translation();
+      true_c.col(n) = exploration[k.frame].inverse().translation();
       ++n;
     }
     const fs::path cloud_path = case_dir / "cloud" / "dense.ply";

@@ -53,4 +53,27 @@ std::vector<PoseRow> ReadPoseCsv(const std::filesystem::path& path) {
   return rows;
 }
 
+nlohmann::json TransformJson(const Eigen::Isometry3d& T) {
+  nlohmann::json m = nlohmann::json::array();
+  for (int r = 0; r < 4; ++r) {
+    nlohmann::json row = nlohmann::json::array();
+    for (int c = 0; c < 4; ++c) row.push_back(T.matrix()(r, c));
+    m.push_back(row);
+  }
+  return m;
+}
+
+Eigen::Isometry3d TransformFromJson(const nlohmann::json& j, const std::string& source, const std::string& field) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  if (!j.is_array() || j.size() < 3) throw base::FormatError(source, "must be a 4×4 array", "field '" + field + "'");
+  for (int a = 0; a < 3; ++a) {
+    if (!j[a].is_array() || j[a].size() != 4) throw base::FormatError(source, "must be a 4×4 array", "field '" + field + "'");
+    for (int b = 0; b < 4; ++b) {
+      if (!j[a][b].is_number()) throw base::FormatError(source, "must hold numbers", "field '" + field + "'");
+      T.matrix()(a, b) = j[a][b].get<double>();
+    }
+  }
+  return T;
+}
+
 }  // namespace resectar::io

@@ -22,6 +22,7 @@
 #include "core/io/case_manifest.h"
 #include "core/io/label_volume.h"
 #include "core/io/mesh_io.h"
+#include "core/io/pose_csv.h"
 #include "core/phantom/noise.h"
 
 namespace resectar::phantom {
@@ -364,16 +365,6 @@ std::string PoseRow(int frame, double time, const Eigen::Isometry3d& T) {
     for (int c = 0; c < 3; ++c) o << ',' << R(r, c);
   for (int k = 0; k < 3; ++k) o << ',' << T.translation()[k];
   return o.str();
-}
-
-json Matrix4(const Eigen::Isometry3d& T) {
-  json m = json::array();
-  for (int r = 0; r < 4; ++r) {
-    json row = json::array();
-    for (int c = 0; c < 4; ++c) row.push_back(T.matrix()(r, c));
-    m.push_back(row);
-  }
-  return m;
 }
 
 }  // namespace
@@ -814,7 +805,7 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   json truth = {{"units", "mm"},
                 {"frame", "scene: tray plane z = -0.5, organ resting on it"},
                 {"tumours", tumours_json},
-                {"scene_from_preop_without_deformation", Matrix4(scene_from_preop_rigid)},
+                {"scene_from_preop_without_deformation", io::TransformJson(scene_from_preop_rigid)},
                 {"deformation", {{"magnitude", o.deformation}, {"bend_radius_mm", deformation.bend_radius / std::max(1e-9, o.deformation)},
                                  {"compression", deformation.compression * o.deformation},
                                  {"indentation_mm", deformation.dent_depth * o.deformation},

@@ -11,6 +11,7 @@
 #include "core/base/options.h"
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
+#include "core/io/pose_csv.h"
 
 namespace resectar::recon {
 
@@ -30,18 +31,6 @@ double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-json PoseJson(const Eigen::Isometry3d& T) {
-  json m = json::array();
-  for (int r = 0; r < 4; ++r) {
-    json row = json::array();
-    for (int c = 0; c < 4; ++c) row.push_back(T.matrix()(r, c));
-    m.push_back(row);
-  }
-  return m;
-}
-
-Eigen::Matrix3d Intrinsics(const io::CameraIntrinsics& c) { return c.K; }
-
 }  // namespace
 
 std::vector<KeyframeRecord> ReadKeyframes(const fs::path& case_dir) {
@@ -60,9 +49,7 @@ std::vector<KeyframeRecord> ReadKeyframes(const fs::path& case_dir) {
       r.time_s = k.value("time_s", 0.0);
       r.score = k.value("score", 0.0);
       r.image = k.at("image").get<std::string>();
-      const json& m = k.at("camera_from_world");
-      for (int a = 0; a < 3; ++a)
-        for (int b = 0; b < 4; ++b) r.camera_from_world.matrix()(a, b) = m.at(a).at(b).get<double>();
+      r.camera_from_world = io::TransformFromJson(k.at("camera_from_world"), path.string(), where + ".camera_from_world");
       out.push_back(r);
     } catch (const json::exception&) {
       throw base::FormatError(path.string(), "needs frame, image and camera_from_world (4×4)", where);
@@ -187,7 +174,7 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
     std::vector<PosedView> views;
     for (const auto& k : keyframes) {
       if (!sfm.camera_from_world.count(k.frame)) continue;
-      views.push_back({k.frame, k.image, Intrinsics(calibration.left), sfm.camera_from_world.at(k.frame)});
+      views.push_back({k.frame, k.image, calibration.left.K, sfm.camera_from_world.at(k.frame)});
     }
     dense = DensifyKeyframes(views, sparse, o.dense, pd);
   } else {
@@ -255,7 +242,7 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
     }
     json e = {{"frame", k.frame}, {"time_s", k.time_s}, {"score", k.score}, {"forced", k.forced},
               {"image", "keyframes/images/" + KeyframeImageName(k.frame)},
-              {"camera_from_world", PoseJson(sfm.camera_from_world.at(k.frame))}};
+              {"camera_from_world", io::TransformJson(sfm.camera_from_world.at(k.frame))}};
     if (!k.image_right.empty()) e["image_right"] = "keyframes/images_right/" + KeyframeImageName(k.frame);
     kf.push_back(e);
   }
