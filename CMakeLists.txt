@@ -39,6 +39,12 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(CGAL 5.5 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Ceres 2.1 REQUIRED)  # registration: residual blocks evaluated by ceres::Problem (DESIGN.md §4)
+# CHOLMOD (SuiteSparse, which Ceres uses too): the registration's sparse Cholesky.
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
+add_library(cholmod_lib INTERFACE)
+target_include_directories(cholmod_lib INTERFACE ${CHOLMOD_INCLUDE_DIR})
+target_link_libraries(cholmod_lib INTERFACE ${CHOLMOD_LIBRARY})
 # Debian's VTK 9.1 config needs MPI::MPI_C to exist before it is loaded (DESIGN.md §7).
 find_package(MPI COMPONENTS C REQUIRED)
 find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel IOXML IOLegacy IOImage FiltersCore)

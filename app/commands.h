@@ -8,6 +8,7 @@
 #include "core/eval/evaluate.h"
 #include "core/prep/prepare.h"
 #include "core/recon/reconstruct.h"
+#include "core/reg/register_case.h"
 
 namespace resectar::app {
 
@@ -19,6 +20,7 @@ Command PhantomCommand();
 Command EvaluateCommand();
 Command AnnotateCommand();
 Command ReconstructCommand();
+Command RegisterCommand();
 
 // The prepare stage on a case, with its report (reports/prepare.json); used by `prepare` and
 // `demo`. Rethrows errors after writing a failed report.
@@ -34,9 +36,13 @@ eval::EvaluateResult RunEvaluateStage(const fs::path& case_dir, const eval::Eval
 int RunReconstructStage(const fs::path& case_dir, const recon::ReconstructOptions& options,
                         const nlohmann::json& effective_options, CommandContext& context);
 
+// The register stage with its report; used by `register` and `demo`. Returns the exit code.
+int RunRegisterStage(const fs::path& case_dir, const reg::CaseRegisterOptions& options,
+                     const nlohmann::json& effective_options, CommandContext& context);
+
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(),   PhantomCommand(),  PrepareCommand(), ReconstructCommand(), AnnotateCommand(),
-          FemCommand(),    EvaluateCommand(), DemoCommand()};
+  return {InfoCommand(),     PhantomCommand(), PrepareCommand(),  ReconstructCommand(), AnnotateCommand(),
+          RegisterCommand(), FemCommand(),     EvaluateCommand(), DemoCommand()};
 }
 
 }  // namespace resectar::app

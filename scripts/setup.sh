@@ -25,6 +25,7 @@ PACKAGES=(
   libcgal-dev         # mesh repair, AABB trees (core/geometry/surface_repair.cc only)
   colmap              # Structure-from-Motion (reconstruct; the executable, CPU only)
   libceres-dev        # least squares: the registration's residual blocks (core/reg)
+  libsuitesparse-dev  # CHOLMOD: the registration's sparse Cholesky (core/reg)
   tetgen              # conforming tet meshes, run as a program (AGPL-3: never linked)
   libcli11-dev        # command-line parsing
   libgtest-dev        # unit tests

@@ -8,6 +8,7 @@ add_library(resectar_base STATIC
   process.cc process.h
   progress.cc progress.h
   report.cc report.h
+  resources.cc resources.h
   sha256.cc sha256.h
   thread_pool.cc thread_pool.h
 )
@@ -15,3 +16,4 @@ target_include_directories(resectar_base
   PUBLIC ${PROJECT_SOURCE_DIR}
   PRIVATE ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(resectar_base PUBLIC nlohmann_json::nlohmann_json Threads::Threads)
+target_compile_definitions(resectar_base PRIVATE RESECTAR_RESOURCES_DIR="${PROJECT_SOURCE_DIR}/resources")

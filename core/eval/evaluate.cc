@@ -22,6 +22,7 @@
 #include "core/io/point_cloud.h"
 #include "core/io/pose_csv.h"
 #include "core/recon/reconstruct.h"
+#include "core/reg/register_case.h"
 #include "core/io/video.h"
 
 namespace resectar::eval {
@@ -243,8 +244,9 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       const Eigen::Matrix3Xd aligned = (scene_from_sfm * sfm_c.leftCols(n).colwise().homogeneous()).topRows(3);
       // A stereo reconstruction knows its scale: compare it with the alignment's.
       const json kj = json::parse(base::ReadFileBytes(case_dir / "keyframes" / "keyframes.json"), nullptr, false);
+      const double aligned_scale = std::cbrt(scene_from_sfm.topLeftCorner<3, 3>().determinant());
+      metrics["sfm_aligned_scale_mm_per_unit"] = aligned_scale;
       if (kj.is_object() && kj.contains("scale_mm_per_sfm_unit") && kj["scale_mm_per_sfm_unit"].is_number()) {
-        const double aligned_scale = std::cbrt(scene_from_sfm.topLeftCorner<3, 3>().determinant());
         metrics["stereo_scale_error"] = std::abs(kj["scale_mm_per_sfm_unit"].get<double>() / aligned_scale - 1.0);
       }
       metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
@@ -264,6 +266,67 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       metrics["cloud_error_above_tray_mm"] = base::Distribution(above_tray);
       metrics["cloud_organ_points"] = static_cast<int>(errors.size());
       metrics["cloud_off_organ_fraction"] = cloud.size() ? 1.0 - static_cast<double>(errors.size()) / cloud.size() : 0.0;
+    }
+  }
+
+  // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ
+  // under each posed keyframe's estimated pose (R_i, s·t_i) against the truth under that frame's
+  // true camera_from_scene (DESIGN.md §6), so errors of s and of the poses count.
+  if (fs::exists(case_dir / "registration" / "result.json") && fs::exists(case_dir / "keyframes" / "keyframes.json")) {
+    const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
+    const std::vector<Eigen::Isometry3d>& exploration = truth("exploration");
+    const json truth_json = json::parse(base::ReadFileBytes(truth_path), nullptr, false);
+    std::vector<Eigen::Vector3d> truth_centroids;
+    std::vector<std::string> names;
+    for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {
+      const json& c = tj.at("centroid_scene_mm");
+      truth_centroids.emplace_back(c[0].get<double>(), c[1].get<double>(), c[2].get<double>());
+      names.push_back(tj.value("name", "T" + std::to_string(names.size() + 1)));
+    }
+    for (const bool rigid : {false, true}) {
+      if (rigid && !fs::exists(case_dir / "registration" / "rigid" / "result.json")) continue;
+      const reg::RegistrationRecord rec = reg::ReadRegistration(case_dir, rigid);
+      const std::string prefix = rigid ? "rigid_" : "";
+      r.inputs.push_back(rec.dir + "/result.json");
+      std::vector<double> all;
+      std::vector<std::vector<double>> per(truth_centroids.size());
+      std::vector<Eigen::Vector3d> centroids;
+      for (std::size_t i = 0; i < truth_centroids.size(); ++i) {
+        char name[48];
+        std::snprintf(name, sizeof(name), "/tumour_%02zu.vtp", i + 1);
+        const fs::path p = case_dir / (rec.dir + name);
+        if (!fs::exists(p)) {
+          r.problems.push_back(p.string() + " is missing: the registration has fewer tumours than the truth");
+          break;
+        }
+        centroids.push_back(io::ReadMesh(p).mesh.V.colwise().mean().transpose());
+      }
+      const geometry::TriMesh registered = io::ReadMesh(case_dir / (rec.dir + "/organ.vtp")).mesh;
+      std::vector<double> surface;
+      const int stride = std::max<int>(1, static_cast<int>(registered.V.rows() / 2000));
+      for (const auto& k : keyframes) {
+        if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
+        Eigen::Isometry3d camera_from_reference = k.camera_from_world;
+        camera_from_reference.translation() *= rec.scale;
+        const Eigen::Isometry3d& camera_from_scene = exploration[k.frame];
+        for (std::size_t i = 0; i < centroids.size(); ++i) {
+          const double e = (camera_from_reference * centroids[i] - camera_from_scene * truth_centroids[i]).norm();
+          all.push_back(e);
+          per[i].push_back(e);
+        }
+        const Eigen::Isometry3d scene_from_reference = camera_from_scene.inverse() * camera_from_reference;
+        for (Eigen::Index v = 0; v < registered.V.rows(); v += stride) {
+          surface.push_back(organ_query.Distance(scene_from_reference * Eigen::Vector3d(registered.V.row(v).transpose())));
+        }
+      }
+      metrics[prefix + "tumour_tre_mm"] = base::Distribution(all);
+      for (std::size_t i = 0; i < per.size() && i < centroids.size(); ++i) {
+        metrics[prefix + "tumour_tre_" + names[i] + "_mm"] = base::Distribution(per[i]);
+      }
+      metrics[prefix + "surface_error_mm"] = base::Distribution(surface);
+      if (metrics.contains("sfm_aligned_scale_mm_per_unit")) {
+        metrics[prefix + "registration_scale_error"] = std::abs(rec.scale / metrics["sfm_aligned_scale_mm_per_unit"].get<double>() - 1.0);
+      }
     }
   }
 

@@ -4,5 +4,4 @@ add_library(resectar_prep STATIC
   prepare.cc prepare.h
   tetgen.cc tetgen.h
 )
-target_compile_definitions(resectar_prep PRIVATE RESECTAR_RESOURCES_DIR="${PROJECT_SOURCE_DIR}/resources")
 target_link_libraries(resectar_prep PUBLIC resectar_base resectar_geometry resectar_io resectar_fem)

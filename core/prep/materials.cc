@@ -5,10 +5,7 @@
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
-
-#ifndef RESECTAR_RESOURCES_DIR
-#define RESECTAR_RESOURCES_DIR ""
-#endif
+#include "core/base/resources.h"
 
 namespace resectar::prep {
 
@@ -58,18 +55,6 @@ MaterialPresets LoadMaterialPresets(const std::filesystem::path& file) {
   return p;
 }
 
-MaterialPresets DefaultMaterialPresets() {
-  namespace fs = std::filesystem;
-  const fs::path compiled = fs::path(RESECTAR_RESOURCES_DIR) / "materials.json";
-  std::error_code ec;
-  if (fs::exists(compiled, ec)) return LoadMaterialPresets(compiled);
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  for (fs::path dir = exe.parent_path(); !dir.empty() && dir != dir.root_path(); dir = dir.parent_path()) {
-    if (fs::exists(dir / "resources" / "materials.json", ec)) {
-      return LoadMaterialPresets(dir / "resources" / "materials.json");
-    }
-  }
-  throw base::IoError(compiled.string(), "the material presets are not found");
-}
+MaterialPresets DefaultMaterialPresets() { return LoadMaterialPresets(base::FindResource("materials.json")); }
 
 }  // namespace resectar::prep

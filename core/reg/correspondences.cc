@@ -13,7 +13,12 @@ std::vector<ContourMatch> MatchContours(const geometry::TriMesh& mesh, const Eig
   geometry::RasterOptions ro;
   ro.cull_back_faces = true;
   geometry::Rasterize(mesh, camera_from_mesh, camera, &b, ro);
-  const std::vector<Eigen::Vector2i> boundary = geometry::SilhouetteBoundary(b);
+  // Boundary pixels on the image border are where the image cuts the surface off, not its
+  // silhouette: they do not take part.
+  std::vector<Eigen::Vector2i> boundary;
+  for (const Eigen::Vector2i& p : geometry::SilhouetteBoundary(b)) {
+    if (p.x() > 0 && p.y() > 0 && p.x() < camera.width - 1 && p.y() < camera.height - 1) boundary.push_back(p);
+  }
   std::vector<ContourMatch> out;
   if (boundary.empty()) return out;
   // Nearest boundary pixel for every pixel at once: a distance transform whose labels name the

@@ -25,7 +25,8 @@ struct ContourMatch {
 
 // `mesh` seen through camera_from_mesh; fragments in the same (undistorted) image. Contour
 // pixels farther than max_distance_px from the silhouette are left out (outliers, or a
-// silhouette hidden in this render).
+// silhouette hidden in this render). Silhouette pixels on the image border (where the image
+// cuts the surface off) are never matched.
 std::vector<ContourMatch> MatchContours(const geometry::TriMesh& mesh, const Eigen::Isometry3d& camera_from_mesh,
                                         const geometry::PinholeCamera& camera,
                                         const std::vector<io::Polyline2d>& fragments, double max_distance_px = 40.0);

@@ -2,10 +2,12 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 
-#include <Eigen/Sparse>
-#include <Eigen/SparseCholesky>
+#include <Eigen/Core>
 #include <ceres/ceres.h>
+#include <cholmod.h>
 
 #include "core/base/options.h"
 
@@ -23,13 +25,74 @@ double Seconds(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// Solves (JᵀJ + βI) δ = −g, β = damping · max diag(JᵀJ) (raised tenfold until the matrix is
+// positive definite, at most 6 times).
+bool SolveNormalEquations(ceres::CRSMatrix& crs, const Eigen::Ref<const Eigen::VectorXd>& g, double damping,
+                          Eigen::VectorXd* delta) {
+  const int n = crs.num_cols;
+  double max_diag = 0.0;
+  {
+    Eigen::VectorXd diag = Eigen::VectorXd::Zero(n);
+    for (std::size_t k = 0; k < crs.values.size(); ++k) diag[crs.cols[k]] += crs.values[k] * crs.values[k];
+    max_diag = std::max(diag.maxCoeff(), 1e-30);
+  }
+  cholmod_common common;
+  cholmod_start(&common);
+  common.print = 0;
+  cholmod_sparse A{};
+  A.nrow = static_cast<std::size_t>(n);
+  A.ncol = static_cast<std::size_t>(crs.num_rows);
+  A.nzmax = crs.values.size();
+  A.p = crs.rows.data();
+  A.i = crs.cols.data();
+  A.x = crs.values.data();
+  A.stype = 0;  // unsymmetric: CHOLMOD factorises A Aᵀ
+  A.itype = CHOLMOD_INT;
+  A.xtype = CHOLMOD_REAL;
+  A.dtype = CHOLMOD_DOUBLE;
+  A.sorted = 0;
+  A.packed = 1;
+  bool ok = false;
+  const auto ta = std::chrono::steady_clock::now();
+  cholmod_factor* L = cholmod_analyze(&A, &common);
+  if (getenv("RESECTAR_PROFILE")) fprintf(stderr, "analyze %.3f ordering %d\n", Seconds(ta), common.selected);
+  if (L) {
+    double beta[2] = {std::max(damping, 1e-15) * max_diag, 0.0};
+    for (int attempt = 0; attempt < 6 && !ok; ++attempt, beta[0] *= 10.0) {
+      if (cholmod_factorize_p(&A, beta, nullptr, 0, L, &common) && L->minor == L->n) ok = true;
+    }
+  }
+  if (ok) {
+    cholmod_dense* b = cholmod_zeros(static_cast<std::size_t>(n), 1, CHOLMOD_REAL, &common);
+    double* bx = static_cast<double*>(b->x);
+    for (int k = 0; k < n; ++k) bx[k] = -g[k];
+    cholmod_dense* x = cholmod_solve(CHOLMOD_A, L, b, &common);
+    if (x) {
+      *delta = Eigen::Map<const Eigen::VectorXd>(static_cast<const double*>(x->x), n);
+      ok = delta->allFinite();
+      cholmod_free_dense(&x, &common);
+    } else {
+      ok = false;
+    }
+    cholmod_free_dense(&b, &common);
+  }
+  if (L) cholmod_free_factor(&L, &common);
+  cholmod_finish(&common);
+  return ok;
+}
+
 }  // namespace
 
 GaussNewtonResult MinimiseGaussNewton(ceres::Problem* problem, const GaussNewtonOptions& options) {
   base::CheckOptions(options, "Gauss-Newton");
   GaussNewtonResult result;
-  std::vector<double*> blocks;
-  problem->GetParameterBlocks(&blocks);
+  // Constant blocks (e.g. a fixed scale) are left out of the Jacobian: Ceres treats blocks not
+  // listed in EvaluateOptions::parameter_blocks as constant.
+  std::vector<double*> all, blocks;
+  problem->GetParameterBlocks(&all);
+  for (double* b : all) {
+    if (!problem->IsParameterBlockConstant(b)) blocks.push_back(b);
+  }
   std::vector<int> sizes, offsets;
   int n = 0;
   for (double* b : blocks) {
@@ -48,6 +111,7 @@ GaussNewtonResult MinimiseGaussNewton(ceres::Problem* problem, const GaussNewton
   };
   ceres::Problem::EvaluateOptions eval;
   eval.apply_loss_function = true;
+  eval.parameter_blocks = blocks;
   auto cost_at = [&](bool* ok) {
     double c = 0.0;
     *ok = problem->Evaluate(eval, &c, nullptr, nullptr, nullptr);
@@ -67,23 +131,18 @@ GaussNewtonResult MinimiseGaussNewton(ceres::Problem* problem, const GaussNewton
     std::vector<double> residuals, gradient;
     ceres::CRSMatrix crs;
     problem->Evaluate(eval, &cost, &residuals, &gradient, &crs);
-    // Jᵀ J from Ceres' row-compressed Jacobian.
-    Eigen::Map<const Eigen::SparseMatrix<double, Eigen::RowMajor>> J(
-        crs.num_rows, crs.num_cols, static_cast<Eigen::Index>(crs.values.size()), crs.rows.data(), crs.cols.data(),
-        crs.values.data());
-    Eigen::SparseMatrix<double> H = (J.transpose() * J).pruned();
+    // The normal equations (JᵀJ + βI) δ = −Jᵀr by CHOLMOD's supernodal Cholesky, straight from
+    // Ceres' row-compressed J: its rows are the columns of Jᵀ, so J is passed as the
+    // column-compressed Jᵀ and CHOLMOD factorises Jᵀ(Jᵀ)ᵀ = JᵀJ without forming it. (Eigen's
+    // simplicial LDLT took about 1.3 s on the default phantom's 4.7k unknowns; this about 0.05 s.)
     const Eigen::Map<const Eigen::VectorXd> g(gradient.data(), n);  // = Jᵀ r
     result.seconds_evaluate += Seconds(t0);
     t0 = std::chrono::steady_clock::now();
-    double max_diag = 0.0;
-    for (int k = 0; k < n; ++k) max_diag = std::max(max_diag, H.coeff(k, k));
-    for (int k = 0; k < n; ++k) H.coeffRef(k, k) += options.damping * std::max(max_diag, 1e-30);
-    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(H);
-    if (ldlt.info() != Eigen::Success) {
+    Eigen::VectorXd delta;
+    if (!SolveNormalEquations(crs, g, options.damping, &delta)) {
       result.message = "the Gauss-Newton system is singular (unconstrained unknowns?)";
       return result;
     }
-    const Eigen::VectorXd delta = ldlt.solve(-g);
     result.seconds_solve += Seconds(t0);
     const double slope = g.dot(delta);
     if (!(slope < 0)) {

@@ -1,8 +1,9 @@
 // Gauss-Newton with backtracking line search over a ceres::Problem (DESIGN.md §4: Ceres has
 // no Gauss-Newton with line search for least squares, so the loop is ours): residuals, gradient
 // and the sparse Jacobian from ceres::Problem::Evaluate (robust losses applied), the normal
-// equations JᵀJ δ = −Jᵀr solved by sparse Cholesky (Eigen's SimplicialLDLT), and the step
-// halved until the cost decreases (Armijo). Parameter blocks are updated in place.
+// equations JᵀJ δ = −Jᵀr solved by sparse Cholesky (CHOLMOD, supernodal), and the step
+// halved until the cost decreases (Armijo). Parameter blocks are updated in place; constant
+// blocks stay as they are.
 #pragma once
 
 #include <string>

@@ -77,6 +77,16 @@ InitResult SolveInitialPose(const io::InitAnnotations& pairs, const Eigen::Matri
   return r;
 }
 
+Eigen::Isometry3d ScaledWorldFromModel(const Eigen::Isometry3d& camera1_from_model,
+                                       const Eigen::Isometry3d& camera1_from_world, double scale) {
+  // Rotation R_1ᵀ R_a, translation R_1ᵀ (t_a − s t_1).
+  const Eigen::Matrix3d R1 = camera1_from_world.linear();
+  Eigen::Isometry3d M = Eigen::Isometry3d::Identity();
+  M.linear() = R1.transpose() * camera1_from_model.linear();
+  M.translation() = R1.transpose() * (camera1_from_model.translation() - scale * camera1_from_world.translation());
+  return M;
+}
+
 InitResult Initialise(const io::InitAnnotations& pairs, const geometry::TriMesh& organ, const io::PointCloud& cloud,
                       const Eigen::Isometry3d& camera1_from_world, const Eigen::Matrix3d& K, int width, int height,
                       const InitOptions& options) {
@@ -125,11 +135,7 @@ InitResult Initialise(const io::InitAnnotations& pairs, const geometry::TriMesh&
   }
   std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
   r.scale = ratios[ratios.size() / 2];
-  // M = M_s · M_1⁻¹ · M_s⁻¹ · M_a: rotation R_1ᵀ R_a, translation R_1ᵀ (t_a − s t_1).
-  const Eigen::Matrix3d R1 = camera1_from_world.linear();
-  r.scaledworld_from_model.linear() = R1.transpose() * r.camera_from_model.linear();
-  r.scaledworld_from_model.translation() =
-      R1.transpose() * (r.camera_from_model.translation() - r.scale * camera1_from_world.translation());
+  r.scaledworld_from_model = ScaledWorldFromModel(r.camera_from_model, camera1_from_world, r.scale);
   r.ok = true;
   r.message += ", scale " + std::to_string(r.scale) + " mm per SfM unit from " + std::to_string(r.scale_points) + " points";
   return r;

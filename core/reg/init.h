@@ -46,4 +46,8 @@ InitResult Initialise(const io::InitAnnotations& pairs, const geometry::TriMesh&
                       const Eigen::Isometry3d& camera1_from_world, const Eigen::Matrix3d& K, int width, int height,
                       const InitOptions& options = {});
 
+// M = M_s · M_1⁻¹ · M_s⁻¹ · M_a for a given s (a stereo reconstruction knows it).
+Eigen::Isometry3d ScaledWorldFromModel(const Eigen::Isometry3d& camera1_from_model,
+                                       const Eigen::Isometry3d& camera1_from_world, double scale);
+
 }  // namespace resectar::reg

@@ -1,7 +1,6 @@
 #include "core/reg/model.h"
 
 #include <cmath>
-#include <map>
 
 #include <nlohmann/json.hpp>
 
@@ -16,19 +15,34 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 NodeCombination EmbeddedSurface::Combination(int face, const Eigen::Vector3d& bary) const {
-  std::map<int, double> sum;
+  // At most 3 × (nodes per vertex) entries: a linear search beats a map here (the registration
+  // calls this for every cloud point in every iteration).
+  NodeCombination c;
   for (int k = 0; k < 3; ++k) {
     const int v = rest.F(face, k);
     for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(W, v); it; ++it) {
-      sum[static_cast<int>(it.col())] += bary[k] * it.value();
+      const int node = static_cast<int>(it.col());
+      const double w = bary[k] * it.value();
+      std::size_t i = 0;
+      while (i < c.nodes.size() && c.nodes[i] != node) ++i;
+      if (i == c.nodes.size()) {
+        c.nodes.push_back(node);
+        c.weights.push_back(w);
+      } else {
+        c.weights[i] += w;
+      }
     }
   }
-  NodeCombination c;
-  for (const auto& [node, w] : sum) {
-    if (w == 0.0) continue;
-    c.nodes.push_back(node);
-    c.weights.push_back(w);
+  // Drop nodes with no weight (a barycentric of 0), keeping at least one.
+  std::size_t kept = 0;
+  for (std::size_t i = 0; i < c.nodes.size(); ++i) {
+    if (c.weights[i] == 0.0 && !(kept == 0 && i + 1 == c.nodes.size())) continue;
+    c.nodes[kept] = c.nodes[i];
+    c.weights[kept] = c.weights[i];
+    ++kept;
   }
+  c.nodes.resize(kept);
+  c.weights.resize(kept);
   return c;
 }
 
@@ -80,6 +94,7 @@ RegistrationModel LoadRegistrationModel(const fs::path& case_dir) {
   const json j = json::parse(base::ReadFileBytes(dir / "model.json"), nullptr, false);
   if (j.is_discarded() || !j.is_object()) throw base::FormatError((dir / "model.json").string(), "is not valid JSON");
   RegistrationModel m;
+  m.organ_type = j.contains("organ_type") && j["organ_type"].is_string() ? j["organ_type"].get<std::string>() : "kidney";
   const io::TetMesh fem = io::ReadTetMesh(dir / "fem.vtu").mesh;
   m.rest_nodes = fem.V;
   m.tets = fem.T;

@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include <Eigen/Sparse>
@@ -26,6 +27,7 @@ struct EmbeddedSurface {
 };
 
 struct RegistrationModel {
+  std::string organ_type;       // model.json's (the registration preset's default)
   Eigen::MatrixX3d rest_nodes;  // #nodes × 3 [mm]
   Eigen::MatrixX4i tets;
   std::unique_ptr<fem::StvkModel> stvk;  // materials from fem.vtu's cell data

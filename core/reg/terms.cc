@@ -24,26 +24,61 @@ Eigen::Vector3d Combine(const NodeCombination& c, double const* const* parameter
 
 class PointToPlane : public ceres::CostFunction {
  public:
-  PointToPlane(NodeCombination c, const Eigen::Vector3d& n, const Eigen::Vector3d& q) : c_(std::move(c)), n_(n), q_(q) {
+  PointToPlane(NodeCombination c, const Eigen::Vector3d& n, const Eigen::Vector3d& q, double s0)
+      : c_(std::move(c)), n_(n), q_(q), s0_(s0) {
     SetBlocks(mutable_parameter_block_sizes(), c_.nodes.size());
     set_num_residuals(1);
   }
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
     const double s = parameters[c_.nodes.size()][0];
-    residuals[0] = n_.dot(Combine(c_, parameters) - s * q_);
+    if (!(s > 0)) return false;
+    const Eigen::Vector3d p = Combine(c_, parameters);
+    residuals[0] = s0_ * n_.dot(p / s - q_);
     if (!jacobians) return true;
     for (std::size_t k = 0; k < c_.nodes.size(); ++k) {
       if (!jacobians[k]) continue;
       Eigen::Map<Eigen::RowVector3d> jk(jacobians[k]);
-      jk = c_.weights[k] * n_.transpose();
+      jk = (s0_ * c_.weights[k] / s) * n_.transpose();
     }
-    if (jacobians[c_.nodes.size()]) jacobians[c_.nodes.size()][0] = -n_.dot(q_);
+    if (jacobians[c_.nodes.size()]) jacobians[c_.nodes.size()][0] = -s0_ * n_.dot(p) / (s * s);
     return true;
   }
 
  private:
   NodeCombination c_;
   Eigen::Vector3d n_, q_;
+  double s0_;
+};
+
+class PointToPoint : public ceres::CostFunction {
+ public:
+  PointToPoint(NodeCombination c, const Eigen::Vector3d& q, double s0) : c_(std::move(c)), q_(q), s0_(s0) {
+    SetBlocks(mutable_parameter_block_sizes(), c_.nodes.size());
+    set_num_residuals(3);
+  }
+  bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
+    const double s = parameters[c_.nodes.size()][0];
+    if (!(s > 0)) return false;
+    const Eigen::Vector3d p = Combine(c_, parameters);
+    Eigen::Map<Eigen::Vector3d> r(residuals);
+    r = s0_ * (p / s - q_);
+    if (!jacobians) return true;
+    for (std::size_t k = 0; k < c_.nodes.size(); ++k) {
+      if (!jacobians[k]) continue;
+      Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> jk(jacobians[k]);
+      jk = (s0_ * c_.weights[k] / s) * Eigen::Matrix3d::Identity();
+    }
+    if (jacobians[c_.nodes.size()]) {
+      Eigen::Map<Eigen::Vector3d> js(jacobians[c_.nodes.size()]);
+      js = -s0_ * p / (s * s);
+    }
+    return true;
+  }
+
+ private:
+  NodeCombination c_;
+  Eigen::Vector3d q_;
+  double s0_;
 };
 
 class Contour : public ceres::CostFunction {
@@ -123,12 +158,25 @@ class PseudoL1 : public ceres::LossFunction {
 
 }  // namespace
 
-std::unique_ptr<ceres::CostFunction> PointToPlaneCost(const NodeCombination& combination, const Eigen::Vector3d& normal,
-                                                      const Eigen::Vector3d& q) {
+namespace {
+void CheckPointTerm(const NodeCombination& combination, double reference_scale) {
   if (combination.nodes.size() != combination.weights.size() || combination.nodes.empty()) {
     throw std::invalid_argument("point term: a surface point needs matching nodes and weights");
   }
-  return std::make_unique<PointToPlane>(combination, normal, q);
+  if (!(reference_scale > 0)) throw std::invalid_argument("point term: the reference scale must be positive");
+}
+}  // namespace
+
+std::unique_ptr<ceres::CostFunction> PointToPlaneCost(const NodeCombination& combination, const Eigen::Vector3d& normal,
+                                                      const Eigen::Vector3d& q, double reference_scale) {
+  CheckPointTerm(combination, reference_scale);
+  return std::make_unique<PointToPlane>(combination, normal, q, reference_scale);
+}
+
+std::unique_ptr<ceres::CostFunction> PointToPointCost(const NodeCombination& combination, const Eigen::Vector3d& q,
+                                                      double reference_scale) {
+  CheckPointTerm(combination, reference_scale);
+  return std::make_unique<PointToPoint>(combination, q, reference_scale);
 }
 
 std::unique_ptr<ceres::CostFunction> ContourCost(const NodeCombination& combination, const Eigen::Matrix3d& R,

@@ -27,11 +27,23 @@ struct NodeCombination {
   std::vector<double> weights;   // c_k, same length
 };
 
-// E_point: e = nᵀ (p(x) − s q), n the deformed surface's unit normal at p (held fixed within a
-// Gauss-Newton step), q the cloud point [SfM units]. Parameter blocks: the nodes (3 each, in
-// `combination` order), then s (1). One residual [mm].
+// E_point: e = s₀ · nᵀ (p(x) / s − q), n the deformed surface's unit normal at p (held fixed
+// within a Gauss-Newton step), q the cloud point [SfM units], s₀ a fixed reference scale [mm
+// per SfM unit] (the initialisation's). At s = s₀ this is the paper's nᵀ(p(x) − s q) in mm; it
+// is measured in the cloud's own units because the paper's form has a trivial minimiser: as
+// s → 0 the scaled cloud s q collapses onto one surface point and every distance vanishes (on
+// the default phantom the rigid stage shrank s by 30 %, tumour errors ~30 mm). In the cloud's
+// units a smaller s makes the model larger against the cloud, which the model's fixed size and
+// its internal energy resist. Parameter blocks: the nodes (3 each, in `combination` order),
+// then s (1). One residual [mm].
 std::unique_ptr<ceres::CostFunction> PointToPlaneCost(const NodeCombination& combination,
-                                                      const Eigen::Vector3d& normal, const Eigen::Vector3d& q);
+                                                      const Eigen::Vector3d& normal, const Eigen::Vector3d& q,
+                                                      double reference_scale);
+
+// The last level's point term (DESIGN.md §4: point-to-point, guaranteed descent):
+// e = s₀ (p(x) / s − q). Parameter blocks as PointToPlaneCost. Three residuals [mm].
+std::unique_ptr<ceres::CostFunction> PointToPointCost(const NodeCombination& combination, const Eigen::Vector3d& q,
+                                                      double reference_scale);
 
 // E_contour: e = π(R p(x) + s t) − c, π(v) = (v_x / v_z, v_y / v_z) in normalised image
 // coordinates, (R, t) the keyframe's camera_from_world [SfM units], c the contour pixel in

@@ -52,8 +52,8 @@ struct ToyProblem {
       std::vector<double*> blocks;
       for (int k : c.nodes) blocks.push_back(nodes[k].data());
       blocks.push_back(&s);
-      for (const Eigen::Vector3d& n : {Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitY(), Eigen::Vector3d::UnitZ()}) {
-        problem.AddResidualBlock(PointToPlaneCost(c, n, target).release(), PseudoL1Loss(1e-3).release(), blocks);
+      for (const Eigen::Vector3d n : {Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitY(), Eigen::Vector3d::UnitZ()}) {
+        problem.AddResidualBlock(PointToPlaneCost(c, n, target, 2.0).release(), PseudoL1Loss(1e-3).release(), blocks);
       }
     }
     for (int t = 0; t < model->num_tets(); ++t) {

@@ -51,8 +51,17 @@ TEST(RegistrationTerms, PointToPlaneJacobianIsExact) {
   std::mt19937 rng(1);
   for (int trial = 0; trial < 5; ++trial) {
     const NodeCombination c = Combination(rng);
-    const auto f = PointToPlaneCost(c, Eigen::Vector3d(0.3, -0.5, 0.81).normalized(), Eigen::Vector3d(0.4, 0.1, 7.2));
+    const auto f = PointToPlaneCost(c, Eigen::Vector3d(0.3, -0.5, 0.81).normalized(), Eigen::Vector3d(0.4, 0.1, 7.2), 12.0);
     ExpectJacobiansMatch(*f, NodeValues(rng, 7, 13.5), 1e-7);
+  }
+}
+
+TEST(RegistrationTerms, PointToPointJacobianIsExact) {
+  std::mt19937 rng(7);
+  for (int trial = 0; trial < 5; ++trial) {
+    const NodeCombination c = Combination(rng);
+    const auto f = PointToPointCost(c, Eigen::Vector3d(-1.4, 0.3, 6.1), 8.5);
+    ExpectJacobiansMatch(*f, NodeValues(rng, 7, 9.0), 1e-7);
   }
 }
 

@@ -1,0 +1,699 @@
+#include "core/reg/register.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/options.h"
+#include "core/base/resources.h"
+#include "core/base/thread_pool.h"
+#include "core/geometry/surface_repair.h"
+#include "core/reg/correspondences.h"
+#include "core/reg/gauss_newton.h"
+#include "core/reg/terms.h"
+
+namespace resectar::reg {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+RegistrationPreset LoadRegistrationPreset(const std::string& name) {
+  const auto path = base::FindResource("registration.json");
+  const json j = json::parse(base::ReadFileBytes(path), nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("presets") || !j["presets"].is_object()) {
+    throw base::FormatError(path.string(), "is not a registration preset file (an object with \"presets\")");
+  }
+  const json& presets = j["presets"];
+  if (!presets.contains(name)) {
+    std::string known;
+    for (const auto& [k, v] : presets.items()) known += (known.empty() ? "" : ", ") + k;
+    throw base::InputError("unknown registration preset '" + name + "' (" + path.string() + " has " + known + ")");
+  }
+  const json& p = presets[name];
+  RegistrationPreset r;
+  r.name = name;
+  auto number = [&](const char* key, double* out) {
+    if (!p.contains(key)) return;
+    if (!p[key].is_number() || !(p[key].get<double>() > 0)) {
+      throw base::FormatError(path.string(), std::string("must be a positive number"), "presets." + name + "." + key);
+    }
+    *out = p[key].get<double>();
+  };
+  number("lambda_contour", &r.lambda_contour);
+  number("lambda_internal", &r.lambda_internal);
+  number("point_epsilon_mm2", &r.point_epsilon_mm2);
+  number("contour_epsilon_px", &r.contour_epsilon_px);
+  return r;
+}
+
+bool RegisterOptions::Check() const {
+  RESECTAR_CHECK_OPTION(terms == "both" || terms == "points" || terms == "contours");
+  RESECTAR_CHECK_OPTION(scale == "auto" || scale == "free" || scale == "fixed");
+  RESECTAR_CHECK_OPTION(fixed_scale >= 0 && lambda_contour >= 0 && lambda_internal >= 0);
+  RESECTAR_CHECK_OPTION(levels >= 1 && levels <= 12);
+  RESECTAR_CHECK_OPTION(iterations_per_level >= 1 && final_iterations >= 1 && rigid_iterations >= 1);
+  RESECTAR_CHECK_OPTION(max_points >= 0 && max_contour_distance_px > 0 && tolerance >= 0);
+  RESECTAR_CHECK_OPTION(max_normal_angle_deg > 0 && max_normal_angle_deg <= 180);
+  RESECTAR_CHECK_OPTION(max_median_point_mm > 0 && max_median_contour_px > 0);
+  RESECTAR_CHECK_OPTION(max_inverted_fraction >= 0 && max_scale_change > 1);
+  return true;
+}
+
+json ResidualStats::ToJson() const {
+  return {{"point_median_mm", point_median_mm},       {"point_p95_mm", point_p95_mm},
+          {"point_inlier_fraction", point_inlier_fraction}, {"points", points}, {"points_rejected", points_rejected},
+          {"contour_median_px", contour_median_px},   {"contour_p95_px", contour_p95_px},
+          {"contour_pixels", contour_pixels},         {"contour_pixels_unmatched", contour_pixels_unmatched}};
+}
+
+Eigen::Isometry3d RigidFit(const Eigen::MatrixX3d& from, const Eigen::MatrixX3d& to) {
+  const Eigen::RowVector3d a = from.colwise().mean(), b = to.colwise().mean();
+  const Eigen::Matrix3d H = (from.rowwise() - a).transpose() * (to.rowwise() - b);
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+  D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = svd.matrixV() * D * svd.matrixU().transpose();
+  T.translation() = b.transpose() - T.linear() * a.transpose();
+  return T;
+}
+
+namespace {
+
+double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+double Quantile(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  const std::size_t k = std::min(v.size() - 1, static_cast<std::size_t>(q * (v.size() - 1) + 0.5));
+  std::nth_element(v.begin(), v.begin() + k, v.end());
+  return v[k];
+}
+
+geometry::TriMesh DeformedMesh(const EmbeddedSurface& s, const Eigen::MatrixX3d& X) {
+  geometry::TriMesh m = s.rest;
+  m.V = s.W * X;
+  return m;
+}
+
+Eigen::Vector3d FaceNormal(const geometry::TriMesh& m, int f) {
+  const Eigen::Vector3d a = m.V.row(m.F(f, 0)), b = m.V.row(m.F(f, 1)), c = m.V.row(m.F(f, 2));
+  const Eigen::Vector3d n = (b - a).cross(c - a);
+  const double len = n.norm();
+  return len > 0 ? Eigen::Vector3d(n / len) : Eigen::Vector3d::UnitZ();
+}
+
+Eigen::Vector3d Evaluate(const NodeCombination& c, const Eigen::MatrixX3d& X) {
+  Eigen::Vector3d p = Eigen::Vector3d::Zero();
+  for (std::size_t k = 0; k < c.nodes.size(); ++k) p += c.weights[k] * X.row(c.nodes[k]).transpose();
+  return p;
+}
+
+struct PointMatch {
+  int point = -1;  // cloud index
+  int face = -1;
+  Eigen::Vector3d bary, normal, surface;
+  double distance = 0.0;  // |surface − s q| [mm]
+};
+
+struct ContourPoint {
+  int view = -1;
+  Eigen::Vector2d c_normalised;
+  int face = -1;
+  Eigen::Vector3d bary;
+  double distance_px = 0.0;
+};
+
+struct Correspondences {
+  std::vector<PointMatch> points;
+  std::vector<ContourPoint> contours;
+  int contour_pixels = 0;  // fragment pixels asked
+  int points_rejected = 0;  // normal-incompatible
+  double seconds = 0.0;
+};
+
+// Closest points on the deformed organ for the cloud points `ids` (scaled by s), and the
+// contour correspondences in every view.
+// Points whose normal (the dense cloud's, towards the camera that saw them) differs from the
+// closest surface point's outward normal by more than max_normal_angle_deg are rejected (the
+// normal-compatibility test of ICP): the tray or neighbouring tissue left inside a rough lasso
+// has its closest points on the organ's sides, facing another way.
+Correspondences Match(const RegistrationModel& model, const Eigen::MatrixX3d& X, double s, const RegistrationInput& in,
+                      const std::vector<int>& ids, bool contours, double max_px, double max_normal_angle_deg,
+                      double orientation, base::ThreadPool& pool) {
+  const auto t0 = Clock::now();
+  Correspondences c;
+  const geometry::TriMesh organ = DeformedMesh(model.organ, X);
+  if (!ids.empty()) {
+    const geometry::SurfaceQuery query(organ);
+    std::vector<PointMatch> all(ids.size());
+    const bool normals = in.cloud.has_normals();
+    const double min_cos = std::cos(max_normal_angle_deg * M_PI / 180.0);
+    pool.ParallelFor(0, static_cast<std::ptrdiff_t>(ids.size()), [&](std::ptrdiff_t i) {
+      const Eigen::Vector3d q = s * Eigen::Vector3d(in.cloud.points.row(ids[i]).transpose());
+      const auto hit = query.Closest(q);
+      PointMatch& m = all[i];
+      m.point = ids[i];
+      m.face = hit.face;
+      m.bary = hit.bary;
+      m.surface = hit.point;
+      m.normal = orientation * FaceNormal(organ, hit.face);
+      m.distance = (hit.point - q).norm();
+      if (normals && m.normal.dot(Eigen::Vector3d(in.cloud.normals.row(ids[i]).transpose())) < min_cos) m.face = -1;
+    });
+    c.points.reserve(all.size());
+    for (const PointMatch& m : all) {
+      if (m.face >= 0) c.points.push_back(m);
+    }
+    c.points_rejected = static_cast<int>(all.size() - c.points.size());
+  }
+  const double t_points = Since(t0);
+  if (contours) {
+    geometry::PinholeCamera cam;
+    cam.width = in.width;
+    cam.height = in.height;
+    cam.fx = in.K(0, 0);
+    cam.fy = in.K(1, 1);
+    cam.cx = in.K(0, 2);
+    cam.cy = in.K(1, 2);
+    std::vector<std::vector<ContourMatch>> per_view(in.views.size());
+    pool.ParallelFor(0, static_cast<std::ptrdiff_t>(in.views.size()), [&](std::ptrdiff_t v) {
+      Eigen::Isometry3d pose = in.views[v].camera_from_world;
+      pose.translation() *= s;
+      per_view[v] = MatchContours(organ, pose, cam, in.views[v].fragments, max_px);
+    });
+    for (std::size_t v = 0; v < in.views.size(); ++v) {
+      for (const auto& f : in.views[v].fragments) c.contour_pixels += static_cast<int>(f.size());
+      for (const ContourMatch& m : per_view[v]) {
+        if (m.face < 0) continue;
+        ContourPoint p;
+        p.view = static_cast<int>(v);
+        p.c_normalised = Eigen::Vector2d((m.contour.x() - in.K(0, 2)) / in.K(0, 0), (m.contour.y() - in.K(1, 2)) / in.K(1, 1));
+        p.face = m.face;
+        p.bary = m.bary;
+        p.distance_px = m.distance_px;
+        c.contours.push_back(p);
+      }
+    }
+  }
+  c.seconds = Since(t0);
+  if (getenv("RESECTAR_PROFILE")) fprintf(stderr, "match points %.3f (%zu) contours %.3f\n", t_points, ids.size(), c.seconds - t_points);
+  return c;
+}
+
+int InvertedTets(const RegistrationModel& model, const Eigen::MatrixX3d& X) {
+  int n = 0;
+  for (Eigen::Index t = 0; t < model.tets.rows(); ++t) {
+    auto vol = [&](const Eigen::MatrixX3d& P) {
+      const Eigen::Vector3d a = P.row(model.tets(t, 0)), b = P.row(model.tets(t, 1)), c = P.row(model.tets(t, 2)),
+                            d = P.row(model.tets(t, 3));
+      return (b - a).dot((c - a).cross(d - a));
+    };
+    if (vol(X) * vol(model.rest_nodes) <= 0) ++n;
+  }
+  return n;
+}
+
+// ---- The rigid + scale stage: autodiff residuals in a local parameterisation (ω, t, s) about
+// the current state, p = R(ω)(p₀ − c) + c + t.
+// The point residual in the cloud's units as PointToPlaneCost: s₀ nᵀ(p / s − q).
+struct RigidPointToPlane {
+  Eigen::Vector3d p0, centre, n, q;
+  double s0;
+  template <typename T>
+  bool operator()(const T* w, const T* t, const T* s, T* r) const {
+    if (!(s[0] > T(0))) return false;
+    const T d[3] = {T(p0.x() - centre.x()), T(p0.y() - centre.y()), T(p0.z() - centre.z())};
+    T rp[3];
+    ceres::AngleAxisRotatePoint(w, d, rp);
+    r[0] = T(0);
+    for (int k = 0; k < 3; ++k) r[0] += T(n[k]) * ((rp[k] + T(centre[k]) + t[k]) / s[0] - T(q[k]));
+    r[0] *= T(s0);
+    return true;
+  }
+};
+
+struct RigidContour {
+  Eigen::Vector3d p0, centre;
+  Eigen::Matrix3d R;
+  Eigen::Vector3d ti;
+  Eigen::Vector2d c;
+  template <typename T>
+  bool operator()(const T* w, const T* t, const T* s, T* r) const {
+    const T d[3] = {T(p0.x() - centre.x()), T(p0.y() - centre.y()), T(p0.z() - centre.z())};
+    T rp[3];
+    ceres::AngleAxisRotatePoint(w, d, rp);
+    T p[3], v[3];
+    for (int k = 0; k < 3; ++k) p[k] = rp[k] + T(centre[k]) + t[k];
+    for (int a = 0; a < 3; ++a) v[a] = T(R(a, 0)) * p[0] + T(R(a, 1)) * p[1] + T(R(a, 2)) * p[2] + s[0] * T(ti[a]);
+    if (v[2] <= T(1e-9)) return false;
+    r[0] = v[0] / v[2] - T(c.x());
+    r[1] = v[1] / v[2] - T(c.y());
+    return true;
+  }
+};
+
+// The weights of one iteration's terms: E = w_point Σρ + w_contour Σρ + w_internal Σ|r|².
+struct Weights {
+  double point = 0.0, contour = 0.0, internal = 0.0;
+};
+
+struct Assembled {
+  std::unique_ptr<ceres::Problem> problem;
+  std::vector<ceres::ResidualBlockId> point_ids, contour_ids, internal_ids;
+};
+
+ceres::Problem::Options ProblemOptions() {
+  ceres::Problem::Options po;
+  po.cost_function_ownership = ceres::TAKE_OWNERSHIP;
+  po.loss_function_ownership = ceres::TAKE_OWNERSHIP;
+  po.enable_fast_removal = false;
+  return po;
+}
+
+double TermCost(ceres::Problem& problem, const std::vector<ceres::ResidualBlockId>& ids) {
+  if (ids.empty()) return 0.0;
+  ceres::Problem::EvaluateOptions o;
+  o.residual_blocks = ids;
+  o.apply_loss_function = true;
+  double c = 0.0;
+  problem.Evaluate(o, &c, nullptr, nullptr, nullptr);
+  return c;
+}
+
+class Solver {
+ public:
+  Solver(const RegistrationModel& model, const RegistrationInput& in, const RegistrationPreset& preset,
+         const RegisterOptions& options, RegisterResult* result)
+      : model_(model), in_(in), preset_(preset), o_(options), result_(result), pool_(options.threads) {
+    use_points_ = options.terms != "contours" && in.cloud.size() > 0;
+    use_contours_ = options.terms != "points" && !in.views.empty();
+    // An even subsample of the cloud (a fixed stride keeps it deterministic).
+    const int n = in.cloud.size();
+    const int m = options.max_points > 0 ? std::min(options.max_points, n) : n;
+    for (int k = 0; k < m; ++k) sample_.push_back(static_cast<int>(static_cast<long long>(k) * n / m));
+    all_.resize(n);
+    for (int k = 0; k < n; ++k) all_[k] = k;
+    // Outward face normals: the model's surfaces are oriented outward by prepare; a mesh with
+    // negative volume is inward and its normals are flipped.
+    double volume = 0.0;
+    const geometry::TriMesh& m0 = model.organ.rest;
+    for (Eigen::Index f = 0; f < m0.F.rows(); ++f) {
+      volume += Eigen::Vector3d(m0.V.row(m0.F(f, 0))).dot(Eigen::Vector3d(m0.V.row(m0.F(f, 1))).cross(Eigen::Vector3d(m0.V.row(m0.F(f, 2)))));
+    }
+    orientation_ = volume < 0 ? -1.0 : 1.0;
+    lambda_contour_ = options.lambda_contour > 0 ? options.lambda_contour : preset.lambda_contour;
+    lambda_internal_ = options.lambda_internal > 0 ? options.lambda_internal : preset.lambda_internal;
+  }
+
+  bool use_points() const { return use_points_; }
+  bool use_contours() const { return use_contours_; }
+
+  Correspondences Correspond(const Eigen::MatrixX3d& X, double s, bool all_points) {
+    return Match(model_, X, s, in_, use_points_ ? (all_points ? all_ : sample_) : std::vector<int>{}, use_contours_,
+                 o_.max_contour_distance_px, o_.max_normal_angle_deg, orientation_, pool_);
+  }
+
+  Weights DataWeights(const Correspondences& c) const {
+    Weights w;
+    if (!c.points.empty()) w.point = 1.0 / c.points.size();
+    if (!c.contours.empty()) w.contour = lambda_contour_ / c.contours.size();
+    return w;
+  }
+
+  double ContourEpsilon() const {
+    const double e = preset_.contour_epsilon_px / in_.K(0, 0);
+    return e * e;
+  }
+
+  // One rigid iteration: correspondences, GN step over (ω, t, s), X and s updated in place.
+  bool RigidIteration(Eigen::MatrixX3d* X, double* s, int iteration, double* relative_decrease) {
+    IterationRecord rec;
+    rec.stage = "rigid";
+    rec.iteration = iteration;
+    const Correspondences c = Correspond(*X, *s, false);
+    rec.seconds_correspondences = c.seconds;
+    const auto t0 = Clock::now();
+    const Weights w = DataWeights(c);
+    if (w.point == 0 && w.contour == 0) {
+      result_->message = "no data term has correspondences (the model is out of view of the cloud and the contours)";
+      return false;
+    }
+    const Eigen::Vector3d centre = X->colwise().mean();
+    double omega[3] = {0, 0, 0}, trans[3] = {0, 0, 0};
+    Assembled a;
+    a.problem = std::make_unique<ceres::Problem>(ProblemOptions());
+    ceres::LossFunction* point_loss = new ceres::ScaledLoss(PseudoL1Loss(preset_.point_epsilon_mm2).release(), w.point, ceres::TAKE_OWNERSHIP);
+    ceres::LossFunction* contour_loss = new ceres::ScaledLoss(PseudoL1Loss(ContourEpsilon()).release(), w.contour, ceres::TAKE_OWNERSHIP);
+    for (const PointMatch& m : c.points) {
+      auto* f = new ceres::AutoDiffCostFunction<RigidPointToPlane, 1, 3, 3, 1>(
+          new RigidPointToPlane{m.surface, centre, m.normal, Eigen::Vector3d(in_.cloud.points.row(m.point).transpose()), in_.initial_scale});
+      a.point_ids.push_back(a.problem->AddResidualBlock(f, point_loss, omega, trans, s));
+    }
+    for (const ContourPoint& p : c.contours) {
+      const NodeCombination comb = model_.organ.Combination(p.face, p.bary);
+      const ContourView& v = in_.views[p.view];
+      auto* f = new ceres::AutoDiffCostFunction<RigidContour, 2, 3, 3, 1>(new RigidContour{
+          Evaluate(comb, *X), centre, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised});
+      a.contour_ids.push_back(a.problem->AddResidualBlock(f, contour_loss, omega, trans, s));
+    }
+    if (a.point_ids.empty()) delete point_loss;
+    if (a.contour_ids.empty()) delete contour_loss;
+    if (in_.scale_fixed) a.problem->SetParameterBlockConstant(s);
+    rec.seconds_assembly = Since(t0);
+    const auto t1 = Clock::now();
+    const double before = TermCost(*a.problem, a.point_ids) + TermCost(*a.problem, a.contour_ids);
+    // Rigid solves are cheap: each correspondence set is solved to convergence (as ICP does),
+    // which lets the points slide along their tangent planes.
+    if (!Step(a.problem.get(), 5)) return false;
+    rec.seconds_solve = Since(t1);
+    rec.e_point = TermCost(*a.problem, a.point_ids);
+    rec.e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
+    rec.total = rec.e_point + lambda_contour_ * rec.e_contour;
+    *relative_decrease = before > 0 ? (before - rec.total) / before : 0.0;
+    // Apply the rigid update to the nodes.
+    const Eigen::Vector3d tv(trans[0], trans[1], trans[2]);
+    for (Eigen::Index k = 0; k < X->rows(); ++k) {
+      const double d[3] = {(*X)(k, 0) - centre.x(), (*X)(k, 1) - centre.y(), (*X)(k, 2) - centre.z()};
+      double r[3];
+      ceres::AngleAxisRotatePoint(omega, d, r);
+      for (int j = 0; j < 3; ++j) (*X)(k, j) = r[j] + centre[j] + tv[j];
+    }
+    rec.scale = *s;
+    rec.points = static_cast<int>(c.points.size());
+    rec.contour_pixels = static_cast<int>(c.contours.size());
+    rec.step = last_step_;
+    Account(rec);
+    return true;
+  }
+
+  // One deformable iteration at λ_internal = lambda.
+  bool DeformableIteration(Eigen::MatrixX3d* X, double* s, const std::string& stage, int level, int iteration,
+                           double lambda, bool point_to_point, double* relative_decrease) {
+    IterationRecord rec;
+    rec.stage = stage;
+    rec.level = level;
+    rec.iteration = iteration;
+    rec.lambda_internal = lambda;
+    const Correspondences c = Correspond(*X, *s, false);
+    rec.seconds_correspondences = c.seconds;
+    const auto t0 = Clock::now();
+    const Weights w = DataWeights(c);
+    if (w.point == 0 && w.contour == 0) {
+      result_->message = "no data term has correspondences left (level " + std::to_string(level) + ")";
+      return false;
+    }
+    // Unknowns in one contiguous buffer: node k at 3k, then s.
+    std::vector<double> x(3 * X->rows());
+    for (Eigen::Index k = 0; k < X->rows(); ++k)
+      for (int j = 0; j < 3; ++j) x[3 * k + j] = (*X)(k, j);
+    Assembled a;
+    a.problem = std::make_unique<ceres::Problem>(ProblemOptions());
+    for (Eigen::Index k = 0; k < X->rows(); ++k) a.problem->AddParameterBlock(&x[3 * k], 3);
+    a.problem->AddParameterBlock(s, 1);
+    std::vector<double*> blocks;
+    auto blocks_of = [&](const NodeCombination& comb) {
+      blocks.clear();
+      for (int n : comb.nodes) blocks.push_back(&x[3 * n]);
+      blocks.push_back(s);
+      return blocks;
+    };
+    ceres::LossFunction* point_loss = new ceres::ScaledLoss(PseudoL1Loss(preset_.point_epsilon_mm2).release(), w.point, ceres::TAKE_OWNERSHIP);
+    ceres::LossFunction* contour_loss = new ceres::ScaledLoss(PseudoL1Loss(ContourEpsilon()).release(), w.contour, ceres::TAKE_OWNERSHIP);
+    for (const PointMatch& m : c.points) {
+      const NodeCombination comb = model_.organ.Combination(m.face, m.bary);
+      const Eigen::Vector3d q = in_.cloud.points.row(m.point).transpose();
+      auto f = point_to_point ? PointToPointCost(comb, q, in_.initial_scale) : PointToPlaneCost(comb, m.normal, q, in_.initial_scale);
+      a.point_ids.push_back(a.problem->AddResidualBlock(f.release(), point_loss, blocks_of(comb)));
+    }
+    for (const ContourPoint& p : c.contours) {
+      const NodeCombination comb = model_.organ.Combination(p.face, p.bary);
+      const ContourView& v = in_.views[p.view];
+      auto f = ContourCost(comb, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised);
+      a.contour_ids.push_back(a.problem->AddResidualBlock(f.release(), contour_loss, blocks_of(comb)));
+    }
+    if (a.point_ids.empty()) delete point_loss;
+    if (a.contour_ids.empty()) delete contour_loss;
+    // E_internal: Ceres' cost is ½ Σ|r|², so the weight 2λ gives λ · (strain energy).
+    ceres::LossFunction* internal_loss = new ceres::ScaledLoss(nullptr, 2.0 * lambda, ceres::TAKE_OWNERSHIP);
+    std::vector<double*> tb(4);
+    for (Eigen::Index t = 0; t < model_.tets.rows(); ++t) {
+      for (int m = 0; m < 4; ++m) tb[m] = &x[3 * model_.tets(t, m)];
+      a.internal_ids.push_back(a.problem->AddResidualBlock(StvkTetCost(*model_.stvk, static_cast<int>(t)).release(), internal_loss, tb));
+    }
+    if (in_.scale_fixed) a.problem->SetParameterBlockConstant(s);
+    rec.seconds_assembly = Since(t0);
+    const auto t1 = Clock::now();
+    double before = 0.0;
+    a.problem->Evaluate(ceres::Problem::EvaluateOptions(), &before, nullptr, nullptr, nullptr);
+    if (!Step(a.problem.get())) return false;
+    rec.seconds_solve = Since(t1);
+    rec.e_point = TermCost(*a.problem, a.point_ids);
+    rec.e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
+    rec.e_internal = TermCost(*a.problem, a.internal_ids) / lambda;
+    rec.total = rec.e_point + lambda_contour_ * rec.e_contour + lambda * rec.e_internal;
+    *relative_decrease = before > 0 ? (before - rec.total) / before : 0.0;
+    for (Eigen::Index k = 0; k < X->rows(); ++k)
+      for (int j = 0; j < 3; ++j) (*X)(k, j) = x[3 * k + j];
+    rec.scale = *s;
+    rec.points = static_cast<int>(c.points.size());
+    rec.contour_pixels = static_cast<int>(c.contours.size());
+    rec.step = last_step_;
+    Account(rec);
+    return true;
+  }
+
+  // The final state's residual statistics, energies at the final weights, per-vertex residual.
+  void Finish(const Eigen::MatrixX3d& X, double s, RegistrationState* st, bool rigid) {
+    const Correspondences c = Correspond(X, s, true);
+    ResidualStats& r = st->residuals;
+    std::vector<double> d, px;
+    for (const PointMatch& m : c.points) d.push_back(m.distance);
+    for (const ContourPoint& p : c.contours) px.push_back(p.distance_px);
+    r.points = static_cast<int>(d.size());
+    r.points_rejected = c.points_rejected;
+    r.point_median_mm = Quantile(d, 0.5);
+    r.point_p95_mm = Quantile(d, 0.95);
+    r.point_inlier_fraction = d.empty() ? 0.0 : static_cast<double>(std::count_if(d.begin(), d.end(), [](double v) { return v <= 3.0; })) / d.size();
+    r.contour_pixels = c.contour_pixels;
+    r.contour_pixels_unmatched = c.contour_pixels - static_cast<int>(px.size());
+    r.contour_median_px = Quantile(px, 0.5);
+    r.contour_p95_px = Quantile(px, 0.95);
+    auto rho = [](double v, double eps) { return std::sqrt(v * v + eps) - std::sqrt(eps); };
+    double ep = 0.0, ec = 0.0;
+    for (double v : d) ep += rho(v, preset_.point_epsilon_mm2);
+    for (double v : px) ec += rho(v / in_.K(0, 0), ContourEpsilon());
+    st->e_point = d.empty() ? 0.0 : ep / d.size();
+    st->e_contour = px.empty() ? 0.0 : ec / px.size();
+    st->e_internal = rigid ? 0.0 : model_.stvk->Energy(X);
+    st->nodes = X;
+    st->scale = s;
+    st->inverted_tets = InvertedTets(model_, X);
+    st->reference_from_model = RigidFit(model_.rest_nodes, X);
+    if (!rigid || result_->organ_residual_mm.size() == 0) {
+      const Eigen::Index nv = model_.organ.rest.V.rows();
+      Eigen::VectorXd sum = Eigen::VectorXd::Zero(nv), weight = Eigen::VectorXd::Zero(nv);
+      for (const PointMatch& m : c.points) {
+        for (int k = 0; k < 3; ++k) {
+          sum[model_.organ.rest.F(m.face, k)] += m.bary[k] * m.distance;
+          weight[model_.organ.rest.F(m.face, k)] += m.bary[k];
+        }
+      }
+      result_->organ_residual_mm.resize(nv);
+      for (Eigen::Index v = 0; v < nv; ++v) {
+        result_->organ_residual_mm[v] = weight[v] > 1e-6 ? sum[v] / weight[v] : -1.0;
+      }
+    }
+  }
+
+  // The data left unexplained, or a broken state: the reason, empty when acceptable.
+  std::string Acceptable(const RegistrationState& st, double s0) const {
+    const ResidualStats& r = st.residuals;
+    if (!std::isfinite(st.scale) || !st.nodes.allFinite()) return "the solution is not finite";
+    if (st.scale > s0 * o_.max_scale_change || st.scale < s0 / o_.max_scale_change) {
+      return "the scale left its range (s = " + std::to_string(st.scale) + " from " + std::to_string(s0) + ")";
+    }
+    if (st.inverted_tets > o_.max_inverted_fraction * model_.tets.rows()) {
+      return std::to_string(st.inverted_tets) + " of " + std::to_string(model_.tets.rows()) + " tetrahedra are inverted";
+    }
+    if (use_points_ && r.point_median_mm > o_.max_median_point_mm) {
+      return "the model does not meet the cloud: median point distance " + std::to_string(r.point_median_mm) +
+             " mm (limit " + std::to_string(o_.max_median_point_mm) + ")";
+    }
+    if (use_contours_ && (r.contour_pixels_unmatched * 2 > r.contour_pixels || r.contour_median_px > o_.max_median_contour_px)) {
+      return "the silhouette does not meet the contours: median " + std::to_string(r.contour_median_px) + " px, " +
+             std::to_string(r.contour_pixels_unmatched) + " of " + std::to_string(r.contour_pixels) +
+             " contour pixels unmatched (limit " + std::to_string(o_.max_median_contour_px) + " px)";
+    }
+    return {};
+  }
+
+  double lambda_internal() const { return lambda_internal_; }
+  double lambda_contour() const { return lambda_contour_; }
+
+ private:
+  bool Step(ceres::Problem* problem, int iterations = 1) {
+    if (o_.ceres_lm) {
+      ceres::Solver::Options so;
+      so.minimizer_type = ceres::TRUST_REGION;
+      so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
+      so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+      so.max_num_iterations = 1;
+      so.num_threads = pool_.num_threads();
+      so.logging_type = ceres::SILENT;
+      ceres::Solver::Summary summary;
+      ceres::Solve(so, problem, &summary);
+      last_step_ = summary.num_successful_steps > 0 ? 1.0 : 0.0;
+      if (!std::isfinite(summary.final_cost)) {
+        result_->message = "Ceres: " + summary.message;
+        return false;
+      }
+      return true;
+    }
+    GaussNewtonOptions g;
+    g.max_iterations = iterations;
+    const auto tq = Clock::now();
+    const GaussNewtonResult r = MinimiseGaussNewton(problem, g);
+    if (getenv("RESECTAR_PROFILE")) fprintf(stderr, "GN total %.3f eval %.3f solve %.3f\n", Since(tq), r.seconds_evaluate, r.seconds_solve);
+    if (!r.converged && r.iterations.empty()) {  // not evaluable, or a singular system
+      result_->message = "Gauss-Newton: " + r.message;
+      return false;
+    }
+    last_step_ = r.iterations.empty() ? 0.0 : r.iterations.back().step_length;
+    return true;
+  }
+
+  void Account(const IterationRecord& rec) {
+    result_->seconds_correspondences += rec.seconds_correspondences;
+    result_->seconds_assembly += rec.seconds_assembly;
+    result_->seconds_solve += rec.seconds_solve;
+    result_->log.push_back(rec);
+  }
+
+  const RegistrationModel& model_;
+  const RegistrationInput& in_;
+  const RegistrationPreset& preset_;
+  const RegisterOptions& o_;
+  RegisterResult* result_;
+  base::ThreadPool pool_;
+  bool use_points_ = false, use_contours_ = false;
+  std::vector<int> sample_, all_;
+  double lambda_contour_ = 0.0, lambda_internal_ = 0.0;
+  double last_step_ = 0.0;
+  double orientation_ = 1.0;
+};
+
+}  // namespace
+
+RegisterResult Register(const RegistrationModel& model, const RegistrationInput& in, const RegistrationPreset& preset,
+                        const RegisterOptions& options, const base::Progress& progress) {
+  base::CheckOptions(options, "register");
+  const auto t_start = Clock::now();
+  RegisterResult result;
+  if (!(in.initial_scale > 0) || !std::isfinite(in.initial_scale)) throw base::InputError("register: the initial scale must be positive");
+  Solver solver(model, in, preset, options, &result);
+  if (!solver.use_points() && !solver.use_contours()) {
+    result.message = options.terms == "contours" ? "contours only, but no keyframe has contour fragments"
+                                                 : "no data: the cropped cloud is empty and no keyframe has contour fragments";
+    return result;
+  }
+  // Start: the initialisation's rigid pose.
+  Eigen::MatrixX3d X = (in.reference_from_model * model.rest_nodes.transpose()).transpose();
+  double s = in.initial_scale;
+  const int total_steps = options.rigid_iterations + (options.deformable ? options.levels * options.iterations_per_level : 0);
+  int step = 0;
+  auto report = [&](const std::string& what) {
+    progress.Report(std::min(0.99, static_cast<double>(++step) / std::max(1, total_steps)), what);
+  };
+  // ---- Rigid + scale (the baseline, and the deformable stage's start).
+  auto t_level = Clock::now();
+  // Each iteration re-computes the correspondences, so the energy after a step is compared with
+  // the previous one: a level ends when it improves by less than `tolerance` (relative).
+  auto settled = [&](double previous, double now) { return !(now < previous * (1.0 - options.tolerance)); };
+  double previous = std::numeric_limits<double>::infinity();
+  for (int it = 0; it < options.rigid_iterations; ++it) {
+    double decrease = 0.0;
+    report("rigid alignment");
+    if (!solver.RigidIteration(&X, &s, it, &decrease)) return result;
+    const double total = result.log.back().total;
+    if (settled(previous, total)) break;
+    previous = total;
+  }
+  solver.Finish(X, s, &result.rigid, true);
+  const std::string rigid_problem = solver.Acceptable(result.rigid, in.initial_scale);
+  result.rigid_ok = rigid_problem.empty();
+  result.seconds_per_level.push_back(Since(t_level));
+  if (!options.deformable) {
+    result.ok = result.rigid_ok;
+    result.message = result.ok ? "rigid registration: median point distance " + std::to_string(result.rigid.residuals.point_median_mm) + " mm"
+                               : "rigid registration failed: " + rigid_problem;
+    result.seconds_total = Since(t_start);
+    return result;
+  }
+  if (!X.allFinite() || !std::isfinite(s)) {
+    result.message = "the rigid stage diverged (non-finite state)";
+    return result;
+  }
+  // ---- Stiff to flexible.
+  const double lc = solver.lambda_contour();
+  const double reference_data = result.rigid.e_point + lc * result.rigid.e_contour;
+  const double s_rigid = s;
+  for (int level = 0; level < options.levels; ++level) {
+    t_level = Clock::now();
+    const bool last = level + 1 == options.levels;
+    const double lambda = solver.lambda_internal() * std::ldexp(1.0, options.levels - 1 - level);
+    const int iterations = last ? options.final_iterations : options.iterations_per_level;
+    previous = std::numeric_limits<double>::infinity();
+    for (int it = 0; it < iterations; ++it) {
+      double decrease = 0.0;
+      report("level " + std::to_string(level + 1) + " of " + std::to_string(options.levels) + ", λ_internal " + std::to_string(lambda));
+      if (!solver.DeformableIteration(&X, &s, last ? "final" : "deformable", level + 1, it, lambda, last && solver.use_points(), &decrease)) {
+        return result;
+      }
+      const double total = result.log.back().total;
+      if (!std::isfinite(total) || !X.allFinite()) {
+        result.message = "diverged at level " + std::to_string(level + 1) + ": the energy is not finite";
+        return result;
+      }
+      if (settled(previous, total)) break;
+      previous = total;
+    }
+    result.seconds_per_level.push_back(Since(t_level));
+    const int inverted = InvertedTets(model, X);
+    if (inverted > options.max_inverted_fraction * model.tets.rows()) {
+      result.message = "diverged at level " + std::to_string(level + 1) + ": " + std::to_string(inverted) + " of " +
+                       std::to_string(model.tets.rows()) + " tetrahedra inverted";
+      return result;
+    }
+    if (s > in.initial_scale * options.max_scale_change || s < in.initial_scale / options.max_scale_change) {
+      result.message = "diverged at level " + std::to_string(level + 1) + ": the scale went from " + std::to_string(s_rigid) +
+                       " to " + std::to_string(s);
+      return result;
+    }
+  }
+  solver.Finish(X, s, &result.deformable, false);
+  const double data = result.deformable.e_point + lc * result.deformable.e_contour;
+  std::string problem = solver.Acceptable(result.deformable, in.initial_scale);
+  if (problem.empty() && data > 2.0 * reference_data + 1e-12) {
+    problem = "the energy rose: the data terms end at " + std::to_string(data) + " against " +
+              std::to_string(reference_data) + " after the rigid stage";
+  }
+  result.seconds_total = Since(t_start);
+  if (!problem.empty()) {
+    result.message = "registration failed: " + problem;
+    return result;
+  }
+  result.ok = true;
+  result.message = "registered: median point distance " + std::to_string(result.deformable.residuals.point_median_mm) +
+                   " mm, contour median " + std::to_string(result.deformable.residuals.contour_median_px) + " px, s " +
+                   std::to_string(s);
+  progress.Report(1.0, "registered");
+  return result;
+}
+
+}  // namespace resectar::reg

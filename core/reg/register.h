@@ -1,0 +1,142 @@
+// The initial deformable registration (core paper §2.3 "The energy function" and
+// "Optimisation", DESIGN.md §4): the FEM node positions x and the SfM scale s that minimise
+//   E(x, s) = E_point + λ_contour · E_contour + λ_internal · E_internal,
+// E_point = 1/M Σ ρ(point-to-plane distance of s·q_j to the deformed organ surface),
+// E_contour = 1/C Σ ρ(‖π(R_i f(r_k; x) + s t_i) − c_k‖) in normalised image coordinates,
+// E_internal the StVK strain energy, ρ pseudo-L1 with ε in each term's unit.
+//
+// The solve (stiff to flexible): a rigid + scale stage first (the same data terms with the
+// model rigid: the rigid baseline, and the deformable stage's start), then `levels` levels with
+// λ_internal = 2^(levels−1−l) · λ_final; each level alternates recomputing the correspondences
+// (closest points on the deformed surface through CGAL's AABB tree; contour correspondences
+// from the CPU renderer's silhouette) and one Gauss-Newton step with backtracking (at most
+// `iterations_per_level`); the last level iterates to convergence with point-to-point
+// distances. Divergence (energy rising, inverted tetrahedra, s leaving its range, data left
+// unexplained) gives a failed result, never a silently wrong model.
+//
+// Everything happens in the reference frame: the SfM world scaled by s [mm]; keyframe i sees
+// it through (R_i, s·t_i).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+#include <nlohmann/json.hpp>
+
+#include "core/base/progress.h"
+#include "core/io/annotations.h"
+#include "core/io/point_cloud.h"
+#include "core/reg/init.h"
+#include "core/reg/model.h"
+
+namespace resectar::reg {
+
+// resources/registration.json: the term weights per organ type.
+struct RegistrationPreset {
+  std::string name;
+  double lambda_contour = 100.0;      // [mm per normalised image unit]
+  double lambda_internal = 1e-3;      // final level [1 / (kPa·mm³)]
+  double point_epsilon_mm2 = 1e-3;    // ε of ρ in the point term [mm²]
+  double contour_epsilon_px = 0.5;    // √ε of ρ in the contour term, in pixels (ε = (px / f)²)
+};
+// Throws base::InputError for an unknown preset (naming the known ones), base::FormatError
+// for a malformed file.
+RegistrationPreset LoadRegistrationPreset(const std::string& name);
+
+struct RegisterOptions {
+  std::string terms = "both";     // points | contours | both (the paper's three modes)
+  std::string scale = "auto";     // auto (fixed when the reconstruction is stereo), free, fixed
+  double fixed_scale = 0.0;       // mm per SfM unit when scale = fixed (0: the stereo reconstruction's)
+  std::string preset;             // organ preset; empty: the model's organ type
+  double lambda_contour = 0.0;    // > 0 overrides the preset
+  double lambda_internal = 0.0;   // > 0 overrides the preset (final level)
+  int levels = 6;
+  int iterations_per_level = 10;
+  int final_iterations = 20;      // the last level's cap
+  int rigid_iterations = 30;
+  bool deformable = true;         // false: the rigid + scale baseline only
+  bool ceres_lm = false;          // Ceres' Levenberg-Marquardt instead of our Gauss-Newton (comparison)
+  int max_points = 8000;          // cloud points used (an even subsample; 0 = all)
+  double max_contour_distance_px = 60.0;  // contour pixels farther from the silhouette are outliers
+  double max_normal_angle_deg = 60.0;     // cloud points whose normal differs more from the surface's are outliers
+  double tolerance = 2e-3;        // a level ends when an iteration improves the energy by less than this (relative)
+  // Failure thresholds.
+  double max_median_point_mm = 3.0;     // median distance of cloud points to the result
+  double max_median_contour_px = 12.0;  // median contour-fragment distance to the result's silhouette
+  double max_inverted_fraction = 0.01;  // inverted tetrahedra
+  double max_scale_change = 3.0;        // s may change by at most this factor from its initial value
+  int threads = 0;                      // 0: all cores
+  bool Check() const;
+};
+
+// What the optimisation works on.
+struct ContourView {
+  int frame = -1;
+  Eigen::Isometry3d camera_from_world = Eigen::Isometry3d::Identity();  // (R_i, t_i) [SfM units]
+  std::vector<io::Polyline2d> fragments;                                // [px, undistorted]
+};
+
+struct RegistrationInput {
+  io::PointCloud cloud;  // cropped organ points [SfM units] (may be empty in contour-only mode)
+  std::vector<ContourView> views;
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();  // undistorted keyframe camera
+  int width = 0, height = 0;
+  double initial_scale = 0.0;                                            // s₀
+  Eigen::Isometry3d reference_from_model = Eigen::Isometry3d::Identity();  // M (from the initialisation)
+  bool scale_fixed = false;
+};
+
+struct IterationRecord {
+  std::string stage;      // rigid | deformable | final
+  int level = 0, iteration = 0;
+  double lambda_internal = 0.0;
+  // After the step: E_point [mm], E_contour [normalised], E_internal [kPa·mm³], and
+  // total = E_point + λ_contour E_contour + λ_internal E_internal at this level's λ.
+  double e_point = 0.0, e_contour = 0.0, e_internal = 0.0, total = 0.0;
+  double step = 0.0;      // accepted step length α
+  double scale = 0.0;
+  int points = 0, contour_pixels = 0;
+  double seconds_correspondences = 0.0, seconds_assembly = 0.0, seconds_solve = 0.0;
+};
+
+struct ResidualStats {
+  double point_median_mm = 0.0, point_p95_mm = 0.0;  // all cropped cloud points, unsigned
+  double point_inlier_fraction = 0.0;                 // within 3 mm
+  double contour_median_px = 0.0, contour_p95_px = 0.0;
+  int points = 0, points_rejected = 0, contour_pixels = 0, contour_pixels_unmatched = 0;
+  nlohmann::json ToJson() const;
+};
+
+struct RegistrationState {
+  Eigen::MatrixX3d nodes;  // FEM nodes in the reference frame [mm]
+  double scale = 0.0;      // s
+  // The rigid part: the least-squares rigid fit of the rest nodes to `nodes` (the transform
+  // itself for a rigid result).
+  Eigen::Isometry3d reference_from_model = Eigen::Isometry3d::Identity();
+  ResidualStats residuals;
+  double e_point = 0.0, e_contour = 0.0, e_internal = 0.0;  // unweighted, as IterationRecord's
+  int inverted_tets = 0;
+};
+
+struct RegisterResult {
+  bool ok = false;
+  std::string message;
+  RegistrationState rigid;       // the rigid + scale baseline
+  RegistrationState deformable;  // unset (no nodes) with deformable == false or a failed rigid stage
+  bool rigid_ok = false;
+  std::vector<IterationRecord> log;
+  std::vector<double> seconds_per_level;  // [rigid, level 1..levels]
+  double seconds_correspondences = 0.0, seconds_assembly = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
+  // Per vertex of the organ: the mean unsigned distance of the cloud points whose closest
+  // point lies on its faces [mm], −1 where none does (VTK readers reject NaN).
+  Eigen::VectorXd organ_residual_mm;
+};
+
+RegisterResult Register(const RegistrationModel& model, const RegistrationInput& input, const RegistrationPreset& preset,
+                        const RegisterOptions& options, const base::Progress& progress = base::Progress());
+
+// Best rigid fit (Kabsch, no scale) of rows of `from` onto rows of `to`.
+Eigen::Isometry3d RigidFit(const Eigen::MatrixX3d& from, const Eigen::MatrixX3d& to);
+
+}  // namespace resectar::reg

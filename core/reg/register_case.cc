@@ -1,0 +1,487 @@
+#include "core/reg/register_case.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/options.h"
+#include "core/geometry/rasterizer.h"
+#include "core/io/annotations.h"
+#include "core/io/calibration.h"
+#include "core/io/case_manifest.h"
+#include "core/io/mesh_io.h"
+#include "core/io/pose_csv.h"
+#include "core/io/tet_mesh_io.h"
+#include "core/recon/crop.h"
+#include "core/recon/reconstruct.h"
+
+namespace resectar::reg {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+double Seconds(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+bool NewerThan(const fs::path& a, const fs::path& b) {
+  std::error_code ec1, ec2;
+  const auto ta = fs::last_write_time(a, ec1), tb = fs::last_write_time(b, ec2);
+  return !ec1 && !ec2 && ta >= tb;
+}
+
+std::string Name(const char* stem, std::size_t i) {
+  char b[48];
+  std::snprintf(b, sizeof(b), "%s_%02zu.vtp", stem, i + 1);
+  return b;
+}
+
+geometry::PinholeCamera Camera(const Eigen::Matrix3d& K, int w, int h) {
+  geometry::PinholeCamera c;
+  c.width = w;
+  c.height = h;
+  c.fx = K(0, 0);
+  c.fy = K(1, 1);
+  c.cx = K(0, 2);
+  c.cy = K(1, 2);
+  return c;
+}
+
+// The check image of one keyframe: the keyframe, the registered organ's silhouette (green
+// tint and outline), the rigid baseline's outline (blue), the tumours (magenta), the operator's
+// strokes (thin red) and their snapped fragments (yellow).
+cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, const std::vector<geometry::TriMesh>& tumours,
+                   const geometry::TriMesh& rigid_organ, const Eigen::Isometry3d& camera_from_reference,
+                   const geometry::PinholeCamera& cam, const io::ContourKeyframe* contours) {
+  cv::Mat out = keyframe.clone();
+  geometry::RasterOptions ro;
+  ro.cull_back_faces = true;
+  auto mask_of = [&](const geometry::TriMesh& m) {
+    geometry::RenderBuffers b;
+    geometry::Rasterize(m, camera_from_reference, cam, &b, ro);
+    cv::Mat mask(cam.height, cam.width, CV_8U, cv::Scalar(0));
+    for (int y = 0; y < cam.height; ++y)
+      for (int x = 0; x < cam.width; ++x)
+        if (b.covered(x, y)) mask.at<unsigned char>(y, x) = 255;
+    return mask;
+  };
+  auto outline = [&](const cv::Mat& mask, const cv::Scalar& colour, int thickness) {
+    std::vector<std::vector<cv::Point>> c;
+    cv::findContours(mask, c, cv::RETR_LIST, cv::CHAIN_APPROX_NONE);
+    cv::drawContours(out, c, -1, colour, thickness, cv::LINE_AA);
+  };
+  const cv::Mat organ_mask = mask_of(organ);
+  cv::Mat tint = out.clone();
+  tint.setTo(cv::Scalar(60, 200, 60), organ_mask);
+  cv::addWeighted(out, 0.7, tint, 0.3, 0.0, out);
+  outline(mask_of(rigid_organ), cv::Scalar(255, 140, 0), 1);
+  outline(organ_mask, cv::Scalar(60, 230, 60), 2);
+  for (const auto& t : tumours) {
+    // Tumours are inside the organ: drawn without culling against it (projected through).
+    geometry::RenderBuffers b;
+    geometry::Rasterize(t, camera_from_reference, cam, &b, ro);
+    cv::Mat mask(cam.height, cam.width, CV_8U, cv::Scalar(0));
+    for (int y = 0; y < cam.height; ++y)
+      for (int x = 0; x < cam.width; ++x)
+        if (b.covered(x, y)) mask.at<unsigned char>(y, x) = 255;
+    cv::Mat t2 = out.clone();
+    t2.setTo(cv::Scalar(200, 40, 220), mask);
+    cv::addWeighted(out, 0.5, t2, 0.5, 0.0, out);
+    outline(mask, cv::Scalar(200, 40, 220), 1);
+  }
+  if (contours) {
+    auto draw = [&](const io::Polyline2d& line, const cv::Scalar& colour, int thickness) {
+      std::vector<cv::Point> pts;
+      for (const auto& p : line) pts.emplace_back(static_cast<int>(std::lround(p.x())), static_cast<int>(std::lround(p.y())));
+      cv::polylines(out, pts, false, colour, thickness, cv::LINE_AA);
+    };
+    for (const auto& s : contours->strokes) draw(s, cv::Scalar(40, 40, 230), 1);
+    for (const auto& f : contours->fragments) draw(f, cv::Scalar(0, 230, 255), 2);
+  }
+  const std::vector<std::pair<std::string, cv::Scalar>> legend = {
+      {"registered organ", cv::Scalar(60, 230, 60)}, {"rigid baseline", cv::Scalar(255, 140, 0)},
+      {"tumours", cv::Scalar(200, 40, 220)},         {"contour fragments", cv::Scalar(0, 230, 255)},
+      {"strokes", cv::Scalar(40, 40, 230)}};
+  int y = 24;
+  for (const auto& [text, colour] : legend) {
+    cv::putText(out, text, cv::Point(12, y), cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
+    cv::putText(out, text, cv::Point(12, y), cv::FONT_HERSHEY_SIMPLEX, 0.55, colour, 1, cv::LINE_AA);
+    y += 22;
+  }
+  return out;
+}
+
+json StateJson(const RegistrationState& st) {
+  return {{"scale_mm_per_sfm_unit", st.scale},
+          {"reference_from_model", io::TransformJson(st.reference_from_model)},
+          {"energies", {{"point", st.e_point}, {"contour", st.e_contour}, {"internal", st.e_internal}}},
+          {"residuals", st.residuals.ToJson()},
+          {"inverted_tets", st.inverted_tets}};
+}
+
+}  // namespace
+
+CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptions& options, const base::Progress& progress,
+                               const std::function<void(const std::string&)>& log_line) {
+  base::CheckOptions(options, "register");
+  const auto t_start = std::chrono::steady_clock::now();
+  auto log = [&](const std::string& s) {
+    if (log_line) log_line(s);
+  };
+  CaseRegisterResult result;
+  const io::CaseManifest manifest = io::LoadCase(case_dir);
+  progress.Report(0.0, "reading the model");
+  const RegistrationModel model = LoadRegistrationModel(case_dir);
+  const RegistrationPreset preset = LoadRegistrationPreset(options.solver.preset.empty() ? model.organ_type : options.solver.preset);
+  result.inputs = {"model/model.json", "model/fem.vtu", "model/organ.vtp"};
+
+  // ---- Keyframes (posed), their camera and the stereo scale.
+  const fs::path kf_path = case_dir / "keyframes" / "keyframes.json";
+  if (!fs::exists(kf_path)) {
+    throw base::InputError(kf_path.string() + " is missing: run resectar reconstruct --case " + case_dir.string() + " first");
+  }
+  const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
+  const json kj = json::parse(base::ReadFileBytes(kf_path), nullptr, false);
+  const io::Calibration calibration = io::ReadCalibration(case_dir / manifest.calibration);
+  Eigen::Matrix3d K = calibration.left.K;
+  if (kj.is_object() && kj.contains("camera_matrix") && kj["camera_matrix"].is_array() && kj["camera_matrix"].size() == 3) {
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) K(r, c) = kj["camera_matrix"][r][c].get<double>();
+  }
+  const int width = calibration.left.width, height = calibration.left.height;
+  const double stereo_scale = kj.is_object() ? kj.value("scale_mm_per_sfm_unit", 0.0) : 0.0;
+  std::map<int, const recon::KeyframeRecord*> by_frame;
+  for (const auto& k : keyframes) by_frame[k.frame] = &k;
+  result.inputs.push_back("keyframes/keyframes.json");
+
+  // ---- Annotations.
+  const io::AnnotationContext ctx = io::CaseAnnotationContext(case_dir);
+  const fs::path ann = case_dir / "annotations";
+  if (!fs::exists(ann / "init.json")) {
+    throw base::InputError((ann / "init.json").string() + " is missing: the registration needs ≥ 4 model ↔ keyframe pairs "
+                           "(resectar annotate --case " + case_dir.string() + " --init FILE, or --simulate on a phantom)");
+  }
+  const io::InitAnnotations init = io::ReadInit(ann / "init.json", ctx);
+  result.inputs.push_back("annotations/init.json");
+  const bool want_contours = options.solver.terms != "points";
+  io::ContourAnnotations contours;
+  if (fs::exists(ann / "contours.json")) {
+    contours = io::ReadContours(ann / "contours.json", ctx);
+    result.inputs.push_back("annotations/contours.json");
+  } else if (options.solver.terms == "contours") {
+    throw base::InputError((ann / "contours.json").string() + " is missing: --terms contours needs contour strokes");
+  } else if (want_contours) {
+    result.warnings.push_back("no annotations/contours.json: registering with the point cloud only");
+  }
+  const auto pose_of = [&](int frame, const std::string& what) -> const recon::KeyframeRecord& {
+    const auto it = by_frame.find(frame);
+    if (it == by_frame.end()) {
+      throw base::InputError(what + " is in frame " + std::to_string(frame) + ", which is not a posed keyframe of " + kf_path.string());
+    }
+    return *it->second;
+  };
+
+  // ---- The cloud, cropped with the lasso (cloud/organ.ply; an organ.ply newer than its inputs
+  // is taken as it is, as the operator may have cropped it by hand).
+  const fs::path dense = case_dir / "cloud" / "dense.ply", organ_ply = case_dir / "cloud" / "organ.ply";
+  if (!fs::exists(dense)) {
+    throw base::InputError(dense.string() + " is missing: run resectar reconstruct --case " + case_dir.string() + " first");
+  }
+  io::PointCloud cloud;
+  const bool have_crop = fs::exists(ann / "crop.json");
+  if (fs::exists(organ_ply) && NewerThan(organ_ply, dense) && (!have_crop || NewerThan(organ_ply, ann / "crop.json"))) {
+    cloud = io::ReadPointCloud(organ_ply);
+    log("using " + organ_ply.string() + " (newer than the dense cloud and the lasso)");
+  } else if (have_crop) {
+    const io::CropAnnotations crop = io::ReadCrop(ann / "crop.json", ctx);
+    std::vector<recon::CropView> views;
+    for (const auto& l : crop.lassos) {
+      const auto& k = pose_of(l.frame, (ann / "crop.json").string() + ": a lasso");
+      views.push_back({k.frame, K, width, height, k.camera_from_world});
+    }
+    const io::PointCloud all = io::ReadPointCloud(dense);
+    cloud = recon::CropCloud(all, crop, views);
+    result.metrics["cloud_points_dense"] = all.size();
+    if (cloud.size() > 0) {
+      io::WritePointCloud(organ_ply, cloud);
+      result.outputs.push_back("cloud/organ.ply");
+    }
+    result.inputs.push_back("annotations/crop.json");
+  } else {
+    cloud = io::ReadPointCloud(dense);
+    result.warnings.push_back("no annotations/crop.json: the whole dense cloud is used (the robust point term must handle "
+                              "every non-organ point)");
+  }
+  result.inputs.push_back("cloud/dense.ply");
+  result.metrics["cloud_points"] = cloud.size();
+  if (cloud.size() == 0 && options.solver.terms != "contours") {
+    throw base::InputError("the cropped cloud is empty: the lasso in " + (ann / "crop.json").string() +
+                           " keeps no point of " + dense.string());
+  }
+
+  // ---- Contour fragments: the strokes snapped to edges, saved beside them.
+  progress.Report(0.05, "snapping contour strokes");
+  RegistrationInput input;
+  input.K = K;
+  input.width = width;
+  input.height = height;
+  int fragment_pixels = 0;
+  if (want_contours) {
+    for (auto& c : contours.keyframes) {
+      const auto& k = pose_of(c.frame, (ann / "contours.json").string() + ": a stroke");
+      const fs::path image = case_dir / k.image;
+      const cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR);
+      if (bgr.empty()) throw base::IoError(image.string(), "cannot read the keyframe image");
+      c.fragments = SnapStrokes(bgr, c.strokes, options.snap);
+      ContourView v;
+      v.frame = c.frame;
+      v.camera_from_world = k.camera_from_world;
+      for (const auto& f : c.fragments) {
+        if (f.size() >= 2) {
+          v.fragments.push_back(f);
+          fragment_pixels += static_cast<int>(f.size());
+        }
+      }
+      if (!v.fragments.empty()) input.views.push_back(v);
+    }
+    if (!contours.keyframes.empty()) {
+      io::WriteAnnotation(ann / "contours.json", io::ToJson(contours));
+      result.outputs.push_back("annotations/contours.json");
+    }
+  }
+  result.metrics["contour_keyframes"] = static_cast<int>(input.views.size());
+  result.metrics["contour_fragment_pixels"] = fragment_pixels;
+
+  // ---- Initialisation.
+  progress.Report(0.1, "initialising (PnP + scale)");
+  const auto& k1 = pose_of(init.frame, (ann / "init.json").string());
+  const bool fixed = options.solver.scale == "fixed" || (options.solver.scale == "auto" && stereo_scale > 0);
+  InitResult ir;
+  if (fixed) {
+    // The scale is known (stereo, or given): PnP only.
+    const double s = options.solver.fixed_scale > 0 ? options.solver.fixed_scale : stereo_scale;
+    if (!(s > 0)) {
+      throw base::InputError("--scale fixed needs --fixed-scale (mm per SfM unit): the reconstruction is not stereo");
+    }
+    ir = SolveInitialPose(init, K, options.init);
+    ir.scale = s;
+    ir.scaledworld_from_model = ScaledWorldFromModel(ir.camera_from_model, k1.camera_from_world, s);
+  } else {
+    ir = Initialise(init, model.organ.rest, cloud, k1.camera_from_world, K, width, height, options.init);
+  }
+  auto& mt = result.metrics;
+  mt["init_frame"] = init.frame;
+  mt["init_pairs"] = static_cast<int>(init.pairs.size());
+  mt["init_reprojection_rms_px"] = ir.reprojection_rms_px;
+  mt["init_reprojection_max_px"] = ir.reprojection_max_px;
+  mt["init_scale"] = ir.scale;
+  mt["init_scale_points"] = ir.scale_points;
+  mt["scale_fixed"] = fixed;
+  mt["preset"] = preset.name;
+  if (!ir.ok) {
+    result.message = "initialisation failed: " + ir.message;
+    return result;
+  }
+  log("initialisation: " + ir.message);
+  input.cloud = std::move(cloud);
+  input.initial_scale = ir.scale;
+  input.reference_from_model = ir.scaledworld_from_model;
+  input.scale_fixed = fixed;
+
+  // ---- The registration.
+  const RegisterResult r = Register(model, input, preset, options.solver, progress.Sub(0.12, 0.9));
+  for (const auto& it : r.log) {
+    std::ostringstream line;
+    line << it.stage << " level " << it.level << " iteration " << it.iteration << ": E " << it.total << " (point "
+         << it.e_point << ", contour " << it.e_contour << ", internal " << it.e_internal << "), α " << it.step << ", s " << it.scale;
+    log(line.str());
+  }
+  mt["rigid_ok"] = r.rigid_ok;
+  mt["iterations"] = static_cast<int>(r.log.size());
+  mt["seconds_correspondences"] = r.seconds_correspondences;
+  mt["seconds_assembly"] = r.seconds_assembly;
+  mt["seconds_solve"] = r.seconds_solve;
+  mt["seconds_optimisation"] = r.seconds_total;
+  json levels = json::array();
+  for (double s : r.seconds_per_level) levels.push_back(s);
+  mt["seconds_per_level"] = levels;
+  auto add_state = [&](const std::string& prefix, const RegistrationState& st) {
+    if (st.nodes.rows() == 0) return;
+    mt[prefix + "scale"] = st.scale;
+    mt[prefix + "point_median_mm"] = st.residuals.point_median_mm;
+    mt[prefix + "point_p95_mm"] = st.residuals.point_p95_mm;
+    mt[prefix + "point_inlier_fraction"] = st.residuals.point_inlier_fraction;
+    mt[prefix + "contour_median_px"] = st.residuals.contour_median_px;
+    mt[prefix + "contour_p95_px"] = st.residuals.contour_p95_px;
+    mt[prefix + "e_point"] = st.e_point;
+    mt[prefix + "e_contour"] = st.e_contour;
+    mt[prefix + "e_internal"] = st.e_internal;
+    mt[prefix + "inverted_tets"] = st.inverted_tets;
+  };
+  add_state("rigid_", r.rigid);
+  add_state("", r.deformable);
+  if (!r.ok) {
+    result.message = r.message;
+    return result;
+  }
+
+  // ---- Outputs, staged.
+  progress.Report(0.92, "writing the registration");
+  const fs::path stage = case_dir / ".register.partial";
+  std::error_code ec;
+  fs::remove_all(stage, ec);
+  fs::create_directories(stage / "rigid");
+  const bool deformable = r.deformable.nodes.rows() > 0;
+  const RegistrationState& final_state = deformable ? r.deformable : r.rigid;
+  auto write_surfaces = [&](const fs::path& dir, const Eigen::MatrixX3d& X, bool residual) {
+    geometry::TriMesh organ = model.organ.rest;
+    organ.V = model.organ.Deformed(X);
+    std::map<std::string, Eigen::MatrixXd> data;
+    if (residual) data["residual_mm"] = r.organ_residual_mm;
+    io::WriteVtpWithData(dir / "organ.vtp", organ, io::Space::kUnknown, data);
+    for (std::size_t i = 0; i < model.tumours.size(); ++i) {
+      geometry::TriMesh t = model.tumours[i].rest;
+      t.V = model.tumours[i].Deformed(X);
+      io::WriteMesh(dir / Name("tumour", i), t);
+    }
+    for (std::size_t i = 0; i < model.margins.size(); ++i) {
+      geometry::TriMesh t = model.margins[i].rest;
+      t.V = model.margins[i].Deformed(X);
+      io::WriteMesh(dir / Name("margin", i), t);
+    }
+  };
+  write_surfaces(stage, final_state.nodes, true);
+  write_surfaces(stage / "rigid", r.rigid.nodes, false);
+  {
+    io::TetMesh fem = io::ReadTetMesh(case_dir / "model" / "fem.vtu").mesh;
+    const Eigen::MatrixX3d rest = fem.V;
+    fem.V = final_state.nodes;
+    fem.point_data.clear();
+    io::WriteTetMesh(stage / "fem.vtu", fem);
+    // The deformation on the rest FEM, pre-operative frame, rigid part removed.
+    const Eigen::Isometry3d inv = final_state.reference_from_model.inverse();
+    Eigen::MatrixXd displacement(rest.rows(), 3);
+    for (Eigen::Index k = 0; k < rest.rows(); ++k) {
+      displacement.row(k) = (inv * Eigen::Vector3d(final_state.nodes.row(k).transpose())).transpose() - rest.row(k);
+    }
+    fem.V = rest;
+    fem.point_data["displacement"] = displacement;
+    io::WriteTetMesh(stage / "fem_rest.vtu", fem);
+    mt["displacement_max_mm"] = displacement.rowwise().norm().maxCoeff();
+  }
+  // Check images: every contour keyframe and the initialisation keyframe.
+  {
+    geometry::TriMesh organ = model.organ.rest, rigid_organ = model.organ.rest;
+    organ.V = model.organ.Deformed(final_state.nodes);
+    rigid_organ.V = model.organ.Deformed(r.rigid.nodes);
+    std::vector<geometry::TriMesh> tumours;
+    for (const auto& t : model.tumours) {
+      tumours.push_back(t.rest);
+      tumours.back().V = t.Deformed(final_state.nodes);
+    }
+    std::map<int, const io::ContourKeyframe*> frames;
+    for (const auto& c : contours.keyframes) frames[c.frame] = &c;
+    if (!frames.count(init.frame)) frames[init.frame] = nullptr;
+    const geometry::PinholeCamera cam = Camera(K, width, height);
+    for (const auto& [frame, c] : frames) {
+      const auto& k = pose_of(frame, "a check image");
+      const cv::Mat bgr = cv::imread((case_dir / k.image).string(), cv::IMREAD_COLOR);
+      if (bgr.empty()) continue;
+      Eigen::Isometry3d pose = k.camera_from_world;
+      pose.translation() *= final_state.scale;
+      char name[48];
+      std::snprintf(name, sizeof(name), "check_%06d.png", frame);
+      const cv::Mat img = CheckImage(bgr, organ, tumours, rigid_organ, pose, cam, c);
+      std::vector<unsigned char> png;
+      cv::imencode(".png", img, png);
+      base::WriteFileAtomic(stage / name, std::string(png.begin(), png.end()));
+    }
+  }
+  // The per-iteration log.
+  {
+    std::ostringstream csv;
+    csv << "stage,level,iteration,lambda_internal,e_point,e_contour,e_internal,total,step,scale,points,contour_pixels,"
+           "seconds_correspondences,seconds_assembly,seconds_solve\n";
+    csv.precision(10);
+    for (const auto& it : r.log) {
+      csv << it.stage << ',' << it.level << ',' << it.iteration << ',' << it.lambda_internal << ',' << it.e_point << ','
+          << it.e_contour << ',' << it.e_internal << ',' << it.total << ',' << it.step << ',' << it.scale << ',' << it.points
+          << ',' << it.contour_pixels << ',' << it.seconds_correspondences << ',' << it.seconds_assembly << ','
+          << it.seconds_solve << '\n';
+    }
+    base::WriteFileAtomic(stage / "iterations.csv", csv.str());
+  }
+  const double lc = options.solver.lambda_contour > 0 ? options.solver.lambda_contour : preset.lambda_contour;
+  const double li = options.solver.lambda_internal > 0 ? options.solver.lambda_internal : preset.lambda_internal;
+  json res = {{"schema_version", 1},
+              {"frame", "reference: the SfM world scaled by s [mm]; keyframe i sees it through (R_i, s·t_i)"},
+              {"status", "ok"},
+              {"mode", deformable ? "deformable" : "rigid"},
+              {"terms", options.solver.terms},
+              {"preset", preset.name},
+              {"lambda_contour", lc},
+              {"lambda_internal", li},
+              {"levels", options.solver.levels},
+              {"initialisation",
+               {{"frame", init.frame},
+                {"pairs", static_cast<int>(init.pairs.size())},
+                {"reprojection_rms_px", ir.reprojection_rms_px},
+                {"reprojection_max_px", ir.reprojection_max_px},
+                {"scale_mm_per_sfm_unit", ir.scale},
+                {"scale_points", ir.scale_points},
+                {"scale_fixed", fixed},
+                {"reference_from_model", io::TransformJson(ir.scaledworld_from_model)}}},
+              {"result", StateJson(final_state)},
+              {"rigid", StateJson(r.rigid)},
+              {"scale_mm_per_sfm_unit", final_state.scale},
+              {"reference_from_model", io::TransformJson(final_state.reference_from_model)},
+              {"surfaces", {{"organ", "organ.vtp"}, {"fem", "fem.vtu"}, {"fem_rest", "fem_rest.vtu"}}},
+              {"seconds", {{"correspondences", r.seconds_correspondences}, {"assembly", r.seconds_assembly},
+                           {"solve", r.seconds_solve}, {"total", r.seconds_total}, {"per_level", levels}}}};
+  json rigid_res = {{"schema_version", 1}, {"status", r.rigid_ok ? "ok" : "failed"}, {"mode", "rigid"},
+                    {"scale_mm_per_sfm_unit", r.rigid.scale},
+                    {"reference_from_model", io::TransformJson(r.rigid.reference_from_model)},
+                    {"result", StateJson(r.rigid)}};
+  base::WriteFileAtomic(stage / "result.json", res.dump(1) + "\n");
+  base::WriteFileAtomic(stage / "rigid" / "result.json", rigid_res.dump(1) + "\n");
+  fs::remove_all(case_dir / "registration", ec);
+  fs::rename(stage, case_dir / "registration", ec);
+  if (ec) throw base::IoError((case_dir / "registration").string(), "cannot move the registration into the case: " + ec.message());
+  for (const auto& e : fs::recursive_directory_iterator(case_dir / "registration")) {
+    if (e.is_regular_file()) result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
+  }
+  std::sort(result.outputs.begin(), result.outputs.end());
+  mt["seconds_total"] = Seconds(t_start);
+  result.ok = true;
+  result.message = r.message;
+  progress.Report(1.0, "registered");
+  return result;
+}
+
+RegistrationRecord ReadRegistration(const fs::path& case_dir, bool rigid) {
+  const fs::path path = case_dir / "registration" / (rigid ? "rigid/result.json" : "result.json");
+  if (!fs::exists(path)) {
+    throw base::InputError(path.string() + " is missing: run resectar register --case " + case_dir.string() + " first");
+  }
+  const json j = json::parse(base::ReadFileBytes(path), nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("scale_mm_per_sfm_unit") || !j["scale_mm_per_sfm_unit"].is_number() ||
+      !j.contains("reference_from_model")) {
+    throw base::FormatError(path.string(), "is not a registration result (scale_mm_per_sfm_unit, reference_from_model)");
+  }
+  RegistrationRecord r;
+  r.scale = j["scale_mm_per_sfm_unit"].get<double>();
+  r.reference_from_model = io::TransformFromJson(j["reference_from_model"], path.string(), "reference_from_model");
+  r.dir = rigid ? "registration/rigid" : "registration";
+  return r;
+}
+
+}  // namespace resectar::reg

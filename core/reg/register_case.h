@@ -1,0 +1,54 @@
+// `register` on a case folder (DESIGN.md §3): reads the model package, the keyframes, the dense
+// cloud and the operator's annotations; crops the cloud with the lasso (cloud/organ.ply, core
+// paper §2.3); snaps the contour strokes to edges and saves the fragments beside them
+// (annotations/contours.json); initialises (PnP + scale); runs the rigid baseline and the
+// stiff-to-flexible deformable registration; writes registration/ (staged, moved in only when
+// the registration succeeded, so a failed run never replaces an earlier result).
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/base/progress.h"
+#include "core/reg/contours.h"
+#include "core/reg/init.h"
+#include "core/reg/register.h"
+
+namespace resectar::reg {
+
+struct CaseRegisterOptions {
+  RegisterOptions solver;
+  SnapOptions snap;
+  InitOptions init;
+  bool Check() const { return solver.Check() && snap.Check() && init.Check(); }
+};
+
+struct CaseRegisterResult {
+  bool ok = false;
+  std::string message;
+  nlohmann::json metrics = nlohmann::json::object();
+  std::vector<std::string> inputs, outputs, warnings;  // case-relative
+};
+
+// Throws base::Error for missing or malformed input (no model, no reconstruction, no
+// annotations, a contour keyframe without a pose); a registration that cannot succeed is a
+// result with ok == false.
+CaseRegisterResult RunRegister(const std::filesystem::path& case_dir, const CaseRegisterOptions& options,
+                               const base::Progress& progress = base::Progress(),
+                               const std::function<void(const std::string&)>& log_line = {});
+
+// registration/result.json as evaluate and later stages read it.
+struct RegistrationRecord {
+  double scale = 0.0;                                                      // s [mm per SfM unit]
+  Eigen::Isometry3d reference_from_model = Eigen::Isometry3d::Identity();  // the rigid part
+  std::string dir;                                                         // case-relative folder of the surfaces
+};
+// Throws base::InputError when the case has no registration, FormatError when it is malformed.
+// `rigid`: the rigid baseline's (registration/rigid/) instead.
+RegistrationRecord ReadRegistration(const std::filesystem::path& case_dir, bool rigid = false);
+
+}  // namespace resectar::reg
