@@ -28,7 +28,7 @@ struct Stage {
   bool built;
 };
 constexpr Stage kPipeline[] = {{"info", true},      {"prepare", true},   {"reconstruct", true},
-                               {"annotate", true}, {"register", false}, {"track", false},
+                               {"annotate", true}, {"register", true}, {"track", false},
                                {"overlay", false},  {"evaluate", true}};
 
 struct DemoOptions {
@@ -178,6 +178,26 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       io::WriteAnnotation(dir / "init.json", io::ToJson(a.init));
       io::WriteAnnotation(dir / "crop.json", io::ToJson(a.crop));
       report.metrics["annotate_init_pairs"] = a.metrics["init_pairs"];
+    } else if (name == "register") {
+      if (!fs::exists(out / "annotations" / "init.json") || !fs::exists(out / "cloud" / "dense.ply")) {
+        step.Report(1.0, "skipped register: it needs a reconstruction and annotations");
+        skipped.push_back(stage.name);
+        continue;
+      }
+      const reg::CaseRegisterOptions defaults;
+      const int rc = RunRegisterStage(out, defaults, {{"case", out.string()}, {"terms", defaults.solver.terms},
+                                                      {"levels", defaults.solver.levels}}, context);
+      const base::Report rr = base::ReadReport(out, "register");
+      ran.push_back(stage.name);
+      if (rc != kExitOk) {
+        ok = false;
+        report.message = "register failed: " + rr.message;
+        break;
+      }
+      report.metrics["register_point_median_mm"] = rr.metrics["point_median_mm"];
+      report.metrics["register_contour_median_px"] = rr.metrics["contour_median_px"];
+      report.metrics["register_scale"] = rr.metrics["scale"];
+      continue;
     } else if (name == "evaluate") {
       if (io::LoadCase(out).ground_truth.empty()) {
         step.Report(1.0, "skipped evaluate: the case has no ground truth");
@@ -188,6 +208,9 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       const eval::EvaluateResult r = RunEvaluateStage(
           out, defaults, {{"case", out.string()}, {"frames", defaults.frames_per_video}}, context);
       if (!r.ok) ok = false;
+      for (const char* key : {"tumour_tre_mm", "rigid_tumour_tre_mm", "surface_error_mm"}) {
+        if (r.metrics.contains(key)) report.metrics[std::string("evaluate_") + key] = r.metrics[key];
+      }
     }
     ran.push_back(stage.name);
   }

@@ -21,6 +21,7 @@ add_executable(resectar_unit_tests
   core/reg/model_test.cc
   core/reg/gauss_newton_test.cc
   core/reg/terms_test.cc
+  core/reg/register_test.cc
   core/recon/reconstruct_test.cc
   core/io/case_manifest_test.cc
   core/phantom/phantom_test.cc

@@ -29,7 +29,7 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 9 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 10 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -130,6 +130,11 @@ check annotate-import 0 "$resectar" annotate --case "$work/phantom" --init "$wor
 check annotate-no-truth 1 "$resectar" annotate --case "$work/nogt" --simulate --keyframes 0 \
   && contains annotate-no-truth-msg "phantoms only"
 check phantom-bad 1 "$resectar" phantom --out "$work/phantom2" --tumours 7
+# register needs a reconstruction: it says which command to run, and writes no registration.
+check register-no-recon 1 "$resectar" register --case "$work/phantom" && contains register-no-recon-msg "run resectar reconstruct"
+if [ ! -e "$work/phantom/registration" ]; then pass=$((pass + 1)); else echo "FAIL register wrote registration/"; fail=$((fail + 1)); fi
+check register-help 0 "$resectar" register --help && contains register-help-terms "--terms" && contains register-help-rigid "--rigid"
+check register-bad-terms 2 "$resectar" register --case "$work/phantom" --terms everything
 
 # Options from a JSON file; the command line wins; unknown keys are refused.
 echo '{"json": true}' >"$work/opts.json"
@@ -154,7 +159,10 @@ JSON
 check demo 0 "$resectar" demo --out "$work/demo" && contains demo-not-built "Not built yet" \
   && contains demo-prepare "prepare"
 for f in case.json reports/demo.json preop/organ.stl video/exploration.avi video/live.avi ground_truth/rings.json \
-         reports/evaluate.json keyframes/keyframes.json cloud/dense.ply annotations/init.json; do
+         reports/evaluate.json keyframes/keyframes.json cloud/dense.ply annotations/init.json \
+         reports/register.json registration/result.json registration/organ.vtp registration/tumour_01.vtp \
+         registration/fem.vtu registration/fem_rest.vtu registration/iterations.csv registration/rigid/result.json \
+         cloud/organ.ply; do
   if [ -f "$work/demo/$f" ]; then pass=$((pass + 1)); else echo "FAIL demo: no $f"; fail=$((fail + 1)); fi
 done
 if ls "$work/demo/logs/"demo-*.log >/dev/null 2>&1; then pass=$((pass + 1)); else
@@ -167,6 +175,27 @@ if grep -qF '"status": "ok"' "$work/demo/reports/evaluate.json"; then pass=$((pa
   echo "FAIL demo: evaluate of the regenerated sample is not ok"; fail=$((fail + 1)); fi
 if grep -qF '"keyframes_posed"' "$work/demo/reports/evaluate.json"; then pass=$((pass + 1)); else
   echo "FAIL demo: evaluate has no keyframes_posed"; fail=$((fail + 1)); fi
+for key in '"tumour_tre_mm"' '"rigid_tumour_tre_mm"' '"surface_error_mm"'; do
+  if grep -qF "$key" "$work/demo/reports/evaluate.json"; then pass=$((pass + 1)); else
+    echo "FAIL demo: evaluate has no $key"; fail=$((fail + 1)); fi
+done
+if ls "$work/demo/registration/"check_*.png >/dev/null 2>&1; then pass=$((pass + 1)); else
+  echo "FAIL demo: no registration check images"; fail=$((fail + 1)); fi
+# The registered tumours in the keyframe cameras: within 6 mm of the truth on the sample (the
+# measured median is about 3 mm; see the README), and the fragments were saved beside the strokes.
+tre=$(python3 -c "import json; print(json.load(open('$work/demo/reports/evaluate.json'))['metrics']['tumour_tre_mm']['median'])")
+if python3 -c "import sys; sys.exit(0 if $tre < 6.0 else 1)"; then pass=$((pass + 1)); else
+  echo "FAIL demo: tumour error median $tre mm"; fail=$((fail + 1)); fi
+if python3 -c "import json, sys; k = json.load(open('$work/demo/annotations/contours.json'))['keyframes']; sys.exit(0 if all(len(x['fragments']) > 0 for x in k) else 1)"; then pass=$((pass + 1)); else
+  echo "FAIL demo: no contour fragments in annotations/contours.json"; fail=$((fail + 1)); fi
+# A registration that cannot succeed (a fixed scale 10× wrong) fails and keeps the earlier result.
+before_reg=$(sha256sum <"$work/demo/registration/result.json")
+check register-wrong-scale 1 "$resectar" register --case "$work/demo" --scale fixed --fixed-scale 150 \
+  && contains register-wrong-scale-msg "registration/ unchanged"
+if [ "$before_reg" = "$(sha256sum <"$work/demo/registration/result.json")" ]; then pass=$((pass + 1)); else
+  echo "FAIL a failed registration replaced registration/result.json"; fail=$((fail + 1)); fi
+if grep -qF '"status": "failed"' "$work/demo/reports/register.json"; then pass=$((pass + 1)); else
+  echo "FAIL failed register report"; fail=$((fail + 1)); fi
 "$resectar" -q demo --case "$work/static" --out "$work/demo-quiet" >"$work/quiet.out" 2>"$work/quiet.err"
 if [ $? -eq 0 ] && [ ! -s "$work/quiet.err" ]; then pass=$((pass + 1)); else
   echo "FAIL --quiet still printed on stderr:"; head -5 "$work/quiet.err"; fail=$((fail + 1)); fi
