@@ -1,9 +1,9 @@
 #include "core/reg/gauss_newton.h"
 
 #include <chrono>
+#include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
+#include <vector>
 
 #include <Eigen/Core>
 #include <ceres/ceres.h>
@@ -25,37 +25,92 @@ double Seconds(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// The upper triangle of JᵀJ in compressed columns, from Ceres' row-compressed J, by Gustavson's
+// row-by-row accumulation (Σ_rows nnz(row)² work). Written here because Eigen's general
+// sparse product (Jᵀ as a transposed row-major map) took 0.3 s on the default phantom and this
+// takes a tenth of that; CHOLMOD's A·Aᵀ path was as slow.
+struct UpperGram {
+  std::vector<int> p, i;
+  std::vector<double> x;
+};
+
+UpperGram UpperJtJ(const ceres::CRSMatrix& J) {
+  const int n = J.num_cols;
+  // J by columns: for column c, the rows r with J(r, c) ≠ 0 and the entry's index in J.
+  std::vector<int> cp(n + 1, 0), cr(J.values.size()), ck(J.values.size());
+  for (int c : J.cols) ++cp[c + 1];
+  for (int c = 0; c < n; ++c) cp[c + 1] += cp[c];
+  {
+    std::vector<int> next(cp.begin(), cp.end() - 1);
+    for (int r = 0; r < J.num_rows; ++r) {
+      for (int k = J.rows[r]; k < J.rows[r + 1]; ++k) {
+        const int slot = next[J.cols[k]]++;
+        cr[slot] = r;
+        ck[slot] = k;
+      }
+    }
+  }
+  UpperGram H;
+  H.p.assign(n + 1, 0);
+  std::vector<double> acc(n, 0.0);
+  std::vector<int> mark(n, -1), touched;
+  for (int j = 0; j < n; ++j) {
+    touched.clear();
+    for (int e = cp[j]; e < cp[j + 1]; ++e) {
+      const int r = cr[e];
+      const double v = J.values[ck[e]];
+      for (int k = J.rows[r]; k < J.rows[r + 1]; ++k) {
+        const int c = J.cols[k];
+        if (c > j) continue;
+        if (mark[c] != j) {
+          mark[c] = j;
+          acc[c] = 0.0;
+          touched.push_back(c);
+        }
+        acc[c] += v * J.values[k];
+      }
+    }
+    if (mark[j] != j) {  // keep the diagonal even when the column is empty (the damping fills it)
+      mark[j] = j;
+      acc[j] = 0.0;
+      touched.push_back(j);
+    }
+    std::sort(touched.begin(), touched.end());
+    for (int c : touched) {
+      H.i.push_back(c);
+      H.x.push_back(acc[c]);
+    }
+    H.p[j + 1] = static_cast<int>(H.i.size());
+  }
+  return H;
+}
+
 // Solves (JᵀJ + βI) δ = −g, β = damping · max diag(JᵀJ) (raised tenfold until the matrix is
-// positive definite, at most 6 times).
-bool SolveNormalEquations(ceres::CRSMatrix& crs, const Eigen::Ref<const Eigen::VectorXd>& g, double damping,
+// positive definite, at most 6 times), by CHOLMOD's supernodal Cholesky.
+bool SolveNormalEquations(const ceres::CRSMatrix& crs, const Eigen::Ref<const Eigen::VectorXd>& g, double damping,
                           Eigen::VectorXd* delta) {
   const int n = crs.num_cols;
-  double max_diag = 0.0;
-  {
-    Eigen::VectorXd diag = Eigen::VectorXd::Zero(n);
-    for (std::size_t k = 0; k < crs.values.size(); ++k) diag[crs.cols[k]] += crs.values[k] * crs.values[k];
-    max_diag = std::max(diag.maxCoeff(), 1e-30);
-  }
+  UpperGram H = UpperJtJ(crs);
+  double max_diag = 1e-30;
+  for (int j = 0; j < n; ++j) max_diag = std::max(max_diag, H.x[H.p[j + 1] - 1]);  // the diagonal is last in its column
   cholmod_common common;
   cholmod_start(&common);
   common.print = 0;
   cholmod_sparse A{};
   A.nrow = static_cast<std::size_t>(n);
-  A.ncol = static_cast<std::size_t>(crs.num_rows);
-  A.nzmax = crs.values.size();
-  A.p = crs.rows.data();
-  A.i = crs.cols.data();
-  A.x = crs.values.data();
-  A.stype = 0;  // unsymmetric: CHOLMOD factorises A Aᵀ
+  A.ncol = static_cast<std::size_t>(n);
+  A.nzmax = H.x.size();
+  A.p = H.p.data();
+  A.i = H.i.data();
+  A.x = H.x.data();
+  A.stype = 1;  // symmetric, upper triangle stored
   A.itype = CHOLMOD_INT;
   A.xtype = CHOLMOD_REAL;
   A.dtype = CHOLMOD_DOUBLE;
-  A.sorted = 0;
+  A.sorted = 1;
   A.packed = 1;
   bool ok = false;
-  const auto ta = std::chrono::steady_clock::now();
   cholmod_factor* L = cholmod_analyze(&A, &common);
-  if (getenv("RESECTAR_PROFILE")) fprintf(stderr, "analyze %.3f ordering %d\n", Seconds(ta), common.selected);
   if (L) {
     double beta[2] = {std::max(damping, 1e-15) * max_diag, 0.0};
     for (int attempt = 0; attempt < 6 && !ok; ++attempt, beta[0] *= 10.0) {
@@ -131,10 +186,8 @@ GaussNewtonResult MinimiseGaussNewton(ceres::Problem* problem, const GaussNewton
     std::vector<double> residuals, gradient;
     ceres::CRSMatrix crs;
     problem->Evaluate(eval, &cost, &residuals, &gradient, &crs);
-    // The normal equations (JᵀJ + βI) δ = −Jᵀr by CHOLMOD's supernodal Cholesky, straight from
-    // Ceres' row-compressed J: its rows are the columns of Jᵀ, so J is passed as the
-    // column-compressed Jᵀ and CHOLMOD factorises Jᵀ(Jᵀ)ᵀ = JᵀJ without forming it. (Eigen's
-    // simplicial LDLT took about 1.3 s on the default phantom's 4.7k unknowns; this about 0.05 s.)
+    // The normal equations (JᵀJ + βI) δ = −Jᵀr by CHOLMOD's supernodal Cholesky (Eigen's
+    // simplicial LDLT took about 1.3 s on the default phantom's 4.7k unknowns).
     const Eigen::Map<const Eigen::VectorXd> g(gradient.data(), n);  // = Jᵀ r
     result.seconds_evaluate += Seconds(t0);
     t0 = std::chrono::steady_clock::now();

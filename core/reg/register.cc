@@ -172,7 +172,6 @@ Correspondences Match(const RegistrationModel& model, const Eigen::MatrixX3d& X,
     }
     c.points_rejected = static_cast<int>(all.size() - c.points.size());
   }
-  const double t_points = Since(t0);
   if (contours) {
     geometry::PinholeCamera cam;
     cam.width = in.width;
@@ -202,7 +201,6 @@ Correspondences Match(const RegistrationModel& model, const Eigen::MatrixX3d& X,
     }
   }
   c.seconds = Since(t0);
-  if (getenv("RESECTAR_PROFILE")) fprintf(stderr, "match points %.3f (%zu) contours %.3f\n", t_points, ids.size(), c.seconds - t_points);
   return c;
 }
 
@@ -557,9 +555,7 @@ class Solver {
     }
     GaussNewtonOptions g;
     g.max_iterations = iterations;
-    const auto tq = Clock::now();
     const GaussNewtonResult r = MinimiseGaussNewton(problem, g);
-    if (getenv("RESECTAR_PROFILE")) fprintf(stderr, "GN total %.3f eval %.3f solve %.3f\n", Since(tq), r.seconds_evaluate, r.seconds_solve);
     if (!r.converged && r.iterations.empty()) {  // not evaluable, or a singular system
       result_->message = "Gauss-Newton: " + r.message;
       return false;
