@@ -330,7 +330,7 @@ class Solver {
   }
 
   // One rigid iteration: correspondences, GN step over (ω, t, s), X and s updated in place.
-  bool RigidIteration(Eigen::MatrixX3d* X, double* s, int iteration, double* relative_decrease) {
+  bool RigidIteration(Eigen::MatrixX3d* X, double* s, int iteration) {
     IterationRecord rec;
     rec.stage = "rigid";
     rec.iteration = iteration;
@@ -365,7 +365,6 @@ class Solver {
     if (in_.scale_fixed) a.problem->SetParameterBlockConstant(s);
     rec.seconds_assembly = Since(t0);
     const auto t1 = Clock::now();
-    const double before = TermCost(*a.problem, a.point_ids) + TermCost(*a.problem, a.contour_ids);
     // Rigid solves are cheap: each correspondence set is solved to convergence (as ICP does),
     // which lets the points slide along their tangent planes.
     if (!Step(a.problem.get(), 5)) return false;
@@ -373,7 +372,6 @@ class Solver {
     rec.e_point = TermCost(*a.problem, a.point_ids);
     rec.e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
     rec.total = rec.e_point + lambda_contour_ * rec.e_contour;
-    *relative_decrease = before > 0 ? (before - rec.total) / before : 0.0;
     // Apply the rigid update to the nodes.
     const Eigen::Vector3d tv(trans[0], trans[1], trans[2]);
     for (Eigen::Index k = 0; k < X->rows(); ++k) {
@@ -392,7 +390,7 @@ class Solver {
 
   // One deformable iteration at λ_internal = lambda.
   bool DeformableIteration(Eigen::MatrixX3d* X, double* s, const std::string& stage, int level, int iteration,
-                           double lambda, bool point_to_point, double* relative_decrease) {
+                           double lambda, bool point_to_point) {
     IterationRecord rec;
     rec.stage = stage;
     rec.level = level;
@@ -447,15 +445,12 @@ class Solver {
     if (in_.scale_fixed) a.problem->SetParameterBlockConstant(s);
     rec.seconds_assembly = Since(t0);
     const auto t1 = Clock::now();
-    double before = 0.0;
-    a.problem->Evaluate(ceres::Problem::EvaluateOptions(), &before, nullptr, nullptr, nullptr);
     if (!Step(a.problem.get())) return false;
     rec.seconds_solve = Since(t1);
     rec.e_point = TermCost(*a.problem, a.point_ids);
     rec.e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
     rec.e_internal = TermCost(*a.problem, a.internal_ids) / lambda;
     rec.total = rec.e_point + lambda_contour_ * rec.e_contour + lambda * rec.e_internal;
-    *relative_decrease = before > 0 ? (before - rec.total) / before : 0.0;
     for (Eigen::Index k = 0; k < X->rows(); ++k)
       for (int j = 0; j < 3; ++j) (*X)(k, j) = x[3 * k + j];
     rec.scale = *s;
@@ -613,9 +608,8 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
   auto settled = [&](double previous, double now) { return !(now < previous * (1.0 - options.tolerance)); };
   double previous = std::numeric_limits<double>::infinity();
   for (int it = 0; it < options.rigid_iterations; ++it) {
-    double decrease = 0.0;
     report("rigid alignment");
-    if (!solver.RigidIteration(&X, &s, it, &decrease)) return result;
+    if (!solver.RigidIteration(&X, &s, it)) return result;
     const double total = result.log.back().total;
     if (settled(previous, total)) break;
     previous = total;
@@ -646,9 +640,8 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
     const int iterations = last ? options.final_iterations : options.iterations_per_level;
     previous = std::numeric_limits<double>::infinity();
     for (int it = 0; it < iterations; ++it) {
-      double decrease = 0.0;
       report("level " + std::to_string(level + 1) + " of " + std::to_string(options.levels) + ", λ_internal " + std::to_string(lambda));
-      if (!solver.DeformableIteration(&X, &s, last ? "final" : "deformable", level + 1, it, lambda, last && solver.use_points(), &decrease)) {
+      if (!solver.DeformableIteration(&X, &s, last ? "final" : "deformable", level + 1, it, lambda, last && solver.use_points())) {
         return result;
       }
       const double total = result.log.back().total;

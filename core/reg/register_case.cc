@@ -278,6 +278,11 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   } else {
     ir = Initialise(init, model.organ.rest, cloud, k1.camera_from_world, K, width, height, options.init);
   }
+  if (options.solver.terms == "points" && !fixed) {
+    result.warnings.push_back("--terms points with a free scale: the cloud alone determines s poorly (a uniformly "
+                              "smaller organ fits a cloud of one side as well); on the default phantom s ended 10 % off "
+                              "and the tumours 12 mm off with a 0.12 mm cloud fit. Use contours or a fixed (stereo) scale.");
+  }
   auto& mt = result.metrics;
   mt["init_frame"] = init.frame;
   mt["init_pairs"] = static_cast<int>(init.pairs.size());

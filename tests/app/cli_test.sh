@@ -134,7 +134,7 @@ check phantom-bad 1 "$resectar" phantom --out "$work/phantom2" --tumours 7
 check register-no-recon 1 "$resectar" register --case "$work/phantom" && contains register-no-recon-msg "run resectar reconstruct"
 if [ ! -e "$work/phantom/registration" ]; then pass=$((pass + 1)); else echo "FAIL register wrote registration/"; fail=$((fail + 1)); fi
 check register-help 0 "$resectar" register --help && contains register-help-terms "--terms" && contains register-help-rigid "--rigid"
-check register-bad-terms 2 "$resectar" register --case "$work/phantom" --terms everything
+check register-bad-terms 1 "$resectar" register --case "$work/phantom" --terms everything && contains register-bad-terms-msg "terms"
 
 # Options from a JSON file; the command line wins; unknown keys are refused.
 echo '{"json": true}' >"$work/opts.json"
