@@ -295,6 +295,9 @@ class Solver {
     const int n = in.cloud.size();
     const int m = options.max_points > 0 ? std::min(options.max_points, n) : n;
     for (int k = 0; k < m; ++k) sample_.push_back(static_cast<int>(static_cast<long long>(k) * n / m));
+    // Seven unknowns need fewer points: the rigid stage uses a quarter of them.
+    const int mr = std::min(m, std::max(500, m / 4));
+    for (int k = 0; k < mr; ++k) rigid_sample_.push_back(static_cast<int>(static_cast<long long>(k) * n / mr));
     all_.resize(n);
     for (int k = 0; k < n; ++k) all_[k] = k;
     // Outward face normals: the model's surfaces are oriented outward by prepare; a mesh with
@@ -312,8 +315,10 @@ class Solver {
   bool use_points() const { return use_points_; }
   bool use_contours() const { return use_contours_; }
 
-  Correspondences Correspond(const Eigen::MatrixX3d& X, double s, bool all_points) {
-    return Match(model_, X, s, in_, use_points_ ? (all_points ? all_ : sample_) : std::vector<int>{}, use_contours_,
+  enum class Points { kRigid, kSample, kAll };
+  Correspondences Correspond(const Eigen::MatrixX3d& X, double s, Points which) {
+    const std::vector<int>& ids = which == Points::kAll ? all_ : which == Points::kRigid ? rigid_sample_ : sample_;
+    return Match(model_, X, s, in_, use_points_ ? ids : std::vector<int>{}, use_contours_,
                  o_.max_contour_distance_px, o_.max_normal_angle_deg, orientation_, pool_);
   }
 
@@ -334,7 +339,7 @@ class Solver {
     IterationRecord rec;
     rec.stage = "rigid";
     rec.iteration = iteration;
-    const Correspondences c = Correspond(*X, *s, false);
+    const Correspondences c = Correspond(*X, *s, Points::kRigid);
     rec.seconds_correspondences = c.seconds;
     const auto t0 = Clock::now();
     const Weights w = DataWeights(c);
@@ -396,7 +401,7 @@ class Solver {
     rec.level = level;
     rec.iteration = iteration;
     rec.lambda_internal = lambda;
-    const Correspondences c = Correspond(*X, *s, false);
+    const Correspondences c = Correspond(*X, *s, Points::kSample);
     rec.seconds_correspondences = c.seconds;
     const auto t0 = Clock::now();
     const Weights w = DataWeights(c);
@@ -463,7 +468,7 @@ class Solver {
 
   // The final state's residual statistics, energies at the final weights, per-vertex residual.
   void Finish(const Eigen::MatrixX3d& X, double s, RegistrationState* st, bool rigid) {
-    const Correspondences c = Correspond(X, s, true);
+    const Correspondences c = Correspond(X, s, Points::kAll);
     ResidualStats& r = st->residuals;
     std::vector<double> d, px;
     for (const PointMatch& m : c.points) d.push_back(m.distance);
@@ -573,7 +578,7 @@ class Solver {
   RegisterResult* result_;
   base::ThreadPool pool_;
   bool use_points_ = false, use_contours_ = false;
-  std::vector<int> sample_, all_;
+  std::vector<int> sample_, rigid_sample_, all_;
   double lambda_contour_ = 0.0, lambda_internal_ = 0.0;
   double last_step_ = 0.0;
   double orientation_ = 1.0;
