@@ -22,6 +22,7 @@ add_executable(resectar_unit_tests
   core/reg/gauss_newton_test.cc
   core/reg/terms_test.cc
   core/reg/register_test.cc
+  core/track/tracker_test.cc
   core/recon/reconstruct_test.cc
   core/io/case_manifest_test.cc
   core/phantom/phantom_test.cc
@@ -36,7 +37,7 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_SHARED_DATA_DIR="${RESECTAR_SHARED_DATA_DIR}"
   RESECTAR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
-target_link_libraries(resectar_unit_tests PRIVATE resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
+target_link_libraries(resectar_unit_tests PRIVATE resectar_track resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
   opencv_videoio opencv_imgproc opencv_calib3d VTK::IOImage VTK::CommonCore Ceres::ceres GTest::gtest GTest::gtest_main)
 gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
