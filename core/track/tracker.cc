@@ -24,7 +24,8 @@ bool DatabaseOptions::Check() const {
 bool TrackerOptions::Check() const {
   RESECTAR_CHECK_OPTION(features >= 50 && ratio > 0 && ratio < 1 && ransac_px > 0 && ransac_iterations >= 10);
   RESECTAR_CHECK_OPTION(min_inliers >= 6 && min_inlier_ratio >= 0 && min_inlier_ratio <= 1);
-  RESECTAR_CHECK_OPTION(max_reprojection_px > 0 && min_organ_inliers >= 0);
+  RESECTAR_CHECK_OPTION(max_reprojection_px > 0 && min_organ_inliers >= 0 && min_guided_inliers >= 0);
+  RESECTAR_CHECK_OPTION(guided_max_hamming > 0 && guided_max_hamming <= 256);
   return true;
 }
 
@@ -208,20 +209,105 @@ TrackResult Tracker::Track(const cv::Mat& bgr) {
     found = false;
   }
   if (!found || inliers.size() < 6) return r;
+  // The share of the global matches RANSAC kept: the confidence in the matching itself.
+  r.inlier_ratio = static_cast<double>(inliers.size()) / r.matches;
+  r.ransac_inliers = static_cast<int>(inliers.size());
   std::vector<cv::Point3f> in_obj;
   std::vector<cv::Point2f> in_img;
   for (int i : inliers) {
     in_obj.push_back(object[i]);
     in_img.push_back(image[i]);
-    r.organ_inliers += db_.on_organ[train[i]];
   }
   cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec);
+  // Guided matching: with the pose, every database point projecting near a frame keypoint
+  // with a similar descriptor is a candidate (no ratio test needed), which finds the organ's
+  // features the global matching missed; two rounds of matching and refinement.
+  std::vector<cv::Point2f> undistorted_all;
+  {
+    std::vector<cv::Point2f> all_raw;
+    for (const auto& kp : kps) all_raw.push_back(kp.pt);
+    cv::undistortPoints(all_raw, undistorted_all, impl_->K, impl_->D, cv::noArray(), impl_->K);
+  }
+  const int cell = 8;
+  const int gw = bgr.cols / cell + 1, gh = bgr.rows / cell + 1;
+  std::vector<std::vector<int>> grid(static_cast<std::size_t>(gw) * gh);
+  for (std::size_t k = 0; k < undistorted_all.size(); ++k) {
+    const int gx = static_cast<int>(undistorted_all[k].x) / cell, gy = static_cast<int>(undistorted_all[k].y) / cell;
+    if (gx >= 0 && gy >= 0 && gx < gw && gy < gh) grid[gy * gw + gx].push_back(static_cast<int>(k));
+  }
+  std::vector<int> guided_train;
+  for (int round = 0; round < 2; ++round) {
+    cv::Mat R;
+    cv::Rodrigues(rvec, R);
+    Eigen::Matrix3d Re;
+    for (int a = 0; a < 3; ++a)
+      for (int c = 0; c < 3; ++c) Re(a, c) = R.at<double>(a, c);
+    const Eigen::Vector3d te(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+    std::unordered_map<int, std::pair<int, int>> by_keypoint;  // keypoint -> (distance, db index)
+    const double radius = round == 0 ? 6.0 : 3.0;
+    for (int t = 0; t < db_.size(); ++t) {
+      const Eigen::Vector3d p = Re * db_.points[t] + te;
+      if (p.z() <= 1e-6) continue;
+      const double u = camera_.K(0, 0) * p.x() / p.z() + camera_.K(0, 2), v = camera_.K(1, 1) * p.y() / p.z() + camera_.K(1, 2);
+      const int gx0 = static_cast<int>((u - radius) / cell), gx1 = static_cast<int>((u + radius) / cell);
+      const int gy0 = static_cast<int>((v - radius) / cell), gy1 = static_cast<int>((v + radius) / cell);
+      if (gx1 < 0 || gy1 < 0 || gx0 >= gw || gy0 >= gh) continue;
+      for (int gy = std::max(0, gy0); gy <= std::min(gh - 1, gy1); ++gy)
+        for (int gx = std::max(0, gx0); gx <= std::min(gw - 1, gx1); ++gx)
+          for (int k : grid[gy * gw + gx]) {
+            if (std::hypot(undistorted_all[k].x - u, undistorted_all[k].y - v) > radius) continue;
+            const int d = static_cast<int>(cv::norm(desc.row(k), db_.descriptors.row(t), cv::NORM_HAMMING));
+            if (d > options_.guided_max_hamming) continue;
+            auto it = by_keypoint.find(k);
+            if (it == by_keypoint.end() || d < it->second.first) by_keypoint[k] = {d, t};
+          }
+    }
+    // One-to-one on the database side too.
+    std::unordered_map<int, std::pair<int, int>> by_db;  // db -> (distance, keypoint)
+    for (const auto& [k, dt] : by_keypoint) {
+      auto it = by_db.find(dt.second);
+      if (it == by_db.end() || dt.first < it->second.first) by_db[dt.second] = {dt.first, k};
+    }
+    if (by_db.size() < inliers.size()) break;  // no better than the global matches
+    in_obj.clear();
+    in_img.clear();
+    guided_train.clear();
+    for (const auto& [t, dk] : by_db) {
+      const Eigen::Vector3d& X = db_.points[t];
+      in_obj.emplace_back(static_cast<float>(X.x()), static_cast<float>(X.y()), static_cast<float>(X.z()));
+      in_img.push_back(undistorted_all[dk.second]);
+      guided_train.push_back(t);
+    }
+    cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec);
+  }
+  if (!guided_train.empty()) {
+    // Keep the guided matches within the RANSAC threshold of the refined pose.
+    std::vector<cv::Point2f> proj;
+    cv::projectPoints(in_obj, rvec, tvec, impl_->K, cv::noArray(), proj);
+    std::vector<cv::Point3f> o2;
+    std::vector<cv::Point2f> i2;
+    std::vector<int> t2;
+    for (std::size_t i = 0; i < proj.size(); ++i) {
+      if (cv::norm(proj[i] - in_img[i]) > options_.ransac_px) continue;
+      o2.push_back(in_obj[i]);
+      i2.push_back(in_img[i]);
+      t2.push_back(guided_train[i]);
+    }
+    if (o2.size() >= inliers.size()) {
+      in_obj = o2;
+      in_img = i2;
+      cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec);
+      train = t2;
+      inliers.resize(t2.size());
+      for (std::size_t i = 0; i < t2.size(); ++i) inliers[i] = static_cast<int>(i);
+    }
+  }
+  for (int i : inliers) r.organ_inliers += db_.on_organ[train[i]];
   std::vector<cv::Point2f> proj;
   cv::projectPoints(in_obj, rvec, tvec, impl_->K, cv::noArray(), proj);
   double sum = 0.0;
   for (std::size_t i = 0; i < proj.size(); ++i) sum += std::pow(cv::norm(proj[i] - in_img[i]), 2);
-  r.inliers = static_cast<int>(inliers.size());
-  r.inlier_ratio = static_cast<double>(r.inliers) / r.matches;
+  r.inliers = static_cast<int>(in_obj.size());
   r.reprojection_px = std::sqrt(sum / proj.size());
   cv::Mat R;
   cv::Rodrigues(rvec, R);
@@ -230,7 +316,8 @@ TrackResult Tracker::Track(const cv::Mat& bgr) {
     r.camera_from_reference.translation()[a] = tvec.at<double>(a);
   }
   const bool organ_ok = r.organ_inliers >= options_.min_organ_inliers;
-  const bool confident = r.inliers >= options_.min_inliers && r.inlier_ratio >= options_.min_inlier_ratio &&
+  const bool confident = r.ransac_inliers >= options_.min_inliers && r.inlier_ratio >= options_.min_inlier_ratio &&
+                         r.inliers >= options_.min_guided_inliers &&
                          r.reprojection_px <= options_.max_reprojection_px && organ_ok;
   r.status = confident ? TrackStatus::kTracking : TrackStatus::kLowConfidence;
   return r;

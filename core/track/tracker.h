@@ -12,9 +12,11 @@
 // ORB rather than SIFT: the live loop has a 16 ms budget per 1280×720 frame on two cores.
 //
 // Status: work in progress for issue 7, not used by any command yet. On a keyframe's own frame
-// it recovers the true pose; on the phantom's live video (closer, more oblique views than the
-// exploration) it is confident in about half of the visible frames, with rotation errors up
-// to 4° (tests/core/track/tracker_test.cc, RESECTAR_TRACKER_LIVE=1).
+// it recovers the true pose; on a 640×360 phantom's live video (closer, more oblique views than
+// the exploration) it is confident in 68 % of the frames where the organ is visible, never
+// while it is hidden, with rotation errors up to 3° (tests/core/track/tracker_test.cc,
+// RESECTAR_TRACKER_LIVE=1). Accepting a lower global inlier ratio (0.1) reaches 79 % but lets
+// a 7° error through as confident: the confidence test needs more than these counts.
 #pragma once
 
 #include <string>
@@ -64,19 +66,24 @@ struct TrackerOptions {
   double ratio = 0.8;               // Lowe's ratio test
   double ransac_px = 3.0;           // RANSAC inlier threshold [px]
   int ransac_iterations = 300;
-  // Confidence: tracking needs all three; low_confidence when a pose was found but one fails.
-  int min_inliers = 30;
-  double min_inlier_ratio = 0.25;
-  double max_reprojection_px = 2.0;  // RMS over the inliers after refinement
-  int min_organ_inliers = 8;         // with background features, some must lie on the organ
+  int guided_max_hamming = 50;      // guided matching: descriptor distance limit [bits of 256]
+  // Confidence: tracking needs all of these; low_confidence when a pose was found but one fails.
+  int min_inliers = 15;              // RANSAC inliers among the global matches
+  double min_inlier_ratio = 0.2;
+  int min_guided_inliers = 100;      // inliers after guided matching
+  double max_reprojection_px = 2.0;  // RMS over the final inliers
+  int min_organ_inliers = 30;        // of the final inliers, on the organ (a pose from the surroundings alone is not enough)
   bool Check() const;
 };
 
 struct TrackResult {
   TrackStatus status = TrackStatus::kLost;
   Eigen::Isometry3d camera_from_reference = Eigen::Isometry3d::Identity();
-  int keypoints = 0, matches = 0, inliers = 0, organ_inliers = 0;
-  double inlier_ratio = 0.0, reprojection_px = 0.0;
+  int keypoints = 0, matches = 0;  // frame keypoints; global matches (ratio test, one-to-one)
+  int ransac_inliers = 0;              // of the global matches
+  int inliers = 0, organ_inliers = 0;  // after guided matching and refinement
+  double inlier_ratio = 0.0;           // RANSAC inliers / global matches
+  double reprojection_px = 0.0;        // RMS over the final inliers
 };
 
 class Tracker {
