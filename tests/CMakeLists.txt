@@ -39,7 +39,9 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 target_link_libraries(resectar_unit_tests PRIVATE resectar_track resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
   opencv_videoio opencv_imgproc opencv_calib3d VTK::IOImage VTK::CommonCore Ceres::ceres GTest::gtest GTest::gtest_main)
-gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+# The timeout only guards against hangs: the end-to-end tests (phantom + COLMAP) take 60–100 s
+# when two heavy tests share the 2 cores (120 s timed out once under load).
+gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 400)
 
 # Layering (DESIGN.md §1): no Qt or VTK rendering below ui/, no OpenCV or VTK in fem/.
 add_test(NAME layering
