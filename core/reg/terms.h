@@ -31,10 +31,11 @@ struct NodeCombination {
 // within a Gauss-Newton step), q the cloud point [SfM units], s₀ a fixed reference scale [mm
 // per SfM unit] (the initialisation's). At s = s₀ this is the paper's nᵀ(p(x) − s q) in mm; it
 // is measured in the cloud's own units because the paper's form has a trivial minimiser: as
-// s → 0 the scaled cloud s q collapses onto one surface point and every distance vanishes (on
-// the default phantom the rigid stage shrank s by 30 %, tumour errors ~30 mm). In the cloud's
-// units a smaller s makes the model larger against the cloud, which the model's fixed size and
-// its internal energy resist. Parameter blocks: the nodes (3 each, in `combination` order),
+// s → 0 the scaled cloud s q collapses onto one surface point and every distance vanishes. In
+// the cloud's units a smaller s makes the model larger against the cloud, which the model's
+// fixed size and its internal energy resist. (On the default phantom s did shrink by 30 %, but
+// the measured cause was the tray points left in the lasso, which the normal-compatibility
+// test in register.cc removed; the paper's form was not measured again after that fix.) Parameter blocks: the nodes (3 each, in `combination` order),
 // then s (1). One residual [mm].
 std::unique_ptr<ceres::CostFunction> PointToPlaneCost(const NodeCombination& combination,
                                                       const Eigen::Vector3d& normal, const Eigen::Vector3d& q,
