@@ -22,6 +22,7 @@
 #include "core/io/point_cloud.h"
 #include "core/io/pose_csv.h"
 #include "core/recon/reconstruct.h"
+#include "core/reg/register.h"
 #include "core/reg/register_case.h"
 #include "core/io/video.h"
 
@@ -80,24 +81,16 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // rigid registration can beat), and the tumour centroid errors it leaves.
   const auto preop_it = organ_file.point_data.find("preop_position");
   const fs::path truth_path = gt / "truth.json";
+  const json truth_json = fs::exists(truth_path) ? json::parse(base::ReadFileBytes(truth_path), nullptr, false) : json();
   if (preop_it != organ_file.point_data.end() && preop_it->second.cols() == 3 && fs::exists(truth_path)) {
-    const Eigen::MatrixXd& P = preop_it->second;
-    const Eigen::MatrixXd& Q = organ.V;
-    const Eigen::RowVector3d pc = P.colwise().mean(), qc = Q.colwise().mean();
-    const Eigen::Matrix3d H = (P.rowwise() - pc).transpose() * (Q.rowwise() - qc);
-    Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
-    Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
-    D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
-    const Eigen::Matrix3d R = svd.matrixV() * D * svd.matrixU().transpose();
-    const Eigen::Vector3d t = qc.transpose() - R * pc.transpose();
-    const json truth = json::parse(base::ReadFileBytes(truth_path), nullptr, false);
+    const Eigen::Isometry3d fit = reg::RigidFit(preop_it->second, organ.V);  // scene_from_preop
     std::vector<double> errors;
-    if (truth.is_object()) {
-      for (const json& tj : truth.value("tumours", json::array())) {
+    if (truth_json.is_object()) {
+      for (const json& tj : truth_json.value("tumours", json::array())) {
         if (!tj.contains("centroid_preop_mm") || !tj.contains("centroid_scene_mm")) continue;
         const Eigen::Vector3d a(tj["centroid_preop_mm"][0].get<double>(), tj["centroid_preop_mm"][1].get<double>(), tj["centroid_preop_mm"][2].get<double>());
         const Eigen::Vector3d b(tj["centroid_scene_mm"][0].get<double>(), tj["centroid_scene_mm"][1].get<double>(), tj["centroid_scene_mm"][2].get<double>());
-        errors.push_back((R * a + t - b).norm());
+        errors.push_back((fit * a - b).norm());
       }
     }
     r.inputs.push_back(m.ground_truth + "/truth.json");
@@ -225,8 +218,10 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   }
   // ---- Reconstruction (when the case has one): posed keyframes, and the cloud's shape after a
   // similarity alignment of the SfM camera centres to the true ones (SfM has no scale).
-  if (fs::exists(case_dir / "keyframes" / "keyframes.json")) {
-    const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
+  const bool have_keyframes = fs::exists(case_dir / "keyframes" / "keyframes.json");
+  const std::vector<recon::KeyframeRecord> keyframes =
+      have_keyframes ? recon::ReadKeyframes(case_dir) : std::vector<recon::KeyframeRecord>{};
+  if (have_keyframes) {
     r.inputs.push_back("keyframes/keyframes.json");
     metrics["keyframes_posed"] = static_cast<int>(keyframes.size());
     const std::vector<Eigen::Isometry3d>& exploration = truth("exploration");
@@ -272,10 +267,8 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ
   // under each posed keyframe's estimated pose (R_i, s·t_i) against the truth under that frame's
   // true camera_from_scene (DESIGN.md §6), so errors of s and of the poses count.
-  if (fs::exists(case_dir / "registration" / "result.json") && fs::exists(case_dir / "keyframes" / "keyframes.json")) {
-    const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
+  if (fs::exists(case_dir / "registration" / "result.json") && have_keyframes) {
     const std::vector<Eigen::Isometry3d>& exploration = truth("exploration");
-    const json truth_json = json::parse(base::ReadFileBytes(truth_path), nullptr, false);
     std::vector<Eigen::Vector3d> truth_centroids;
     std::vector<std::string> names;
     for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {

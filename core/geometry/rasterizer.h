@@ -28,6 +28,17 @@ struct PinholeCamera {
   Eigen::Vector2d Project(const Eigen::Vector3d& p_camera) const {
     return {fx * p_camera.x() / p_camera.z() + cx, fy * p_camera.y() / p_camera.z() + cy};
   }
+  // From a camera matrix K (fx, fy, cx, cy; skew ignored) and the image size.
+  static PinholeCamera FromK(const Eigen::Matrix3d& K, int width, int height) {
+    PinholeCamera c;
+    c.width = width;
+    c.height = height;
+    c.fx = K(0, 0);
+    c.fy = K(1, 1);
+    c.cx = K(0, 2);
+    c.cy = K(1, 2);
+    return c;
+  }
 };
 
 // camera_from_world of a camera at `eye` looking at `target` (OpenCV axes), its x axis

@@ -12,14 +12,7 @@
 namespace resectar::io {
 
 geometry::PinholeCamera ToPinhole(const CameraIntrinsics& c) {
-  geometry::PinholeCamera p;
-  p.width = c.width;
-  p.height = c.height;
-  p.fx = c.fx();
-  p.fy = c.fy();
-  p.cx = c.cx();
-  p.cy = c.cy();
-  return p;
+  return geometry::PinholeCamera::FromK(c.K, c.width, c.height);
 }
 
 double CameraIntrinsics::HorizontalFov() const { return 2.0 * std::atan2(0.5 * width, fx()); }

@@ -94,13 +94,7 @@ InitResult Initialise(const io::InitAnnotations& pairs, const geometry::TriMesh&
   if (!r.ok) return r;
   r.ok = false;
   // The model rendered under M_a: its depth inside the silhouette.
-  geometry::PinholeCamera cam;
-  cam.width = width;
-  cam.height = height;
-  cam.fx = K(0, 0);
-  cam.fy = K(1, 1);
-  cam.cx = K(0, 2);
-  cam.cy = K(1, 2);
+  const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(K, width, height);
   geometry::RenderBuffers b;
   geometry::RasterOptions ro;
   ro.cull_back_faces = true;

@@ -173,13 +173,7 @@ Correspondences Match(const RegistrationModel& model, const Eigen::MatrixX3d& X,
     c.points_rejected = static_cast<int>(all.size() - c.points.size());
   }
   if (contours) {
-    geometry::PinholeCamera cam;
-    cam.width = in.width;
-    cam.height = in.height;
-    cam.fx = in.K(0, 0);
-    cam.fy = in.K(1, 1);
-    cam.cx = in.K(0, 2);
-    cam.cy = in.K(1, 2);
+    const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(in.K, in.width, in.height);
     std::vector<std::vector<ContourMatch>> per_view(in.views.size());
     pool.ParallelFor(0, static_cast<std::ptrdiff_t>(in.views.size()), [&](std::ptrdiff_t v) {
       Eigen::Isometry3d pose = in.views[v].camera_from_world;
@@ -256,9 +250,25 @@ struct RigidContour {
   }
 };
 
-// The weights of one iteration's terms: E = w_point Σρ + w_contour Σρ + w_internal Σ|r|².
+// The weights of one iteration's data terms: w_point Σρ + w_contour Σρ.
 struct Weights {
-  double point = 0.0, contour = 0.0, internal = 0.0;
+  double point = 0.0, contour = 0.0;
+};
+
+// A term's robust loss, handed to the problem (which then owns it) on first use, and freed
+// here if no residual used it.
+class TermLoss {
+ public:
+  TermLoss(double epsilon, double weight)
+      : owned_(new ceres::ScaledLoss(PseudoL1Loss(epsilon).release(), weight, ceres::TAKE_OWNERSHIP)) {}
+  ceres::LossFunction* Use() {
+    if (owned_) raw_ = owned_.release();
+    return raw_;
+  }
+
+ private:
+  std::unique_ptr<ceres::LossFunction> owned_;
+  ceres::LossFunction* raw_ = nullptr;
 };
 
 struct Assembled {
@@ -351,22 +361,19 @@ class Solver {
     double omega[3] = {0, 0, 0}, trans[3] = {0, 0, 0};
     Assembled a;
     a.problem = std::make_unique<ceres::Problem>(ProblemOptions());
-    ceres::LossFunction* point_loss = new ceres::ScaledLoss(PseudoL1Loss(preset_.point_epsilon_mm2).release(), w.point, ceres::TAKE_OWNERSHIP);
-    ceres::LossFunction* contour_loss = new ceres::ScaledLoss(PseudoL1Loss(ContourEpsilon()).release(), w.contour, ceres::TAKE_OWNERSHIP);
+    TermLoss point_loss(preset_.point_epsilon_mm2, w.point), contour_loss(ContourEpsilon(), w.contour);
     for (const PointMatch& m : c.points) {
       auto* f = new ceres::AutoDiffCostFunction<RigidPointToPlane, 1, 3, 3, 1>(
           new RigidPointToPlane{m.surface, centre, m.normal, Eigen::Vector3d(in_.cloud.points.row(m.point).transpose()), in_.initial_scale});
-      a.point_ids.push_back(a.problem->AddResidualBlock(f, point_loss, omega, trans, s));
+      a.point_ids.push_back(a.problem->AddResidualBlock(f, point_loss.Use(), omega, trans, s));
     }
     for (const ContourPoint& p : c.contours) {
       const NodeCombination comb = model_.organ.Combination(p.face, p.bary);
       const ContourView& v = in_.views[p.view];
       auto* f = new ceres::AutoDiffCostFunction<RigidContour, 2, 3, 3, 1>(new RigidContour{
           Evaluate(comb, *X), centre, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised});
-      a.contour_ids.push_back(a.problem->AddResidualBlock(f, contour_loss, omega, trans, s));
+      a.contour_ids.push_back(a.problem->AddResidualBlock(f, contour_loss.Use(), omega, trans, s));
     }
-    if (a.point_ids.empty()) delete point_loss;
-    if (a.contour_ids.empty()) delete contour_loss;
     if (in_.scale_fixed) a.problem->SetParameterBlockConstant(s);
     rec.seconds_assembly = Since(t0);
     const auto t1 = Clock::now();
@@ -374,9 +381,7 @@ class Solver {
     // which lets the points slide along their tangent planes.
     if (!Step(a.problem.get(), 5)) return false;
     rec.seconds_solve = Since(t1);
-    rec.e_point = TermCost(*a.problem, a.point_ids);
-    rec.e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
-    rec.total = rec.e_point + lambda_contour_ * rec.e_contour;
+    RecordDataTerms(a, c, &rec);
     // Apply the rigid update to the nodes.
     const Eigen::Vector3d tv(trans[0], trans[1], trans[2]);
     for (Eigen::Index k = 0; k < X->rows(); ++k) {
@@ -386,9 +391,6 @@ class Solver {
       for (int j = 0; j < 3; ++j) (*X)(k, j) = r[j] + centre[j] + tv[j];
     }
     rec.scale = *s;
-    rec.points = static_cast<int>(c.points.size());
-    rec.contour_pixels = static_cast<int>(c.contours.size());
-    rec.step = last_step_;
     Account(rec);
     return true;
   }
@@ -424,22 +426,19 @@ class Solver {
       blocks.push_back(s);
       return blocks;
     };
-    ceres::LossFunction* point_loss = new ceres::ScaledLoss(PseudoL1Loss(preset_.point_epsilon_mm2).release(), w.point, ceres::TAKE_OWNERSHIP);
-    ceres::LossFunction* contour_loss = new ceres::ScaledLoss(PseudoL1Loss(ContourEpsilon()).release(), w.contour, ceres::TAKE_OWNERSHIP);
+    TermLoss point_loss(preset_.point_epsilon_mm2, w.point), contour_loss(ContourEpsilon(), w.contour);
     for (const PointMatch& m : c.points) {
       const NodeCombination comb = model_.organ.Combination(m.face, m.bary);
       const Eigen::Vector3d q = in_.cloud.points.row(m.point).transpose();
       auto f = point_to_point ? PointToPointCost(comb, q, in_.initial_scale) : PointToPlaneCost(comb, m.normal, q, in_.initial_scale);
-      a.point_ids.push_back(a.problem->AddResidualBlock(f.release(), point_loss, blocks_of(comb)));
+      a.point_ids.push_back(a.problem->AddResidualBlock(f.release(), point_loss.Use(), blocks_of(comb)));
     }
     for (const ContourPoint& p : c.contours) {
       const NodeCombination comb = model_.organ.Combination(p.face, p.bary);
       const ContourView& v = in_.views[p.view];
       auto f = ContourCost(comb, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised);
-      a.contour_ids.push_back(a.problem->AddResidualBlock(f.release(), contour_loss, blocks_of(comb)));
+      a.contour_ids.push_back(a.problem->AddResidualBlock(f.release(), contour_loss.Use(), blocks_of(comb)));
     }
-    if (a.point_ids.empty()) delete point_loss;
-    if (a.contour_ids.empty()) delete contour_loss;
     // E_internal: Ceres' cost is ½ Σ|r|², so the weight 2λ gives λ · (strain energy).
     ceres::LossFunction* internal_loss = new ceres::ScaledLoss(nullptr, 2.0 * lambda, ceres::TAKE_OWNERSHIP);
     std::vector<double*> tb(4);
@@ -452,16 +451,12 @@ class Solver {
     const auto t1 = Clock::now();
     if (!Step(a.problem.get())) return false;
     rec.seconds_solve = Since(t1);
-    rec.e_point = TermCost(*a.problem, a.point_ids);
-    rec.e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
+    RecordDataTerms(a, c, &rec);
     rec.e_internal = TermCost(*a.problem, a.internal_ids) / lambda;
-    rec.total = rec.e_point + lambda_contour_ * rec.e_contour + lambda * rec.e_internal;
+    rec.total += lambda * rec.e_internal;
     for (Eigen::Index k = 0; k < X->rows(); ++k)
       for (int j = 0; j < 3; ++j) (*X)(k, j) = x[3 * k + j];
     rec.scale = *s;
-    rec.points = static_cast<int>(c.points.size());
-    rec.contour_pixels = static_cast<int>(c.contours.size());
-    rec.step = last_step_;
     Account(rec);
     return true;
   }
@@ -562,6 +557,17 @@ class Solver {
     }
     last_step_ = r.iterations.empty() ? 0.0 : r.iterations.back().step_length;
     return true;
+  }
+
+  // After a step: the data terms' energies (total without the internal term), the counts and
+  // the step length.
+  void RecordDataTerms(Assembled& a, const Correspondences& c, IterationRecord* rec) const {
+    rec->e_point = TermCost(*a.problem, a.point_ids);
+    rec->e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
+    rec->total = rec->e_point + lambda_contour_ * rec->e_contour;
+    rec->points = static_cast<int>(c.points.size());
+    rec->contour_pixels = static_cast<int>(c.contours.size());
+    rec->step = last_step_;
   }
 
   void Account(const IterationRecord& rec) {

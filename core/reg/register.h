@@ -27,7 +27,6 @@
 #include "core/base/progress.h"
 #include "core/io/annotations.h"
 #include "core/io/point_cloud.h"
-#include "core/reg/init.h"
 #include "core/reg/model.h"
 
 namespace resectar::reg {

@@ -45,17 +45,6 @@ std::string Name(const char* stem, std::size_t i) {
   return b;
 }
 
-geometry::PinholeCamera Camera(const Eigen::Matrix3d& K, int w, int h) {
-  geometry::PinholeCamera c;
-  c.width = w;
-  c.height = h;
-  c.fx = K(0, 0);
-  c.fy = K(1, 1);
-  c.cx = K(0, 2);
-  c.cy = K(1, 2);
-  return c;
-}
-
 // The check image of one keyframe: the keyframe, the registered organ's silhouette (green
 // tint and outline), the rigid baseline's outline (blue), the tumours (magenta), the operator's
 // strokes (thin red) and their snapped fragments (yellow).
@@ -86,13 +75,8 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
   outline(mask_of(rigid_organ), cv::Scalar(255, 140, 0), 1);
   outline(organ_mask, cv::Scalar(60, 230, 60), 2);
   for (const auto& t : tumours) {
-    // Tumours are inside the organ: drawn without culling against it (projected through).
-    geometry::RenderBuffers b;
-    geometry::Rasterize(t, camera_from_reference, cam, &b, ro);
-    cv::Mat mask(cam.height, cam.width, CV_8U, cv::Scalar(0));
-    for (int y = 0; y < cam.height; ++y)
-      for (int x = 0; x < cam.width; ++x)
-        if (b.covered(x, y)) mask.at<unsigned char>(y, x) = 255;
+    // Tumours are inside the organ: rendered on their own, i.e. seen through it.
+    const cv::Mat mask = mask_of(t);
     cv::Mat t2 = out.clone();
     t2.setTo(cv::Scalar(200, 40, 220), mask);
     cv::addWeighted(out, 0.5, t2, 0.5, 0.0, out);
@@ -396,7 +380,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     std::map<int, const io::ContourKeyframe*> frames;
     for (const auto& c : contours.keyframes) frames[c.frame] = &c;
     if (!frames.count(init.frame)) frames[init.frame] = nullptr;
-    const geometry::PinholeCamera cam = Camera(K, width, height);
+    const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(K, width, height);
     for (const auto& [frame, c] : frames) {
       const auto& k = pose_of(frame, "a check image");
       const cv::Mat bgr = cv::imread((case_dir / k.image).string(), cv::IMREAD_COLOR);

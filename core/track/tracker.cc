@@ -66,13 +66,7 @@ FeatureDatabase BuildFeatureDatabase(const std::vector<DatabaseView>& views, con
   for (std::size_t v = 0; v < views.size(); ++v) {
     const cv::Mat& img = views[v].image;
     if (img.empty()) continue;
-    geometry::PinholeCamera cam;
-    cam.width = img.cols;
-    cam.height = img.rows;
-    cam.fx = K(0, 0);
-    cam.fy = K(1, 1);
-    cam.cx = K(0, 2);
-    cam.cy = K(1, 2);
+    const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(K, img.cols, img.rows);
     geometry::RenderBuffers b;
     geometry::RasterOptions ro;
     ro.cull_back_faces = true;

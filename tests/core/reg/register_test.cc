@@ -28,15 +28,7 @@ Eigen::Matrix3d Laparoscope() {
   return K;
 }
 
-geometry::PinholeCamera Camera() {
-  geometry::PinholeCamera c;
-  c.width = 1280;
-  c.height = 720;
-  c.fx = c.fy = 914;
-  c.cx = 640;
-  c.cy = 360;
-  return c;
-}
+geometry::PinholeCamera Camera() { return geometry::PinholeCamera::FromK(Laparoscope(), 1280, 720); }
 
 EmbeddedSurface Embed(const fem::GridModel& grid, const geometry::TriMesh& mesh) {
   EmbeddedSurface s;
