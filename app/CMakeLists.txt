@@ -10,10 +10,11 @@ add_executable(resectar
   cmd_prepare.cc
   cmd_reconstruct.cc
   cmd_register.cc
+  cmd_track.cc
   commands.h
   main.cc
 )
 target_include_directories(resectar PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(resectar PRIVATE
   RESECTAR_SAMPLE_CASES_DIR="${PROJECT_SOURCE_DIR}/sample_cases")
-target_link_libraries(resectar PRIVATE resectar_base resectar_io resectar_fem resectar_prep resectar_recon resectar_reg resectar_phantom resectar_eval CLI11::CLI11)
+target_link_libraries(resectar PRIVATE resectar_base resectar_io resectar_fem resectar_prep resectar_recon resectar_reg resectar_track resectar_guide resectar_phantom resectar_eval CLI11::CLI11)

@@ -9,6 +9,7 @@
 #include "core/prep/prepare.h"
 #include "core/recon/reconstruct.h"
 #include "core/reg/register_case.h"
+#include "core/track/live.h"
 
 namespace resectar::app {
 
@@ -21,6 +22,8 @@ Command EvaluateCommand();
 Command AnnotateCommand();
 Command ReconstructCommand();
 Command RegisterCommand();
+Command TrackCommand();
+Command OverlayCommand();
 
 // The prepare stage on a case, with its report (reports/prepare.json); used by `prepare` and
 // `demo`. Rethrows errors after writing a failed report.
@@ -40,9 +43,15 @@ int RunReconstructStage(const fs::path& case_dir, const recon::ReconstructOption
 int RunRegisterStage(const fs::path& case_dir, const reg::CaseRegisterOptions& options,
                      const nlohmann::json& effective_options, CommandContext& context);
 
+// The track and overlay stages with their reports; used by `track`/`overlay` and `demo`.
+int RunTrackStage(const fs::path& case_dir, const track::TrackCaseOptions& options,
+                  const nlohmann::json& effective_options, CommandContext& context);
+int RunOverlayStage(const fs::path& case_dir, const track::OverlayCaseOptions& options,
+                    const nlohmann::json& effective_options, CommandContext& context);
+
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     PhantomCommand(), PrepareCommand(),  ReconstructCommand(), AnnotateCommand(),
-          RegisterCommand(), FemCommand(),     EvaluateCommand(), DemoCommand()};
+          RegisterCommand(), TrackCommand(),  OverlayCommand(), FemCommand(),     EvaluateCommand(), DemoCommand()};
 }
 
 }  // namespace resectar::app

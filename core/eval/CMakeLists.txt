@@ -2,5 +2,5 @@
 add_library(resectar_eval STATIC
   evaluate.cc evaluate.h
 )
-target_link_libraries(resectar_eval PUBLIC resectar_base resectar_geometry resectar_io resectar_recon resectar_reg
+target_link_libraries(resectar_eval PUBLIC resectar_base resectar_geometry resectar_io resectar_recon resectar_reg resectar_track resectar_guide
   PRIVATE opencv_imgproc)

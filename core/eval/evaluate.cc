@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <limits>
 #include <map>
 #include <sstream>
 
@@ -25,6 +27,9 @@
 #include "core/reg/register.h"
 #include "core/reg/register_case.h"
 #include "core/io/video.h"
+#include "core/guide/overlay.h"
+#include "core/io/ports.h"
+#include "core/track/live.h"
 
 namespace resectar::eval {
 
@@ -37,6 +42,269 @@ std::vector<Eigen::Isometry3d> ReadPoses(const fs::path& path) {
   std::vector<Eigen::Isometry3d> poses;
   for (const io::PoseRow& r : io::ReadPoseCsv(path)) poses.push_back(r.camera_from_scene);
   return poses;
+}
+
+
+// Live frames' visibility from the truth: visible (≥ kVisible of the camera-facing organ
+// surface seen) or hidden (< kHidden); frames in between count in neither rate.
+constexpr double kVisible = 0.3, kHidden = 0.05;
+
+std::map<int, double> ReadVisibility(const fs::path& path, const std::string& video) {
+  std::map<int, double> out;
+  std::ifstream in(path);
+  if (!in) throw base::IoError(path.string(), "cannot open");
+  std::string line;
+  std::getline(in, line);
+  int line_no = 1;
+  while (std::getline(in, line)) {
+    ++line_no;
+    std::stringstream ss(line);
+    std::string v, f, x;
+    if (!std::getline(ss, v, ',') || !std::getline(ss, f, ',') || !std::getline(ss, x, ',')) {
+      if (line.empty()) continue;
+      throw base::FormatError(path.string(), "line " + std::to_string(line_no) + ": expected video,frame,visible_fraction");
+    }
+    if (v != video) continue;
+    try {
+      out[std::stoi(f)] = std::stod(x);
+    } catch (const std::exception&) {
+      throw base::FormatError(path.string(), "line " + std::to_string(line_no) + ": not numbers");
+    }
+  }
+  return out;
+}
+
+struct TruthRing {
+  std::string tumour, port;
+  std::vector<Eigen::Vector3d> points;  // all loops, scene frame
+};
+
+// Mean symmetric distance between two point sets (each point to the nearest of the other).
+double SymmetricMean(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+  if (a.empty() || b.empty()) return std::numeric_limits<double>::infinity();
+  auto one = [](const std::vector<Eigen::Vector3d>& x, const std::vector<Eigen::Vector3d>& y) {
+    double sum = 0;
+    for (const auto& p : x) {
+      double best = std::numeric_limits<double>::infinity();
+      for (const auto& q : y) best = std::min(best, (p - q).squaredNorm());
+      sum += std::sqrt(best);
+    }
+    return sum / x.size();
+  };
+  return 0.5 * (one(a, b) + one(b, a));
+}
+
+double SymmetricMean2d(const std::vector<Eigen::Vector2d>& a, const std::vector<Eigen::Vector2d>& b) {
+  if (a.empty() || b.empty()) return std::numeric_limits<double>::infinity();
+  auto one = [](const std::vector<Eigen::Vector2d>& x, const std::vector<Eigen::Vector2d>& y) {
+    double sum = 0;
+    for (const auto& p : x) {
+      double best = std::numeric_limits<double>::infinity();
+      for (const auto& q : y) best = std::min(best, (p - q).squaredNorm());
+      sum += std::sqrt(best);
+    }
+    return sum / x.size();
+  };
+  return 0.5 * (one(a, b) + one(b, a));
+}
+
+double DistanceToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  const Eigen::Vector3d u = (b - a).normalized();
+  return ((q - a) - (q - a).dot(u) * u).norm();
+}
+
+// Where the ray from `eye` through `target` first meets `mesh` (a 1-pixel render along it);
+// false when it misses.
+bool FirstHit(const geometry::TriMesh& mesh, const Eigen::Vector3d& eye, const Eigen::Vector3d& target, Eigen::Vector3d* hit) {
+  geometry::PinholeCamera cam;
+  cam.width = cam.height = 1;
+  cam.fx = cam.fy = 1e4;
+  cam.cx = cam.cy = 0;
+  const Eigen::Isometry3d camera_from_world = geometry::CameraLookingAt(eye, target);
+  geometry::RenderBuffers b;
+  geometry::Rasterize(mesh, camera_from_world, cam, &b);
+  if (!b.covered(0, 0)) return false;
+  const Eigen::Vector3d d = (target - eye).normalized();
+  *hit = eye + d * (b.depth[0] / d.dot(camera_from_world.linear().row(2).transpose()));
+  return true;
+}
+
+void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const io::CameraIntrinsics& camera,
+                      const std::vector<recon::KeyframeRecord>& keyframes, const std::vector<Eigen::Isometry3d>& exploration,
+                      const std::vector<Eigen::Isometry3d>& live, const EvaluateOptions& options, EvaluateResult* out) {
+  auto& metrics = out->metrics;
+  const fs::path gt = case_dir / m.ground_truth;
+  const std::vector<track::TrackedFrame> tracked = track::ReadTrackedPoses(case_dir / "tracking" / "poses.csv");
+  out->inputs.push_back("tracking/poses.csv");
+  const std::map<int, double> visible = ReadVisibility(gt / "visible_fraction.csv", "live");
+  const reg::RegistrationRecord rec = reg::ReadRegistration(case_dir);
+  // The reference frame in the scene: the rigid fit of the keyframes' camera centres under
+  // (R_i, s·t_i) to their true centres. Only the pose errors below use it (they are the
+  // tracker's own, against the frame the keyframes define); rings and cuts do not.
+  Eigen::MatrixX3d ref_c(keyframes.size(), 3), true_c(keyframes.size(), 3);
+  int n = 0;
+  for (const auto& k : keyframes) {
+    if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
+    Eigen::Isometry3d T = k.camera_from_world;
+    T.translation() *= rec.scale;
+    ref_c.row(n) = T.inverse().translation().transpose();
+    true_c.row(n) = exploration[k.frame].inverse().translation().transpose();
+    ++n;
+  }
+  const Eigen::Isometry3d scene_from_reference = reg::RigidFit(ref_c.topRows(n), true_c.topRows(n));
+  // Truth rings (scene) and the registration's (reference), matched by tumour and port.
+  std::vector<TruthRing> truth_rings;
+  if (fs::exists(gt / "rings.json")) {
+    const json j = json::parse(base::ReadFileBytes(gt / "rings.json"));
+    for (const json& rj : j.value("rings", json::array())) {
+      TruthRing t{rj.value("tumour", ""), rj.value("port", ""), {}};
+      for (const json& loop : rj.value("loops", json::array()))
+        for (const json& q : loop) t.points.emplace_back(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>());
+      truth_rings.push_back(std::move(t));
+    }
+  }
+  std::vector<std::string> names;
+  for (const auto& t : m.tumours) names.push_back(t.name);
+  std::vector<guide::OverlayRing> rings;
+  const fs::path rings_path = case_dir / rec.dir / "rings.json";
+  if (fs::exists(rings_path)) {
+    rings = guide::RingsFromJson(json::parse(base::ReadFileBytes(rings_path)), names, rings_path.string());
+    out->inputs.push_back(rec.dir + "/rings.json");
+  }
+  const json truth_json = json::parse(base::ReadFileBytes(gt / "truth.json"), nullptr, false);
+  std::vector<Eigen::Vector3d> truth_centroids;
+  for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {
+    const json& c = tj.at("centroid_scene_mm");
+    truth_centroids.emplace_back(c[0].get<double>(), c[1].get<double>(), c[2].get<double>());
+  }
+  const geometry::TriMesh organ = io::ReadMesh(case_dir / (rec.dir + "/organ.vtp")).mesh;
+  std::vector<Eigen::Vector3d> centroids;
+  for (std::size_t i = 0; i < m.tumours.size(); ++i) {
+    char name[48];
+    std::snprintf(name, sizeof(name), "/tumour_%02zu.vtp", i + 1);
+    if (fs::exists(case_dir / (rec.dir + name))) centroids.push_back(io::ReadMesh(case_dir / (rec.dir + name)).mesh.V.colwise().mean().transpose());
+  }
+  std::string why;
+  const std::vector<io::Port> ports = reg::PortsInReferenceFrame(case_dir, rec.scale, &why);
+  const geometry::PinholeCamera pinhole = io::ToPinhole(camera);
+
+  int visible_frames = 0, visible_confident = 0, hidden_frames = 0, hidden_confident = 0, confident = 0, wrong = 0;
+  std::vector<double> rot, trans, ring_mm, ring_px, pose_ring_mm, pose_ring_px;
+  int wrong_pose = 0;
+  std::map<std::string, std::vector<double>> cut_view, cut_ring;
+  int stride_count = 0;
+  for (const track::TrackedFrame& f : tracked) {
+    if (f.frame < 0 || f.frame >= static_cast<int>(live.size())) {
+      out->problems.push_back("tracking/poses.csv has frame " + std::to_string(f.frame) + ", past the live video's truth");
+      return;
+    }
+    const auto vit = visible.find(f.frame);
+    const double vis = vit == visible.end() ? 0.0 : vit->second;
+    const bool is_confident = f.status == track::TrackStatus::kTracking;
+    if (vis >= kVisible) {
+      ++visible_frames;
+      visible_confident += is_confident;
+    } else if (vis < kHidden) {
+      ++hidden_frames;
+      hidden_confident += is_confident;
+    }
+    if (!is_confident) continue;
+    ++confident;
+    const Eigen::Isometry3d& camera_from_scene = live[f.frame];
+    const Eigen::Isometry3d true_camera_from_reference = camera_from_scene * scene_from_reference;
+    const Eigen::Isometry3d& T = f.camera_from_reference;
+    rot.push_back(Eigen::AngleAxisd(T.linear() * true_camera_from_reference.linear().transpose()).angle() * 180.0 / M_PI);
+    trans.push_back((T.translation() - true_camera_from_reference.translation()).norm());
+    bool frame_wrong = false, pose_wrong = false;
+    for (const guide::OverlayRing& ring : rings) {
+      if (ring.ring.loops.empty()) continue;
+      // The tracker's own share: the same registered ring under the tracked pose and under the
+      // pose the keyframes imply for this frame's true camera.
+      {
+        std::vector<Eigen::Vector3d> a, b;
+        std::vector<Eigen::Vector2d> pa, pb;
+        for (const auto& loop : ring.ring.loops)
+          for (const auto& p : loop) {
+            a.push_back(T * p);
+            b.push_back(true_camera_from_reference * p);
+            if (a.back().z() > 1.0 && b.back().z() > 1.0) {
+              pa.push_back(pinhole.Project(a.back()));
+              pb.push_back(pinhole.Project(b.back()));
+            }
+          }
+        double mm = 0, px = 0;
+        for (std::size_t i = 0; i < a.size(); ++i) mm += (a[i] - b[i]).norm() / a.size();
+        for (std::size_t i = 0; i < pa.size(); ++i) px += (pa[i] - pb[i]).norm() / pa.size();
+        pose_ring_mm.push_back(mm);
+        if (!pa.empty()) pose_ring_px.push_back(px);
+        if (mm > 5.0 || px > 20.0) pose_wrong = true;
+      }
+      const auto tr = std::find_if(truth_rings.begin(), truth_rings.end(), [&](const TruthRing& t) {
+        return t.tumour == names[ring.tumour] && t.port == ring.port;
+      });
+      if (tr == truth_rings.end() || tr->points.empty()) continue;
+      std::vector<Eigen::Vector3d> a, b;
+      std::vector<Eigen::Vector2d> pa, pb;
+      for (const auto& loop : ring.ring.loops)
+        for (const auto& p : loop) {
+          a.push_back(T * p);
+          if (a.back().z() > 1.0) pa.push_back(pinhole.Project(a.back()));
+        }
+      for (const auto& p : tr->points) {
+        b.push_back(camera_from_scene * p);
+        if (b.back().z() > 1.0) pb.push_back(pinhole.Project(b.back()));
+      }
+      const double e_mm = SymmetricMean(a, b), e_px = SymmetricMean2d(pa, pb);
+      ring_mm.push_back(e_mm);
+      if (std::isfinite(e_px)) ring_px.push_back(e_px);
+      if (e_mm > 5.0 || (std::isfinite(e_px) && e_px > 20.0)) frame_wrong = true;
+    }
+    wrong += frame_wrong;
+    wrong_pose += pose_wrong;
+    // The cut along the viewing ray against the ring's guidance (core paper §2.5, Fig. 3), every
+    // few confident frames: a tool from the port entering where the camera's ray through the
+    // blended tumour's centre meets the organ, or at the ring's centre; how far each line passes
+    // from the true tumour centre. Reference frame; the truth mapped in through the tracked pose.
+    if (stride_count++ % std::max(1, options.cut_frame_stride) != 0) continue;
+    const Eigen::Vector3d eye = T.inverse().translation();
+    for (const guide::OverlayRing& ring : rings) {
+      if (ring.ring.status != guide::RingStatus::kOk || ring.ring.loops.empty()) continue;
+      const auto port = std::find_if(ports.begin(), ports.end(), [&](const io::Port& p) { return p.name == ring.port; });
+      if (port == ports.end() || ring.tumour >= static_cast<int>(centroids.size()) ||
+          ring.tumour >= static_cast<int>(truth_centroids.size())) {
+        continue;
+      }
+      const Eigen::Vector3d truth_c = T.inverse() * (camera_from_scene * truth_centroids[ring.tumour]);
+      Eigen::Vector3d entry;
+      if (!FirstHit(organ, eye, centroids[ring.tumour], &entry)) continue;
+      Eigen::Vector3d ring_centre = Eigen::Vector3d::Zero();
+      int count = 0;
+      for (const auto& p : ring.ring.loops.front()) {
+        ring_centre += p;
+        ++count;
+      }
+      ring_centre /= count;
+      const std::string key = names[ring.tumour] + "_" + ring.port;
+      cut_view[key].push_back(DistanceToLine(truth_c, port->position, entry));
+      cut_ring[key].push_back(DistanceToLine(truth_c, port->position, ring_centre));
+    }
+  }
+  metrics["tracking_frames"] = static_cast<int>(tracked.size());
+  metrics["tracking_visible_frames"] = visible_frames;
+  metrics["tracking_hidden_frames"] = hidden_frames;
+  metrics["tracking_success_rate"] = visible_frames ? static_cast<double>(visible_confident) / visible_frames : 0.0;
+  metrics["tracking_confident_hidden_rate"] = hidden_frames ? static_cast<double>(hidden_confident) / hidden_frames : 0.0;
+  metrics["tracking_confident_wrong_rate"] = confident ? static_cast<double>(wrong) / confident : 0.0;
+  // The same with the registration's error taken out: rings moved by the tracking error alone.
+  metrics["tracking_pose_wrong_rate"] = confident ? static_cast<double>(wrong_pose) / confident : 0.0;
+  metrics["tracking_ring_shift_mm"] = base::Distribution(pose_ring_mm);
+  metrics["tracking_ring_shift_px"] = base::Distribution(pose_ring_px);
+  metrics["tracking_rotation_error_deg"] = base::Distribution(rot);
+  metrics["tracking_translation_error_mm"] = base::Distribution(trans);
+  metrics["ring_error_mm"] = base::Distribution(ring_mm);
+  metrics["ring_error_px"] = base::Distribution(ring_px);
+  for (const auto& [key, v] : cut_view) metrics["cut_view_ray_miss_" + key + "_mm"] = base::Distribution(v);
+  for (const auto& [key, v] : cut_ring) metrics["cut_ring_miss_" + key + "_mm"] = base::Distribution(v);
 }
 
 }  // namespace
@@ -320,6 +588,21 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       if (metrics.contains("sfm_aligned_scale_mm_per_unit")) {
         metrics[prefix + "registration_scale_error"] = std::abs(rec.scale / metrics["sfm_aligned_scale_mm_per_unit"].get<double>() - 1.0);
       }
+    }
+  }
+
+  // ---- Tracking and the overlay (when the case's live video was tracked): per live frame, the
+  // tracked pose against the truth pose, and the rings and tumours as the surgeon sees them —
+  // the registered ones under the tracked pose against the true ones under the true pose, in
+  // camera frames (DESIGN.md §6), so registration and tracking errors both count.
+  const fs::path poses_path = case_dir / "tracking" / "poses.csv";
+  if (fs::exists(poses_path) && fs::exists(case_dir / "registration" / "result.json") && have_keyframes &&
+      fs::exists(gt / "visible_fraction.csv")) {
+    const track::TrackSource source = track::ReadTrackSource(case_dir);
+    if (source.video != m.live_video) {
+      r.problems.push_back("tracking/poses.csv is of " + source.video + ", not the case's live video: tracking not evaluated");
+    } else {
+      EvaluateTracking(case_dir, m, calibration.left, keyframes, truth("exploration"), truth("live"), options, &r);
     }
   }
 

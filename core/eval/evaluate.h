@@ -1,8 +1,8 @@
 // `evaluate`: compares a case's results with its ground_truth/ (DESIGN.md §3, §6). Errors a
 // surgeon would see are measured in camera frames, never after fitting the result to the
 // truth. This version checks the phantom's own consistency (truth poses against its videos,
-// tumours inside the organ, closed truth surfaces); the registration, tracking and guidance
-// metrics arrive with those stages.
+// tumours inside the organ, closed truth surfaces), the reconstruction, the registration, and
+// tracking with the overlay's rings.
 #pragma once
 
 #include <filesystem>
@@ -17,7 +17,8 @@ namespace resectar::eval {
 
 struct EvaluateOptions {
   int frames_per_video = 6;  // frames checked against the truth poses per video
-  bool Check() const { return frames_per_video >= 1; }
+  int cut_frame_stride = 5;  // the cut-along-the-ray metric on every Nth confidently tracked frame
+  bool Check() const { return frames_per_video >= 1 && cut_frame_stride >= 1; }
 };
 
 struct EvaluateResult {

@@ -12,4 +12,4 @@ add_library(resectar_reg STATIC
   terms.cc terms.h
 )
 target_link_libraries(resectar_reg PUBLIC resectar_base resectar_geometry resectar_io resectar_fem opencv_core
-  PRIVATE resectar_recon opencv_imgproc opencv_imgcodecs opencv_calib3d Ceres::ceres cholmod_lib)
+  PRIVATE resectar_recon resectar_guide opencv_imgproc opencv_imgcodecs opencv_calib3d Ceres::ceres cholmod_lib)

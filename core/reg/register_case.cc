@@ -13,6 +13,7 @@
 #include "core/base/file_util.h"
 #include "core/base/options.h"
 #include "core/geometry/rasterizer.h"
+#include "core/guide/overlay.h"
 #include "core/io/annotations.h"
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
@@ -350,6 +351,41 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   };
   write_surfaces(stage, final_state.nodes, true);
   write_surfaces(stage / "rigid", r.rigid.nodes, false);
+  // Guidance rings (core paper §2.5): computed once per registration in the reference frame,
+  // only re-projected per live frame.
+  {
+    std::string why;
+    const std::vector<io::Port> ports = PortsInReferenceFrame(case_dir, final_state.scale, &why);
+    if (ports.empty()) {
+      result.warnings.push_back("no guidance rings: " + why);
+    } else {
+      progress.Report(0.93, "guidance rings");
+      std::vector<guide::OverlayTumour> tumours;
+      geometry::TriMesh organ = model.organ.rest;
+      organ.V = model.organ.Deformed(final_state.nodes);
+      for (std::size_t i = 0; i < model.tumours.size() && i < model.margins.size(); ++i) {
+        guide::OverlayTumour t;
+        t.name = i < manifest.tumours.size() ? manifest.tumours[i].name : "T" + std::to_string(i + 1);
+        t.margin_mm = i < manifest.tumours.size() ? manifest.tumours[i].margin_mm : 5.0;
+        t.tumour = model.tumours[i].rest;
+        t.tumour.V = model.tumours[i].Deformed(final_state.nodes);
+        t.margin = model.margins[i].rest;
+        t.margin.V = model.margins[i].Deformed(final_state.nodes);
+        tumours.push_back(std::move(t));
+      }
+      const std::vector<guide::OverlayRing> rings = guide::ComputeRings(organ, tumours, ports);
+      int drawn = 0;
+      for (const auto& ring : rings) {
+        const bool ok = ring.ring.status == guide::RingStatus::kOk || ring.ring.status == guide::RingStatus::kBlocked;
+        drawn += ok;
+        if (!ok) result.warnings.push_back(tumours[ring.tumour].name + " from port " + ring.port + ": " + ring.ring.message);
+      }
+      mt["rings"] = static_cast<int>(rings.size());
+      mt["rings_drawable"] = drawn;
+      base::WriteFileAtomic(stage / "rings.json",
+                            guide::RingsToJson(rings, tumours, "reference (scaled SfM world)").dump(1) + "\n");
+    }
+  }
   {
     io::TetMesh fem = io::ReadTetMesh(case_dir / "model" / "fem.vtu").mesh;
     const Eigen::MatrixX3d rest = fem.V;
@@ -471,6 +507,31 @@ RegistrationRecord ReadRegistration(const fs::path& case_dir, bool rigid) {
   r.reference_from_model = io::TransformFromJson(j["reference_from_model"], path.string(), "reference_from_model");
   r.dir = rigid ? "registration/rigid" : "registration";
   return r;
+}
+
+std::vector<io::Port> PortsInReferenceFrame(const fs::path& case_dir, double scale, std::string* why) {
+  const io::CaseManifest manifest = io::LoadCase(case_dir);
+  if (manifest.ports.empty() || !fs::exists(case_dir / manifest.ports)) {
+    *why = "the case has no ports.json";
+    return {};
+  }
+  const io::PortsFile ports = io::ReadPorts(case_dir / manifest.ports);
+  if (!fs::exists(case_dir / "keyframes" / "keyframes.json")) {
+    *why = "the case has no keyframes";
+    return {};
+  }
+  for (const recon::KeyframeRecord& k : recon::ReadKeyframes(case_dir)) {
+    if (k.frame != ports.frame) continue;
+    Eigen::Isometry3d camera_from_reference = k.camera_from_world;
+    camera_from_reference.translation() *= scale;
+    const Eigen::Isometry3d reference_from_camera = camera_from_reference.inverse();
+    std::vector<io::Port> out = ports.ports;
+    for (io::Port& p : out) p.position = reference_from_camera * p.position;
+    return out;
+  }
+  *why = manifest.ports + " names exploration frame " + std::to_string(ports.frame) +
+         ", which is not a posed keyframe (SfM did not register it)";
+  return {};
 }
 
 }  // namespace resectar::reg

@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/base/progress.h"
+#include "core/io/ports.h"
 #include "core/reg/contours.h"
 #include "core/reg/init.h"
 #include "core/reg/register.h"
@@ -50,5 +51,11 @@ struct RegistrationRecord {
 // Throws base::InputError when the case has no registration, FormatError when it is malformed.
 // `rigid`: the rigid baseline's (registration/rigid/) instead.
 RegistrationRecord ReadRegistration(const std::filesystem::path& case_dir, bool rigid = false);
+
+// ports.json's ports in the reference frame: the laparoscope frame of the exploration frame it
+// names, under that keyframe's pose (R, s·t). Empty, with `why` set, when the case has no
+// ports.json or that frame is not a posed keyframe. Throws base::FormatError for a malformed
+// ports.json.
+std::vector<io::Port> PortsInReferenceFrame(const std::filesystem::path& case_dir, double scale, std::string* why);
 
 }  // namespace resectar::reg

@@ -1,6 +1,10 @@
-# core/track: tracking-by-detection of the registered organ in live video (core paper §2.4).
+# core/track: tracking-by-detection of the registered organ in live video (core paper §2.4) and
+# the live AR loop of a case (decode → track → Tool Access Visualisation overlay).
 add_library(resectar_track STATIC
+  hamming.cc hamming.h
   tracker.cc tracker.h
+  live.cc live.h
 )
-target_link_libraries(resectar_track PUBLIC resectar_base resectar_geometry resectar_io opencv_core
-  PRIVATE opencv_imgproc opencv_features2d opencv_flann opencv_calib3d)
+target_link_libraries(resectar_track PUBLIC resectar_base resectar_geometry resectar_io resectar_guide opencv_core
+  PRIVATE resectar_reg resectar_recon opencv_imgproc opencv_imgcodecs opencv_videoio opencv_features2d
+  opencv_calib3d)

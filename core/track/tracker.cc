@@ -2,30 +2,34 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <unordered_map>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
-#include <opencv2/flann.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
 #include "core/base/options.h"
 #include "core/geometry/rasterizer.h"
+#include "core/track/hamming.h"
 
 namespace resectar::track {
 
 bool DatabaseOptions::Check() const {
-  RESECTAR_CHECK_OPTION(features_per_keyframe >= 50 && background_radius_px > 0);
+  RESECTAR_CHECK_OPTION(features_per_keyframe >= 50 && background_radius_px > 0 && detect_max_width >= 160);
   return true;
 }
 
 bool TrackerOptions::Check() const {
+  RESECTAR_CHECK_OPTION(global_queries >= 50);
   RESECTAR_CHECK_OPTION(features >= 50 && ratio > 0 && ratio < 1 && ransac_px > 0 && ransac_iterations >= 10);
   RESECTAR_CHECK_OPTION(min_inliers >= 6 && min_inlier_ratio >= 0 && min_inlier_ratio <= 1);
   RESECTAR_CHECK_OPTION(max_reprojection_px > 0 && min_organ_inliers >= 0 && min_guided_inliers >= 0);
   RESECTAR_CHECK_OPTION(guided_max_hamming > 0 && guided_max_hamming <= 256);
+  RESECTAR_CHECK_OPTION(prior_max_hamming > 0 && prior_max_hamming <= 256 && prior_radius_px > 0 && detect_max_width >= 160);
   return true;
 }
 
@@ -41,7 +45,7 @@ const char* ToString(TrackStatus s) {
 namespace {
 
 // Tissue has low contrast: a lower FAST threshold than ORB's default 20.
-cv::Ptr<cv::ORB> MakeOrb(int n) { return cv::ORB::create(n, 1.2f, 8, 19, 0, 2, cv::ORB::HARRIS_SCORE, 19, 8); }
+cv::Ptr<cv::ORB> MakeOrb(int n) { return cv::ORB::create(n, 1.3f, 6, 19, 0, 2, cv::ORB::HARRIS_SCORE, 19, 8); }
 
 cv::Mat Gray(const cv::Mat& bgr) {
   cv::Mat g;
@@ -54,6 +58,71 @@ cv::Mat ToCv(const Eigen::Matrix3d& K) {
   return (cv::Mat_<double>(3, 3) << K(0, 0), K(0, 1), K(0, 2), K(1, 0), K(1, 1), K(1, 2), K(2, 0), K(2, 1), K(2, 2));
 }
 
+// ORB on the image (downscaled to at most `max_width` when it is wider), in horizontal stripes
+// detected in parallel — detection is the largest fixed cost of a frame, and one ORB call uses
+// one core. Each stripe is detected with a margin wide enough for ORB's border at its coarsest
+// pyramid level and keeps the keypoints inside its own rows, so the stripes' keypoints do not
+// repeat. Keypoints come back in full-resolution pixels.
+void DetectOrb(const std::vector<cv::Ptr<cv::ORB>>& orbs, const cv::Mat& image, int max_width,
+               std::vector<cv::KeyPoint>* kps, cv::Mat* desc) {
+  const cv::Mat gray = Gray(image);
+  double f = 1.0;
+  cv::Mat small = gray;
+  if (gray.cols > max_width) {
+    f = static_cast<double>(gray.cols) / max_width;
+    cv::resize(gray, small, cv::Size(max_width, static_cast<int>(std::lround(gray.rows / f))), 0, 0, cv::INTER_AREA);
+  }
+  const int stripes = small.rows >= 400 ? static_cast<int>(orbs.size()) : 1;
+  std::vector<std::vector<cv::KeyPoint>> k(stripes);
+  std::vector<cv::Mat> d(stripes);
+  const int margin = 96;  // > ORB's edge threshold (19 px) × the coarsest level's scale (1.2⁷ ≈ 3.6)
+  cv::parallel_for_(cv::Range(0, stripes), [&](const cv::Range& range) {
+    for (int s = range.start; s < range.end; ++s) {
+      const int y0 = small.rows * s / stripes, y1 = small.rows * (s + 1) / stripes;
+      const int a = std::max(0, y0 - margin), b = std::min(small.rows, y1 + margin);
+      std::vector<cv::KeyPoint> kk;
+      cv::Mat dd;
+      orbs[s]->detectAndCompute(small.rowRange(a, b), cv::noArray(), kk, dd);
+      std::vector<int> keep;
+      for (std::size_t i = 0; i < kk.size(); ++i) {
+        kk[i].pt.y += static_cast<float>(a);
+        if (kk[i].pt.y >= y0 && kk[i].pt.y < y1) keep.push_back(static_cast<int>(i));
+      }
+      d[s] = cv::Mat(static_cast<int>(keep.size()), 32, CV_8U);
+      for (std::size_t i = 0; i < keep.size(); ++i) {
+        k[s].push_back(kk[keep[i]]);
+        dd.row(keep[i]).copyTo(d[s].row(static_cast<int>(i)));
+      }
+    }
+  }, stripes);
+  kps->clear();
+  std::vector<cv::Mat> rows;
+  for (int s = 0; s < stripes; ++s) {
+    kps->insert(kps->end(), k[s].begin(), k[s].end());
+    if (!d[s].empty()) rows.push_back(d[s]);
+  }
+  if (rows.empty()) {
+    desc->release();
+  } else {
+    cv::vconcat(rows, *desc);
+  }
+  if (f != 1.0) {
+    // Pixel centres: x_full = (x_small + 0.5)·f − 0.5.
+    for (cv::KeyPoint& kp : *kps) {
+      kp.pt.x = static_cast<float>((kp.pt.x + 0.5) * f - 0.5);
+      kp.pt.y = static_cast<float>((kp.pt.y + 0.5) * f - 0.5);
+      kp.size = static_cast<float>(kp.size * f);
+    }
+  }
+}
+
+// One ORB per stripe, `n` features in all.
+std::vector<cv::Ptr<cv::ORB>> MakeOrbs(int n, int stripes) {
+  std::vector<cv::Ptr<cv::ORB>> orbs;
+  for (int s = 0; s < stripes; ++s) orbs.push_back(MakeOrb((n + stripes - 1) / stripes));
+  return orbs;
+}
+
 }  // namespace
 
 FeatureDatabase BuildFeatureDatabase(const std::vector<DatabaseView>& views, const Eigen::Matrix3d& K,
@@ -61,7 +130,7 @@ FeatureDatabase BuildFeatureDatabase(const std::vector<DatabaseView>& views, con
                                      const DatabaseOptions& options) {
   base::CheckOptions(options, "feature database");
   FeatureDatabase db;
-  const cv::Ptr<cv::ORB> orb = MakeOrb(options.features_per_keyframe);
+  const std::vector<cv::Ptr<cv::ORB>> orb = MakeOrbs(options.features_per_keyframe, 2);
   std::vector<cv::Mat> rows;
   for (std::size_t v = 0; v < views.size(); ++v) {
     const cv::Mat& img = views[v].image;
@@ -87,7 +156,7 @@ FeatureDatabase BuildFeatureDatabase(const std::vector<DatabaseView>& views, con
     }
     std::vector<cv::KeyPoint> kps;
     cv::Mat desc;
-    orb->detectAndCompute(Gray(img), cv::noArray(), kps, desc);
+    DetectOrb(orb, img, options.detect_max_width, &kps, &desc);
     const int r = static_cast<int>(std::ceil(options.background_radius_px));
     for (std::size_t k = 0; k < kps.size(); ++k) {
       const int x = static_cast<int>(std::lround(kps[k].pt.x)), y = static_cast<int>(std::lround(kps[k].pt.y));
@@ -140,22 +209,65 @@ FeatureDatabase BuildFeatureDatabase(const std::vector<DatabaseView>& views, con
 }
 
 struct Tracker::Impl {
-  cv::Ptr<cv::ORB> orb;
-  cv::Ptr<cv::DescriptorMatcher> matcher;
+  std::vector<cv::Ptr<cv::ORB>> orb;
   cv::Mat K, D;
+  bool have_prior = false, have_motion = false;
+  Eigen::Isometry3d prior = Eigen::Isometry3d::Identity();   // the last confident pose
+  Eigen::Isometry3d motion = Eigen::Isometry3d::Identity();  // its change from the frame before
+  void Update(const TrackResult& r) {
+    if (r.status != TrackStatus::kTracking) {
+      have_prior = have_motion = false;
+      return;
+    }
+    if (have_prior) {
+      motion = r.camera_from_reference * prior.inverse();
+      have_motion = true;
+    }
+    prior = r.camera_from_reference;
+    have_prior = true;
+  }
 };
+
+namespace {
+
+Eigen::Isometry3d FromCv(const cv::Mat& rvec, const cv::Mat& tvec) {
+  cv::Mat R;
+  cv::Rodrigues(rvec, R);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  for (int a = 0; a < 3; ++a) {
+    for (int c = 0; c < 3; ++c) T.linear()(a, c) = R.at<double>(a, c);
+    T.translation()[a] = tvec.at<double>(a);
+  }
+  return T;
+}
+
+void ToCvPose(const Eigen::Isometry3d& T, cv::Mat* rvec, cv::Mat* tvec) {
+  cv::Mat R(3, 3, CV_64F);
+  for (int a = 0; a < 3; ++a)
+    for (int c = 0; c < 3; ++c) R.at<double>(a, c) = T.linear()(a, c);
+  cv::Rodrigues(R, *rvec);
+  *tvec = (cv::Mat_<double>(3, 1) << T.translation().x(), T.translation().y(), T.translation().z());
+}
+
+// Refinements start close to the optimum: a few LM iterations suffice.
+const cv::TermCriteria kLm(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 8, 1e-7);
+
+cv::Point3f P3(const Eigen::Vector3d& X) {
+  return {static_cast<float>(X.x()), static_cast<float>(X.y()), static_cast<float>(X.z())};
+}
+
+}  // namespace
 
 Tracker::Tracker(FeatureDatabase database, const io::CameraIntrinsics& camera, const TrackerOptions& options)
     : db_(std::move(database)), camera_(camera), options_(options), impl_(new Impl) {
   base::CheckOptions(options_, "tracker");
   if (db_.size() == 0) throw base::InputError("the tracker's feature database is empty");
-  impl_->orb = MakeOrb(options_.features);
-  // Locality-sensitive hashing for binary descriptors: brute force over a 10–20k database
-  // costs ~60 ms per frame, this a few ms.
-  impl_->matcher = cv::makePtr<cv::FlannBasedMatcher>(cv::makePtr<cv::flann::LshIndexParams>(10, 16, 1),
-                                                      cv::makePtr<cv::flann::SearchParams>(64));
-  impl_->matcher->add(std::vector<cv::Mat>{db_.descriptors});
-  impl_->matcher->train();
+  db_.points_f.clear();
+  for (const Eigen::Vector3d& p : db_.points) db_.points_f.push_back(p.cast<float>());
+  if (db_.descriptors.cols != 32 || db_.descriptors.type() != CV_8U || !db_.descriptors.isContinuous()) {
+    throw base::InputError("the tracker's feature database does not hold 256-bit ORB descriptors");
+  }
+  impl_->orb = MakeOrbs(options_.features, 2);
   impl_->K = ToCv(camera_.K);
   impl_->D = cv::Mat(static_cast<int>(camera_.distortion.size()), 1, CV_64F);
   for (Eigen::Index i = 0; i < camera_.distortion.size(); ++i) impl_->D.at<double>(static_cast<int>(i)) = camera_.distortion[i];
@@ -163,158 +275,249 @@ Tracker::Tracker(FeatureDatabase database, const io::CameraIntrinsics& camera, c
 
 Tracker::~Tracker() { delete impl_; }
 
-TrackResult Tracker::Track(const cv::Mat& bgr) {
-  TrackResult r;
-  std::vector<cv::KeyPoint> kps;
-  cv::Mat desc;
-  impl_->orb->detectAndCompute(Gray(bgr), cv::noArray(), kps, desc);
-  r.keypoints = static_cast<int>(kps.size());
-  if (kps.size() < 6 || desc.empty()) return r;
-  std::vector<std::vector<cv::DMatch>> knn;
-  impl_->matcher->knnMatch(desc, knn, 2);
-  // Ratio test, then one-to-one: a database feature keeps only its closest frame feature.
-  std::unordered_map<int, cv::DMatch> best;
-  for (const auto& m : knn) {
-    if (m.empty()) continue;
-    if (m.size() >= 2 && m[0].distance > options_.ratio * m[1].distance) continue;
-    auto it = best.find(m[0].trainIdx);
-    if (it == best.end() || m[0].distance < it->second.distance) best[m[0].trainIdx] = m[0];
+void Tracker::Reset() { impl_->have_prior = impl_->have_motion = false; }
+
+namespace {
+
+// Guided matching under pose T: each database point projecting within `radius` of a frame
+// keypoint with a descriptor within `max_hamming` is a candidate (no ratio test: the position
+// already disambiguates); one-to-one on both sides, nearest descriptor wins. (keypoint, db).
+std::vector<std::pair<int, int>> Guided(const FeatureDatabase& db, const FrameFeatures& fr, const Eigen::Matrix3d& K,
+                                        const Eigen::Isometry3d& T, double radius, int max_hamming) {
+  std::vector<std::pair<int, int>> best_kp(fr.keypoints.size(), {max_hamming + 1, -1});  // keypoint -> (distance, db)
+  const Eigen::Matrix3f R = T.linear().cast<float>();
+  const Eigen::Vector3f t = T.translation().cast<float>();
+  const float fx = static_cast<float>(K(0, 0)), fy = static_cast<float>(K(1, 1)), cx = static_cast<float>(K(0, 2)),
+              cy = static_cast<float>(K(1, 2));
+  const float rad = static_cast<float>(radius), r2 = rad * rad, inv_cell = 1.0f / fr.cell;
+  const unsigned char* dbd = db.descriptors.ptr<unsigned char>(0);
+  for (int i = 0; i < db.size(); ++i) {
+    const Eigen::Vector3f p = R * db.points_f[i] + t;
+    if (p.z() <= 1e-3f) continue;
+    const float u = fx * p.x() / p.z() + cx, v = fy * p.y() / p.z() + cy;
+    const int gx0 = std::max(0, static_cast<int>(std::floor((u - rad) * inv_cell)));
+    const int gx1 = std::min(fr.grid_width - 1, static_cast<int>(std::floor((u + rad) * inv_cell)));
+    const int gy0 = std::max(0, static_cast<int>(std::floor((v - rad) * inv_cell)));
+    const int gy1 = std::min(fr.grid_height - 1, static_cast<int>(std::floor((v + rad) * inv_cell)));
+    if (gx1 < gx0 || gy1 < gy0) continue;
+    const unsigned char* d = dbd + 32 * static_cast<std::size_t>(i);
+    for (int gy = gy0; gy <= gy1; ++gy) {
+      // The cells of a row are contiguous in the compressed layout.
+      const int begin = fr.cell_start[gy * fr.grid_width + gx0], end = fr.cell_start[gy * fr.grid_width + gx1 + 1];
+      for (int j = begin; j < end; ++j) {
+        const float du = fr.cell_xy[2 * j] - u, dv = fr.cell_xy[2 * j + 1] - v;
+        if (du * du + dv * dv > r2) continue;
+        const int k = fr.cell_keypoints[j];
+        const int h = Hamming256(fr.descriptors.ptr<unsigned char>(k), d);
+        if (h < best_kp[k].first) best_kp[k] = {h, i};
+      }
+    }
   }
-  r.matches = static_cast<int>(best.size());
-  if (r.matches < 6) return r;
+  std::unordered_map<int, std::pair<int, int>> by_db;  // db -> (distance, keypoint)
+  for (std::size_t k = 0; k < best_kp.size(); ++k) {
+    if (best_kp[k].second < 0) continue;
+    auto it = by_db.find(best_kp[k].second);
+    if (it == by_db.end() || best_kp[k].first < it->second.first) by_db[best_kp[k].second] = {best_kp[k].first, static_cast<int>(k)};
+  }
+  std::vector<std::pair<int, int>> out;
+  out.reserve(by_db.size());
+  for (const auto& [i, dk] : by_db) out.emplace_back(dk.second, i);
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+}  // namespace
+
+FrameFeatures Tracker::Detect(const cv::Mat& bgr) const {
+  FrameFeatures fr;
+  DetectOrb(impl_->orb, bgr, options_.detect_max_width, &fr.keypoints, &fr.descriptors);
+  if (fr.keypoints.empty()) return fr;
   std::vector<cv::Point2f> raw;
-  std::vector<cv::Point3f> object;
-  std::vector<int> train;
-  for (const auto& [t, m] : best) {
-    raw.push_back(kps[m.queryIdx].pt);
-    const Eigen::Vector3d& X = db_.points[t];
-    object.emplace_back(static_cast<float>(X.x()), static_cast<float>(X.y()), static_cast<float>(X.z()));
-    train.push_back(t);
+  raw.reserve(fr.keypoints.size());
+  for (const auto& kp : fr.keypoints) raw.push_back(kp.pt);
+  cv::undistortPoints(raw, fr.undistorted, impl_->K, impl_->D, cv::noArray(), impl_->K);
+  fr.grid_width = bgr.cols / fr.cell + 1;
+  fr.grid_height = bgr.rows / fr.cell + 1;
+  const int cells = fr.grid_width * fr.grid_height;
+  std::vector<int> cell_of(fr.undistorted.size(), -1);
+  fr.cell_start.assign(cells + 1, 0);
+  for (std::size_t k = 0; k < fr.undistorted.size(); ++k) {
+    const int gx = static_cast<int>(std::floor(fr.undistorted[k].x / fr.cell));
+    const int gy = static_cast<int>(std::floor(fr.undistorted[k].y / fr.cell));
+    if (gx < 0 || gy < 0 || gx >= fr.grid_width || gy >= fr.grid_height) continue;
+    cell_of[k] = gy * fr.grid_width + gx;
+    ++fr.cell_start[cell_of[k] + 1];
   }
-  std::vector<cv::Point2f> image;
-  cv::undistortPoints(raw, image, impl_->K, impl_->D, cv::noArray(), impl_->K);
-  cv::Mat rvec, tvec;
-  std::vector<int> inliers;
-  bool found = false;
-  try {
-    found = cv::solvePnPRansac(object, image, impl_->K, cv::noArray(), rvec, tvec, false, options_.ransac_iterations,
-                               static_cast<float>(options_.ransac_px), 0.999, inliers, cv::SOLVEPNP_AP3P);
-  } catch (const cv::Exception&) {
-    found = false;
+  for (int c = 0; c < cells; ++c) fr.cell_start[c + 1] += fr.cell_start[c];
+  fr.cell_keypoints.assign(fr.cell_start[cells], 0);
+  fr.cell_xy.assign(2 * static_cast<std::size_t>(fr.cell_start[cells]), 0.0f);
+  std::vector<int> fill(fr.cell_start.begin(), fr.cell_start.end() - 1);
+  for (std::size_t k = 0; k < fr.undistorted.size(); ++k) {
+    if (cell_of[k] < 0) continue;
+    const int j = fill[cell_of[k]]++;
+    fr.cell_keypoints[j] = static_cast<int>(k);
+    fr.cell_xy[2 * j] = fr.undistorted[k].x;
+    fr.cell_xy[2 * j + 1] = fr.undistorted[k].y;
   }
-  if (!found || inliers.size() < 6) return r;
-  // The share of the global matches RANSAC kept: the confidence in the matching itself.
-  r.inlier_ratio = static_cast<double>(inliers.size()) / r.matches;
-  r.ransac_inliers = static_cast<int>(inliers.size());
-  std::vector<cv::Point3f> in_obj;
-  std::vector<cv::Point2f> in_img;
-  for (int i : inliers) {
-    in_obj.push_back(object[i]);
-    in_img.push_back(image[i]);
+  return fr;
+}
+
+TrackResult Tracker::Track(const cv::Mat& bgr) { return Match(Detect(bgr)); }
+
+TrackResult Tracker::Match(const FrameFeatures& fr) {
+  TrackResult r;
+  r.keypoints = static_cast<int>(fr.keypoints.size());
+  if (fr.keypoints.size() < 6 || fr.descriptors.empty()) {
+    impl_->Update(r);
+    return r;
   }
-  cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec);
-  // Guided matching: with the pose, every database point projecting near a frame keypoint
-  // with a similar descriptor is a candidate (no ratio test needed), which finds the organ's
-  // features the global matching missed; two rounds of matching and refinement.
-  std::vector<cv::Point2f> undistorted_all;
-  {
-    std::vector<cv::Point2f> all_raw;
-    for (const auto& kp : kps) all_raw.push_back(kp.pt);
-    cv::undistortPoints(all_raw, undistorted_all, impl_->K, impl_->D, cv::noArray(), impl_->K);
-  }
-  const int cell = 8;
-  const int gw = bgr.cols / cell + 1, gh = bgr.rows / cell + 1;
-  std::vector<std::vector<int>> grid(static_cast<std::size_t>(gw) * gh);
-  for (std::size_t k = 0; k < undistorted_all.size(); ++k) {
-    const int gx = static_cast<int>(undistorted_all[k].x) / cell, gy = static_cast<int>(undistorted_all[k].y) / cell;
-    if (gx >= 0 && gy >= 0 && gx < gw && gy < gh) grid[gy * gw + gx].push_back(static_cast<int>(k));
-  }
-  std::vector<int> guided_train;
-  for (int round = 0; round < 2; ++round) {
-    cv::Mat R;
-    cv::Rodrigues(rvec, R);
-    Eigen::Matrix3d Re;
-    for (int a = 0; a < 3; ++a)
-      for (int c = 0; c < 3; ++c) Re(a, c) = R.at<double>(a, c);
-    const Eigen::Vector3d te(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-    std::unordered_map<int, std::pair<int, int>> by_keypoint;  // keypoint -> (distance, db index)
-    const double radius = round == 0 ? 6.0 : 3.0;
-    for (int t = 0; t < db_.size(); ++t) {
-      const Eigen::Vector3d p = Re * db_.points[t] + te;
-      if (p.z() <= 1e-6) continue;
-      const double u = camera_.K(0, 0) * p.x() / p.z() + camera_.K(0, 2), v = camera_.K(1, 1) * p.y() / p.z() + camera_.K(1, 2);
-      const int gx0 = static_cast<int>((u - radius) / cell), gx1 = static_cast<int>((u + radius) / cell);
-      const int gy0 = static_cast<int>((v - radius) / cell), gy1 = static_cast<int>((v + radius) / cell);
-      if (gx1 < 0 || gy1 < 0 || gx0 >= gw || gy0 >= gh) continue;
-      for (int gy = std::max(0, gy0); gy <= std::min(gh - 1, gy1); ++gy)
-        for (int gx = std::max(0, gx0); gx <= std::min(gw - 1, gx1); ++gx)
-          for (int k : grid[gy * gw + gx]) {
-            if (std::hypot(undistorted_all[k].x - u, undistorted_all[k].y - v) > radius) continue;
-            const int d = static_cast<int>(cv::norm(desc.row(k), db_.descriptors.row(t), cv::NORM_HAMMING));
-            if (d > options_.guided_max_hamming) continue;
-            auto it = by_keypoint.find(k);
-            if (it == by_keypoint.end() || d < it->second.first) by_keypoint[k] = {d, t};
-          }
+
+  // From (keypoint, db) candidates: RANSAC PnP, refinement, two rounds of guided matching
+  // around the pose, the final inliers and the confidence.
+  // With `start` (the prior path), no RANSAC: the candidates are already near the predicted
+  // pose, so refining on those within a shrinking reprojection threshold (12, 6, 3 px) rejects
+  // the outliers at a fraction of RANSAC's cost; a wrong start leaves too few for confidence.
+  auto solve = [&](const std::vector<std::pair<int, int>>& candidates, const Eigen::Isometry3d* start,
+                   TrackResult* out) -> bool {
+    *out = TrackResult();
+    out->keypoints = r.keypoints;
+    out->matches = static_cast<int>(candidates.size());
+    if (candidates.size() < 6) return false;
+    std::vector<cv::Point3f> object;
+    std::vector<cv::Point2f> image;
+    for (const auto& [k, i] : candidates) {
+      object.push_back(P3(db_.points[i]));
+      image.push_back(fr.undistorted[k]);
     }
-    // One-to-one on the database side too.
-    std::unordered_map<int, std::pair<int, int>> by_db;  // db -> (distance, keypoint)
-    for (const auto& [k, dt] : by_keypoint) {
-      auto it = by_db.find(dt.second);
-      if (it == by_db.end() || dt.first < it->second.first) by_db[dt.second] = {dt.first, k};
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    if (start) {
+      ToCvPose(*start, &rvec, &tvec);
+      std::vector<cv::Point2f> proj;
+      for (const double threshold : {12.0, 6.0, options_.ransac_px}) {
+        cv::projectPoints(object, rvec, tvec, impl_->K, cv::noArray(), proj);
+        std::vector<cv::Point3f> o;
+        std::vector<cv::Point2f> im;
+        inliers.clear();
+        for (std::size_t i = 0; i < proj.size(); ++i) {
+          if (cv::norm(proj[i] - image[i]) > threshold) continue;
+          inliers.push_back(static_cast<int>(i));
+          o.push_back(object[i]);
+          im.push_back(image[i]);
+        }
+        if (inliers.size() < 6) return false;
+        cv::solvePnPRefineLM(o, im, impl_->K, cv::noArray(), rvec, tvec, kLm);
+      }
+    } else {
+      bool found = false;
+      try {
+        found = cv::solvePnPRansac(object, image, impl_->K, cv::noArray(), rvec, tvec, false, options_.ransac_iterations,
+                                   static_cast<float>(options_.ransac_px), 0.999, inliers, cv::SOLVEPNP_AP3P);
+      } catch (const cv::Exception&) {
+        found = false;
+      }
+      if (!found || inliers.size() < 6) return false;
     }
-    if (by_db.size() < inliers.size()) break;  // no better than the global matches
-    in_obj.clear();
-    in_img.clear();
-    guided_train.clear();
-    for (const auto& [t, dk] : by_db) {
-      const Eigen::Vector3d& X = db_.points[t];
-      in_obj.emplace_back(static_cast<float>(X.x()), static_cast<float>(X.y()), static_cast<float>(X.z()));
-      in_img.push_back(undistorted_all[dk.second]);
-      guided_train.push_back(t);
+    out->ransac_inliers = static_cast<int>(inliers.size());
+    out->inlier_ratio = static_cast<double>(inliers.size()) / candidates.size();
+    std::vector<cv::Point3f> in_obj;
+    std::vector<cv::Point2f> in_img;
+    std::vector<int> in_db;
+    for (int i : inliers) {
+      in_obj.push_back(object[i]);
+      in_img.push_back(image[i]);
+      in_db.push_back(candidates[i].second);
     }
-    cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec);
-  }
-  if (!guided_train.empty()) {
-    // Keep the guided matches within the RANSAC threshold of the refined pose.
+    cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec, kLm);
+    for (const double radius : {6.0, 3.0}) {
+      const auto guided = Guided(db_, fr, camera_.K, FromCv(rvec, tvec), radius, options_.guided_max_hamming);
+      if (guided.size() < in_obj.size()) break;  // no better than what we have
+      in_obj.clear();
+      in_img.clear();
+      in_db.clear();
+      for (const auto& [k, i] : guided) {
+        in_obj.push_back(P3(db_.points[i]));
+        in_img.push_back(fr.undistorted[k]);
+        in_db.push_back(i);
+      }
+      cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec, kLm);
+    }
+    // The final inliers: within the RANSAC threshold of the refined pose.
     std::vector<cv::Point2f> proj;
     cv::projectPoints(in_obj, rvec, tvec, impl_->K, cv::noArray(), proj);
     std::vector<cv::Point3f> o2;
     std::vector<cv::Point2f> i2;
-    std::vector<int> t2;
+    std::vector<int> d2;
     for (std::size_t i = 0; i < proj.size(); ++i) {
       if (cv::norm(proj[i] - in_img[i]) > options_.ransac_px) continue;
       o2.push_back(in_obj[i]);
       i2.push_back(in_img[i]);
-      t2.push_back(guided_train[i]);
+      d2.push_back(in_db[i]);
     }
-    if (o2.size() >= inliers.size()) {
-      in_obj = o2;
-      in_img = i2;
-      cv::solvePnPRefineLM(in_obj, in_img, impl_->K, cv::noArray(), rvec, tvec);
-      train = t2;
-      inliers.resize(t2.size());
-      for (std::size_t i = 0; i < t2.size(); ++i) inliers[i] = static_cast<int>(i);
+    if (o2.size() < 6) return false;
+    cv::solvePnPRefineLM(o2, i2, impl_->K, cv::noArray(), rvec, tvec, kLm);
+    cv::projectPoints(o2, rvec, tvec, impl_->K, cv::noArray(), proj);
+    double sum = 0.0;
+    for (std::size_t i = 0; i < proj.size(); ++i) sum += std::pow(cv::norm(proj[i] - i2[i]), 2);
+    out->inliers = static_cast<int>(o2.size());
+    for (int i : d2) out->organ_inliers += db_.on_organ[i];
+    out->reprojection_px = std::sqrt(sum / proj.size());
+    out->camera_from_reference = FromCv(rvec, tvec);
+    const bool confident = out->ransac_inliers >= options_.min_inliers && out->inlier_ratio >= options_.min_inlier_ratio &&
+                           out->inliers >= options_.min_guided_inliers &&
+                           out->reprojection_px <= options_.max_reprojection_px &&
+                           out->organ_inliers >= options_.min_organ_inliers;
+    out->status = confident ? TrackStatus::kTracking : TrackStatus::kLowConfidence;
+    return true;
+  };
+
+  // The prior path: guided matching around the previous confident pose.
+  TrackResult prior_result;
+  bool prior_tried = false;
+  if (options_.use_prior && impl_->have_prior) {
+    prior_tried = true;
+    const Eigen::Isometry3d predicted = impl_->have_motion ? impl_->motion * impl_->prior : impl_->prior;
+    const auto candidates = Guided(db_, fr, camera_.K, predicted, options_.prior_radius_px, options_.prior_max_hamming);
+    if (solve(candidates, &predicted, &prior_result) && prior_result.status == TrackStatus::kTracking) {
+      prior_result.from_prior = true;
+      impl_->Update(prior_result);
+      return prior_result;
     }
   }
-  for (int i : inliers) r.organ_inliers += db_.on_organ[train[i]];
-  std::vector<cv::Point2f> proj;
-  cv::projectPoints(in_obj, rvec, tvec, impl_->K, cv::noArray(), proj);
-  double sum = 0.0;
-  for (std::size_t i = 0; i < proj.size(); ++i) sum += std::pow(cv::norm(proj[i] - in_img[i]), 2);
-  r.inliers = static_cast<int>(in_obj.size());
-  r.reprojection_px = std::sqrt(sum / proj.size());
-  cv::Mat R;
-  cv::Rodrigues(rvec, R);
-  for (int a = 0; a < 3; ++a) {
-    for (int c = 0; c < 3; ++c) r.camera_from_reference.linear()(a, c) = R.at<double>(a, c);
-    r.camera_from_reference.translation()[a] = tvec.at<double>(a);
+  // The global path: every frame feature against the whole database.
+  // The strongest keypoints only: the search is the global path's largest cost.
+  std::vector<int> order(fr.keypoints.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int>(k);
+  const int nq = std::min<int>(options_.global_queries, static_cast<int>(order.size()));
+  std::partial_sort(order.begin(), order.begin() + nq, order.end(),
+                    [&](int a, int b) { return fr.keypoints[a].response > fr.keypoints[b].response; });
+  cv::Mat queries(nq, 32, CV_8U);
+  for (int q = 0; q < nq; ++q) fr.descriptors.row(order[q]).copyTo(queries.row(q));
+  std::vector<Knn2> knn(nq);
+  HammingKnn2(queries.ptr<std::uint8_t>(0), nq, db_.descriptors.ptr<std::uint8_t>(0), db_.size(), knn.data());
+  // Ratio test, then one-to-one: a database feature keeps only its closest frame feature.
+  std::unordered_map<int, std::pair<int, int>> best;  // db -> (distance, keypoint)
+  for (std::size_t k = 0; k < knn.size(); ++k) {
+    const Knn2& m = knn[k];
+    if (m.best < 0 || m.best_distance > options_.guided_max_hamming) continue;
+    if (m.best_distance > options_.ratio * m.second_distance) continue;
+    auto it = best.find(m.best);
+    if (it == best.end() || m.best_distance < it->second.first) best[m.best] = {m.best_distance, order[k]};
   }
-  const bool organ_ok = r.organ_inliers >= options_.min_organ_inliers;
-  const bool confident = r.ransac_inliers >= options_.min_inliers && r.inlier_ratio >= options_.min_inlier_ratio &&
-                         r.inliers >= options_.min_guided_inliers &&
-                         r.reprojection_px <= options_.max_reprojection_px && organ_ok;
-  r.status = confident ? TrackStatus::kTracking : TrackStatus::kLowConfidence;
-  return r;
+  std::vector<std::pair<int, int>> candidates;
+  candidates.reserve(best.size());
+  for (const auto& [t, dk] : best) candidates.emplace_back(dk.second, t);
+  std::sort(candidates.begin(), candidates.end());
+  TrackResult global;
+  const bool solved = solve(candidates, nullptr, &global);
+  if (!solved) global.matches = static_cast<int>(candidates.size());
+  global.keypoints = r.keypoints;
+  // A low-confidence prior pose is kept when the global path found nothing better.
+  if (prior_tried && global.status == TrackStatus::kLost && prior_result.status == TrackStatus::kLowConfidence) {
+    global = prior_result;
+  }
+  impl_->Update(global);
+  return global;
 }
 
 }  // namespace resectar::track

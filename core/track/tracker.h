@@ -35,11 +35,13 @@ struct FeatureDatabase {
   std::vector<Eigen::Vector3d> points; // reference frame [mm]
   std::vector<unsigned char> on_organ; // 1: organ surface, 0: surroundings
   std::vector<int> keyframe;           // the keyframe each came from
+  std::vector<Eigen::Vector3f> points_f;  // `points` in single precision (filled by Tracker)
   int size() const { return static_cast<int>(points.size()); }
 };
 
 struct DatabaseOptions {
   int features_per_keyframe = 1500;
+  int detect_max_width = 1280;       // features are detected on the image downscaled to at most this width [px]
   bool background = true;            // surroundings features (the organ fixed relative to them)
   double background_radius_px = 2.0; // a keypoint takes the SfM point projecting this close
   bool Check() const;
@@ -62,11 +64,20 @@ enum class TrackStatus { kTracking, kLowConfidence, kLost };
 const char* ToString(TrackStatus s);
 
 struct TrackerOptions {
-  int features = 1500;              // ORB features per live frame
+  int features = 1000;              // ORB features per live frame
+  int detect_max_width = 1280;      // detection on the frame downscaled to at most this width [px]
+  // The previous confident pose as a prior: guided matching around it first, the global
+  // matching only when that gives no confident pose. Every pose is still checked against the
+  // database alone (no drift); false: every frame matched globally (the paper's form).
+  bool use_prior = true;
+  double prior_radius_px = 20.0;    // search radius around the prior's projections [px, full resolution]
+                                    // (the prior is the last pose moved on by the last frame-to-frame motion)
   double ratio = 0.8;               // Lowe's ratio test
   double ransac_px = 3.0;           // RANSAC inlier threshold [px]
   int ransac_iterations = 300;
+  int global_queries = 600;         // the global matching uses the strongest keypoints only
   int guided_max_hamming = 50;      // guided matching: descriptor distance limit [bits of 256]
+  int prior_max_hamming = 40;       // stricter for the prior's wider search
   // Confidence: tracking needs all of these; low_confidence when a pose was found but one fails.
   int min_inliers = 15;              // RANSAC inliers among the global matches
   double min_inlier_ratio = 0.2;
@@ -84,6 +95,21 @@ struct TrackResult {
   int inliers = 0, organ_inliers = 0;  // after guided matching and refinement
   double inlier_ratio = 0.0;           // RANSAC inliers / global matches
   double reprojection_px = 0.0;        // RMS over the final inliers
+  bool from_prior = false;             // found by the prior path
+};
+
+// One live frame's features: keypoints [px, distorted, full resolution], ORB descriptors, the
+// undistorted positions and a grid over them.
+struct FrameFeatures {
+  std::vector<cv::KeyPoint> keypoints;
+  cv::Mat descriptors;
+  std::vector<cv::Point2f> undistorted;  // [px]
+  // A grid over the undistorted positions, cells of `cell` px, in compressed rows: the
+  // keypoints of cell c are cell_keypoints[cell_start[c] .. cell_start[c + 1]), their
+  // positions cell_xy[2·i], cell_xy[2·i + 1] in the same order.
+  int cell = 16, grid_width = 0, grid_height = 0;
+  std::vector<int> cell_start, cell_keypoints;
+  std::vector<float> cell_xy;
 };
 
 class Tracker {
@@ -95,7 +121,14 @@ class Tracker {
   Tracker(const Tracker&) = delete;
   Tracker& operator=(const Tracker&) = delete;
 
+  // Tracks one frame (BGR or gray, distorted as recorded): Match(Detect(frame)). Uses the
+  // previous confident pose as a prior when options.use_prior; Reset() forgets it.
   TrackResult Track(const cv::Mat& bgr);
+  void Reset();
+  // The two halves, for a pipeline: Detect may run on another thread than Match (one thread at
+  // a time each); Match uses and updates the prior.
+  FrameFeatures Detect(const cv::Mat& bgr) const;
+  TrackResult Match(const FrameFeatures& features);
   const FeatureDatabase& database() const { return db_; }
 
  private:
