@@ -14,6 +14,7 @@ add_executable(resectar_unit_tests
   core/io/mesh_io_test.cc
   core/io/label_volume_test.cc
   core/io/other_io_test.cc
+  core/guide/overlay_test.cc
   core/guide/rings_test.cc
   core/io/annotations_test.cc
   core/recon/dense_test.cc

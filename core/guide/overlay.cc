@@ -300,15 +300,13 @@ std::vector<OverlayRenderer::ProjectedLoop> OverlayRenderer::ProjectRings(const 
           pl.visible[i] = 2;  // outside the image: neither drawn solid nor dashed
           continue;
         }
-        // The nearest organ depth around the pixel: at 1/ds resolution a ring point on the
-        // organ's silhouette may fall on a background pixel.
-        float zmin = std::numeric_limits<float>::infinity();
-        for (int dy = -1; dy <= 1; ++dy)
-          for (int dx = -1; dx <= 1; ++dx) {
-            const int xx = std::clamp(x + dx, 0, impl_->depth_camera.width - 1), yy = std::clamp(y + dy, 0, impl_->depth_camera.height - 1);
-            zmin = std::min(zmin, impl_->depth.depth[impl_->depth.index(xx, yy)]);
-          }
-        pl.visible[i] = impl_->cam[i].z() <= zmin + options_.hidden_tolerance_mm ? 1 : 0;
+        // The organ's depth at the point's pixel; a point is hidden when the organ lies in front
+        // of it by more than the tolerance plus what the surface's slope can give within the
+        // pixel's footprint at 1/ds resolution (up to 3 footprints of depth, about 70°). On a
+        // background pixel (the ring on the silhouette) nothing hides it.
+        const float d = impl_->depth.depth[impl_->depth.index(x, y)];
+        const double footprint = impl_->cam[i].z() / impl_->depth_camera.fx;
+        pl.visible[i] = !std::isfinite(d) || impl_->cam[i].z() <= d + options_.hidden_tolerance_mm + 3.0 * footprint ? 1 : 0;
       }
       out.push_back(std::move(pl));
     }
@@ -322,6 +320,11 @@ void OverlayRenderer::Draw(cv::Mat* frame, const Eigen::Isometry3d& camera_from_
   const double font_scale = std::max(0.45, size.height / 1100.0);
   const int text_thick = size.height >= 600 ? 2 : 1;
   if (status.confident) {
+    // The legend (drawn once, pasted per frame) first: the model, rings above all, goes over it.
+    if (options_.legend) {
+      if (impl_->legend.empty()) impl_->legend = RenderLegend(size);
+      impl_->legend.Paste(frame);
+    }
     cv::Mat rvec, tvec;
     PoseToCv(camera_from_reference, &rvec, &tvec);
     Impl& im = *impl_;
@@ -386,9 +389,16 @@ void OverlayRenderer::Draw(cv::Mat* frame, const Eigen::Isometry3d& camera_from_
     Blend(frame, im.layer, tumour_roi, options_.tumour_alpha);
     // Rings, opaque and bold over everything: visible parts solid with a dark outline, hidden
     // parts dashed.
+    std::vector<std::pair<cv::Point2f, const OverlayRing*>> labels;
     for (const ProjectedLoop& pl : ProjectRings(camera_from_reference)) {
       const cv::Scalar colour = TumourColour(scene_.rings[pl.ring].tumour);
       const int n = static_cast<int>(pl.px.size());
+      // The port's name at the ring's topmost visible point, when rings of several ports show.
+      int top = -1;
+      for (int i = 0; i < n; ++i) {
+        if (pl.visible[i] == 1 && (top < 0 || pl.px[i].y < pl.px[top].y)) top = i;
+      }
+      if (top >= 0) labels.emplace_back(pl.px[top], &scene_.rings[pl.ring]);
       const double th = options_.ring_thickness_px;
       for (int pass = 0; pass < 2; ++pass) {
         double dash = 0.0;
@@ -407,12 +417,19 @@ void OverlayRenderer::Draw(cv::Mat* frame, const Eigen::Isometry3d& camera_from_
         }
       }
     }
+    bool several_ports = false;
+    for (const auto& [at, ring] : labels) several_ports = several_ports || ring->port != labels.front().second->port;
+    if (several_ports) {
+      for (const auto& [at, ring] : labels) {
+        const cv::Point p(static_cast<int>(at.x) + 4, static_cast<int>(at.y) - 6);
+        cv::putText(*frame, ring->port, p, cv::FONT_HERSHEY_SIMPLEX, 0.8 * font_scale, cv::Scalar(20, 20, 20), text_thick + 2,
+                    cv::LINE_8);
+        cv::putText(*frame, ring->port, p, cv::FONT_HERSHEY_SIMPLEX, 0.8 * font_scale, TumourColour(ring->tumour), text_thick,
+                    cv::LINE_AA);
+      }
+    }
   }
-  // Legend (drawn once, pasted per frame) and the status line.
-  if (options_.legend && status.confident) {
-    if (impl_->legend.empty()) impl_->legend = RenderLegend(size);
-    impl_->legend.Paste(frame);
-  }
+  // The status line.
   const int line_h = static_cast<int>(std::lround(28 * font_scale / 0.65));
   const int by = size.height - line_h / 2;
   const std::string s = status.confident ? status.text

@@ -75,7 +75,7 @@ struct TrackerOptions {
   double ratio = 0.8;               // Lowe's ratio test
   double ransac_px = 3.0;           // RANSAC inlier threshold [px]
   int ransac_iterations = 300;
-  int global_queries = 600;         // the global matching uses the strongest keypoints only
+  int global_queries = 1000;        // the global matching uses the strongest keypoints only
   int guided_max_hamming = 50;      // guided matching: descriptor distance limit [bits of 256]
   int prior_max_hamming = 40;       // stricter for the prior's wider search
   // Confidence: tracking needs all of these; low_confidence when a pose was found but one fails.
