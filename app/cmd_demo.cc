@@ -28,8 +28,8 @@ struct Stage {
   bool built;
 };
 constexpr Stage kPipeline[] = {{"info", true},      {"prepare", true},   {"reconstruct", true},
-                               {"annotate", true}, {"register", true}, {"track", false},
-                               {"overlay", false},  {"evaluate", true}};
+                               {"annotate", true}, {"register", true}, {"track", true},
+                               {"overlay", true},   {"evaluate", true}};
 
 struct DemoOptions {
   std::string case_dir;             // source case; empty: the bundled sample
@@ -198,6 +198,43 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       report.metrics["register_contour_median_px"] = rr.metrics["contour_median_px"];
       report.metrics["register_scale"] = rr.metrics["scale"];
       continue;
+    } else if (name == "track") {
+      if (!fs::exists(out / "registration" / "result.json") || io::LoadCase(out).live_video.empty()) {
+        step.Report(1.0, "skipped track: it needs a registration and a live video");
+        skipped.push_back(stage.name);
+        continue;
+      }
+      const track::TrackCaseOptions defaults;
+      const int rc = RunTrackStage(out, defaults, {{"case", out.string()}}, context);
+      const base::Report rr = base::ReadReport(out, "track");
+      ran.push_back(stage.name);
+      if (rc != kExitOk) {
+        ok = false;
+        report.message = "track failed: " + rr.message;
+        break;
+      }
+      for (const char* key : {"fps", "latency_ms_p50", "latency_ms_p99", "realtime_factor", "confident_fraction"}) {
+        report.metrics[std::string("track_") + key] = rr.metrics[key];
+      }
+      continue;
+    } else if (name == "overlay") {
+      if (!fs::exists(out / "tracking" / "poses.csv")) {
+        step.Report(1.0, "skipped overlay: it needs tracked poses");
+        skipped.push_back(stage.name);
+        continue;
+      }
+      track::OverlayCaseOptions o;
+      o.every = 30;  // a PNG frame every 2 s of the sample's live video, besides the video
+      const int rc = RunOverlayStage(out, o, {{"case", out.string()}, {"every", o.every}}, context);
+      const base::Report rr = base::ReadReport(out, "overlay");
+      ran.push_back(stage.name);
+      if (rc != kExitOk) {
+        ok = false;
+        report.message = "overlay failed: " + rr.message;
+        break;
+      }
+      report.metrics["overlay_frames_with_overlay"] = rr.metrics["frames_with_overlay"];
+      continue;
     } else if (name == "evaluate") {
       if (io::LoadCase(out).ground_truth.empty()) {
         step.Report(1.0, "skipped evaluate: the case has no ground truth");
@@ -208,7 +245,9 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
       const eval::EvaluateResult r = RunEvaluateStage(
           out, defaults, {{"case", out.string()}, {"frames", defaults.frames_per_video}}, context);
       if (!r.ok) ok = false;
-      for (const char* key : {"tumour_tre_mm", "rigid_tumour_tre_mm", "surface_error_mm"}) {
+      for (const char* key : {"tumour_tre_mm", "rigid_tumour_tre_mm", "surface_error_mm", "tracking_success_rate",
+                              "tracking_confident_hidden_rate", "tracking_confident_wrong_rate", "tracking_pose_wrong_rate",
+                              "ring_error_mm", "ring_error_px"}) {
         if (r.metrics.contains(key)) report.metrics[std::string("evaluate_") + key] = r.metrics[key];
       }
     }
@@ -224,7 +263,7 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   for (const auto& n : not_built) names += (names.empty() ? "" : ", ") + n.get<std::string>();
   report.status = ok ? "ok" : "failed";
   if (ok) {
-    report.message = "ran " + std::to_string(ran.size()) + " stage(s); not built yet: " + names;
+    report.message = "ran " + std::to_string(ran.size()) + " stage(s)" + (names.empty() ? "" : "; not built yet: " + names);
   } else if (report.message.empty()) {
     report.message = "the case has missing or invalid files";
   }
@@ -235,8 +274,9 @@ int RunDemo(const DemoOptions& options, const CLI::App& sub, CommandContext& con
   for (const auto& n : skipped) skipped_names += (skipped_names.empty() ? "" : ", ") + n.get<std::string>();
   std::cout << "\nStages run: " << ran_names << "."
             << (skipped_names.empty() ? "" : "\nSkipped (the case lacks their inputs): " + skipped_names + ".")
-            << "\nNot built yet in this version: " << names
-            << ".\nResults in " << out.string() << " (report " << report_path.string()
+            << (names.empty() ? "" : "\nNot built yet in this version: " + names + ".")
+            << (fs::exists(out / "overlay" / "overlay.avi") ? "\nOverlay video: " + (out / "overlay" / "overlay.avi").string() : "")
+            << "\nResults in " << out.string() << " (report " << report_path.string()
             << ", log " << log.string() << ")" << std::endl;
   if (!ok) {
     std::cerr << "resectar demo: " << report.message << std::endl;

@@ -10,13 +10,18 @@
 // error says when the pose must not be used (no overlay is better than a wrong one).
 //
 // ORB rather than SIFT: the live loop has a 16 ms budget per 1280×720 frame on two cores.
+// Per frame: ORB in two image stripes in parallel; then the prior path — guided matching of the
+// database around the last confident pose moved on by the last frame-to-frame motion, refined
+// with a shrinking reprojection threshold instead of RANSAC — and, only when that gives no
+// confident pose, the global path: exact 2-nearest-neighbour search over the whole database
+// (hamming.h), ratio test, one-to-one, RANSAC PnP (AP3P), refinement. Both end with two rounds
+// of guided matching and refinement, and the same confidence test. The prior only chooses where
+// to look: every pose is computed against the database alone, so there is no drift, and a lost
+// frame clears it (recovery needs the global path, as the paper's per-frame detection).
 //
-// Status: work in progress for issue 7, not used by any command yet. On a keyframe's own frame
-// it recovers the true pose; on a 640×360 phantom's live video (closer, more oblique views than
-// the exploration) it is confident in 68 % of the frames where the organ is visible, never
-// while it is hidden, with rotation errors up to 3° (tests/core/track/tracker_test.cc,
-// RESECTAR_TRACKER_LIVE=1). Accepting a lower global inlier ratio (0.1) reaches 79 % but lets
-// a 7° error through as confident: the confidence test needs more than these counts.
+// Measured on the sample case's live video (1280×720, 300 frames; `resectar track`, 2 cores):
+// 97 % of the frames where the organ is visible tracked with confidence, none while it is
+// hidden, rotation error ≤ 0.4°, the rings moved by tracking alone ≤ 0.8 mm.
 #pragma once
 
 #include <string>

@@ -29,7 +29,7 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 10 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z]+ ' "$work/log")" -eq 12 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -133,6 +133,12 @@ check phantom-bad 1 "$resectar" phantom --out "$work/phantom2" --tumours 7
 # register needs a reconstruction: it says which command to run, and writes no registration.
 check register-no-recon 1 "$resectar" register --case "$work/phantom" && contains register-no-recon-msg "run resectar reconstruct"
 if [ ! -e "$work/phantom/registration" ]; then pass=$((pass + 1)); else echo "FAIL register wrote registration/"; fail=$((fail + 1)); fi
+# track and overlay need a registration (and overlay the tracked poses): they say which command to run.
+check track-no-registration 1 "$resectar" track --case "$work/phantom" && contains track-no-registration-msg "run resectar register"
+if [ ! -e "$work/phantom/tracking" ]; then pass=$((pass + 1)); else echo "FAIL track wrote tracking/"; fail=$((fail + 1)); fi
+check overlay-no-registration 1 "$resectar" overlay --case "$work/phantom" && contains overlay-no-registration-msg "run resectar"
+check track-help 0 "$resectar" track --help && contains track-help-realtime "--realtime" && contains track-help-camera "--camera"
+check track-video-and-camera 2 "$resectar" track --case "$work/phantom" --video x.avi --camera 0
 check register-help 0 "$resectar" register --help && contains register-help-terms "--terms" && contains register-help-rigid "--rigid"
 check register-bad-terms 1 "$resectar" register --case "$work/phantom" --terms everything && contains register-bad-terms-msg "terms"
 
@@ -156,13 +162,14 @@ cat >"$work/static/case.json" <<'JSON'
            "tumours": [{"name": "T1", "surface": "preop/tumour_01.stl", "margin_mm": 5.0}]},
  "calibration": "calibration/camera.yml"}
 JSON
-check demo 0 "$resectar" demo --out "$work/demo" && contains demo-not-built "Not built yet" \
+check demo 0 "$resectar" demo --out "$work/demo" && contains demo-overlay "Overlay video:" \
   && contains demo-prepare "prepare"
 for f in case.json reports/demo.json preop/organ.stl video/exploration.avi video/live.avi ground_truth/rings.json \
          reports/evaluate.json keyframes/keyframes.json cloud/dense.ply annotations/init.json \
          reports/register.json registration/result.json registration/organ.vtp registration/tumour_01.vtp \
          registration/fem.vtu registration/fem_rest.vtu registration/iterations.csv registration/rigid/result.json \
-         cloud/organ.ply; do
+         cloud/organ.ply registration/rings.json tracking/poses.csv tracking/source.json reports/track.json \
+         reports/overlay.json overlay/overlay.avi overlay/rings.json overlay/frame_000000.png overlay/frame_000150.png; do
   if [ -f "$work/demo/$f" ]; then pass=$((pass + 1)); else echo "FAIL demo: no $f"; fail=$((fail + 1)); fi
 done
 if ls "$work/demo/logs/"demo-*.log >/dev/null 2>&1; then pass=$((pass + 1)); else
@@ -175,7 +182,8 @@ if grep -qF '"status": "ok"' "$work/demo/reports/evaluate.json"; then pass=$((pa
   echo "FAIL demo: evaluate of the regenerated sample is not ok"; fail=$((fail + 1)); fi
 if grep -qF '"keyframes_posed"' "$work/demo/reports/evaluate.json"; then pass=$((pass + 1)); else
   echo "FAIL demo: evaluate has no keyframes_posed"; fail=$((fail + 1)); fi
-for key in '"tumour_tre_mm"' '"rigid_tumour_tre_mm"' '"surface_error_mm"'; do
+for key in '"tumour_tre_mm"' '"rigid_tumour_tre_mm"' '"surface_error_mm"' '"tracking_success_rate"' '"ring_error_mm"' \
+           '"ring_error_px"' '"tracking_rotation_error_deg"' '"cut_ring_miss_T1_left_mm"'; do
   if grep -qF "$key" "$work/demo/reports/evaluate.json"; then pass=$((pass + 1)); else
     echo "FAIL demo: evaluate has no $key"; fail=$((fail + 1)); fi
 done
@@ -188,6 +196,32 @@ if python3 -c "import sys; sys.exit(0 if $tre < 6.0 else 1)"; then pass=$((pass 
   echo "FAIL demo: tumour error median $tre mm"; fail=$((fail + 1)); fi
 if python3 -c "import json, sys; k = json.load(open('$work/demo/annotations/contours.json'))['keyframes']; sys.exit(0 if all(len(x['fragments']) > 0 for x in k) else 1)"; then pass=$((pass + 1)); else
   echo "FAIL demo: no contour fragments in annotations/contours.json"; fail=$((fail + 1)); fi
+# Tracking on the sample (measured: 97 % of the frames where the organ is visible tracked with
+# confidence, none while it is hidden): at least 90 %, and no confident pose on a hidden organ.
+if python3 -c "
+import json, sys
+m = json.load(open('$work/demo/reports/evaluate.json'))['metrics']
+sys.exit(0 if m['tracking_success_rate'] >= 0.9 and m['tracking_confident_hidden_rate'] == 0 else 1)"; then
+  pass=$((pass + 1)); else echo "FAIL demo: tracking success or hidden rate"; fail=$((fail + 1)); fi
+# poses.csv: a header and one row per live frame with a status.
+if [ "$(head -1 "$work/demo/tracking/poses.csv" | cut -d, -f1-3)" = "frame,time_s,status" ] \
+   && [ "$(tail -n +2 "$work/demo/tracking/poses.csv" | wc -l)" -eq 300 ]; then pass=$((pass + 1)); else
+  echo "FAIL demo: tracking/poses.csv"; fail=$((fail + 1)); fi
+# A bad overlay request changes nothing; a missing video is named.
+before_ov=$(sha256sum <"$work/demo/overlay/overlay.avi")
+check overlay-bad-frame 1 "$resectar" overlay --case "$work/demo" --frames 5000 && contains overlay-bad-frame-msg "past the end"
+check overlay-bad-frames 1 "$resectar" overlay --case "$work/demo" --frames 1,x && contains overlay-bad-frames-msg "not a frame index"
+if [ "$before_ov" = "$(sha256sum <"$work/demo/overlay/overlay.avi")" ]; then pass=$((pass + 1)); else
+  echo "FAIL a refused overlay replaced overlay/overlay.avi"; fail=$((fail + 1)); fi
+before_poses=$(sha256sum <"$work/demo/tracking/poses.csv")
+check track-missing-video 1 "$resectar" track --case "$work/demo" --video "$work/nothing.avi" && contains track-missing-video-msg "nothing.avi"
+printf 'not a video' >"$work/fake.avi"
+check track-bad-video 1 "$resectar" track --case "$work/demo" --video "$work/fake.avi" && contains track-bad-video-msg "fake.avi"
+if [ "$before_poses" = "$(sha256sum <"$work/demo/tracking/poses.csv")" ]; then pass=$((pass + 1)); else
+  echo "FAIL a failed track replaced tracking/poses.csv"; fail=$((fail + 1)); fi
+check overlay-frames 0 "$resectar" overlay --case "$work/demo" --frames 10,20 --no-video
+if [ -f "$work/demo/overlay/frame_000020.png" ] && [ ! -e "$work/demo/overlay/overlay.avi" ]; then pass=$((pass + 1)); else
+  echo "FAIL overlay --frames --no-video"; fail=$((fail + 1)); fi
 # A registration that cannot succeed (a fixed scale 10× wrong) fails and keeps the earlier result.
 before_reg=$(sha256sum <"$work/demo/registration/result.json")
 check register-wrong-scale 1 "$resectar" register --case "$work/demo" --scale fixed --fixed-scale 150 \

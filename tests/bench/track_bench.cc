@@ -74,10 +74,13 @@ void BM_TrackLiveLoop(benchmark::State& state) {
   }
   TrackCaseOptions o;
   o.composite = state.range(0) != 0;
+  // range(1) > 0: frames offered in real time at that rate (dropped when processing is behind).
+  o.realtime = state.range(1) > 0;
+  o.realtime_fps = static_cast<double>(state.range(1));
   LiveResult r;
   for (auto _ : state) r = RunTrack(c.dir, o);
   for (const char* k : {"fps", "latency_ms_p50", "latency_ms_p99", "realtime_factor", "confident_fraction",
-                        "database_seconds"}) {
+                        "database_seconds", "frames_dropped"}) {
     state.counters[k] = r.metrics[k].get<double>();
   }
   state.counters["detect_ms_median"] = r.metrics["detect_ms"]["median"].get<double>();
@@ -85,7 +88,12 @@ void BM_TrackLiveLoop(benchmark::State& state) {
   state.counters["overlay_ms_median"] = r.metrics["overlay_ms"]["median"].get<double>();
   state.counters["decode_ms_median"] = r.metrics["decode_ms"]["median"].get<double>();
 }
-BENCHMARK(BM_TrackLiveLoop)->Arg(1)->Arg(0)->Unit(benchmark::kSecond)->Iterations(1);
+BENCHMARK(BM_TrackLiveLoop)
+    ->Args({1, 0})   // tracking + overlay, as fast as possible
+    ->Args({0, 0})   // tracking only
+    ->Args({1, 60})  // tracking + overlay with the frames offered at 60 fps
+    ->Unit(benchmark::kSecond)
+    ->Iterations(1);
 
 struct Loaded {
   LiveCase live;

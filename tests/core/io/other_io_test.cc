@@ -10,6 +10,7 @@
 #include "core/base/file_util.h"
 #include "core/io/calibration.h"
 #include "core/io/colmap_model.h"
+#include "core/io/ports.h"
 #include "core/io/tet_mesh_io.h"
 #include "core/io/video.h"
 #include "tests/test_util.h"
@@ -304,6 +305,36 @@ TEST(Video, UnreadableFilesGiveClearErrors) {
   }
   test::WriteBytes(dir / "empty.avi", "");
   EXPECT_THROW(VideoReader::OpenFile(dir / "empty.avi"), base::FormatError);
+}
+
+TEST(Ports, ReadsPortsAndNamesWhatIsWrong) {
+  const test::TempDir tmp;
+  const auto write = [&](const std::string& text) {
+    base::WriteFileAtomic(tmp / "ports.json", text);
+    return tmp / "ports.json";
+  };
+  const PortsFile p = ReadPorts(write(R"({"frame": 3, "units": "mm", "ports": [
+      {"name": "left", "position_mm": [-80, -90, 1]}, {"name": "right", "position_mm": [50, -130, 20]}]})"));
+  EXPECT_EQ(p.frame, 3);
+  ASSERT_EQ(p.ports.size(), 2u);
+  EXPECT_EQ(p.ports[1].name, "right");
+  EXPECT_DOUBLE_EQ(p.ports[1].position.y(), -130);
+  const auto message = [&](const std::string& text) {
+    try {
+      ReadPorts(write(text));
+    } catch (const base::Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message(R"({"frame": 0, "units": "cm", "ports": [{"name": "a", "position_mm": [1, 2, 3]}]})").find("units"), std::string::npos);
+  EXPECT_NE(message(R"({"frame": 0, "ports": []})").find("non-empty"), std::string::npos);
+  EXPECT_NE(message(R"({"frame": 0, "ports": [{"name": "a", "position_mm": [1, 2, 3]}, {"name": "a", "position_mm": [4, 5, 6]}]})")
+                .find("ports[1].name"), std::string::npos);
+  EXPECT_NE(message(R"({"frame": 0, "ports": [{"name": "a", "position_mm": [1, 2]}]})").find("ports[0].position_mm"), std::string::npos);
+  EXPECT_NE(message(R"({"ports": [{"name": "a", "position_mm": [1, 2, 3]}]})").find("frame"), std::string::npos);
+  EXPECT_NE(message("{not json").find("invalid JSON"), std::string::npos);
+  EXPECT_THROW(ReadPorts(tmp / "missing.json"), base::IoError);
 }
 
 }  // namespace
