@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <thread>
 #include <unordered_map>
 
 #include <opencv2/calib3d.hpp>
@@ -76,25 +77,30 @@ void DetectOrb(const std::vector<cv::Ptr<cv::ORB>>& orbs, const cv::Mat& image, 
   std::vector<std::vector<cv::KeyPoint>> k(stripes);
   std::vector<cv::Mat> d(stripes);
   const int margin = 96;  // > ORB's edge threshold (19 px) × the coarsest level's scale (1.2⁷ ≈ 3.6)
-  cv::parallel_for_(cv::Range(0, stripes), [&](const cv::Range& range) {
-    for (int s = range.start; s < range.end; ++s) {
-      const int y0 = small.rows * s / stripes, y1 = small.rows * (s + 1) / stripes;
-      const int a = std::max(0, y0 - margin), b = std::min(small.rows, y1 + margin);
-      std::vector<cv::KeyPoint> kk;
-      cv::Mat dd;
-      orbs[s]->detectAndCompute(small.rowRange(a, b), cv::noArray(), kk, dd);
-      std::vector<int> keep;
-      for (std::size_t i = 0; i < kk.size(); ++i) {
-        kk[i].pt.y += static_cast<float>(a);
-        if (kk[i].pt.y >= y0 && kk[i].pt.y < y1) keep.push_back(static_cast<int>(i));
-      }
-      d[s] = cv::Mat(static_cast<int>(keep.size()), 32, CV_8U);
-      for (std::size_t i = 0; i < keep.size(); ++i) {
-        k[s].push_back(kk[keep[i]]);
-        dd.row(keep[i]).copyTo(d[s].row(static_cast<int>(i)));
-      }
+  auto stripe = [&](int s) {
+    const int y0 = small.rows * s / stripes, y1 = small.rows * (s + 1) / stripes;
+    const int a = std::max(0, y0 - margin), b = std::min(small.rows, y1 + margin);
+    std::vector<cv::KeyPoint> kk;
+    cv::Mat dd;
+    orbs[s]->detectAndCompute(small.rowRange(a, b), cv::noArray(), kk, dd);
+    std::vector<int> keep;
+    for (std::size_t i = 0; i < kk.size(); ++i) {
+      kk[i].pt.y += static_cast<float>(a);
+      if (kk[i].pt.y >= y0 && kk[i].pt.y < y1) keep.push_back(static_cast<int>(i));
     }
-  }, stripes);
+    d[s] = cv::Mat(static_cast<int>(keep.size()), 32, CV_8U);
+    for (std::size_t i = 0; i < keep.size(); ++i) {
+      k[s].push_back(kk[keep[i]]);
+      dd.row(keep[i]).copyTo(d[s].row(static_cast<int>(i)));
+    }
+  };
+  // Threads of our own rather than cv::parallel_for_: OpenCV's pool serves one parallel region
+  // at a time, and the live loop calls this from the detection thread while the matching
+  // thread uses the pool, so the stripes ran one after the other.
+  std::vector<std::thread> helpers;
+  for (int s = 1; s < stripes; ++s) helpers.emplace_back(stripe, s);
+  stripe(0);
+  for (std::thread& t : helpers) t.join();
   kps->clear();
   std::vector<cv::Mat> rows;
   for (int s = 0; s < stripes; ++s) {

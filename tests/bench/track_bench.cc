@@ -128,6 +128,18 @@ void BM_OrbDetect1280x720(benchmark::State& state) {
 }
 BENCHMARK(BM_OrbDetect1280x720)->Unit(benchmark::kMillisecond);
 
+void BM_TrackerDetect1280x720(benchmark::State& state) {
+  const TrackCase& c = Case();
+  if (!c.ok) return state.SkipWithError("no case");
+  const Tracker& t = *Load().tracker;
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const FrameFeatures f = t.Detect(c.frames[i++ % c.frames.size()]);
+    benchmark::DoNotOptimize(f.keypoints.data());
+  }
+}
+BENCHMARK(BM_TrackerDetect1280x720)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 void BM_TrackFrame1280x720(benchmark::State& state) {
   const TrackCase& c = Case();
   if (!c.ok) return state.SkipWithError("no case");
