@@ -88,7 +88,7 @@ struct TrackerOptions {
   double min_inlier_ratio = 0.2;
   int min_guided_inliers = 100;      // inliers after guided matching
   double max_reprojection_px = 2.0;  // RMS over the final inliers
-  int min_organ_inliers = 30;        // of the final inliers, on the organ (a pose from the surroundings alone is not enough)
+  int min_organ_inliers = 20;        // of the final inliers, on the organ (a pose from the surroundings alone is not enough)
   bool Check() const;
 };
 
