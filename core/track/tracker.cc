@@ -71,7 +71,8 @@ void DetectOrb(const std::vector<cv::Ptr<cv::ORB>>& orbs, const cv::Mat& image, 
   cv::Mat small = gray;
   if (gray.cols > max_width) {
     f = static_cast<double>(gray.cols) / max_width;
-    cv::resize(gray, small, cv::Size(max_width, static_cast<int>(std::lround(gray.rows / f))), 0, 0, cv::INTER_AREA);
+    // Bilinear: INTER_AREA at a non-integer ratio costs more than the detection it saves.
+    cv::resize(gray, small, cv::Size(max_width, static_cast<int>(std::lround(gray.rows / f))), 0, 0, cv::INTER_LINEAR);
   }
   const int stripes = small.rows >= 400 ? static_cast<int>(orbs.size()) : 1;
   std::vector<std::vector<cv::KeyPoint>> k(stripes);
