@@ -293,7 +293,14 @@ std::vector<OverlayRenderer::ProjectedLoop> OverlayRenderer::ProjectRings(const 
       pl.px = impl_->px;
       pl.visible.assign(loop.size(), 0);
       for (std::size_t i = 0; i < loop.size(); ++i) {
-        if (!impl_->ok[i]) continue;
+        if (!impl_->ok[i]) {
+          pl.visible[i] = 2;  // behind the camera or far outside the view: not drawn
+          continue;
+        }
+        if (!rendered) {
+          pl.visible[i] = 1;  // no organ surface to hide it
+          continue;
+        }
         const Eigen::Vector2d q = impl_->depth_camera.Project(impl_->cam[i]);
         const int x = static_cast<int>(std::lround(q.x())), y = static_cast<int>(std::lround(q.y()));
         if (x < 0 || y < 0 || x >= impl_->depth_camera.width || y >= impl_->depth_camera.height) {

@@ -92,7 +92,8 @@ class OverlayRenderer {
   void Draw(cv::Mat* frame, const Eigen::Isometry3d& camera_from_reference, const OverlayStatus& status);
 
   // The rings drawn for `camera_from_reference` as image polylines (distorted pixels), one per
-  // loop, with a visibility flag per point; for tests and evaluation.
+  // loop, with a flag per point: 1 seen, 0 hidden behind the organ, 2 outside the view (or
+  // behind the camera; not drawn). For tests and evaluation.
   struct ProjectedLoop {
     int ring = 0;  // index into scene().rings
     std::vector<cv::Point2f> px;

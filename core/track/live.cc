@@ -393,7 +393,6 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
   const double pace = options.realtime_fps > 0 ? options.realtime_fps : fps;  // frames per second offered
   FrameQueue queue(drop);
   std::atomic<bool> cancel{false};
-  std::atomic<int> decoded{0};
   std::vector<double> decode_ms;
   const Clock::time_point t0 = Clock::now();
   std::thread decoder([&] {
@@ -412,7 +411,6 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
       item.arrived = Clock::now();
       queue.Push(std::move(item));
       ++frame;
-      decoded.store(frame);
     }
     queue.Finish();
   });
@@ -625,11 +623,20 @@ LiveResult RunOverlay(const fs::path& case_dir, const OverlayCaseOptions& option
   writer.release();
   base::WriteFileAtomic(stage / "rings.json",
                         guide::RingsToJson(live.scene.rings, live.scene.tumours, "reference (scaled SfM world)").dump(1) + "\n");
-  // Move the finished overlay in, replacing an earlier one only now.
-  const fs::path out = case_dir / "overlay";
-  fs::remove_all(out, ec);
+  // Move the finished overlay in, replacing an earlier one only now (kept aside until then).
+  const fs::path out = case_dir / "overlay", old = case_dir / "overlay.old";
+  fs::remove_all(old, ec);
+  if (fs::exists(out)) {
+    fs::rename(out, old, ec);
+    if (ec) throw base::IoError(out.string(), "cannot move the earlier overlay aside: " + ec.message());
+  }
   fs::rename(stage, out, ec);
-  if (ec) throw base::IoError(out.string(), "cannot move the finished overlay into place: " + ec.message());
+  if (ec) {
+    std::error_code ec2;
+    fs::rename(old, out, ec2);
+    throw base::IoError(out.string(), "cannot move the finished overlay into place: " + ec.message());
+  }
+  fs::remove_all(old, ec);
   for (const auto& e : fs::directory_iterator(out)) result.outputs.push_back(Relative(e.path(), case_dir));
   std::sort(result.outputs.begin(), result.outputs.end());
   result.metrics["frames"] = index;
