@@ -22,6 +22,10 @@ void AddTrackerOptions(CLI::App* sub, track::TrackerOptions& t) {
   sub->add_option("--min-inliers", t.min_guided_inliers, "inliers after guided matching needed for a confident pose")
       ->capture_default_str();
   sub->add_option("--min-organ-inliers", t.min_organ_inliers, "of them, on the organ")->capture_default_str();
+  sub->add_option("--min-inlier-ratio", t.min_inlier_ratio, "RANSAC inliers / first matches needed for a confident pose")
+      ->capture_default_str();
+  sub->add_option("--min-ransac-inliers", t.min_inliers, "RANSAC inliers among the first matches needed for a confident pose")
+      ->capture_default_str();
   sub->add_option("--max-reprojection-px", t.max_reprojection_px, "RMS reprojection error allowed for a confident pose")
       ->capture_default_str();
 }

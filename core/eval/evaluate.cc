@@ -138,20 +138,36 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
   out->inputs.push_back("tracking/poses.csv");
   const std::map<int, double> visible = ReadVisibility(gt / "visible_fraction.csv", "live");
   const reg::RegistrationRecord rec = reg::ReadRegistration(case_dir);
-  // The reference frame in the scene: the rigid fit of the keyframes' camera centres under
-  // (R_i, s·t_i) to their true centres. Only the pose errors below use it (they are the
-  // tracker's own, against the frame the keyframes define); rings and cuts do not.
-  Eigen::MatrixX3d ref_c(keyframes.size(), 3), true_c(keyframes.size(), 3);
+  // The reference frame in the scene: the similarity fit of the keyframes' camera centres under
+  // (R_i, s·t_i) to their true centres (a similarity, so that an error of s does not count as a
+  // tracking error: tracking works in the reference frame as the registration scaled it). Only
+  // the pose errors and the tracker's own ring shift below use it; rings and cuts do not.
+  Eigen::Matrix3Xd ref_c(3, keyframes.size()), true_c(3, keyframes.size());
   int n = 0;
   for (const auto& k : keyframes) {
     if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
     Eigen::Isometry3d T = k.camera_from_world;
     T.translation() *= rec.scale;
-    ref_c.row(n) = T.inverse().translation().transpose();
-    true_c.row(n) = exploration[k.frame].inverse().translation().transpose();
+    ref_c.col(n) = T.inverse().translation();
+    true_c.col(n) = exploration[k.frame].inverse().translation();
     ++n;
   }
-  const Eigen::Isometry3d scene_from_reference = reg::RigidFit(ref_c.topRows(n), true_c.topRows(n));
+  if (n < 3) {
+    out->problems.push_back("fewer than 3 posed keyframes: tracking not evaluated");
+    return;
+  }
+  const Eigen::Matrix4d sim = Eigen::umeyama(ref_c.leftCols(n), true_c.leftCols(n), true);  // scene_from_reference
+  const double sim_scale = std::cbrt(sim.topLeftCorner<3, 3>().determinant());
+  const Eigen::Matrix3d sim_R = sim.topLeftCorner<3, 3>() / sim_scale;
+  const Eigen::Vector3d sim_t = sim.topRightCorner<3, 1>();
+  // camera_from_reference the truth implies for a frame: x_cam = R_f (c R_s x + t_s) + t_f, in
+  // the reference frame's units (÷ c).
+  auto implied = [&](const Eigen::Isometry3d& camera_from_scene) {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = camera_from_scene.linear() * sim_R;
+    T.translation() = (camera_from_scene.linear() * sim_t + camera_from_scene.translation()) / sim_scale;
+    return T;
+  };
   // Truth rings (scene) and the registration's (reference), matched by tumour and port.
   std::vector<TruthRing> truth_rings;
   if (fs::exists(gt / "rings.json")) {
@@ -211,7 +227,7 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
     if (!is_confident) continue;
     ++confident;
     const Eigen::Isometry3d& camera_from_scene = live[f.frame];
-    const Eigen::Isometry3d true_camera_from_reference = camera_from_scene * scene_from_reference;
+    const Eigen::Isometry3d true_camera_from_reference = implied(camera_from_scene);
     const Eigen::Isometry3d& T = f.camera_from_reference;
     rot.push_back(Eigen::AngleAxisd(T.linear() * true_camera_from_reference.linear().transpose()).angle() * 180.0 / M_PI);
     trans.push_back((T.translation() - true_camera_from_reference.translation()).norm());
