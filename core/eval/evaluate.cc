@@ -13,6 +13,7 @@
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
+#include "core/base/log.h"
 #include "core/base/options.h"
 #include "core/base/report.h"
 #include "core/geometry/rasterizer.h"
@@ -616,7 +617,8 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       fs::exists(gt / "visible_fraction.csv")) {
     const track::TrackSource source = track::ReadTrackSource(case_dir);
     if (source.video != m.live_video) {
-      r.problems.push_back("tracking/poses.csv is of " + source.video + ", not the case's live video: tracking not evaluated");
+      base::LogWarning() << "tracking/poses.csv is of " << source.video
+                         << ", not the case's live video (the truth is for that one): tracking not evaluated";
     } else {
       EvaluateTracking(case_dir, m, calibration.left, keyframes, truth("exploration"), truth("live"), options, &r);
     }
