@@ -20,9 +20,9 @@
 // frame clears it (recovery needs the global path, as the paper's per-frame detection).
 //
 // Measured on the sample case's live video (1280×720, 300 frames; `resectar track`, 2 cores):
-// 98.8 % of the frames where the organ is visible tracked with confidence, none while it is
-// hidden, rotation error ≤ 0.3°, the rings moved by tracking alone ≤ 0.3 mm; on two other
-// phantoms (seeds 2, 3) 95 % and 98 %, with rotation errors ≤ 0.9°.
+// 97.6–98.8 % of the frames where the organ is visible tracked with confidence (two demo runs),
+// none while it is hidden, rotation error p95 0.17° (max 1.1°); on two other phantoms (seeds
+// 2, 3) 95 % and 98 %, with rotation errors ≤ 0.9°.
 #pragma once
 
 #include <string>
