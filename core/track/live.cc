@@ -500,7 +500,10 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
   detected.Stop();
   decoder.join();
   detector.join();
-  progress.ThrowIfCancelled();
+  // A camera stream has no end: Ctrl-C (cancellation) stops it and keeps what was tracked. A
+  // file cancelled half-way writes nothing.
+  const bool stopped = progress.IsCancelled();
+  if (!video.is_device()) progress.ThrowIfCancelled();
   if (rows.empty()) {
     result.message = source_name + ": no frame could be read";
     return result;
@@ -543,6 +546,7 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
                 processed, counts[0], counts[1], counts[2], processed / std::max(1e-9, wall), Percentile(latency, 0.99));
   result.message = msg;
   if (counts[0] == 0) result.warnings.push_back("no frame was tracked with confidence: no overlay would be shown");
+  if (stopped) result.message += " (camera stream stopped by the user)";
   progress.Report(1.0, "done");
   return result;
 }
