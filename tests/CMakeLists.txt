@@ -23,6 +23,7 @@ add_executable(resectar_unit_tests
   core/reg/gauss_newton_test.cc
   core/reg/terms_test.cc
   core/reg/register_test.cc
+  core/track/hamming_test.cc
   core/track/live_test.cc
   core/track/tracker_test.cc
   core/recon/reconstruct_test.cc
