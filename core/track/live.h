@@ -4,9 +4,10 @@
 // figures measure that loop. `overlay` re-composites the tracked video into an overlay video
 // and PNG frames from tracking/poses.csv, so what is written is what was tracked.
 //
-// Decoding runs on its own thread one frame ahead of tracking + compositing (two cores). A file
-// is processed frame by frame as fast as possible; `realtime` paces it at its own frame rate
-// and, like a camera device, drops frames rather than lag when processing falls behind.
+// A three-stage pipeline over the two cores: decoding, feature detection and matching + pose +
+// compositing each run on their own thread, one frame apart. A file is processed frame by frame
+// as fast as possible; `realtime` offers it at its own frame rate (or `realtime_fps`) and, like
+// a camera device, drops frames rather than lag when processing falls behind.
 #pragma once
 
 #include <filesystem>
