@@ -205,4 +205,22 @@ int RunWithFailureReport(const fs::path& case_dir, base::Report& report, Command
   }
 }
 
+fs::path WriteStageReport(const fs::path& case_dir, base::Report& report, CommandContext& context, bool ok,
+                          const std::string& message, const nlohmann::json& metrics,
+                          const std::vector<std::string>& inputs, const std::vector<std::string>& outputs,
+                          const std::vector<std::string>& warnings) {
+  context.console().Finish();
+  for (const auto& w : warnings) base::LogWarning() << w;
+  for (const auto& in : inputs) {
+    if (in.rfind("camera:", 0) != 0) report.inputs.push_back(base::RecordFile(case_dir, in));
+  }
+  for (const auto& out : outputs) {
+    if (out.find(".png") == std::string::npos) report.outputs.push_back(base::RecordFile(case_dir, out));
+  }
+  report.metrics = metrics;
+  report.status = ok ? "ok" : "failed";
+  report.message = message;
+  return context.WriteReport(case_dir, report);
+}
+
 }  // namespace resectar::app

@@ -90,4 +90,12 @@ nlohmann::json EffectiveOptions(const CLI::App& sub);
 int RunWithFailureReport(const fs::path& case_dir, base::Report& report, CommandContext& context,
                          const std::function<int()>& body);
 
+// A stage's result into `report` and on disk: logs the warnings, records the inputs and outputs
+// with their hashes (PNG images and camera streams, "camera:N", are not recorded), the metrics,
+// status and message; returns the report's path.
+fs::path WriteStageReport(const fs::path& case_dir, base::Report& report, CommandContext& context, bool ok,
+                          const std::string& message, const nlohmann::json& metrics,
+                          const std::vector<std::string>& inputs, const std::vector<std::string>& outputs,
+                          const std::vector<std::string>& warnings);
+
 }  // namespace resectar::app

@@ -25,16 +25,8 @@ int RunRegisterStage(const fs::path& case_dir, const reg::CaseRegisterOptions& o
   return RunWithFailureReport(case_dir, report, context, [&] {
     const reg::CaseRegisterResult r =
         reg::RunRegister(case_dir, options, context.progress(), [](const std::string& line) { base::LogDebug() << line; });
-    context.console().Finish();
-    for (const auto& w : r.warnings) base::LogWarning() << w;
-    for (const auto& in : r.inputs) report.inputs.push_back(base::RecordFile(case_dir, in));
-    for (const auto& out : r.outputs) {
-      if (out.find(".png") == std::string::npos) report.outputs.push_back(base::RecordFile(case_dir, out));
-    }
-    report.metrics = r.metrics;
-    report.status = r.ok ? "ok" : "failed";
-    report.message = r.message;
-    const fs::path path = context.WriteReport(case_dir, report);
+    const fs::path path =
+        WriteStageReport(case_dir, report, context, r.ok, r.message, r.metrics, r.inputs, r.outputs, r.warnings);
     if (!r.ok) {
       std::cerr << "resectar register: " << r.message << " (report " << path.string() << "; registration/ unchanged)"
                 << std::endl;

@@ -41,19 +41,8 @@ void AddOverlayOptions(CLI::App* sub, guide::OverlayOptions& o) {
 
 int WriteLiveReport(const char* command, const fs::path& case_dir, const track::LiveResult& r, base::Report& report,
                     CommandContext& context) {
-  context.console().Finish();
-  for (const auto& w : r.warnings) base::LogWarning() << w;
-  for (const auto& in : r.inputs) {
-    if (in.rfind("camera:", 0) == 0) continue;
-    report.inputs.push_back(base::RecordFile(case_dir, in));
-  }
-  for (const auto& out : r.outputs) {
-    if (out.find(".png") == std::string::npos) report.outputs.push_back(base::RecordFile(case_dir, out));
-  }
-  report.metrics = r.metrics;
-  report.status = r.ok ? "ok" : "failed";
-  report.message = r.message;
-  const fs::path path = context.WriteReport(case_dir, report);
+  const fs::path path =
+      WriteStageReport(case_dir, report, context, r.ok, r.message, r.metrics, r.inputs, r.outputs, r.warnings);
   if (!r.ok) {
     std::cerr << "resectar " << command << ": " << r.message << " (report " << path.string() << ")" << std::endl;
     return kExitFailed;

@@ -5,6 +5,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include <Eigen/Dense>
@@ -80,24 +81,12 @@ struct TruthRing {
   std::vector<Eigen::Vector3d> points;  // all loops, scene frame
 };
 
-// Mean symmetric distance between two point sets (each point to the nearest of the other).
-double SymmetricMean(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+// Mean symmetric distance between two point sets (each point to the nearest of the other), in
+// 3D [mm] or in the image [px].
+template <typename Point>
+double SymmetricMean(const std::vector<Point>& a, const std::vector<Point>& b) {
   if (a.empty() || b.empty()) return std::numeric_limits<double>::infinity();
-  auto one = [](const std::vector<Eigen::Vector3d>& x, const std::vector<Eigen::Vector3d>& y) {
-    double sum = 0;
-    for (const auto& p : x) {
-      double best = std::numeric_limits<double>::infinity();
-      for (const auto& q : y) best = std::min(best, (p - q).squaredNorm());
-      sum += std::sqrt(best);
-    }
-    return sum / x.size();
-  };
-  return 0.5 * (one(a, b) + one(b, a));
-}
-
-double SymmetricMean2d(const std::vector<Eigen::Vector2d>& a, const std::vector<Eigen::Vector2d>& b) {
-  if (a.empty() || b.empty()) return std::numeric_limits<double>::infinity();
-  auto one = [](const std::vector<Eigen::Vector2d>& x, const std::vector<Eigen::Vector2d>& y) {
+  auto one = [](const std::vector<Point>& x, const std::vector<Point>& y) {
     double sum = 0;
     for (const auto& p : x) {
       double best = std::numeric_limits<double>::infinity();
@@ -130,15 +119,24 @@ bool FirstHit(const geometry::TriMesh& mesh, const Eigen::Vector3d& eye, const E
   return true;
 }
 
+// The registration as the registration metrics read it, kept for the tracking metrics.
+struct RegisteredScene {
+  reg::RegistrationRecord rec;
+  geometry::TriMesh organ;                // reference frame
+  std::vector<Eigen::Vector3d> centroids;  // tumours', reference frame
+};
+
 void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const io::CameraIntrinsics& camera,
                       const std::vector<recon::KeyframeRecord>& keyframes, const std::vector<Eigen::Isometry3d>& exploration,
-                      const std::vector<Eigen::Isometry3d>& live, const EvaluateOptions& options, EvaluateResult* out) {
+                      const std::vector<Eigen::Isometry3d>& live, const RegisteredScene& registered,
+                      const std::vector<Eigen::Vector3d>& truth_centroids, const EvaluateOptions& options,
+                      EvaluateResult* out) {
   auto& metrics = out->metrics;
   const fs::path gt = case_dir / m.ground_truth;
   const std::vector<track::TrackedFrame> tracked = track::ReadTrackedPoses(case_dir / "tracking" / "poses.csv");
   out->inputs.push_back("tracking/poses.csv");
   const std::map<int, double> visible = ReadVisibility(gt / "visible_fraction.csv", "live");
-  const reg::RegistrationRecord rec = reg::ReadRegistration(case_dir);
+  const reg::RegistrationRecord& rec = registered.rec;
   // The reference frame in the scene: the similarity fit of the keyframes' camera centres under
   // (R_i, s·t_i) to their true centres (a similarity, so that an error of s does not count as a
   // tracking error: tracking works in the reference frame as the registration scaled it). Only
@@ -188,19 +186,8 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
     rings = guide::RingsFromJson(json::parse(base::ReadFileBytes(rings_path)), names, rings_path.string());
     out->inputs.push_back(rec.dir + "/rings.json");
   }
-  const json truth_json = json::parse(base::ReadFileBytes(gt / "truth.json"), nullptr, false);
-  std::vector<Eigen::Vector3d> truth_centroids;
-  for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {
-    const json& c = tj.at("centroid_scene_mm");
-    truth_centroids.emplace_back(c[0].get<double>(), c[1].get<double>(), c[2].get<double>());
-  }
-  const geometry::TriMesh organ = io::ReadMesh(case_dir / (rec.dir + "/organ.vtp")).mesh;
-  std::vector<Eigen::Vector3d> centroids;
-  for (std::size_t i = 0; i < m.tumours.size(); ++i) {
-    char name[48];
-    std::snprintf(name, sizeof(name), "/tumour_%02zu.vtp", i + 1);
-    if (fs::exists(case_dir / (rec.dir + name))) centroids.push_back(io::ReadMesh(case_dir / (rec.dir + name)).mesh.V.colwise().mean().transpose());
-  }
+  const geometry::TriMesh& organ = registered.organ;
+  const std::vector<Eigen::Vector3d>& centroids = registered.centroids;
   std::string why;
   const std::vector<io::Port> ports = reg::PortsInReferenceFrame(case_dir, rec.scale, &why);
   const geometry::PinholeCamera pinhole = io::ToPinhole(camera);
@@ -271,7 +258,7 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
         b.push_back(camera_from_scene * p);
         if (b.back().z() > 1.0) pb.push_back(pinhole.Project(b.back()));
       }
-      const double e_mm = SymmetricMean(a, b), e_px = SymmetricMean2d(pa, pb);
+      const double e_mm = SymmetricMean(a, b), e_px = SymmetricMean(pa, pb);
       ring_mm.push_back(e_mm);
       if (std::isfinite(e_px)) ring_px.push_back(e_px);
       if (e_mm > 5.0 || (std::isfinite(e_px) && e_px > 20.0)) frame_wrong = true;
@@ -343,8 +330,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   const geometry::SurfaceQuery organ_query(organ);
   int surfaces = 1, closed = geometry::AnalyzeMesh(organ).closed ? 1 : 0, inside = 0, tumours = 0;
   for (std::size_t i = 0; i < m.tumours.size(); ++i) {
-    char name[32];
-    std::snprintf(name, sizeof(name), "tumour_%02zu.vtp", i + 1);
+    const std::string name = io::StructureFileName("tumour", i);
     if (!fs::exists(gt / name)) continue;
     const auto t = io::ReadMesh(gt / name).mesh;
     ++tumours;
@@ -523,12 +509,10 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       const Eigen::Matrix4d scene_from_sfm = Eigen::umeyama(sfm_c.leftCols(n), true_c.leftCols(n), true);
       const Eigen::Matrix3Xd aligned = (scene_from_sfm * sfm_c.leftCols(n).colwise().homogeneous()).topRows(3);
       // A stereo reconstruction knows its scale: compare it with the alignment's.
-      const json kj = json::parse(base::ReadFileBytes(case_dir / "keyframes" / "keyframes.json"), nullptr, false);
+      const double stereo_scale = recon::ReadKeyframeCamera(case_dir, calibration.left.K).stereo_scale;
       const double aligned_scale = std::cbrt(scene_from_sfm.topLeftCorner<3, 3>().determinant());
       metrics["sfm_aligned_scale_mm_per_unit"] = aligned_scale;
-      if (kj.is_object() && kj.contains("scale_mm_per_sfm_unit") && kj["scale_mm_per_sfm_unit"].is_number()) {
-        metrics["stereo_scale_error"] = std::abs(kj["scale_mm_per_sfm_unit"].get<double>() / aligned_scale - 1.0);
-      }
+      if (stereo_scale > 0) metrics["stereo_scale_error"] = std::abs(stereo_scale / aligned_scale - 1.0);
       metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
       const io::PointCloud cloud = io::ReadPointCloud(cloud_path);
       r.inputs.push_back("cloud/dense.ply");
@@ -552,15 +536,16 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ
   // under each posed keyframe's estimated pose (R_i, s·t_i) against the truth under that frame's
   // true camera_from_scene (DESIGN.md §6), so errors of s and of the poses count.
+  std::vector<Eigen::Vector3d> truth_centroids;
+  std::vector<std::string> names;
+  for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {
+    const json& c = tj.at("centroid_scene_mm");
+    truth_centroids.emplace_back(c[0].get<double>(), c[1].get<double>(), c[2].get<double>());
+    names.push_back(tj.value("name", "T" + std::to_string(names.size() + 1)));
+  }
+  std::optional<RegisteredScene> registered_scene;  // the deformable result, for tracking below
   if (fs::exists(case_dir / "registration" / "result.json") && have_keyframes) {
     const std::vector<Eigen::Isometry3d>& exploration = truth("exploration");
-    std::vector<Eigen::Vector3d> truth_centroids;
-    std::vector<std::string> names;
-    for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {
-      const json& c = tj.at("centroid_scene_mm");
-      truth_centroids.emplace_back(c[0].get<double>(), c[1].get<double>(), c[2].get<double>());
-      names.push_back(tj.value("name", "T" + std::to_string(names.size() + 1)));
-    }
     for (const bool rigid : {false, true}) {
       if (rigid && !fs::exists(case_dir / "registration" / "rigid" / "result.json")) continue;
       const reg::RegistrationRecord rec = reg::ReadRegistration(case_dir, rigid);
@@ -570,9 +555,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       std::vector<std::vector<double>> per(truth_centroids.size());
       std::vector<Eigen::Vector3d> centroids;
       for (std::size_t i = 0; i < truth_centroids.size(); ++i) {
-        char name[48];
-        std::snprintf(name, sizeof(name), "/tumour_%02zu.vtp", i + 1);
-        const fs::path p = case_dir / (rec.dir + name);
+        const fs::path p = case_dir / rec.dir / io::StructureFileName("tumour", i);
         if (!fs::exists(p)) {
           r.problems.push_back(p.string() + " is missing: the registration has fewer tumours than the truth");
           break;
@@ -605,6 +588,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       if (metrics.contains("sfm_aligned_scale_mm_per_unit")) {
         metrics[prefix + "registration_scale_error"] = std::abs(rec.scale / metrics["sfm_aligned_scale_mm_per_unit"].get<double>() - 1.0);
       }
+      if (!rigid) registered_scene = RegisteredScene{rec, registered, centroids};
     }
   }
 
@@ -613,14 +597,14 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // the registered ones under the tracked pose against the true ones under the true pose, in
   // camera frames (DESIGN.md §6), so registration and tracking errors both count.
   const fs::path poses_path = case_dir / "tracking" / "poses.csv";
-  if (fs::exists(poses_path) && fs::exists(case_dir / "registration" / "result.json") && have_keyframes &&
-      fs::exists(gt / "visible_fraction.csv")) {
+  if (fs::exists(poses_path) && registered_scene && fs::exists(gt / "visible_fraction.csv")) {
     const track::TrackSource source = track::ReadTrackSource(case_dir);
     if (source.video != m.live_video) {
       base::LogWarning() << "tracking/poses.csv is of " << source.video
                          << ", not the case's live video (the truth is for that one): tracking not evaluated";
     } else {
-      EvaluateTracking(case_dir, m, calibration.left, keyframes, truth("exploration"), truth("live"), options, &r);
+      EvaluateTracking(case_dir, m, calibration.left, keyframes, truth("exploration"), truth("live"), *registered_scene,
+                       truth_centroids, options, &r);
     }
   }
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
@@ -238,6 +239,12 @@ std::vector<std::string> CheckCaseFiles(const fs::path& case_dir, const CaseMani
     if (!fs::exists(case_dir / path, ec)) missing.push_back(field + ": " + path + " is missing");
   }
   return missing;
+}
+
+std::string StructureFileName(const std::string& stem, std::size_t i) {
+  char buf[16];
+  std::snprintf(buf, sizeof(buf), "_%02zu.vtp", i + 1);
+  return stem + buf;
 }
 
 }  // namespace resectar::io

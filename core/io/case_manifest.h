@@ -72,6 +72,10 @@ struct CaseManifest {
   std::vector<std::pair<std::string, std::string>> ReferencedPaths() const;
 };
 
+// The file name of tumour i's (0-based) surface of a kind in model/, registration/ and
+// ground_truth/: StructureFileName("tumour", 0) == "tumour_01.vtp" (DESIGN.md §3).
+std::string StructureFileName(const std::string& stem, std::size_t i);
+
 // Loads DIR/case.json. Throws IoError when the folder or file is missing, FormatError for
 // invalid JSON or fields.
 CaseManifest LoadCase(const std::filesystem::path& case_dir);

@@ -785,11 +785,8 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   }
   json tumours_json = json::array();
   for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
-    char name[48];
-    std::snprintf(name, sizeof(name), "tumour_%02zu.vtp", i + 1);
-    io::WriteMesh(gt / name, tumours_scene[i]);
-    std::snprintf(name, sizeof(name), "margin_%02zu.vtp", i + 1);
-    io::WriteMesh(gt / name, geometry::OffsetSurface(tumours_scene[i], 5.0));
+    io::WriteMesh(gt / io::StructureFileName("tumour", i), tumours_scene[i]);
+    io::WriteMesh(gt / io::StructureFileName("margin", i), geometry::OffsetSurface(tumours_scene[i], 5.0));
     const Eigen::Vector3d c = tumours_scene[i].V.colwise().mean();
     const Eigen::Vector3d c_pre = preop_from_canonical * Eigen::Vector3d(tumours[i].V.colwise().mean().transpose());
     const double top_depth = organ_query.Distance(Eigen::Vector3d(tumours[i].V.colwise().mean().transpose())) - radii[i];

@@ -387,11 +387,7 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   fs::remove_all(tmp_dir, ec);
   fs::create_directories(tmp_dir);
   try {
-    auto name = [](const char* stem, std::size_t i) {
-      char buf[32];
-      std::snprintf(buf, sizeof(buf), "%s_%02zu.vtp", stem, i + 1);
-      return std::string(buf);
-    };
+    const auto name = io::StructureFileName;
     io::WriteVtpWithData(tmp_dir / "organ.vtp", organ.mesh, space, EmbeddingData(organ_embedding, k));
     for (std::size_t i = 0; i < tumours.size(); ++i) {
       io::WriteVtpWithData(tmp_dir / name("tumour", i), tumours[i].mesh, space, EmbeddingData(tumour_embeddings[i], k));

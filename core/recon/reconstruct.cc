@@ -33,6 +33,18 @@ double Seconds(std::chrono::steady_clock::time_point since) {
 
 }  // namespace
 
+KeyframeCamera ReadKeyframeCamera(const fs::path& case_dir, const Eigen::Matrix3d& fallback) {
+  const json kj = json::parse(base::ReadFileBytes(case_dir / "keyframes" / "keyframes.json"), nullptr, false);
+  KeyframeCamera c;
+  c.K = fallback;
+  if (kj.is_object() && kj.contains("camera_matrix") && kj["camera_matrix"].is_array() && kj["camera_matrix"].size() == 3) {
+    for (int r = 0; r < 3; ++r)
+      for (int k = 0; k < 3; ++k) c.K(r, k) = kj["camera_matrix"][r][k].get<double>();
+  }
+  c.stereo_scale = kj.is_object() ? kj.value("scale_mm_per_sfm_unit", 0.0) : 0.0;
+  return c;
+}
+
 std::vector<KeyframeRecord> ReadKeyframes(const fs::path& case_dir) {
   const fs::path path = case_dir / "keyframes" / "keyframes.json";
   const json j = json::parse(base::ReadFileBytes(path), nullptr, false);

@@ -51,4 +51,12 @@ struct KeyframeRecord {
 };
 std::vector<KeyframeRecord> ReadKeyframes(const std::filesystem::path& case_dir);
 
+// keyframes.json's camera: K of the undistorted keyframe images (`fallback`, the calibration's,
+// when the file names none) and the stereo scale [mm per SfM unit] (0 for a mono reconstruction).
+struct KeyframeCamera {
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  double stereo_scale = 0.0;
+};
+KeyframeCamera ReadKeyframeCamera(const std::filesystem::path& case_dir, const Eigen::Matrix3d& fallback);
+
 }  // namespace resectar::recon

@@ -40,12 +40,6 @@ bool NewerThan(const fs::path& a, const fs::path& b) {
   return !ec1 && !ec2 && ta >= tb;
 }
 
-std::string Name(const char* stem, std::size_t i) {
-  char b[48];
-  std::snprintf(b, sizeof(b), "%s_%02zu.vtp", stem, i + 1);
-  return b;
-}
-
 // The check image of one keyframe: the keyframe, the registered organ's silhouette (green
 // tint and outline), the rigid baseline's outline (blue), the tumours (magenta), the operator's
 // strokes (thin red) and their snapped fragments (yellow).
@@ -135,15 +129,11 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     throw base::InputError(kf_path.string() + " is missing: run resectar reconstruct --case " + case_dir.string() + " first");
   }
   const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
-  const json kj = json::parse(base::ReadFileBytes(kf_path), nullptr, false);
   const io::Calibration calibration = io::ReadCalibration(case_dir / manifest.calibration);
-  Eigen::Matrix3d K = calibration.left.K;
-  if (kj.is_object() && kj.contains("camera_matrix") && kj["camera_matrix"].is_array() && kj["camera_matrix"].size() == 3) {
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) K(r, c) = kj["camera_matrix"][r][c].get<double>();
-  }
+  const recon::KeyframeCamera keyframe_camera = recon::ReadKeyframeCamera(case_dir, calibration.left.K);
+  const Eigen::Matrix3d& K = keyframe_camera.K;
   const int width = calibration.left.width, height = calibration.left.height;
-  const double stereo_scale = kj.is_object() ? kj.value("scale_mm_per_sfm_unit", 0.0) : 0.0;
+  const double stereo_scale = keyframe_camera.stereo_scale;
   std::map<int, const recon::KeyframeRecord*> by_frame;
   for (const auto& k : keyframes) by_frame[k.frame] = &k;
   result.inputs.push_back("keyframes/keyframes.json");
@@ -341,12 +331,12 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     for (std::size_t i = 0; i < model.tumours.size(); ++i) {
       geometry::TriMesh t = model.tumours[i].rest;
       t.V = model.tumours[i].Deformed(X);
-      io::WriteMesh(dir / Name("tumour", i), t);
+      io::WriteMesh(dir / io::StructureFileName("tumour", i), t);
     }
     for (std::size_t i = 0; i < model.margins.size(); ++i) {
       geometry::TriMesh t = model.margins[i].rest;
       t.V = model.margins[i].Deformed(X);
-      io::WriteMesh(dir / Name("margin", i), t);
+      io::WriteMesh(dir / io::StructureFileName("margin", i), t);
     }
   };
   write_surfaces(stage, final_state.nodes, true);

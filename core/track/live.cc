@@ -63,12 +63,6 @@ std::string StatusText(const TrackResult& r) {
 
 namespace {
 
-std::string Name(const char* stem, std::size_t i) {
-  char b[32];
-  std::snprintf(b, sizeof(b), "%s_%02zu.vtp", stem, i + 1);
-  return b;
-}
-
 std::string Relative(const fs::path& p, const fs::path& case_dir) {
   std::error_code ec;
   if (base::IsInside(p, case_dir)) return fs::relative(p, case_dir, ec).generic_string();
@@ -94,13 +88,13 @@ LiveCase LoadLiveCase(const fs::path& case_dir) {
     t.name = m.tumours[i].name;
     t.margin_mm = m.tumours[i].margin_mm;
     for (const char* stem : {"tumour", "margin"}) {
-      const fs::path p = dir / Name(stem, i);
+      const fs::path p = dir / io::StructureFileName(stem, i);
       if (!fs::exists(p)) {
         throw base::InputError(p.string() + " is missing: the registration has fewer tumours than case.json; run "
                                "resectar register --case " + case_dir.string() + " again");
       }
       (std::string(stem) == "tumour" ? t.tumour : t.margin) = io::ReadMesh(p).mesh;
-      live.inputs.push_back(rec.dir + "/" + Name(stem, i));
+      live.inputs.push_back(rec.dir + "/" + io::StructureFileName(stem, i));
     }
     names.push_back(t.name);
     live.scene.tumours.push_back(std::move(t));
@@ -135,12 +129,7 @@ FeatureDatabase BuildCaseDatabase(const fs::path& case_dir, const LiveCase& live
     throw base::InputError(kf_path.string() + " is missing: run resectar reconstruct --case " + case_dir.string() + " first");
   }
   const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
-  const json kj = json::parse(base::ReadFileBytes(kf_path), nullptr, false);
-  Eigen::Matrix3d K = live.camera.K;
-  if (kj.is_object() && kj.contains("camera_matrix") && kj["camera_matrix"].is_array() && kj["camera_matrix"].size() == 3) {
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) K(r, c) = kj["camera_matrix"][r][c].get<double>();
-  }
+  const Eigen::Matrix3d K = recon::ReadKeyframeCamera(case_dir, live.camera.K).K;
   if (inputs) inputs->push_back("keyframes/keyframes.json");
   std::vector<DatabaseView> views;
   for (const recon::KeyframeRecord& k : keyframes) {

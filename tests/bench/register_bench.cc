@@ -8,44 +8,16 @@
 #include <cstdlib>
 #include <filesystem>
 
-#include <unistd.h>
-
-#include "core/io/annotations.h"
-#include "core/phantom/annotate_sim.h"
-#include "core/phantom/phantom.h"
-#include "core/prep/prepare.h"
-#include "core/recon/reconstruct.h"
 #include "core/reg/register_case.h"
+#include "tests/bench/bench_case.h"
 
 namespace resectar::reg {
 namespace {
 
 namespace fs = std::filesystem;
 
-struct CaseDir {
-  fs::path dir = fs::temp_directory_path() / ("resectar-bench-register-" + std::to_string(::getpid()));
-  CaseDir() {
-    fs::remove_all(dir);
-    if (const char* given = std::getenv("RESECTAR_BENCH_REGISTER_CASE")) {
-      fs::copy(given, dir, fs::copy_options::recursive);
-      return;
-    }
-    phantom::GeneratePhantom(dir, {});
-    prep::RunPrepare(dir, {});
-    if (!recon::RunReconstruct(dir, {}).ok) return;
-    const phantom::SimulatedAnnotations a = phantom::SimulateAnnotations(dir, {});
-    io::WriteAnnotation(dir / "annotations" / "contours.json", io::ToJson(a.contours));
-    io::WriteAnnotation(dir / "annotations" / "init.json", io::ToJson(a.init));
-    io::WriteAnnotation(dir / "annotations" / "crop.json", io::ToJson(a.crop));
-  }
-  ~CaseDir() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-};
-
 void BM_RegisterDefaultPhantom(benchmark::State& state) {
-  static const CaseDir c;
+  static const bench::BenchCase c("register", "RESECTAR_BENCH_REGISTER_CASE", false);
   CaseRegisterResult r;
   for (auto _ : state) {
     r = RunRegister(c.dir, {});

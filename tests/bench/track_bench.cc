@@ -7,57 +7,35 @@
 // copy instead.
 #include <benchmark/benchmark.h>
 
-#include <cstdlib>
 #include <filesystem>
-
-#include <unistd.h>
 
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "core/io/annotations.h"
 #include "core/io/case_manifest.h"
 #include "core/io/video.h"
-#include "core/phantom/annotate_sim.h"
-#include "core/phantom/phantom.h"
-#include "core/prep/prepare.h"
-#include "core/recon/reconstruct.h"
-#include "core/reg/register_case.h"
 #include "core/track/live.h"
+#include "tests/bench/bench_case.h"
 
 namespace resectar::track {
 namespace {
 
 namespace fs = std::filesystem;
 
+// The registered default phantom and every 10th frame of its live video, decoded.
 struct TrackCase {
-  fs::path dir = fs::temp_directory_path() / ("resectar-bench-track-" + std::to_string(::getpid()));
+  bench::BenchCase base{"track", "RESECTAR_BENCH_TRACK_CASE", true};
+  const std::filesystem::path& dir = base.dir;
   bool ok = false;
-  std::vector<cv::Mat> frames;  // every 10th live frame, decoded
+  std::vector<cv::Mat> frames;
   TrackCase() {
-    fs::remove_all(dir);
-    if (const char* given = std::getenv("RESECTAR_BENCH_TRACK_CASE")) {
-      fs::copy(given, dir, fs::copy_options::recursive);
-    } else {
-      phantom::GeneratePhantom(dir, {});
-      prep::RunPrepare(dir, {});
-      if (!recon::RunReconstruct(dir, {}).ok) return;
-      const phantom::SimulatedAnnotations a = phantom::SimulateAnnotations(dir, {});
-      io::WriteAnnotation(dir / "annotations" / "contours.json", io::ToJson(a.contours));
-      io::WriteAnnotation(dir / "annotations" / "init.json", io::ToJson(a.init));
-      io::WriteAnnotation(dir / "annotations" / "crop.json", io::ToJson(a.crop));
-      if (!reg::RunRegister(dir, {}).ok) return;
-    }
+    if (!base.ok) return;
     io::VideoReader v = io::VideoReader::OpenFile(dir / io::LoadCase(dir).live_video);
     cv::Mat f;
     for (int i = 0; v.Read(&f); ++i) {
       if (i % 10 == 0) frames.push_back(f.clone());
     }
     ok = !frames.empty();
-  }
-  ~TrackCase() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
   }
 };
 

@@ -16,23 +16,17 @@
 namespace resectar::guide {
 namespace {
 
-geometry::TriMesh Sphere(double r, const Eigen::Vector3d& c, int level) {
-  geometry::TriMesh m = geometry::MakeIcosphere(level, r);
-  m.V = m.V.rowwise() + c.transpose();
-  return m;
-}
-
 struct Scene {
   OverlayScene scene;
   io::CameraIntrinsics camera;
   Eigen::Isometry3d camera_from_reference;
   Eigen::Vector3d eye;
   Scene() {
-    scene.organ = Sphere(40, Eigen::Vector3d::Zero(), 5);
+    scene.organ = geometry::MakeIcosphere(5, 40);
     OverlayTumour t;
     t.name = "T1";
-    t.tumour = Sphere(5, {0, 0, 28}, 3);
-    t.margin = Sphere(10, {0, 0, 28}, 3);
+    t.tumour = geometry::MakeIcosphere(3, 5, Eigen::Vector3d(0, 0, 28));
+    t.margin = geometry::MakeIcosphere(3, 10, Eigen::Vector3d(0, 0, 28));
     t.margin_mm = 5;
     scene.tumours.push_back(t);
     scene.rings = ComputeRings(scene.organ, scene.tumours, {{"top", {0, 0, 200}}});
@@ -47,7 +41,9 @@ struct Scene {
   }
 };
 
-cv::Mat Background(const io::CameraIntrinsics& c) { return cv::Mat(c.height, c.width, CV_8UC3, cv::Scalar(60, 60, 140)); }
+cv::Mat Background(const io::CameraIntrinsics& c) {
+  return cv::Mat(c.height, c.width, CV_8UC3, cv::Scalar(60, 60, 140));
+}
 
 TEST(Overlay, NothingOfTheModelIsDrawnWithoutConfidence) {
   Scene s;
@@ -96,7 +92,8 @@ TEST(Overlay, RingIsDrawnWhereItProjectsAndItsFarHalfIsMarkedHidden) {
   ASSERT_GT(hidden, 10);
   EXPECT_EQ(agree, counted);
   // Projection: the pinhole projection (no distortion here).
-  const geometry::PinholeCamera pin = geometry::PinholeCamera::FromK(s.camera.K, s.camera.width, s.camera.height);
+  const geometry::PinholeCamera pin =
+      geometry::PinholeCamera::FromK(s.camera.K, s.camera.width, s.camera.height);
   for (std::size_t i = 0; i < ring.size(); i += 7) {
     const Eigen::Vector2d q = pin.Project(s.camera_from_reference * ring[i]);
     EXPECT_NEAR(loops[0].px[i].x, q.x(), 0.01);
@@ -112,10 +109,12 @@ TEST(Overlay, RingIsDrawnWhereItProjectsAndItsFarHalfIsMarkedHidden) {
   int on_colour = 0, tested = 0;
   for (std::size_t i = 0; i < ring.size(); ++i) {
     if (loops[0].visible[i] != 1) continue;
-    const cv::Point p(static_cast<int>(std::lround(loops[0].px[i].x)), static_cast<int>(std::lround(loops[0].px[i].y)));
+    const cv::Point p(static_cast<int>(std::lround(loops[0].px[i].x)),
+                      static_cast<int>(std::lround(loops[0].px[i].y)));
     const cv::Vec3b v = frame.at<cv::Vec3b>(p);
     ++tested;
-    on_colour += std::abs(v[0] - colour[0]) < 40 && std::abs(v[1] - colour[1]) < 40 && std::abs(v[2] - colour[2]) < 40;
+    on_colour += std::abs(v[0] - colour[0]) < 40 && std::abs(v[1] - colour[1]) < 40 &&
+                 std::abs(v[2] - colour[2]) < 40;
   }
   EXPECT_GE(on_colour, 0.9 * tested) << on_colour << " of " << tested;
 }
@@ -128,9 +127,11 @@ TEST(Overlay, TumourIsBlendedNotOpaque) {
   OverlayRenderer renderer(s.scene, s.camera, o);
   cv::Mat frame = Background(s.camera);
   renderer.Draw(&frame, s.camera_from_reference, OverlayStatus{true, "tracking"});
-  const geometry::PinholeCamera pin = geometry::PinholeCamera::FromK(s.camera.K, s.camera.width, s.camera.height);
+  const geometry::PinholeCamera pin =
+      geometry::PinholeCamera::FromK(s.camera.K, s.camera.width, s.camera.height);
   const Eigen::Vector2d c = pin.Project(s.camera_from_reference * Eigen::Vector3d(0, 0, 28));
-  const cv::Vec3b v = frame.at<cv::Vec3b>(static_cast<int>(std::lround(c.y())), static_cast<int>(std::lround(c.x())));
+  const cv::Vec3b v = frame.at<cv::Vec3b>(static_cast<int>(std::lround(c.y())),
+                                          static_cast<int>(std::lround(c.x())));
   const cv::Scalar t = OverlayRenderer::TumourColour(0), bg(60, 60, 140);
   // Between the video and the tumour colour on every channel where they differ (α = 0.55).
   for (int ch = 0; ch < 3; ++ch) {

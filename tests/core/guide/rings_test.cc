@@ -13,12 +13,6 @@
 namespace resectar::guide {
 namespace {
 
-geometry::TriMesh Sphere(double r, const Eigen::Vector3d& c, int level) {
-  geometry::TriMesh m = geometry::MakeIcosphere(level, r);
-  m.V = m.V.rowwise() + c.transpose();
-  return m;
-}
-
 geometry::TriMesh Union(const geometry::TriMesh& a, const geometry::TriMesh& b) {
   geometry::TriMesh m;
   m.V.resize(a.V.rows() + b.V.rows(), 3);
@@ -28,7 +22,8 @@ geometry::TriMesh Union(const geometry::TriMesh& a, const geometry::TriMesh& b) 
   return m;
 }
 
-double DistanceToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+double DistanceToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& a,
+                      const Eigen::Vector3d& b) {
   const Eigen::Vector3d u = (b - a).normalized();
   return ((q - a) - (q - a).dot(u) * u).norm();
 }
@@ -37,9 +32,11 @@ double DistanceToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& a, const 
 geometry::TriMesh Slab(double a, double depth) {
   geometry::TriMesh m;
   m.V.resize(8, 3);
-  for (int i = 0; i < 8; ++i) m.V.row(i) << (i & 1 ? a : -a), (i & 2 ? a : -a), (i & 4 ? 0.0 : -depth);
+  for (int i = 0; i < 8; ++i)
+    m.V.row(i) << (i & 1 ? a : -a), (i & 2 ? a : -a), (i & 4 ? 0.0 : -depth);
   // Outward-facing quads (corner indices by bit: x = 1, y = 2, z = 4), two triangles each.
-  const int q[6][4] = {{4, 5, 7, 6}, {0, 2, 3, 1}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+  const int q[6][4] = {{4, 5, 7, 6}, {0, 2, 3, 1}, {0, 1, 5, 4},
+                       {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
   m.F.resize(12, 3);
   for (int f = 0; f < 6; ++f) {
     m.F.row(2 * f) << q[f][0], q[f][1], q[f][2];
@@ -61,14 +58,16 @@ double TangentHitX(const Eigen::Vector3d& port, const Eigen::Vector3d& c, double
 TEST(GuidanceRing, SphereUnderAPlaneFromAPortOnItsNormalGivesTheAnalyticCircle) {
   const double r = 8, h = 100;
   const Eigen::Vector3d c(0, 0, -15), port(0, 0, h);
-  const RingResult ring = ComputeGuidanceRing(Slab(150, 60), Sphere(r, c, 6), port);
+  const RingResult ring =
+      ComputeGuidanceRing(Slab(150, 60), geometry::MakeIcosphere(6, r, c), port);
   ASSERT_EQ(ring.status, RingStatus::kOk) << ring.message;
   ASSERT_EQ(ring.loops.size(), 1u);
   // The tangent cone's half-angle is asin(r / |port − c|); it meets the plane at h·tan(α).
   const double rho = h * std::tan(std::asin(r / (port - c).norm()));
   for (const Eigen::Vector3d& p : ring.loops[0]) {
-    EXPECT_NEAR(p.z(), 0.0, 1e-6);                     // on the organ surface
-    EXPECT_NEAR(std::hypot(p.x(), p.y()), rho, 0.06);  // sphere faceting + 1 px of the virtual camera
+    EXPECT_NEAR(p.z(), 0.0, 1e-6);  // on the organ surface
+    EXPECT_NEAR(std::hypot(p.x(), p.y()), rho,
+                0.06);  // sphere faceting + 1 px of the virtual camera
   }
   EXPECT_NEAR(ring.perimeter_mm, 2 * M_PI * rho, 0.01 * 2 * M_PI * rho);
 }
@@ -76,7 +75,8 @@ TEST(GuidanceRing, SphereUnderAPlaneFromAPortOnItsNormalGivesTheAnalyticCircle) 
 TEST(GuidanceRing, SphereUnderAPlaneFromAnObliquePortGivesTheAnalyticConic) {
   const double r = 8;
   const Eigen::Vector3d c(0, 0, -15), port(70, 0, 100);
-  const RingResult ring = ComputeGuidanceRing(Slab(150, 60), Sphere(r, c, 6), port);
+  const RingResult ring =
+      ComputeGuidanceRing(Slab(150, 60), geometry::MakeIcosphere(6, r, c), port);
   ASSERT_EQ(ring.status, RingStatus::kOk) << ring.message;
   ASSERT_EQ(ring.loops.size(), 1u);
   double x_lo = 1e9, x_hi = -1e9, y_lo = 1e9, y_hi = -1e9;
@@ -103,7 +103,8 @@ TEST(GuidanceRing, SphereUnderAPlaneFromAnObliquePortGivesTheAnalyticConic) {
 TEST(GuidanceRing, AxialPortGivesTheAnalyticCircle) {
   const double R = 40, r = 8;
   const Eigen::Vector3d c(0, 0, 20), port(0, 0, 200);
-  const RingResult ring = ComputeGuidanceRing(Sphere(R, Eigen::Vector3d::Zero(), 6), Sphere(r, c, 5), port);
+  const RingResult ring =
+      ComputeGuidanceRing(geometry::MakeIcosphere(6, R), geometry::MakeIcosphere(5, r, c), port);
   ASSERT_EQ(ring.status, RingStatus::kOk) << ring.message;
   ASSERT_EQ(ring.loops.size(), 1u);
   // The cone from the port tangent to the margin, cut by the organ sphere.
@@ -122,7 +123,8 @@ TEST(GuidanceRing, AxialPortGivesTheAnalyticCircle) {
 TEST(GuidanceRing, ObliquePortRingIsTheTangentConeOnTheOrgan) {
   const double R = 40, r = 6;
   const Eigen::Vector3d c(10, -5, 25), port(-90, 60, 150);
-  const RingResult ring = ComputeGuidanceRing(Sphere(R, Eigen::Vector3d::Zero(), 6), Sphere(r, c, 5), port);
+  const RingResult ring =
+      ComputeGuidanceRing(geometry::MakeIcosphere(6, R), geometry::MakeIcosphere(5, r, c), port);
   ASSERT_EQ(ring.status, RingStatus::kOk) << ring.message;
   ASSERT_EQ(ring.loops.size(), 1u);
   double lo = 1e9, hi = 0;
@@ -140,23 +142,26 @@ TEST(GuidanceRing, ObliquePortRingIsTheTangentConeOnTheOrgan) {
 }
 
 TEST(GuidanceRing, TwoLobesGiveTwoLoops) {
-  const geometry::TriMesh margin = Union(Sphere(5, {-12, 0, 22}, 4), Sphere(5, {12, 0, 22}, 4));
-  const RingResult ring = ComputeGuidanceRing(Sphere(40, Eigen::Vector3d::Zero(), 6), margin, {0, 0, 200});
+  const geometry::TriMesh margin = Union(geometry::MakeIcosphere(4, 5, Eigen::Vector3d(-12, 0, 22)),
+                                         geometry::MakeIcosphere(4, 5, Eigen::Vector3d(12, 0, 22)));
+  const RingResult ring = ComputeGuidanceRing(geometry::MakeIcosphere(6, 40), margin, {0, 0, 200});
   ASSERT_EQ(ring.status, RingStatus::kOk) << ring.message;
   EXPECT_EQ(ring.loops.size(), 2u);
 }
 
 TEST(GuidanceRing, MarginPastTheOrganSilhouetteIsReportedOffOrgan) {
   const RingResult ring =
-      ComputeGuidanceRing(Sphere(40, Eigen::Vector3d::Zero(), 6), Sphere(8, {36, 0, 0}, 4), {0, 0, 200});
+      ComputeGuidanceRing(geometry::MakeIcosphere(6, 40),
+                          geometry::MakeIcosphere(4, 8, Eigen::Vector3d(36, 0, 0)), {0, 0, 200});
   EXPECT_EQ(ring.status, RingStatus::kOffOrgan);
   EXPECT_GT(ring.off_organ_fraction, 0.05);
 }
 
 TEST(GuidanceRing, StructureInTheWayIsReportedBlocked) {
-  const geometry::TriMesh obstacle = Sphere(4, {0, 0, 42}, 4);
-  const RingResult ring = ComputeGuidanceRing(Sphere(40, Eigen::Vector3d::Zero(), 6), Sphere(8, {0, 0, 20}, 4),
-                                              {0, 0, 200}, {&obstacle});
+  const geometry::TriMesh obstacle = geometry::MakeIcosphere(4, 4, Eigen::Vector3d(0, 0, 42));
+  const RingResult ring = ComputeGuidanceRing(
+      geometry::MakeIcosphere(6, 40), geometry::MakeIcosphere(4, 8, Eigen::Vector3d(0, 0, 20)),
+      {0, 0, 200}, {&obstacle});
   EXPECT_EQ(ring.status, RingStatus::kBlocked);
   EXPECT_GT(ring.blocked_fraction, 0.1);
   EXPECT_FALSE(ring.loops.empty());
@@ -164,7 +169,8 @@ TEST(GuidanceRing, StructureInTheWayIsReportedBlocked) {
 
 TEST(GuidanceRing, PortInsideTheMarginHasNoRing) {
   const RingResult ring =
-      ComputeGuidanceRing(Sphere(40, Eigen::Vector3d::Zero(), 6), Sphere(8, {0, 0, 20}, 4), {0, 0, 21});
+      ComputeGuidanceRing(geometry::MakeIcosphere(6, 40),
+                          geometry::MakeIcosphere(4, 8, Eigen::Vector3d(0, 0, 20)), {0, 0, 21});
   EXPECT_EQ(ring.status, RingStatus::kNoRegion);
   EXPECT_TRUE(ring.loops.empty());
 }
