@@ -1,4 +1,5 @@
-# app/: the `resectar` executable — a command table, one Run<Command>() per command.
+# app/: the `resectar` executable — a command table, one option binding + one core/pipeline call
+# per command.
 add_executable(resectar
   cli.cc cli.h
   cmd_annotate.cc
@@ -13,8 +14,7 @@ add_executable(resectar
   cmd_track.cc
   commands.h
   main.cc
+  option_cli.cc option_cli.h
 )
 target_include_directories(resectar PRIVATE ${PROJECT_SOURCE_DIR})
-target_compile_definitions(resectar PRIVATE
-  RESECTAR_SAMPLE_CASES_DIR="${PROJECT_SOURCE_DIR}/sample_cases")
-target_link_libraries(resectar PRIVATE resectar_base resectar_io resectar_fem resectar_prep resectar_recon resectar_reg resectar_track resectar_guide resectar_phantom resectar_eval CLI11::CLI11)
+target_link_libraries(resectar PRIVATE resectar_pipeline resectar_base resectar_io CLI11::CLI11)

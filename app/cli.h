@@ -1,24 +1,19 @@
-// Shared machinery of the `resectar` commands: console progress, logging to the console and
-// to CASE/logs/, reports, options files, stale-input warnings and exit codes (DESIGN.md §3).
+// Shared machinery of the `resectar` commands: console progress, console logging, Ctrl-C as
+// cancellation, and printing a stage's result with its exit code (DESIGN.md §3). The stages
+// themselves (reports, logs in CASE/logs/, stale-input warnings) live in core/pipeline.
 #pragma once
 
 #include <chrono>
-#include <filesystem>
 #include <functional>
 #include <memory>
 #include <string>
-#include <vector>
-
-#include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
 
 #include "core/base/log.h"
+#include "core/base/option_set.h"
 #include "core/base/progress.h"
-#include "core/base/report.h"
+#include "core/pipeline/stage.h"
 
 namespace resectar::app {
-
-namespace fs = std::filesystem;
 
 enum ExitCode { kExitOk = 0, kExitFailed = 1, kExitUsage = 2 };
 
@@ -38,64 +33,57 @@ class ConsoleProgress {
   std::chrono::steady_clock::time_point last_draw_{};
 };
 
-// Everything a command's Run function gets.
+// Everything a command's runner gets.
 class CommandContext {
  public:
   CommandContext(std::string command, base::LogLevel console_level);
   ~CommandContext();
 
   const std::string& command() const { return command_; }
-  // A Progress wired to the console bar (and cancellation on SIGINT).
-  base::Progress progress();
-  // Starts logging into CASE/logs/<command>-<UTC time>.log; returns the log path.
-  fs::path AttachCaseLog(const fs::path& case_dir);
-  double elapsed_s() const;
-  // Logs a warning for each stale input (see base::FindStaleInputs).
-  void WarnIfStale(const fs::path& case_dir, const std::vector<std::string>& inputs);
-  // Fills version, elapsed time and the command (this one, unless report.command names the
-  // stage, as when demo runs prepare) and writes CASE/reports/<command>.json.
-  fs::path WriteReport(const fs::path& case_dir, base::Report report);
-  // The same for a report at any path.
-  void WriteReportFile(const fs::path& path, base::Report report);
+  // The console bar as a stage's progress callback.
+  base::ProgressCallback progress();
+  // Set by Ctrl-C.
+  const base::CancellationToken& cancel() const;
   ConsoleProgress& console() { return console_; }
+  // Prints a stage's result — its summary and report on success, the reason on failure — and
+  // returns the exit code.
+  int Finish(const pipeline::StageResult& result);
 
  private:
   std::string command_;
-  std::chrono::steady_clock::time_point start_;
   ConsoleProgress console_;
   int console_sink_ = 0;
-  int file_sink_ = 0;
-  std::shared_ptr<std::ofstream> log_file_;
 };
 
 // One row of the command table.
 struct Command {
   std::string name;
   std::string summary;
-  // Adds the command's options to its subcommand; returns the function that runs it.
-  std::function<std::function<int(CommandContext&)>(CLI::App* sub)> setup;
+  // Declares the command's options into `set` (bound to state the runner owns) and returns the
+  // function that runs it.
+  std::function<std::function<int(CommandContext&)>(base::OptionSet& set)> setup;
 };
 
-// Reads a flat JSON object of option values for `sub` and turns it into command-line words
-// placed before the user's own arguments (so that the command line wins). Throws InputError
-// naming the file and any key that is not an option of the command.
-std::vector<std::string> OptionsFileArguments(const fs::path& file, const CLI::App& sub);
-
-// The effective value of every option of `sub` (given, from a file, or default), for reports.
-nlohmann::json EffectiveOptions(const CLI::App& sub);
-
-// Runs a stage whose `body` fills and writes `report`. When the body throws a base::Error (not a
-// cancellation), the report is written as "failed" with the error's message and the error is
-// rethrown, so that every stage leaves a report saying why it stopped.
-int RunWithFailureReport(const fs::path& case_dir, base::Report& report, CommandContext& context,
-                         const std::function<int()>& body);
-
-// A stage's result into `report` and on disk: logs the warnings, records the inputs and outputs
-// with their hashes (PNG images and camera streams, "camera:N", are not recorded), the metrics,
-// status and message; returns the report's path.
-fs::path WriteStageReport(const fs::path& case_dir, base::Report& report, CommandContext& context, bool ok,
-                          const std::string& message, const nlohmann::json& metrics,
-                          const std::vector<std::string>& inputs, const std::vector<std::string>& outputs,
-                          const std::vector<std::string>& warnings);
+// A command that runs one stage on --case DIR with options `Options` (declared by
+// Options::Declare): `run(case, options, progress, cancel)`.
+template <typename Options, typename Run>
+Command CaseCommand(std::string name, std::string summary, std::string case_help, Run run) {
+  Command c;
+  c.name = std::move(name);
+  c.summary = std::move(summary);
+  c.setup = [case_help, run](base::OptionSet& set) -> std::function<int(CommandContext&)> {
+    struct State {
+      std::string case_dir;
+      Options options;
+    };
+    auto state = std::make_shared<State>();
+    set.Path("case", state->case_dir, case_help.c_str(), true);
+    state->options.Declare(set);
+    return [state, run](CommandContext& context) {
+      return context.Finish(run(state->case_dir, state->options, context.progress(), context.cancel()));
+    };
+  };
+  return c;
+}
 
 }  // namespace resectar::app

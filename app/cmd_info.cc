@@ -7,39 +7,32 @@
 
 namespace resectar::app {
 
-namespace {
-struct InfoOptions {
-  std::string path;   // file or folder to describe
-  bool json = false;  // print JSON instead of text
-  bool Check() const { return !path.empty(); }
-};
-
-int RunInfo(const InfoOptions& options, CommandContext& /*context*/) {
-  const io::Description d = io::Describe(options.path);
-  if (options.json) {
-    std::cout << d.ToJson().dump(2) << std::endl;
-  } else {
-    std::cout << d.ToText();
-  }
-  if (!d.ok()) {
-    std::cerr << "resectar info: " << options.path << ": " << d.errors.size()
-              << (d.errors.size() == 1 ? " problem: " : " problems, first: ") << d.errors.front()
-              << std::endl;
-    return kExitFailed;
-  }
-  return kExitOk;
-}
-}  // namespace
-
 Command InfoCommand() {
   Command c;
   c.name = "info";
   c.summary = "describe a mesh, label volume, point cloud, calibration, COLMAP model, video or case";
-  c.setup = [](CLI::App* sub) {
-    auto options = std::make_shared<InfoOptions>();
-    sub->add_option("path", options->path, "file or folder to describe")->required();
-    sub->add_flag("--json", options->json, "print JSON instead of text");
-    return [options](CommandContext& context) { return RunInfo(*options, context); };
+  c.setup = [](base::OptionSet& set) -> std::function<int(CommandContext&)> {
+    struct State {
+      std::string path;
+      bool json = false;
+    };
+    auto state = std::make_shared<State>();
+    set.Positional("path", state->path, "file or folder to describe");
+    set.Flag("json", state->json, "print JSON instead of text");
+    return [state](CommandContext&) {
+      const io::Description d = io::Describe(state->path);
+      if (state->json) {
+        std::cout << d.ToJson().dump(2) << std::endl;
+      } else {
+        std::cout << d.ToText();
+      }
+      if (!d.ok()) {
+        std::cerr << "resectar info: " << state->path << ": " << d.errors.size()
+                  << (d.errors.size() == 1 ? " problem: " : " problems, first: ") << d.errors.front() << std::endl;
+        return kExitFailed;
+      }
+      return kExitOk;
+    };
   };
   return c;
 }

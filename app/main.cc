@@ -2,9 +2,12 @@
 // Exit codes: 0 ok, 1 failed (one-line reason on stderr), 2 bad usage.
 #include <cstring>
 #include <iostream>
+#include <memory>
 
 #include "app/cli.h"
 #include "app/commands.h"
+#include "app/option_cli.h"
+#include "core/base/file_util.h"
 #include "core/base/error.h"
 #include "core/base/report.h"
 
@@ -50,15 +53,18 @@ int main(int argc, char** argv) {
   app.option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
   std::vector<std::function<int(resectar::app::CommandContext&)>> runners;
   std::vector<CLI::App*> subs;
+  std::vector<std::unique_ptr<resectar::base::OptionSet>> sets;
   std::string options_file;
   for (const auto& c : table) {
     CLI::App* sub = app.add_subcommand(c.name, c.summary);
-    sub->add_option("--options", options_file, "read option values from a JSON file");
+    sub->add_option("--options", options_file, "read option values from a JSON file {\"name\": value}");
     subs.push_back(sub);
-    runners.push_back(c.setup(sub));
+    sets.push_back(std::make_unique<resectar::base::OptionSet>(c.name));
+    runners.push_back(c.setup(*sets.back()));
+    resectar::app::BindOptions(sub, *sets.back());
   }
 
-  // Options from a file go in front of the user's words for the chosen command.
+  // Options from a file are applied before the command line is parsed, so the command line wins.
   for (std::size_t i = 0; i < args.size(); ++i) {
     std::string file;
     if (args[i] == "--options" && i + 1 < args.size()) {
@@ -70,14 +76,16 @@ int main(int argc, char** argv) {
     }
     std::size_t cmd = 0;
     while (cmd < args.size() && args[cmd].rfind("-", 0) == 0) ++cmd;
-    CLI::App* sub = nullptr;
-    for (auto* s : subs) {
-      if (cmd < args.size() && s->get_name() == args[cmd]) sub = s;
+    std::size_t which = subs.size();
+    for (std::size_t k = 0; k < subs.size(); ++k) {
+      if (cmd < args.size() && subs[k]->get_name() == args[cmd]) which = k;
     }
-    if (!sub) break;  // CLI11 reports the missing or unknown command
+    if (which == subs.size()) break;  // CLI11 reports the missing or unknown command
     try {
-      const auto words = resectar::app::OptionsFileArguments(file, *sub);
-      args.insert(args.begin() + static_cast<std::ptrdiff_t>(cmd) + 1, words.begin(), words.end());
+      const std::string text = resectar::base::ReadFileBytes(file, 16u << 20);
+      const nlohmann::json j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+      if (j.is_discarded()) throw resectar::base::FormatError(file, "not valid JSON");
+      sets[which]->ApplyJson(j, file);
     } catch (const resectar::base::Error& e) {
       std::cerr << "resectar: error: " << e.what() << std::endl;
       return kExitUsage;
@@ -100,6 +108,15 @@ int main(int argc, char** argv) {
   const auto level = quiet     ? resectar::base::LogLevel::kWarning
                      : verbose ? resectar::base::LogLevel::kDebug
                                : resectar::base::LogLevel::kInfo;
+  // Required options may come from --options FILE, so they are checked here, not by CLI11.
+  for (const auto& f : sets[index]->fields()) {
+    const nlohmann::json v = f.get();
+    if (f.info.required && (v.is_null() || (v.is_string() && v.get<std::string>().empty()))) {
+      std::cerr << "resectar " << name << ": " << f.info.Flag() << " is required (see resectar " << name
+                << " --help)" << std::endl;
+      return kExitUsage;
+    }
+  }
   resectar::app::CommandContext context(name, level);
   try {
     return runners[index](context);

@@ -5,11 +5,13 @@ add_library(resectar_base STATIC
   file_util.cc file_util.h
   log.cc log.h
   options.cc options.h
+  option_set.cc option_set.h
   process.cc process.h
   progress.cc progress.h
   report.cc report.h
   resources.cc resources.h
   sha256.cc sha256.h
+  staged_dir.cc staged_dir.h
   thread_pool.cc thread_pool.h
 )
 target_include_directories(resectar_base

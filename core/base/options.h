@@ -13,14 +13,25 @@ namespace internal {
 bool OptionCheckFailed(const char* expression, const char* file, int line);
 }  // namespace internal
 
-// The condition that made the last Check() on this thread fail ("" if none).
+// The condition that made the last Check() on this thread fail ("" if none). Cleared by
+// ClearOptionFailure(), which CheckOptions and base::CheckOptionSet call before each Check(), so
+// a reason never comes from an earlier check.
 std::string LastOptionFailure();
+void ClearOptionFailure();
+
+namespace internal {
+// Records `reason` as written ("--frames: must be ≥ 1"); returns false.
+bool OptionCheckFailedWith(const std::string& reason);
+}  // namespace internal
 
 // Runs options.Check() and throws InputError("invalid <what> options: <condition>") on failure.
 template <typename Options>
 void CheckOptions(const Options& options, const std::string& what) {
+  ClearOptionFailure();
   if (!options.Check()) {
-    throw InputError("invalid " + what + " options: " + LastOptionFailure());
+    const std::string reason = LastOptionFailure();
+    throw InputError("invalid " + what + " options: " +
+                     (reason.empty() ? "the combination of values is not allowed" : reason));
   }
 }
 
@@ -31,4 +42,13 @@ void CheckOptions(const Options& options, const std::string& what) {
     if (!(expr)) {                                                                \
       return ::resectar::base::internal::OptionCheckFailed(#expr, __FILE__, __LINE__); \
     }                                                                             \
+  } while (false)
+
+// A check whose failure names the flag(s) and the reason, for relations between fields:
+// RESECTAR_CHECK_OPTION_MSG(max > min, "--max-depth must exceed --min-depth").
+#define RESECTAR_CHECK_OPTION_MSG(expr, reason)                                      \
+  do {                                                                              \
+    if (!(expr)) {                                                                  \
+      return ::resectar::base::internal::OptionCheckFailedWith(reason);             \
+    }                                                                               \
   } while (false)

@@ -48,6 +48,7 @@ json Report::ToJson() const {
   j["inputs"] = RecordsToJson(inputs);
   j["outputs"] = RecordsToJson(outputs);
   j["metrics"] = metrics;
+  j["warnings"] = warnings;
   return j;
 }
 
@@ -62,8 +63,8 @@ Report Report::FromJson(const json& j, const std::string& source) {
   };
   r.command = str("command");
   r.status = str("status");
-  if (r.status != "ok" && r.status != "failed") {
-    throw FormatError(source, "must be \"ok\" or \"failed\"", "field 'status'");
+  if (r.status != "ok" && r.status != "warning" && r.status != "failed") {
+    throw FormatError(source, "must be \"ok\", \"warning\" or \"failed\"", "field 'status'");
   }
   r.message = j.value("message", "");
   if (j.contains("elapsed_s") && j["elapsed_s"].is_number()) r.elapsed_s = j["elapsed_s"];
@@ -72,6 +73,11 @@ Report Report::FromJson(const json& j, const std::string& source) {
   r.inputs = RecordsFromJson(j, "inputs", source);
   r.outputs = RecordsFromJson(j, "outputs", source);
   if (j.contains("metrics")) r.metrics = j["metrics"];
+  if (j.contains("warnings") && j["warnings"].is_array()) {
+    for (const auto& w : j["warnings"]) {
+      if (w.is_string()) r.warnings.push_back(w.get<std::string>());
+    }
+  }
   return r;
 }
 
@@ -143,7 +149,7 @@ std::vector<std::string> FindStaleInputs(const fs::path& case_dir,
   for (const auto& input : inputs) {
     const std::string rel = fs::path(input).lexically_normal().generic_string();
     for (const auto& r : reports) {
-      if (r.status != "ok") continue;
+      if (r.status == "failed") continue;
       const auto out = std::find_if(r.outputs.begin(), r.outputs.end(),
                                     [&](const FileRecord& f) { return f.path == rel; });
       if (out == r.outputs.end()) continue;

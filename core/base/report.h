@@ -22,7 +22,7 @@ struct FileRecord {
 
 struct Report {
   std::string command;
-  std::string status = "ok";  // "ok" or "failed"
+  std::string status = "ok";  // "ok", "warning" (ok, with warnings) or "failed"
   std::string message;
   double elapsed_s = 0.0;
   std::string version;
@@ -30,6 +30,7 @@ struct Report {
   std::vector<FileRecord> inputs;
   std::vector<FileRecord> outputs;
   nlohmann::json metrics = nlohmann::json::object();
+  std::vector<std::string> warnings;
 
   nlohmann::json ToJson() const;
   // Throws FormatError naming `source` when the JSON lacks a field or has a wrong type.
@@ -39,7 +40,8 @@ struct Report {
 // The program version, e.g. "0.1.0".
 std::string Version();
 
-// Builds the record of a file inside the case (hashing it). Throws IoError.
+// Builds the record of a file inside the case (hashing it): `file` is absolute or relative to
+// the case folder (never to the working directory). Throws IoError.
 FileRecord RecordFile(const fs::path& case_dir, const fs::path& file);
 
 // Writes CASE/reports/<report.command>.json atomically; returns its path.

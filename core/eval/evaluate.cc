@@ -1,5 +1,7 @@
 #include "core/eval/evaluate.h"
 
+#include "core/base/option_set.h"
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -34,6 +36,12 @@
 #include "core/track/live.h"
 
 namespace resectar::eval {
+
+void EvaluateOptions::Declare(base::OptionSet& set) {
+  set.Int("frames", frames_per_video, "", "frames checked against the truth poses per video", base::AtLeast(1));
+  set.Int("cut-stride", cut_frame_stride, "", "the cut-along-the-ray metric on every Nth confidently tracked frame",
+          base::AtLeast(1));
+}
 
 namespace fs = std::filesystem;
 using nlohmann::json;

@@ -11,14 +11,25 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/base/options.h"
 #include "core/base/progress.h"
+
+namespace resectar::base {
+class OptionSet;
+}
 
 namespace resectar::eval {
 
 struct EvaluateOptions {
   int frames_per_video = 6;  // frames checked against the truth poses per video
   int cut_frame_stride = 5;  // the cut-along-the-ray metric on every Nth confidently tracked frame
-  bool Check() const { return frames_per_video >= 1 && cut_frame_stride >= 1; }
+  // The flags of `evaluate`.
+  void Declare(base::OptionSet& set);
+  bool Check() const {
+    RESECTAR_CHECK_OPTION_MSG(frames_per_video >= 1, "--frames: must be ≥ 1");
+    RESECTAR_CHECK_OPTION_MSG(cut_frame_stride >= 1, "--cut-stride: must be ≥ 1");
+    return true;
+  }
 };
 
 struct EvaluateResult {

@@ -1,5 +1,7 @@
 #include "core/phantom/annotate_sim.h"
 
+#include "core/base/option_set.h"
+
 #include <algorithm>
 #include <cmath>
 #include <random>
@@ -19,6 +21,20 @@ namespace resectar::phantom {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
+
+void SimulateAnnotationOptions::Declare(base::OptionSet& set) {
+  set.Seed("seed", seed, "random seed of the simulated operator");
+  set.IntList("keyframes", keyframes, "frames to annotate, e.g. 0,30,60 (default: keyframes/keyframes.json)",
+              base::AtLeast(0));
+  set.Int("contour-keyframes", contour_keyframes, "", "keyframes that get strokes", {1, 64});
+  set.Double("stroke-offset", stroke_offset_px, "px", "how far strokes stray from the silhouette", {0, 30});
+  set.Int("init-pairs", init_pairs, "", "initialisation correspondences", {4, 50});
+  set.Double("init-pixel-noise", init_pixel_noise_px, "px", "image error of each correspondence, per axis",
+             base::AtLeast(0));
+  set.Double("init-model-noise", init_model_noise_mm, "mm", "model error of each correspondence, per axis",
+             base::AtLeast(0));
+  set.Double("lasso-margin", lasso_margin_px, "px", "surroundings kept by the crop lasso", {0, 400});
+}
 
 bool SimulateAnnotationOptions::Check() const {
   RESECTAR_CHECK_OPTION(contour_keyframes >= 1 && contour_keyframes <= 64);

@@ -15,6 +15,10 @@
 
 #include "core/io/annotations.h"
 
+namespace resectar::base {
+class OptionSet;
+}
+
 namespace resectar::phantom {
 
 struct SimulateAnnotationOptions {
@@ -27,6 +31,8 @@ struct SimulateAnnotationOptions {
   double init_pixel_noise_px = 2.0; // [px], per axis
   double init_model_noise_mm = 1.5; // [mm], per axis
   double lasso_margin_px = 40.0;    // how much surroundings the lasso keeps [px]
+  // The simulated operator's flags of `annotate --simulate`.
+  void Declare(base::OptionSet& set);
   bool Check() const;
 };
 

@@ -1,5 +1,8 @@
 #include "core/phantom/phantom.h"
 
+#include "core/base/staged_dir.h"
+#include "core/base/option_set.h"
+
 #include <algorithm>
 #include <cmath>
 #include <random>
@@ -30,6 +33,32 @@ namespace resectar::phantom {
 namespace fs = std::filesystem;
 using geometry::TriMesh;
 using nlohmann::json;
+
+void PhantomOptions::Declare(base::OptionSet& set) {
+  set.Seed("seed", seed, "random seed (same seed and options, same bytes)");
+  set.String("organ", organ, "kidney, uterus, or a closed surface file [mm]");
+  set.Int("tumours", num_tumours, "", "number of tumours", {1, 4});
+  set.Flag("lobulated", lobulated, "bumpy tumours");
+  set.Double("deformation", deformation, "",
+             "intra-operative deformation magnitude (0 = rigid, 1 = default, 1.25 = strongest)", {0, 1.25});
+  set.Double("exploration-s", exploration_s, "s", "exploration video length", {2, 120});
+  set.Double("live-s", live_s, "s", "live video length", {2, 120});
+  set.Double("fps", fps, "1/s", "frame rate", {5, 60});
+  set.Int("width", width, "px", "image width", {160, 4096});
+  set.Int("height", height, "px", "image height", {120, 4096});
+  set.Double("noise", noise_sigma, "grey levels", "sensor noise", {0, 30});
+  set.Double("occlusion", occlusion, "", "tool occlusion amount in the live video", {0, 1});
+  set.Flag("label-volume", label_volume, "also write preop/labels.nii.gz");
+  set.Flag("stereo", stereo, "add a right camera and right-eye videos");
+  set.Double("baseline", stereo_baseline_mm, "mm", "stereo baseline", {1, 20});
+  set.Double("background-detail", background_detail, "",
+             "texture contrast of the surroundings (0 = featureless, 1 = full): the share of reconstructed points "
+             "off the organ",
+             {0, 1});
+  set.Flag("preop-only", preop_only,
+           "write only case.json, preop/, calibration/, ports.json and phantom.json (no videos or ground truth), "
+           "as the bundled sample case is committed");
+}
 
 bool PhantomOptions::Check() const {
   RESECTAR_CHECK_OPTION(!organ.empty());
@@ -369,14 +398,30 @@ std::string PoseRow(int frame, double time, const Eigen::Isometry3d& T) {
 
 }  // namespace
 
+namespace {
+PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, const base::Progress& progress);
+}  // namespace
+
 PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, const base::Progress& progress) {
   base::CheckOptions(o, "phantom");
   std::error_code ec;
   if (fs::exists(out, ec) && (!fs::is_directory(out, ec) || !fs::is_empty(out, ec))) {
     throw base::InputError(out.string() + ": exists and is not an empty folder; the phantom is written only into a new or empty one");
   }
-  fs::create_directories(out, ec);
-  if (ec) throw base::IoError(out.string(), "cannot create: " + ec.message());
+  const fs::path parent = fs::absolute(out).parent_path();
+  fs::create_directories(parent, ec);
+  if (ec) throw base::IoError(parent.string(), "cannot create: " + ec.message());
+  // Written beside `out` and moved in complete: a failed or killed run leaves no half case.
+  base::ResultTransaction tx("phantom");
+  const PhantomResult result = GeneratePhantomInto(tx.Stage(out), o, progress);
+  progress.ThrowIfCancelled();
+  tx.Commit();
+  return result;
+}
+
+namespace {
+PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, const base::Progress& progress) {
+  std::error_code ec;
   std::mt19937 rng(o.seed);
   PhantomResult result;
   progress.Report(0.0, "organ and tumours");
@@ -883,6 +928,7 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
   progress.Report(1.0, "done");
   return result;
 }
+}  // namespace
 
 std::vector<std::string> RestorePhantomCase(const fs::path& case_dir, const base::Progress& progress) {
   std::error_code ec;

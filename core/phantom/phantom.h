@@ -15,6 +15,10 @@
 
 #include "core/base/progress.h"
 
+namespace resectar::base {
+class OptionSet;
+}
+
 namespace resectar::phantom {
 
 struct PhantomOptions {
@@ -46,6 +50,8 @@ struct PhantomOptions {
   // videos and ground truth: how the bundled sample case is committed (`demo` regenerates the
   // rest from phantom.json).
   bool preop_only = false;
+  // The flags of `phantom`.
+  void Declare(base::OptionSet& set);
   bool Check() const;
   // phantom.json: every option that changes the case's bytes (preop_only excluded).
   nlohmann::json ToJson() const;

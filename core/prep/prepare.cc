@@ -1,5 +1,8 @@
 #include "core/prep/prepare.h"
 
+#include "core/base/staged_dir.h"
+#include "core/base/option_set.h"
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -30,10 +33,28 @@ namespace fs = std::filesystem;
 using geometry::TriMesh;
 using nlohmann::json;
 
+const char* ToString(Mesher m) { return m == Mesher::kTetgen ? "tetgen" : "grid"; }
+
+void PrepareOptions::Declare(base::OptionSet& set) {
+  set.Enum("mesher", mesher, {{Mesher::kGrid, "grid"}, {Mesher::kTetgen, "tetgen"}},
+           "grid (the paper's 6 mm vertex grid) or tetgen (conforming)");
+  set.Double("spacing", spacing_mm, "mm", "grid spacing", {0.5, 50.0});
+  set.OptionalDouble("margin", margin_mm, "mm", "safe margin for every tumour", "per tumour from case.json, else 5",
+                     {0.1, 50.0});
+  set.Double("margin-voxel", margin_voxel_mm, "mm", "distance-grid spacing for margins (0: w/8)", base::AtLeast(0));
+  set.Double("tetgen-quality", tetgen.radius_edge_ratio, "", "TetGen radius-edge bound (-q)", base::AtLeast(1.0));
+  set.Double("tetgen-max-volume", tetgen.max_volume_mm3, "mm³", "TetGen maximum tet volume (-a; 0: none)",
+             base::AtLeast(0));
+  set.Int("tetgen-surface-triangles", tetgen_surface_triangles, "",
+          "decimate the organ surface to about this many triangles for TetGen", base::AtLeast(100));
+  set.Int("target-triangles", label_surface.target_triangles, "",
+          "decimate organ surfaces from label volumes to about this many triangles (0: keep all)", base::AtLeast(0));
+  set.NoFlag("units-check", units_check, "accept an organ whose size looks like a unit mistake");
+}
+
 bool PrepareOptions::Check() const {
-  RESECTAR_CHECK_OPTION(mesher == "grid" || mesher == "tetgen");
   RESECTAR_CHECK_OPTION(spacing_mm > 0.5 && spacing_mm <= 50.0);
-  RESECTAR_CHECK_OPTION(margin_mm < 0 || (margin_mm > 0 && margin_mm <= 50.0));
+  RESECTAR_CHECK_OPTION(!margin_mm || (*margin_mm > 0 && *margin_mm <= 50.0));
   RESECTAR_CHECK_OPTION(margin_voxel_mm >= 0);
   RESECTAR_CHECK_OPTION(tetgen.Check());
   RESECTAR_CHECK_OPTION(tetgen_surface_triangles >= 100);
@@ -111,7 +132,7 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   read.assume_space = space;
   read.convert_to = space;
   auto margin_for = [&](const io::TumourEntry* entry) {
-    if (options.margin_mm > 0) return options.margin_mm;
+    if (options.margin_mm) return *options.margin_mm;
     return entry ? entry->margin_mm : 5.0;
   };
   json label_volumes = json::object();
@@ -252,14 +273,14 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   timings["margins_s"] = timer.Lap();
 
   // ---- 4. The FEM.
-  progress.Report(0.55, "building the FEM (" + options.mesher + ")");
+  progress.Report(0.55, std::string("building the FEM (") + ToString(options.mesher) + ")");
   std::vector<std::unique_ptr<geometry::SurfaceQuery>> tumour_queries;
   for (const auto& t : tumours) tumour_queries.push_back(std::make_unique<geometry::SurfaceQuery>(t.mesh));
   Eigen::MatrixX3d V;
   Eigen::MatrixX4i T;
   fem::GridModel grid;
-  json mesher = {{"type", options.mesher}};
-  if (options.mesher == "grid") {
+  json mesher = {{"type", ToString(options.mesher)}};
+  if (options.mesher == Mesher::kGrid) {
     Eigen::Vector3d lo = organ_stats.bbox_min, hi = organ_stats.bbox_max;
     for (const auto& t : tumours) {
       lo = lo.cwiseMin(t.mesh.V.colwise().minCoeff().transpose());
@@ -353,7 +374,7 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
 
   // ---- 6. Embeddings.
   progress.Report(0.85, "embedding the surfaces");
-  const bool trilinear = options.mesher == "grid";
+  const bool trilinear = options.mesher == Mesher::kGrid;
   auto embed = [&](const TriMesh& m) {
     return trilinear ? fem::EmbedTrilinear(grid, m.V) : fem::EmbedBarycentric(V, T, m.V);
   };
@@ -382,11 +403,9 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   // ---- 7. The package, written beside the old one and swapped in when complete.
   progress.Report(0.92, "writing the model package");
   const fs::path final_dir = case_dir / "model";
-  const fs::path tmp_dir = case_dir / ".model.partial";
-  std::error_code ec;
-  fs::remove_all(tmp_dir, ec);
-  fs::create_directories(tmp_dir);
-  try {
+  base::ResultTransaction tx("prepare");
+  const fs::path tmp_dir = tx.Stage(final_dir);
+  {
     const auto name = io::StructureFileName;
     io::WriteVtpWithData(tmp_dir / "organ.vtp", organ.mesh, space, EmbeddingData(organ_embedding, k));
     for (std::size_t i = 0; i < tumours.size(); ++i) {
@@ -429,14 +448,11 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
     for (const auto& in : result.inputs) inputs.push_back({{"path", in}, {"sha256", base::Sha256File(case_dir / in)}});
     model["inputs"] = inputs;
     base::WriteFileAtomic(tmp_dir / "model.json", model.dump(2) + "\n");
-    fs::remove_all(final_dir, ec);
-    fs::rename(tmp_dir, final_dir, ec);
-    if (ec) throw base::IoError(final_dir.string(), "cannot replace the model package: " + ec.message());
-  } catch (...) {
-    fs::remove_all(tmp_dir, ec);
-    throw;
+    progress.ThrowIfCancelled();
+    tx.Commit();
   }
   for (const auto& e : fs::directory_iterator(final_dir)) {
+    if (e.path().filename().string()[0] == '.') continue;
     result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
   }
   std::sort(result.outputs.begin(), result.outputs.end());
@@ -469,7 +485,7 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   m["repairs"] = repairs;
   for (const auto& [key, value] : timings.items()) m["time_" + key] = Round(value.get<double>(), 4);
   result.ok = true;
-  result.message = "model with " + std::to_string(T.rows()) + " tets (" + options.mesher + "), " +
+  result.message = "model with " + std::to_string(T.rows()) + " tets (" + ToString(options.mesher) + "), " +
                    std::to_string(tumours.size()) + " tumour(s) with safe margins";
   progress.Report(1.0, "done");
   return result;

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -15,13 +16,20 @@
 #include "core/geometry/surface_repair.h"
 #include "core/prep/tetgen.h"
 
+namespace resectar::base {
+class OptionSet;
+}
+
 namespace resectar::prep {
 
+enum class Mesher { kGrid, kTetgen };  // the core paper's vertex grid; a conforming TetGen mesh
+const char* ToString(Mesher m);
+
 struct PrepareOptions {
-  std::string mesher = "grid";   // "grid" (core paper) or "tetgen" (conforming)
+  Mesher mesher = Mesher::kGrid;
   double spacing_mm = 6.0;       // grid spacing h [mm]
-  double margin_mm = -1.0;       // safe margin w for every tumour [mm]; < 0: per tumour from
-                                 // case.json (default 5)
+  std::optional<double> margin_mm;  // safe margin w for every tumour [mm]; unset: per tumour
+                                    // from case.json (default 5)
   double margin_voxel_mm = 0.0;  // distance-grid spacing for margins [mm]; 0: w/8
   bool units_check = true;       // refuse organs whose size says "wrong unit"
   TetgenOptions tetgen;
@@ -29,6 +37,8 @@ struct PrepareOptions {
                                         // (the FEM need not follow every segmentation voxel)
   geometry::RepairOptions repair;
   geometry::LabelSurfaceOptions label_surface;
+  // The flags of `prepare` (and the GUI's Prepare form).
+  void Declare(base::OptionSet& set);
   bool Check() const;
 };
 

@@ -1,7 +1,11 @@
 #include "core/recon/reconstruct.h"
 
+#include "core/base/staged_dir.h"
+#include "core/base/option_set.h"
+
 #include <algorithm>
 #include <chrono>
+#include <memory>
 #include <cmath>
 
 #include <opencv2/imgcodecs.hpp>
@@ -18,9 +22,31 @@ namespace resectar::recon {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+const char* ToString(StereoMode m) {
+  switch (m) {
+    case StereoMode::kOff: return "off";
+    case StereoMode::kSideBySide: return "side-by-side";
+    case StereoMode::kInterlaced: return "interlaced";
+    default: return "auto";
+  }
+}
+
+void ReconstructOptions::Declare(base::OptionSet& set) {
+  set.Int("keyframes", keyframes.intervals, "", "keyframe intervals N (§2.3)", {2, 500});
+  set.Enum("stereo", stereo,
+           {{StereoMode::kAuto, "auto"}, {StereoMode::kOff, "off"}, {StereoMode::kSideBySide, "side-by-side"},
+            {StereoMode::kInterlaced, "interlaced"}},
+           "auto (two videos in case.json), off, side-by-side, interlaced");
+  set.NoFlag("retry", retry, "do not retry with twice the keyframes when SfM fails");
+  set.Double("colmap-timeout", sfm.timeout_s, "s", "limit per COLMAP step", {1, 86400});
+  set.Int("sift-features", sfm.max_num_features, "", "SIFT features per keyframe", base::AtLeast(500));
+  set.Double("dense-scale", dense.image_scale, "", "image scale for stereo matching", {0.1, 1.0});
+  set.Double("min-texture", min_texture, "corners/Mpx", "refuse keyframes with fewer corners per megapixel",
+             base::AtLeast(0));
+}
+
 bool ReconstructOptions::Check() const {
   RESECTAR_CHECK_OPTION(keyframes.Check() && sfm.Check() && dense.Check());
-  RESECTAR_CHECK_OPTION(stereo == "auto" || stereo == "off" || stereo == "side-by-side" || stereo == "interlaced");
   RESECTAR_CHECK_OPTION(min_texture >= 0);
   return true;
 }
@@ -84,9 +110,9 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
   result.inputs = {"case.json", m.calibration, m.exploration_video};
   // Stereo: two files named in case.json, or one video holding both views.
   StereoLayout layout = StereoLayout::kMono;
-  if (o.stereo == "auto" && !m.exploration_video_right.empty()) layout = StereoLayout::kTwoFiles;
-  if (o.stereo == "side-by-side") layout = StereoLayout::kSideBySide;
-  if (o.stereo == "interlaced") layout = StereoLayout::kInterlaced;
+  if (o.stereo == StereoMode::kAuto && !m.exploration_video_right.empty()) layout = StereoLayout::kTwoFiles;
+  if (o.stereo == StereoMode::kSideBySide) layout = StereoLayout::kSideBySide;
+  if (o.stereo == StereoMode::kInterlaced) layout = StereoLayout::kInterlaced;
   if (layout != StereoLayout::kMono && !calibration.is_stereo()) {
     throw base::InputError((case_dir / m.calibration).string() + ": stereo video but the calibration has no right camera "
                            "(camera_matrix_right, distortion_coefficients_right, R, T); use --stereo off");
@@ -101,16 +127,18 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
       result.inputs.push_back(m.ports);
     }
   }
-  const fs::path stage = case_dir / ".reconstruct.partial";
+  // keyframes/, sfm/ and cloud/ are replaced as one unit, only when the new ones are complete.
   std::error_code ec;
-  fs::remove_all(stage, ec);
-  struct Cleanup {
-    fs::path dir;
-    ~Cleanup() {
-      std::error_code e;
-      fs::remove_all(dir, e);
-    }
-  } cleanup{stage};
+  std::unique_ptr<base::ResultTransaction> tx;
+  fs::path kf_dir, sfm_dir, cloud_dir;
+  auto restage = [&] {
+    tx.reset();  // drops an earlier attempt's staging folders
+    tx = std::make_unique<base::ResultTransaction>("reconstruct");
+    kf_dir = tx->Stage(case_dir / "keyframes");
+    sfm_dir = tx->Stage(case_dir / "sfm");
+    cloud_dir = tx->Stage(case_dir / "cloud");
+  };
+  restage();
 
   std::vector<Keyframe> keyframes;
   SfmResult sfm;
@@ -136,19 +164,19 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
       result.metrics["keyframes_asked"] = kopt.intervals;
       return result;
     }
-    fs::create_directories(stage / "keyframes" / "images", ec);
-    if (layout != StereoLayout::kMono) fs::create_directories(stage / "keyframes" / "images_right", ec);
+    fs::create_directories(kf_dir / "images", ec);
+    if (layout != StereoLayout::kMono) fs::create_directories(kf_dir / "images_right", ec);
     std::vector<int> frames;
     for (const auto& k : keyframes) {
       frames.push_back(k.frame);
-      if (!cv::imwrite((stage / "keyframes" / "images" / KeyframeImageName(k.frame)).string(), k.image)) {
-        throw base::IoError((stage / "keyframes" / "images").string(), "cannot write keyframe images");
+      if (!cv::imwrite((kf_dir / "images" / KeyframeImageName(k.frame)).string(), k.image)) {
+        throw base::IoError((kf_dir / "images").string(), "cannot write keyframe images");
       }
-      if (!k.image_right.empty()) cv::imwrite((stage / "keyframes" / "images_right" / KeyframeImageName(k.frame)).string(), k.image_right);
+      if (!k.image_right.empty()) cv::imwrite((kf_dir / "images_right" / KeyframeImageName(k.frame)).string(), k.image_right);
     }
     t_keyframes += Seconds(t0);
     t0 = std::chrono::steady_clock::now();
-    sfm = RunColmapSfm(stage / "sfm", stage / "keyframes" / "images", calibration.left, frames, o.sfm, p.Sub(0.15, 1.0), log_line);
+    sfm = RunColmapSfm(sfm_dir, kf_dir / "images", calibration.left, frames, o.sfm, p.Sub(0.15, 1.0), log_line);
     t_sfm += Seconds(t0);
     const bool enough = sfm.ok && sfm.camera_from_world.size() * 2 >= frames.size();
     if (enough) break;
@@ -167,7 +195,7 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
     result.warnings.push_back("SfM failed with " + std::to_string(kopt.intervals) + " keyframe intervals (" + sfm.message +
                               "); retried with " + std::to_string(2 * kopt.intervals));
     kopt.intervals *= 2;
-    fs::remove_all(stage, ec);
+    restage();
   }
   if (!sfm.unposed.empty()) {
     std::string list;
@@ -269,16 +297,13 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
              {"keyframes", kf},
              {"unposed", unposed}};
   if (scale_mm > 0) kj["scale_mm_per_sfm_unit"] = scale_mm;
-  base::WriteFileAtomic(stage / "keyframes" / "keyframes.json", kj.dump(1) + "\n");
-  io::WritePointCloud(stage / "cloud" / "dense.ply", dense.cloud);
-  for (const char* dir : {"keyframes", "sfm", "cloud"}) {
-    fs::remove_all(case_dir / dir, ec);
-    fs::rename(stage / dir, case_dir / dir, ec);
-    if (ec) throw base::IoError((case_dir / dir).string(), "cannot move the reconstruction into the case: " + ec.message());
-  }
+  base::WriteFileAtomic(kf_dir / "keyframes.json", kj.dump(1) + "\n");
+  io::WritePointCloud(cloud_dir / "dense.ply", dense.cloud);
+  progress.ThrowIfCancelled();
+  tx->Commit();
   for (const char* dir : {"keyframes", "cloud"}) {
     for (const auto& e : fs::recursive_directory_iterator(case_dir / dir)) {
-      if (e.is_regular_file()) result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
+      if (e.is_regular_file() && e.path().filename().string()[0] != '.') result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
     }
   }
   std::sort(result.outputs.begin(), result.outputs.end());

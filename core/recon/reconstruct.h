@@ -16,15 +16,26 @@
 #include "core/recon/keyframes.h"
 #include "core/recon/sfm.h"
 
+namespace resectar::base {
+class OptionSet;
+}
+
 namespace resectar::recon {
+
+// How the exploration video holds stereo: two files in case.json (auto), none, one video with
+// the eyes side by side or interlaced by rows.
+enum class StereoMode { kAuto, kOff, kSideBySide, kInterlaced };
+const char* ToString(StereoMode m);
 
 struct ReconstructOptions {
   KeyframeOptions keyframes;
   SfmOptions sfm;
   DenseOptions dense;
-  std::string stereo = "auto";  // auto (two videos in case.json), off, side-by-side, interlaced
+  StereoMode stereo = StereoMode::kAuto;
   bool retry = true;            // when SfM fails, double the intervals and retry once (§2.3)
   double min_texture = 50.0;    // keyframes' median corners per megapixel below this: refuse
+  // The flags of `reconstruct` (and the GUI's Reconstruct form).
+  void Declare(base::OptionSet& set);
   bool Check() const;
 };
 

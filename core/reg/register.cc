@@ -52,9 +52,23 @@ RegistrationPreset LoadRegistrationPreset(const std::string& name) {
   return r;
 }
 
+const char* ToString(Terms t) {
+  switch (t) {
+    case Terms::kPoints: return "points";
+    case Terms::kContours: return "contours";
+    default: return "both";
+  }
+}
+
+const char* ToString(ScaleMode m) {
+  switch (m) {
+    case ScaleMode::kFree: return "free";
+    case ScaleMode::kFixed: return "fixed";
+    default: return "auto";
+  }
+}
+
 bool RegisterOptions::Check() const {
-  RESECTAR_CHECK_OPTION(terms == "both" || terms == "points" || terms == "contours");
-  RESECTAR_CHECK_OPTION(scale == "auto" || scale == "free" || scale == "fixed");
   RESECTAR_CHECK_OPTION(fixed_scale >= 0 && lambda_contour >= 0 && lambda_internal >= 0);
   RESECTAR_CHECK_OPTION(levels >= 1 && levels <= 12);
   RESECTAR_CHECK_OPTION(iterations_per_level >= 1 && final_iterations >= 1 && rigid_iterations >= 1);
@@ -299,8 +313,8 @@ class Solver {
   Solver(const RegistrationModel& model, const RegistrationInput& in, const RegistrationPreset& preset,
          const RegisterOptions& options, RegisterResult* result)
       : model_(model), in_(in), preset_(preset), o_(options), result_(result), pool_(options.threads) {
-    use_points_ = options.terms != "contours" && in.cloud.size() > 0;
-    use_contours_ = options.terms != "points" && !in.views.empty();
+    use_points_ = options.terms != Terms::kContours && in.cloud.size() > 0;
+    use_contours_ = options.terms != Terms::kPoints && !in.views.empty();
     // An even subsample of the cloud (a fixed stride keeps it deterministic).
     const int n = in.cloud.size();
     const int m = options.max_points > 0 ? std::min(options.max_points, n) : n;
@@ -600,7 +614,7 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
   if (!(in.initial_scale > 0) || !std::isfinite(in.initial_scale)) throw base::InputError("register: the initial scale must be positive");
   Solver solver(model, in, preset, options, &result);
   if (!solver.use_points() && !solver.use_contours()) {
-    result.message = options.terms == "contours" ? "contours only, but no keyframe has contour fragments"
+    result.message = options.terms == Terms::kContours ? "contours only, but no keyframe has contour fragments"
                                                  : "no data: the cropped cloud is empty and no keyframe has contour fragments";
     return result;
   }

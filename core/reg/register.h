@@ -43,9 +43,16 @@ struct RegistrationPreset {
 // for a malformed file.
 RegistrationPreset LoadRegistrationPreset(const std::string& name);
 
+// The data terms (the paper's three modes).
+enum class Terms { kBoth, kPoints, kContours };
+// How s is treated: fixed when the reconstruction is stereo (auto), estimated, or given.
+enum class ScaleMode { kAuto, kFree, kFixed };
+const char* ToString(Terms t);
+const char* ToString(ScaleMode m);
+
 struct RegisterOptions {
-  std::string terms = "both";     // points | contours | both (the paper's three modes)
-  std::string scale = "auto";     // auto (fixed when the reconstruction is stereo), free, fixed
+  Terms terms = Terms::kBoth;
+  ScaleMode scale = ScaleMode::kAuto;
   double fixed_scale = 0.0;       // mm per SfM unit when scale = fixed (0: the stereo reconstruction's)
   std::string preset;             // organ preset; empty: the model's organ type
   double lambda_contour = 0.0;    // > 0 overrides the preset

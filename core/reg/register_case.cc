@@ -1,5 +1,8 @@
 #include "core/reg/register_case.h"
 
+#include "core/base/staged_dir.h"
+#include "core/base/option_set.h"
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -24,6 +27,29 @@
 #include "core/recon/reconstruct.h"
 
 namespace resectar::reg {
+
+void CaseRegisterOptions::Declare(base::OptionSet& set) {
+  RegisterOptions& o = solver;
+  set.Enum("terms", o.terms, {{Terms::kBoth, "both"}, {Terms::kPoints, "points"}, {Terms::kContours, "contours"}},
+           "data terms: both, points (cloud only), contours (contours only)");
+  set.Enum("scale", o.scale, {{ScaleMode::kAuto, "auto"}, {ScaleMode::kFree, "free"}, {ScaleMode::kFixed, "fixed"}},
+           "auto (fixed for a stereo reconstruction), free, fixed");
+  set.Double("fixed-scale", o.fixed_scale, "mm/unit", "s with --scale fixed (0: the stereo reconstruction's)",
+             base::AtLeast(0));
+  set.String("preset", o.preset, "organ preset in resources/registration.json (empty: the model's organ type)");
+  set.Double("lambda-contour", o.lambda_contour, "", "contour weight (0: the preset's)", base::AtLeast(0));
+  set.Double("lambda-internal", o.lambda_internal, "", "final internal-energy weight (0: the preset's)",
+             base::AtLeast(0));
+  set.Int("levels", o.levels, "", "stiff-to-flexible levels", {1, 12});
+  set.Int("iterations", o.iterations_per_level, "", "Gauss-Newton iterations per level", base::AtLeast(1));
+  set.Int("max-points", o.max_points, "", "cloud points used (even subsample; 0 = all)", base::AtLeast(0));
+  set.InverseFlag("rigid", o.deformable, "only the rigid + scale baseline");
+  set.Flag("ceres-lm", o.ceres_lm, "Ceres' Levenberg-Marquardt instead of Gauss-Newton (comparison)");
+  set.Double("max-median-mm", o.max_median_point_mm, "mm", "fail when the median cloud distance exceeds this",
+             {0.01, 1000});
+  set.Double("band", snap.band_px, "px", "how far from a stroke its edge may be (intelligent scissors)", {1, 50});
+  set.Int("threads", o.threads, "", "worker threads (0 = all cores)", {0, 256});
+}
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -147,12 +173,12 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   }
   const io::InitAnnotations init = io::ReadInit(ann / "init.json", ctx);
   result.inputs.push_back("annotations/init.json");
-  const bool want_contours = options.solver.terms != "points";
+  const bool want_contours = options.solver.terms != Terms::kPoints;
   io::ContourAnnotations contours;
   if (fs::exists(ann / "contours.json")) {
     contours = io::ReadContours(ann / "contours.json", ctx);
     result.inputs.push_back("annotations/contours.json");
-  } else if (options.solver.terms == "contours") {
+  } else if (options.solver.terms == Terms::kContours) {
     throw base::InputError((ann / "contours.json").string() + " is missing: --terms contours needs contour strokes");
   } else if (want_contours) {
     result.warnings.push_back("no annotations/contours.json: registering with the point cloud only");
@@ -198,7 +224,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   }
   result.inputs.push_back("cloud/dense.ply");
   result.metrics["cloud_points"] = cloud.size();
-  if (cloud.size() == 0 && options.solver.terms != "contours") {
+  if (cloud.size() == 0 && options.solver.terms != Terms::kContours) {
     throw base::InputError("the cropped cloud is empty: the lasso in " + (ann / "crop.json").string() +
                            " keeps no point of " + dense.string());
   }
@@ -239,7 +265,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   // ---- Initialisation.
   progress.Report(0.1, "initialising (PnP + scale)");
   const auto& k1 = pose_of(init.frame, (ann / "init.json").string());
-  const bool fixed = options.solver.scale == "fixed" || (options.solver.scale == "auto" && stereo_scale > 0);
+  const bool fixed = options.solver.scale == ScaleMode::kFixed || (options.solver.scale == ScaleMode::kAuto && stereo_scale > 0);
   InitResult ir;
   if (fixed) {
     // The scale is known (stereo, or given): PnP only.
@@ -253,7 +279,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   } else {
     ir = Initialise(init, model.organ.rest, cloud, k1.camera_from_world, K, width, height, options.init);
   }
-  if (options.solver.terms == "points" && !fixed) {
+  if (options.solver.terms == Terms::kPoints && !fixed) {
     result.warnings.push_back("--terms points with a free scale: the cloud alone determines s poorly (a uniformly "
                               "smaller organ fits a cloud of one side as well); on the default phantom s ended 10 % off "
                               "and the tumours 12 mm off with a 0.12 mm cloud fit. Use contours or a fixed (stereo) scale.");
@@ -316,9 +342,9 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
 
   // ---- Outputs, staged.
   progress.Report(0.92, "writing the registration");
-  const fs::path stage = case_dir / ".register.partial";
+  base::ResultTransaction tx("register");
+  const fs::path stage = tx.Stage(case_dir / "registration");
   std::error_code ec;
-  fs::remove_all(stage, ec);
   fs::create_directories(stage / "rigid");
   const bool deformable = r.deformable.nodes.rows() > 0;
   const RegistrationState& final_state = deformable ? r.deformable : r.rigid;
@@ -441,7 +467,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
               {"frame", "reference: the SfM world scaled by s [mm]; keyframe i sees it through (R_i, s·t_i)"},
               {"status", "ok"},
               {"mode", deformable ? "deformable" : "rigid"},
-              {"terms", options.solver.terms},
+              {"terms", ToString(options.solver.terms)},
               {"preset", preset.name},
               {"lambda_contour", lc},
               {"lambda_internal", li},
@@ -468,11 +494,10 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
                     {"result", StateJson(r.rigid)}};
   base::WriteFileAtomic(stage / "result.json", res.dump(1) + "\n");
   base::WriteFileAtomic(stage / "rigid" / "result.json", rigid_res.dump(1) + "\n");
-  fs::remove_all(case_dir / "registration", ec);
-  fs::rename(stage, case_dir / "registration", ec);
-  if (ec) throw base::IoError((case_dir / "registration").string(), "cannot move the registration into the case: " + ec.message());
+  progress.ThrowIfCancelled();
+  tx.Commit();
   for (const auto& e : fs::recursive_directory_iterator(case_dir / "registration")) {
-    if (e.is_regular_file()) result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
+    if (e.is_regular_file() && e.path().filename().string()[0] != '.') result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
   }
   std::sort(result.outputs.begin(), result.outputs.end());
   mt["seconds_total"] = Seconds(t_start);

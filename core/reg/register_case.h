@@ -19,12 +19,18 @@
 #include "core/reg/init.h"
 #include "core/reg/register.h"
 
+namespace resectar::base {
+class OptionSet;
+}
+
 namespace resectar::reg {
 
 struct CaseRegisterOptions {
   RegisterOptions solver;
   SnapOptions snap;
   InitOptions init;
+  // The flags of `register` (and the GUI's Register form).
+  void Declare(base::OptionSet& set);
   bool Check() const { return solver.Check() && snap.Check() && init.Check(); }
 };
 

@@ -1,5 +1,8 @@
 #include "core/track/live.h"
 
+#include "core/base/staged_dir.h"
+#include "core/base/option_set.h"
+
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
@@ -36,9 +39,56 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
+void DeclareOverlayOptions(base::OptionSet& set, guide::OverlayOptions& o) {
+  set.String("port", o.port, "draw the rings from this port (ports.json name; empty: every port)");
+  set.Double("tumour-alpha", o.tumour_alpha, "", "opacity of the blended tumours", {0, 1});
+  set.Double("wire-alpha", o.wire_alpha, "", "opacity of the organ and margin wireframes", {0, 1});
+  set.NoFlag("organ-wireframe", o.organ_wireframe, "do not draw the organ's wireframe");
+  set.NoFlag("margin-wireframe", o.margin_wireframe, "do not draw the margins' wireframes");
+  set.NoFlag("legend", o.legend, "do not draw the legend");
+}
+
+void TrackCaseOptions::Declare(base::OptionSet& set) {
+  set.Path("video", video, "video file (default: the case's live video)");
+  set.Int("camera", camera, "", "camera device /dev/videoN instead of a file (-1: none)", {-1, 255});
+  set.Flag("realtime", realtime, "pace a file at its frame rate, dropping frames when behind (as a camera)");
+  set.Double("realtime-fps", realtime_fps, "1/s", "with --realtime, offer the frames at this rate (0: the file's)",
+             {0, 1000});
+  set.Int("max-frames", max_frames, "", "stop after this many frames (0 = all)", base::AtLeast(0));
+  set.NoFlag("composite", composite, "track only, without compositing the overlay");
+  set.NoFlag("background", database.background, "no features of the surroundings (organ moves relative to them)");
+  set.Int("db-features", database.features_per_keyframe, "", "ORB features per keyframe in the database",
+          base::AtLeast(50));
+  set.Int("db-detect-width", database.detect_max_width, "px",
+          "keyframes are downscaled to at most this width for detection", base::AtLeast(160));
+  set.Int("detect-width", tracker.detect_max_width, "px", "live frames are downscaled to at most this width for detection",
+          base::AtLeast(160));
+  set.NoFlag("prior", tracker.use_prior, "match every frame against the whole database (no prior pose)");
+  set.Int("features", tracker.features, "", "ORB features per live frame", base::AtLeast(50));
+  set.Double("ratio", tracker.ratio, "", "Lowe's ratio test", {0.01, 0.99});
+  set.Double("ransac-px", tracker.ransac_px, "px", "RANSAC inlier threshold", {0.1, 50});
+  set.Int("min-inliers", tracker.min_guided_inliers, "", "inliers after guided matching needed for a confident pose",
+          base::AtLeast(0));
+  set.Int("min-organ-inliers", tracker.min_organ_inliers, "", "of them, on the organ", base::AtLeast(0));
+  set.Double("min-inlier-ratio", tracker.min_inlier_ratio, "",
+             "RANSAC inliers / first matches needed for a confident pose", {0, 1});
+  set.Int("min-ransac-inliers", tracker.min_inliers, "", "RANSAC inliers among the first matches needed for a confident pose",
+          base::AtLeast(6));
+  set.Double("max-reprojection-px", tracker.max_reprojection_px, "px", "RMS reprojection error allowed for a confident pose",
+             {0.01, 100});
+  DeclareOverlayOptions(set, overlay);
+}
+
+void OverlayCaseOptions::Declare(base::OptionSet& set) {
+  set.IntList("frames", frames, "also write these frames as PNG (comma-separated indices)", base::AtLeast(0));
+  set.Int("every", every, "", "also write every Nth frame as PNG (0 = none)", base::AtLeast(0));
+  set.NoFlag("video", write_video, "no overlay video, PNG frames only");
+  DeclareOverlayOptions(set, overlay);
+}
+
 bool TrackCaseOptions::Check() const {
   RESECTAR_CHECK_OPTION(max_frames >= 0 && camera >= -1 && realtime_fps >= 0);
-  RESECTAR_CHECK_OPTION(video.empty() || camera < 0);
+  RESECTAR_CHECK_OPTION_MSG(video.empty() || camera < 0, "--video and --camera exclude each other");
   return tracker.Check() && database.Check() && overlay.Check();
 }
 
@@ -567,10 +617,9 @@ LiveResult RunOverlay(const fs::path& case_dir, const OverlayCaseOptions& option
     }
   }
   guide::OverlayRenderer renderer(live.scene, live.camera, options.overlay);
-  const fs::path stage = case_dir / "overlay.partial";
+  base::ResultTransaction tx("overlay");
+  const fs::path stage = tx.Stage(case_dir / "overlay");
   std::error_code ec;
-  fs::remove_all(stage, ec);
-  fs::create_directories(stage);
   cv::VideoWriter writer;
   if (options.write_video) {
     writer.open((stage / "overlay.avi").string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), source.fps > 0 ? source.fps : 25.0,
@@ -616,21 +665,12 @@ LiveResult RunOverlay(const fs::path& case_dir, const OverlayCaseOptions& option
   writer.release();
   base::WriteFileAtomic(stage / "rings.json",
                         guide::RingsToJson(live.scene.rings, live.scene.tumours, "reference (scaled SfM world)").dump(1) + "\n");
-  // Move the finished overlay in, replacing an earlier one only now (kept aside until then).
-  const fs::path out = case_dir / "overlay", old = case_dir / "overlay.old";
-  fs::remove_all(old, ec);
-  if (fs::exists(out)) {
-    fs::rename(out, old, ec);
-    if (ec) throw base::IoError(out.string(), "cannot move the earlier overlay aside: " + ec.message());
+  // The finished overlay replaces an earlier one only now.
+  tx.Commit();
+  const fs::path out = case_dir / "overlay";
+  for (const auto& e : fs::directory_iterator(out)) {
+    if (e.path().filename().string()[0] != '.') result.outputs.push_back(Relative(e.path(), case_dir));
   }
-  fs::rename(stage, out, ec);
-  if (ec) {
-    std::error_code ec2;
-    fs::rename(old, out, ec2);
-    throw base::IoError(out.string(), "cannot move the finished overlay into place: " + ec.message());
-  }
-  fs::remove_all(old, ec);
-  for (const auto& e : fs::directory_iterator(out)) result.outputs.push_back(Relative(e.path(), case_dir));
   std::sort(result.outputs.begin(), result.outputs.end());
   result.metrics["frames"] = index;
   result.metrics["frames_with_overlay"] = drawn;

@@ -22,6 +22,10 @@
 #include "core/io/calibration.h"
 #include "core/track/tracker.h"
 
+namespace resectar::base {
+class OptionSet;
+}
+
 namespace resectar::track {
 
 // What the live loop needs from a registered case.
@@ -54,6 +58,8 @@ struct TrackCaseOptions {
   TrackerOptions tracker;
   DatabaseOptions database;
   guide::OverlayOptions overlay;
+  // The flags of `track` (and the GUI's Live AR form).
+  void Declare(base::OptionSet& set);
   bool Check() const;
 };
 
@@ -95,8 +101,14 @@ struct OverlayCaseOptions {
   int every = 0;             // and every Nth frame (0: none)
   bool write_video = true;   // overlay/overlay.avi (Motion JPEG at the video's rate)
   guide::OverlayOptions overlay;
+  // The flags of `overlay`.
+  void Declare(base::OptionSet& set);
   bool Check() const;
 };
+
+// The overlay's drawing flags (layers, opacities, port), shared by `track`, `overlay` and the
+// GUI's layer controls.
+void DeclareOverlayOptions(base::OptionSet& set, guide::OverlayOptions& o);
 
 // Composites the tracked video (tracking/source.json) with tracking/poses.csv into overlay/:
 // overlay.avi, frame_NNNNNN.png, rings.json (the 3D ring polylines drawn, reference frame).

@@ -38,7 +38,7 @@ void BM_PrepareOpenHelp(benchmark::State& state) {
   m.calibration = "calibration/camera.yml";
   io::SaveCase(dir, m);
   PrepareOptions o;
-  o.mesher = tetgen ? "tetgen" : "grid";
+  o.mesher = tetgen ? resectar::prep::Mesher::kTetgen : resectar::prep::Mesher::kGrid;
   PrepareResult r;
   for (auto _ : state) r = RunPrepare(dir, o);
   state.counters["tets"] = r.metrics["tets"].get<double>();

@@ -140,7 +140,7 @@ TEST(Prepare, TetgenMesherGivesAConformingModel) {
   TempDir dir;
   SurfaceCase(dir.path());
   PrepareOptions o;
-  o.mesher = "tetgen";
+  o.mesher = prep::Mesher::kTetgen;
   const PrepareResult r = RunPrepare(dir.path(), o);
   ASSERT_TRUE(r.ok);
   // A conforming mesh fills the organ itself (within the decimation's error).

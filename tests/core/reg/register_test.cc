@@ -190,12 +190,12 @@ TEST(Register, DeformableRegistrationFollowsADentThatTheRigidBaselineCannot) {
 
 TEST(Register, EachDataTermAloneRegistersTheUndeformedOrgan) {
   const Scene scene(0.0);
-  for (const std::string terms : {"points", "contours"}) {
+  for (const Terms terms : {Terms::kPoints, Terms::kContours}) {
     RegisterOptions o = Fast();
     o.terms = terms;
     const RegisterResult r = Register(scene.model, scene.input, Preset(), o);
-    ASSERT_TRUE(r.ok) << terms << ": " << r.message;
-    EXPECT_LT(scene.TumourError(r.deformable), 2.0) << terms;
+    ASSERT_TRUE(r.ok) << ToString(terms) << ": " << r.message;
+    EXPECT_LT(scene.TumourError(r.deformable), 2.0) << ToString(terms);
   }
 }
 
@@ -212,7 +212,7 @@ TEST(Register, ReportsFailureWithoutOverlapOrAtTenTimesTheScale) {
       scene.input.cloud.normals.row(i) = (R * Eigen::Vector3d::UnitZ()).transpose();
     }
     RegisterOptions o = Fast();
-    o.terms = "points";
+    o.terms = Terms::kPoints;
     const RegisterResult r = Register(scene.model, scene.input, Preset(), o);
     EXPECT_FALSE(r.ok);
     EXPECT_FALSE(r.message.empty());

@@ -1,0 +1,15 @@
+# core/pipeline: the stage layer shared by app/ and ui/ (DESIGN.md §1): one Run<Stage>() per
+# stage, its report, the demo. Depends on every core module below it; nothing of Qt or VTK
+# rendering.
+add_library(resectar_pipeline STATIC
+  annotate.cc
+  demo.cc
+  fem_inspect.cc
+  stage.cc stage.h
+  stages.cc stages.h
+)
+target_link_libraries(resectar_pipeline
+  PUBLIC resectar_base resectar_io resectar_prep resectar_recon resectar_reg resectar_track resectar_phantom resectar_eval
+  PRIVATE resectar_fem)
+target_compile_definitions(resectar_pipeline PRIVATE
+  RESECTAR_SAMPLE_CASES_DIR="${PROJECT_SOURCE_DIR}/sample_cases")

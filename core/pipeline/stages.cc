@@ -1,0 +1,166 @@
+// The case stages over the core algorithms: each is its options check, the core call and the
+// lines a person reads; RunStage (stage.cc) does the rest.
+#include <sstream>
+
+#include "core/base/error.h"
+#include "core/base/log.h"
+#include "core/base/report.h"
+#include "core/pipeline/stages.h"
+
+namespace resectar::pipeline {
+
+namespace {
+
+std::string Num(const nlohmann::json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); }
+
+template <typename R>
+StageOutcome FromResult(const R& r) {
+  StageOutcome out;
+  out.ok = r.ok;
+  out.message = r.message;
+  out.metrics = r.metrics;
+  out.inputs = r.inputs;
+  out.outputs = r.outputs;
+  out.warnings = r.warnings;
+  return out;
+}
+
+void LogLineDebug(const std::string& line) { base::LogDebug() << line; }
+
+}  // namespace
+
+StageResult RunPrepare(const fs::path& case_dir, const prep::PrepareOptions& options, const ProgressCallback& progress,
+                       const CancellationToken& cancel) {
+  const StageSpec spec{"prepare", base::EffectiveOptions(options, "prepare"), {}};
+  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, "prepare");
+    std::vector<std::string> preop;
+    for (const auto& [field, path] : c.manifest.ReferencedPaths()) {
+      if (field.rfind("preop.", 0) == 0) preop.push_back(path);
+    }
+    const prep::PrepareResult r = prep::RunPrepare(c.dir, options, p);
+    StageOutcome out = FromResult(r);
+    out.ok = true;
+    const auto& m = r.metrics;
+    out.summary = {"nodes " + Num(m["nodes"]) + ", tets " + Num(m["tets"]) + ", quality min " + Num(m["quality_min"]) +
+                       " / median " + Num(m["quality_median"]),
+                   "organ " + Num(m["organ_volume_ml"]) + " ml, tumours " + Num(m["tumour_volume_ml"]) + " ml, margins " +
+                       Num(m["margin_volume_ml"]) + " ml",
+                   "model in " + (c.dir / "model").string()};
+    return out;
+  });
+}
+
+StageResult RunReconstruct(const fs::path& case_dir, const recon::ReconstructOptions& options,
+                           const ProgressCallback& progress, const CancellationToken& cancel) {
+  const StageSpec spec{"reconstruct", base::EffectiveOptions(options, "reconstruct"), {}};
+  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, "reconstruct");
+    const recon::ReconstructResult r = recon::RunReconstruct(c.dir, options, p, LogLineDebug);
+    StageOutcome out = FromResult(r);
+    // The keyframe images are many; the report keeps keyframes.json and the cloud.
+    out.outputs.clear();
+    for (const auto& o : r.outputs) {
+      if (o.rfind("cloud/", 0) == 0 || o == "keyframes/keyframes.json") out.outputs.push_back(o);
+    }
+    for (const auto& w : base::FindStaleInputs(c.dir, {c.manifest.exploration_video, c.manifest.calibration})) {
+      out.warnings.push_back(w);
+    }
+    if (r.ok) {
+      const auto& m = r.metrics;
+      out.summary = {"keyframes " + Num(m["keyframes_posed"]) + " posed of " + Num(m["keyframes_chosen"]) +
+                         ", reprojection error " + Num(m["mean_reprojection_error_px"]) + " px, " +
+                         Num(m["seconds_total"]) + " s",
+                     "cloud " + (c.dir / "cloud" / "dense.ply").string()};
+    }
+    return out;
+  });
+}
+
+StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions& options, const ProgressCallback& progress,
+                        const CancellationToken& cancel) {
+  const StageSpec spec{"register",
+                       base::EffectiveOptions(options, "register"),
+                       {"model/model.json", "keyframes/keyframes.json", "cloud/dense.ply", "annotations/init.json"}};
+  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, "register");
+    const reg::CaseRegisterResult r = reg::RunRegister(c.dir, options, p, LogLineDebug);
+    StageOutcome out = FromResult(r);
+    if (!r.ok) {
+      out.message += " (registration/ unchanged)";
+      return out;
+    }
+    const auto& m = r.metrics;
+    out.summary = {"initialisation: PnP RMS " + Num(m["init_reprojection_rms_px"]) + " px, s0 " + Num(m["init_scale"]) +
+                       (m.value("scale_fixed", false) ? " (fixed)" : ""),
+                   "rigid baseline: median " + Num(m["rigid_point_median_mm"]) + " mm, contour " +
+                       Num(m["rigid_contour_median_px"]) + " px",
+                   Num(m["iterations"]) + " iterations, " + Num(m["seconds_optimisation"]) + " s",
+                   "results " + (c.dir / "registration").string()};
+    return out;
+  });
+}
+
+StageResult RunTrack(const fs::path& case_dir, const track::TrackCaseOptions& options, const ProgressCallback& progress,
+                     const CancellationToken& cancel) {
+  const StageSpec spec{"track", base::EffectiveOptions(options, "track"),
+                       {"registration/result.json", "keyframes/keyframes.json"}};
+  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, "track");
+    StageOutcome out = FromResult(track::RunTrack(c.dir, options, p));
+    out.summary = {"poses " + (c.dir / "tracking" / "poses.csv").string()};
+    return out;
+  });
+}
+
+StageResult RunOverlay(const fs::path& case_dir, const track::OverlayCaseOptions& options,
+                       const ProgressCallback& progress, const CancellationToken& cancel) {
+  const StageSpec spec{"overlay", base::EffectiveOptions(options, "overlay"),
+                       {"tracking/poses.csv", "registration/result.json"}};
+  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, "overlay");
+    StageOutcome out = FromResult(track::RunOverlay(c.dir, options, p));
+    out.summary = {"overlay in " + (c.dir / "overlay").string()};
+    return out;
+  });
+}
+
+StageResult RunEvaluate(const fs::path& case_dir, const eval::EvaluateOptions& options,
+                        const ProgressCallback& progress, const CancellationToken& cancel) {
+  const StageSpec spec{"evaluate", base::EffectiveOptions(options, "evaluate"), {}};
+  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, "evaluate");
+    const eval::EvaluateResult r = eval::RunEvaluate(c.dir, options, p);
+    StageOutcome out;
+    out.ok = r.ok;
+    out.message = r.message;
+    out.metrics = r.metrics;
+    out.inputs = r.inputs;
+    for (const auto& problem : r.problems) out.warnings.push_back(problem);
+    out.summary = {r.metrics.dump(2)};
+    return out;
+  });
+}
+
+StageResult RunPhantom(const fs::path& out_dir, const phantom::PhantomOptions& options, const ProgressCallback& progress,
+                       const CancellationToken& cancel) {
+  StageSpec spec{"phantom", base::EffectiveOptions(options, "phantom"), {}};
+  spec.needs_case = false;
+  return RunStage(spec, out_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, "phantom");
+    const phantom::PhantomResult r = phantom::GeneratePhantom(c.dir, options, p);
+    StageOutcome out;
+    out.metrics = r.metrics;
+    out.outputs = r.outputs;
+    out.message = "phantom case with " + Num(r.metrics["tumours"]) + " tumour(s)";
+    std::string what = options.preop_only ? std::string("pre-operative files only, ")
+                                          : Num(r.metrics["exploration_frames"]) + " exploration and " +
+                                                Num(r.metrics["live_frames"]) + " live frames" +
+                                                (options.stereo ? " per eye, " : ", ");
+    out.summary = {c.dir.string() + " (" + what + Num(r.metrics["tumours"]) + " tumours, max strain " +
+                   Num(r.metrics["max_edge_strain"]) + ")"};
+    return out;
+  });
+}
+
+}  // namespace resectar::pipeline
