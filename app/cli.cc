@@ -85,7 +85,16 @@ int CommandContext::Finish(const pipeline::StageResult& r) {
     return kExitFailed;
   }
   std::cout << command_ << ": " << r.message << "\n";
-  for (const auto& line : r.summary) std::cout << "  " << line << "\n";
+  for (const auto& text : r.summary) {
+    std::size_t start = 0;
+    while (start <= text.size()) {  // every line of a multi-line summary indented
+      const std::size_t end = text.find('\n', start);
+      const std::string line = text.substr(start, end == std::string::npos ? std::string::npos : end - start);
+      if (!line.empty()) std::cout << "  " << line << "\n";
+      if (end == std::string::npos) break;
+      start = end + 1;
+    }
+  }
   if (!r.report.empty()) std::cout << "  report " << r.report.string() << "\n";
   std::cout << std::flush;
   return kExitOk;

@@ -7,6 +7,8 @@ set(RESECTAR_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH
 
 add_executable(resectar_unit_tests
   core/base/base_test.cc
+  core/base/option_set_test.cc
+  core/base/staged_dir_test.cc
   core/geometry/rasterizer_test.cc
   core/geometry/shading_test.cc
   core/geometry/surface_repair_test.cc
@@ -14,6 +16,7 @@ add_executable(resectar_unit_tests
   core/io/mesh_io_test.cc
   core/io/label_volume_test.cc
   core/io/other_io_test.cc
+  core/eval/metrics_test.cc
   core/guide/overlay_test.cc
   core/guide/rings_test.cc
   core/io/annotations_test.cc
@@ -54,6 +57,11 @@ add_test(NAME layering_catches_violations
   COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/data/layering_violation
           -P ${CMAKE_CURRENT_SOURCE_DIR}/layering.cmake)
 set_tests_properties(layering_catches_violations PROPERTIES WILL_FAIL TRUE)
+# ... and a wrong arrow in the module graph alone (base including reg, fem including core).
+add_test(NAME layering_catches_wrong_arrows
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/data/layering_wrong_arrow
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering.cmake)
+set_tests_properties(layering_catches_wrong_arrows PROPERTIES WILL_FAIL TRUE)
 
 # The executable: help, usage errors, info on every format, the bad-input corpus, demo.
 add_executable(resectar_make_test_files tools/make_test_files.cc)
@@ -67,6 +75,11 @@ add_test(NAME bad_input_corpus
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/bad_input_test.sh $<TARGET_FILE:resectar>
           ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
 set_tests_properties(bad_input_corpus PROPERTIES TIMEOUT 300)
+
+# The README's first command, verbatim, from the repository root (relative --out).
+add_test(NAME readme_demo_command
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/readme_test.sh ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar>)
+set_tests_properties(readme_demo_command PROPERTIES TIMEOUT 900)
 
 # The bundled sample case is the default phantom's small files: regenerate them, compare bytes.
 add_test(NAME sample_case_reproducible

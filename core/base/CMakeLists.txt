@@ -11,6 +11,7 @@ add_library(resectar_base STATIC
   report.cc report.h
   resources.cc resources.h
   sha256.cc sha256.h
+  stats.cc stats.h
   staged_dir.cc staged_dir.h
   thread_pool.cc thread_pool.h
 )

@@ -21,6 +21,10 @@ struct ProcessOptions {
   // Called for every complete output line (stdout and stderr merged), from the calling thread.
   std::function<void(const std::string& line)> on_line;
   CancellationToken cancel;  // kills the program when set
+  // Variables set in the program's environment on top of ours (NAME, value); `keep_existing`
+  // leaves a variable the user already set alone.
+  std::vector<std::pair<std::string, std::string>> environment;
+  bool keep_existing = true;
   bool Check() const;
 };
 

@@ -1,3 +1,4 @@
+#include "core/base/stats.h"
 #include "core/base/report.h"
 
 #include <algorithm>
@@ -112,14 +113,8 @@ json Distribution(std::vector<double> values) {
                               [](double v) { return !std::isfinite(v); }),
                values.end());
   if (values.empty()) return {{"median", nullptr}, {"p95", nullptr}, {"max", nullptr}};
-  std::sort(values.begin(), values.end());
-  auto quantile = [&](double q) {
-    const double pos = q * static_cast<double>(values.size() - 1);
-    const auto lo = static_cast<std::size_t>(std::floor(pos));
-    const auto hi = std::min(lo + 1, values.size() - 1);
-    return values[lo] + (values[hi] - values[lo]) * (pos - static_cast<double>(lo));
-  };
-  return {{"median", quantile(0.5)}, {"p95", quantile(0.95)}, {"max", values.back()}};
+  return {{"median", Quantile(values, 0.5)}, {"p95", Quantile(values, 0.95)},
+          {"max", *std::max_element(values.begin(), values.end())}};
 }
 
 std::vector<std::string> FindStaleInputs(const fs::path& case_dir,

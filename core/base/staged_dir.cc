@@ -153,17 +153,27 @@ void ResultTransaction::Commit() {
     fs::remove_all(e.staging, ec);
     fs::remove_all(AsidePath(e.staging), ec);
   }
+  // The markers only tell an interrupted commit's halves apart; a finished result carries none
+  // (so the same inputs still give the same bytes).
+  for (const auto& e : entries_) fs::remove(e.final_dir / kMarker, ec);
   fs::remove(journal_path, ec);
   done_ = true;
 }
 
-std::vector<std::string> RecoverInterruptedCommits(const fs::path& folder) {
+std::vector<std::string> RecoverInterruptedCommits(const fs::path& folder, const std::string& only_for) {
   std::vector<std::string> done;
   std::error_code ec;
   if (!fs::is_directory(folder, ec)) return done;
   std::vector<fs::path> journals, stagings;
   for (const auto& entry : fs::directory_iterator(folder, ec)) {
     const std::string name = entry.path().filename().string();
+    if (!only_for.empty()) {
+      const std::string journal_tail = "-" + only_for + ".json";
+      const bool ours = (name.size() > journal_tail.size() &&
+                         name.compare(name.size() - journal_tail.size(), journal_tail.size(), journal_tail) == 0) ||
+                        name.rfind("." + only_for + kStagingTag, 0) == 0;
+      if (!ours) continue;
+    }
     if (name.rfind(kJournalPrefix, 0) == 0 && entry.path().extension() == ".json") journals.push_back(entry.path());
     else if (!name.empty() && name[0] == '.' && name.find(kStagingTag) != std::string::npos) stagings.push_back(entry.path());
   }
@@ -185,8 +195,11 @@ std::vector<std::string> RecoverInterruptedCommits(const fs::path& folder) {
       }
       fs::remove_all(staging, ec);
       fs::remove_all(AsidePath(staging), ec);
+      if (MarkerId(final_dir) == id) fs::remove(final_dir / kMarker, ec);
     }
     fs::remove(jp, ec);
+    done.push_back("an interrupted `" + j.value("stage", std::string("?")) + "` commit in " + folder.string() +
+                   " is complete (its journal and old copies removed)");
   }
   for (const fs::path& s : stagings) {
     if (!fs::exists(s, ec)) continue;

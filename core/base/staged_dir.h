@@ -8,7 +8,8 @@
 //  - Each final folder is swapped with its staging folder by renameat2(RENAME_EXCHANGE): the
 //    path always names a complete folder. Where the file system cannot exchange, the old folder
 //    is renamed aside first (a moment without the folder; the journal finishes it).
-//  - The staging folders, which now hold the old results, are removed, then the journal.
+//  - The staging folders, which now hold the old results, are removed, then the markers of the
+//    final folders, then the journal.
 //
 // A process killed at any instant (SIGKILL: no destructor runs) leaves either no journal (the
 // old results stand; a left-over staging folder is swept later) or a journal that
@@ -64,7 +65,9 @@ class ResultTransaction {
 // Finishes every commit that was interrupted in `folder` (journals found there) and sweeps
 // staging folders left by processes that are gone. Returns one line per thing it did, for the
 // log. Throws IoError when a journal is unreadable or a swap fails.
-std::vector<std::string> RecoverInterruptedCommits(const fs::path& folder);
+// `only_for`: just the journals and staging folders of that entry of `folder` (a case's own
+// commit, such as phantom's, lives in the case's parent).
+std::vector<std::string> RecoverInterruptedCommits(const fs::path& folder, const std::string& only_for = "");
 
 // For RESECTAR_FAULT: SIGKILLs the process when the variable names this stage and point.
 void FaultPoint(const std::string& stage, const std::string& point);

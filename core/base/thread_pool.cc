@@ -1,6 +1,8 @@
 #include "core/base/thread_pool.h"
 
 #include <algorithm>
+#include <atomic>
+#include <memory>
 
 namespace resectar::base {
 
@@ -45,29 +47,45 @@ void ThreadPool::ParallelFor(std::ptrdiff_t begin, std::ptrdiff_t end,
                              const std::function<void(std::ptrdiff_t)>& fn) {
   const std::ptrdiff_t n = end - begin;
   if (n <= 0) return;
-  const std::ptrdiff_t chunks = std::min<std::ptrdiff_t>(n, num_threads() * 4);
-  if (chunks <= 1 || num_threads() == 1) {
+  const std::ptrdiff_t chunks = std::min<std::ptrdiff_t>(n, (num_threads() + 1) * 4);
+  if (chunks <= 1) {
     for (std::ptrdiff_t i = begin; i < end; ++i) fn(i);
     return;
   }
-  std::vector<std::future<void>> futures;
-  futures.reserve(chunks);
-  for (std::ptrdiff_t c = 0; c < chunks; ++c) {
-    const std::ptrdiff_t b = begin + n * c / chunks;
-    const std::ptrdiff_t e = begin + n * (c + 1) / chunks;
-    futures.push_back(Submit([b, e, &fn] {
-      for (std::ptrdiff_t i = b; i < e; ++i) fn(i);
-    }));
-  }
-  std::exception_ptr first;
-  for (auto& f : futures) {
-    try {
-      f.get();
-    } catch (...) {
-      if (!first) first = std::current_exception();
+  // Work sharing: the caller and up to num_threads() helpers take chunks from one counter, so
+  // the calling thread never idles, two callers on one pool both progress, and a call made while
+  // every worker is busy (or from inside a worker) still finishes on the caller alone.
+  struct Shared {
+    std::atomic<std::ptrdiff_t> next{0};
+    std::mutex mutex;
+    std::exception_ptr first;
+  };
+  auto shared = std::make_shared<Shared>();
+  auto run = [shared, begin, n, chunks, &fn] {
+    for (;;) {
+      const std::ptrdiff_t c = shared->next.fetch_add(1);
+      if (c >= chunks) return;
+      try {
+        for (std::ptrdiff_t i = begin + n * c / chunks, e = begin + n * (c + 1) / chunks; i < e; ++i) fn(i);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(shared->mutex);
+        if (!shared->first) shared->first = std::current_exception();
+      }
     }
-  }
-  if (first) std::rethrow_exception(first);
+  };
+  const std::ptrdiff_t helpers = std::min<std::ptrdiff_t>(num_threads(), chunks - 1);
+  std::vector<std::future<void>> futures;
+  futures.reserve(static_cast<std::size_t>(helpers));
+  for (std::ptrdiff_t h = 0; h < helpers; ++h) futures.push_back(Submit(run));
+  run();
+  for (auto& f : futures) f.get();
+  if (shared->first) std::rethrow_exception(shared->first);
+}
+
+ThreadPool& SharedThreadPool() {
+  // One worker fewer than the cores: the caller of ParallelFor works too.
+  static ThreadPool pool(std::max(1, static_cast<int>(std::thread::hardware_concurrency()) - 1));
+  return pool;
 }
 
 }  // namespace resectar::base

@@ -1,5 +1,8 @@
-// A fixed-size thread pool with futures and a blocking ParallelFor. Exceptions thrown by a
-// task reach the caller through its future (and through ParallelFor).
+// The project's one mechanism for parallel work in core/ (issue 8): a fixed-size thread pool
+// with futures and a blocking ParallelFor in which the calling thread works too. Exceptions
+// thrown by a task reach the caller through its future (and through ParallelFor). Dedicated
+// pipeline threads (the live loop's decode and detection stages) stay std::thread; fem/, a leaf
+// on Eigen alone, keeps its own fork-join threads.
 #pragma once
 
 #include <condition_variable>
@@ -32,8 +35,9 @@ class ThreadPool {
     return result;
   }
 
-  // Calls fn(i) for i in [begin, end) in contiguous chunks on the pool and waits. Rethrows the
-  // first exception. Runs inline when the range is small or the pool has one thread.
+  // Calls fn(i) for i in [begin, end) in contiguous chunks, on the caller and the pool, and
+  // waits. Rethrows the first exception. Safe to call from several threads at once and from a
+  // task of the same pool (the caller then does the work itself).
   void ParallelFor(std::ptrdiff_t begin, std::ptrdiff_t end,
                    const std::function<void(std::ptrdiff_t)>& fn);
 
@@ -47,5 +51,9 @@ class ThreadPool {
   std::condition_variable cv_;
   bool stopping_ = false;
 };
+
+// A process-wide pool (cores − 1 workers) for data-parallel loops that have no pool of their
+// own: shading, descriptor matching, ORB stripes.
+ThreadPool& SharedThreadPool();
 
 }  // namespace resectar::base

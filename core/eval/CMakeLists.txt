@@ -1,6 +1,7 @@
 # core/eval: metrics against ground truth, study statistics.
 add_library(resectar_eval STATIC
   evaluate.cc evaluate.h
+  metrics.cc metrics.h
 )
 target_link_libraries(resectar_eval PUBLIC resectar_base resectar_geometry resectar_io resectar_recon resectar_reg resectar_track resectar_guide
   PRIVATE opencv_imgproc)

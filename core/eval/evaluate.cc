@@ -1,4 +1,5 @@
 #include "core/eval/evaluate.h"
+#include "core/eval/metrics.h"
 
 #include "core/base/option_set.h"
 
@@ -48,6 +49,24 @@ using nlohmann::json;
 
 namespace {
 
+// A ground-truth JSON file; its malformed content is an error naming the file and what is wrong
+// ("[json.exception.type_error.302] type must be number, but is string"), never an internal one.
+json ReadTruthJson(const fs::path& path) {
+  try {
+    return json::parse(base::ReadFileBytes(path));
+  } catch (const json::exception& e) {
+    throw base::FormatError(path.string(), std::string("invalid JSON: ") + e.what());
+  }
+}
+template <typename F>
+void InTruthFile(const fs::path& path, F&& body) {
+  try {
+    body();
+  } catch (const json::exception& e) {
+    throw base::FormatError(path.string(), std::string("malformed content: ") + e.what());
+  }
+}
+
 std::vector<Eigen::Isometry3d> ReadPoses(const fs::path& path) {
   std::vector<Eigen::Isometry3d> poses;
   for (const io::PoseRow& r : io::ReadPoseCsv(path)) poses.push_back(r.camera_from_scene);
@@ -89,43 +108,9 @@ struct TruthRing {
   std::vector<Eigen::Vector3d> points;  // all loops, scene frame
 };
 
-// Mean symmetric distance between two point sets (each point to the nearest of the other), in
-// 3D [mm] or in the image [px].
-template <typename Point>
-double SymmetricMean(const std::vector<Point>& a, const std::vector<Point>& b) {
-  if (a.empty() || b.empty()) return std::numeric_limits<double>::infinity();
-  auto one = [](const std::vector<Point>& x, const std::vector<Point>& y) {
-    double sum = 0;
-    for (const auto& p : x) {
-      double best = std::numeric_limits<double>::infinity();
-      for (const auto& q : y) best = std::min(best, (p - q).squaredNorm());
-      sum += std::sqrt(best);
-    }
-    return sum / x.size();
-  };
-  return 0.5 * (one(a, b) + one(b, a));
-}
-
-double DistanceToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
-  const Eigen::Vector3d u = (b - a).normalized();
-  return ((q - a) - (q - a).dot(u) * u).norm();
-}
-
-// Where the ray from `eye` through `target` first meets `mesh` (a 1-pixel render along it);
-// false when it misses.
-bool FirstHit(const geometry::TriMesh& mesh, const Eigen::Vector3d& eye, const Eigen::Vector3d& target, Eigen::Vector3d* hit) {
-  geometry::PinholeCamera cam;
-  cam.width = cam.height = 1;
-  cam.fx = cam.fy = 1e4;
-  cam.cx = cam.cy = 0;
-  const Eigen::Isometry3d camera_from_world = geometry::CameraLookingAt(eye, target);
-  geometry::RenderBuffers b;
-  geometry::Rasterize(mesh, camera_from_world, cam, &b);
-  if (!b.covered(0, 0)) return false;
-  const Eigen::Vector3d d = (target - eye).normalized();
-  *hit = eye + d * (b.depth[0] / d.dot(camera_from_world.linear().row(2).transpose()));
-  return true;
-}
+using metrics::DistanceToLine;
+using metrics::FirstHit;
+using metrics::SymmetricMean;
 
 // The registration as the registration metrics read it, kept for the tracking metrics.
 struct RegisteredScene {
@@ -163,10 +148,10 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
     out->problems.push_back("fewer than 3 posed keyframes: tracking not evaluated");
     return;
   }
-  const Eigen::Matrix4d sim = Eigen::umeyama(ref_c.leftCols(n), true_c.leftCols(n), true);  // scene_from_reference
-  const double sim_scale = std::cbrt(sim.topLeftCorner<3, 3>().determinant());
-  const Eigen::Matrix3d sim_R = sim.topLeftCorner<3, 3>() / sim_scale;
-  const Eigen::Vector3d sim_t = sim.topRightCorner<3, 1>();
+  const metrics::Similarity sim = metrics::FitSimilarity(ref_c.leftCols(n), true_c.leftCols(n));  // scene_from_reference
+  const double sim_scale = sim.scale;
+  const Eigen::Matrix3d sim_R = sim.R;
+  const Eigen::Vector3d sim_t = sim.t;
   // camera_from_reference the truth implies for a frame: x_cam = R_f (c R_s x + t_s) + t_f, in
   // the reference frame's units (÷ c).
   auto implied = [&](const Eigen::Isometry3d& camera_from_scene) {
@@ -178,13 +163,15 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
   // Truth rings (scene) and the registration's (reference), matched by tumour and port.
   std::vector<TruthRing> truth_rings;
   if (fs::exists(gt / "rings.json")) {
-    const json j = json::parse(base::ReadFileBytes(gt / "rings.json"));
-    for (const json& rj : j.value("rings", json::array())) {
-      TruthRing t{rj.value("tumour", ""), rj.value("port", ""), {}};
-      for (const json& loop : rj.value("loops", json::array()))
-        for (const json& q : loop) t.points.emplace_back(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>());
-      truth_rings.push_back(std::move(t));
-    }
+    const json j = ReadTruthJson(gt / "rings.json");
+    InTruthFile(gt / "rings.json", [&] {
+      for (const json& rj : j.value("rings", json::array())) {
+        TruthRing t{rj.value("tumour", ""), rj.value("port", ""), {}};
+        for (const json& loop : rj.value("loops", json::array()))
+          for (const json& q : loop) t.points.emplace_back(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>());
+        truth_rings.push_back(std::move(t));
+      }
+    });
   }
   std::vector<std::string> names;
   for (const auto& t : m.tumours) names.push_back(t.name);
@@ -360,18 +347,18 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // rigid registration can beat), and the tumour centroid errors it leaves.
   const auto preop_it = organ_file.point_data.find("preop_position");
   const fs::path truth_path = gt / "truth.json";
-  const json truth_json = fs::exists(truth_path) ? json::parse(base::ReadFileBytes(truth_path), nullptr, false) : json();
+  const json truth_json = fs::exists(truth_path) ? ReadTruthJson(truth_path) : json();
   if (preop_it != organ_file.point_data.end() && preop_it->second.cols() == 3 && fs::exists(truth_path)) {
     const Eigen::Isometry3d fit = reg::RigidFit(preop_it->second, organ.V);  // scene_from_preop
     std::vector<double> errors;
-    if (truth_json.is_object()) {
+    if (truth_json.is_object()) InTruthFile(truth_path, [&] {
       for (const json& tj : truth_json.value("tumours", json::array())) {
         if (!tj.contains("centroid_preop_mm") || !tj.contains("centroid_scene_mm")) continue;
         const Eigen::Vector3d a(tj["centroid_preop_mm"][0].get<double>(), tj["centroid_preop_mm"][1].get<double>(), tj["centroid_preop_mm"][2].get<double>());
         const Eigen::Vector3d b(tj["centroid_scene_mm"][0].get<double>(), tj["centroid_scene_mm"][1].get<double>(), tj["centroid_scene_mm"][2].get<double>());
         errors.push_back((fit * a - b).norm());
       }
-    }
+    });
     r.inputs.push_back(m.ground_truth + "/truth.json");
     metrics["truth_rigid_fit_tumour_error_mm"] = base::Distribution(errors);
   }
@@ -464,23 +451,20 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // True guidance rings: on the true organ surface, and as many as tumours × ports.
   if (fs::exists(gt / "rings.json")) {
     r.inputs.push_back(m.ground_truth + "/rings.json");
-    json rings;
-    try {
-      rings = json::parse(base::ReadFileBytes(gt / "rings.json"));
-    } catch (const json::exception& e) {
-      throw base::FormatError((gt / "rings.json").string(), std::string("invalid JSON: ") + e.what());
-    }
+    const json rings = ReadTruthJson(gt / "rings.json");
     std::vector<double> off;
     int drawn = 0, unreachable = 0;
-    for (const json& ring : rings.value("rings", json::array())) {
-      if (ring.value("status", "") != "ok" && ring.value("status", "") != "blocked") ++unreachable;
-      for (const json& loop : ring.value("loops", json::array())) {
-        ++drawn;
-        for (const json& q : loop) {
-          off.push_back(organ_query.Distance(Eigen::Vector3d(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>())));
+    InTruthFile(gt / "rings.json", [&] {
+      for (const json& ring : rings.value("rings", json::array())) {
+        if (ring.value("status", "") != "ok" && ring.value("status", "") != "blocked") ++unreachable;
+        for (const json& loop : ring.value("loops", json::array())) {
+          ++drawn;
+          for (const json& q : loop) {
+            off.push_back(organ_query.Distance(Eigen::Vector3d(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>())));
+          }
         }
       }
-    }
+    });
     metrics["truth_ring_loops"] = drawn;
     metrics["truth_rings_unreachable"] = unreachable;
     metrics["truth_ring_off_organ_mm"] = base::Distribution(off);
@@ -514,7 +498,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     }
     const fs::path cloud_path = case_dir / "cloud" / "dense.ply";
     if (n >= 3 && fs::exists(cloud_path)) {
-      const Eigen::Matrix4d scene_from_sfm = Eigen::umeyama(sfm_c.leftCols(n), true_c.leftCols(n), true);
+      const Eigen::Matrix4d scene_from_sfm = metrics::FitSimilarity(sfm_c.leftCols(n), true_c.leftCols(n)).Matrix();
       const Eigen::Matrix3Xd aligned = (scene_from_sfm * sfm_c.leftCols(n).colwise().homogeneous()).topRows(3);
       // A stereo reconstruction knows its scale: compare it with the alignment's.
       const double stereo_scale = recon::ReadKeyframeCamera(case_dir, calibration.left.K).stereo_scale;
@@ -546,11 +530,13 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   // true camera_from_scene (DESIGN.md §6), so errors of s and of the poses count.
   std::vector<Eigen::Vector3d> truth_centroids;
   std::vector<std::string> names;
-  for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {
-    const json& c = tj.at("centroid_scene_mm");
-    truth_centroids.emplace_back(c[0].get<double>(), c[1].get<double>(), c[2].get<double>());
-    names.push_back(tj.value("name", "T" + std::to_string(names.size() + 1)));
-  }
+  InTruthFile(truth_path, [&] {
+    for (const json& tj : truth_json.is_object() ? truth_json.value("tumours", json::array()) : json::array()) {
+      const json& c = tj.at("centroid_scene_mm");
+      truth_centroids.emplace_back(c.at(0).get<double>(), c.at(1).get<double>(), c.at(2).get<double>());
+      names.push_back(tj.value("name", "T" + std::to_string(names.size() + 1)));
+    }
+  });
   std::optional<RegisteredScene> registered_scene;  // the deformable result, for tracking below
   if (fs::exists(case_dir / "registration" / "result.json") && have_keyframes) {
     const std::vector<Eigen::Isometry3d>& exploration = truth("exploration");

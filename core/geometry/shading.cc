@@ -1,5 +1,7 @@
 #include "core/geometry/shading.h"
 
+#include "core/base/thread_pool.h"
+
 #include <algorithm>
 #include <cmath>
 #include <thread>
@@ -59,11 +61,10 @@ cv::Mat ShadeImage(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_mod
     }
   };
   // Rows in parallel (the albedo function must be thread-safe: it only reads).
-  const int threads = std::max(1, std::min(4, static_cast<int>(std::thread::hardware_concurrency())));
-  std::vector<std::thread> pool;
-  for (int t = 1; t < threads; ++t) pool.emplace_back(shade_rows, cam.height * t / threads, cam.height * (t + 1) / threads);
-  shade_rows(0, cam.height / threads);
-  for (auto& th : pool) th.join();
+  constexpr int kBlocks = 16;
+  base::SharedThreadPool().ParallelFor(0, kBlocks, [&](std::ptrdiff_t t) {
+    shade_rows(static_cast<int>(cam.height * t / kBlocks), static_cast<int>(cam.height * (t + 1) / kBlocks));
+  });
   return image;
 }
 

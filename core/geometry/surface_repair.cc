@@ -82,6 +82,9 @@ std::vector<std::string> RepairReport::Actions() const {
     a.push_back("removed " + std::to_string(removed_pieces) + " small disconnected piece(s) (" +
                 std::to_string(removed_piece_triangles) + " triangles)");
   }
+  if (duplicated_vertices) {
+    a.push_back("split " + std::to_string(duplicated_vertices) + " non-manifold vertex occurrence(s) between sheets");
+  }
   if (filled_holes) a.push_back("filled " + std::to_string(filled_holes) + " small hole(s)");
   if (reoriented) a.push_back("reversed the triangles to face outwards");
   return a;
@@ -110,17 +113,15 @@ TriMesh RepairSurface(const TriMesh& mesh, const std::string& name, const Repair
   const auto referenced = static_cast<std::size_t>(std::count(used.begin(), used.end(), 1));
   r.merged_vertices = static_cast<int>(referenced > points.size() ? referenced - points.size() : 0);
   if (polygons.empty()) throw base::InputError(name + ": every triangle is degenerate");
-  // Orientation consistency; points shared by several sheets get duplicated (non-manifold).
+  // Orientation consistency. Where the soup is not a manifold (a vertex shared by separate
+  // sheets, an edge with a fin of extra triangles), CGAL duplicates the points so that each sheet
+  // stands alone; the steps below then drop the small sheets and fill the small holes, and the
+  // final checks refuse what is left (two large pieces, an open or self-intersecting surface).
   const std::size_t before_orient = points.size();
   std::vector<std::vector<std::size_t>> original = polygons;
-  const bool orientable = PMP::orient_polygon_soup(points, polygons);
+  PMP::orient_polygon_soup(points, polygons);
   r.orientation_fixed = polygons != original;
-  if (!orientable || points.size() != before_orient) {
-    throw base::InputError(name + ": the surface is non-manifold (" +
-                           std::to_string(points.size() - before_orient) +
-                           " vertices are shared by separate sheets) or not orientable; fix the "
-                           "segmentation export");
-  }
+  r.duplicated_vertices = static_cast<int>(points.size() - before_orient);
   Mesh m;
   PMP::polygon_soup_to_polygon_mesh(points, polygons, m);
   // Pieces: keep those with at least min_piece_fraction of the largest one's faces.
@@ -140,9 +141,17 @@ TriMesh RepairSurface(const TriMesh& mesh, const std::string& name, const Repair
       }
     }
     if (keep.size() > 1) {
-      throw base::InputError(name + ": " + std::to_string(keep.size()) +
-                             " large separate pieces; one structure per surface file is expected "
-                             "(split it, or give each piece its own entry)");
+      std::string where;
+      for (auto f : m.faces()) {
+        if (fccmap[f] == keep[1]) {
+          where = Where(m, f);
+          break;
+        }
+      }
+      throw base::InputError(name + ": " + std::to_string(keep.size()) + " large separate pieces" +
+                             (r.duplicated_vertices > 0 ? " (joined only at non-manifold vertices)" : "") +
+                             ", the second near " + where +
+                             "; one structure per surface file is expected (split it, or give each piece its own entry)");
     }
     PMP::keep_connected_components(m, keep, fccmap);
     m.collect_garbage();
@@ -166,7 +175,12 @@ TriMesh RepairSurface(const TriMesh& mesh, const std::string& name, const Repair
     PMP::triangulate_hole(m, h, std::back_inserter(new_faces));
     ++r.filled_holes;
   }
-  if (!CGAL::is_closed(m)) throw base::InputError(name + ": the surface is not closed after repair");
+  if (!CGAL::is_closed(m)) {
+    std::vector<Mesh::Halfedge_index> left;
+    PMP::extract_boundary_cycles(m, std::back_inserter(left));
+    throw base::InputError(name + ": the surface is not closed after repair" +
+                           (left.empty() ? std::string() : " (a boundary near " + Where(m, m.face(m.opposite(left.front()))) + ")"));
+  }
   std::vector<std::pair<Mesh::Face_index, Mesh::Face_index>> pairs;
   PMP::self_intersections(m.faces(), m, std::back_inserter(pairs));
   if (!pairs.empty()) {

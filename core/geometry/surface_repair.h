@@ -1,8 +1,10 @@
 // Validation and repair of segmented surfaces with CGAL's Polygon Mesh Processing (issue 3 of
 // model preparation): duplicate vertices merged, degenerate and duplicate triangles removed,
 // orientation made consistent and outward, small disconnected pieces removed, small holes
-// filled. What cannot be repaired safely — self-intersections, large holes, non-manifold
-// geometry — is a clear error naming the surface and the problem.
+// filled, non-manifold vertices and edges split by going through a polygon soup (CGAL's
+// repair_polygon_soup and orient_polygon_soup), after which the small sheets that made them go
+// as small pieces. What cannot be repaired safely — self-intersections, large holes, two large
+// pieces — is a clear error naming the surface, the problem and where.
 #pragma once
 
 #include <memory>
@@ -29,6 +31,7 @@ struct RepairReport {
   int removed_pieces = 0;        // small disconnected pieces dropped
   int removed_piece_triangles = 0;
   int filled_holes = 0;
+  int duplicated_vertices = 0;   // points CGAL duplicated where sheets met non-manifoldly
   bool reoriented = false;       // faces reversed to point outwards
   bool orientation_fixed = false;  // inconsistent triangle orders made consistent
   std::vector<std::string> Actions() const;  // human lines, empty when nothing was done

@@ -1,6 +1,7 @@
 #include "core/guide/overlay.h"
 
 #include <algorithm>
+#include <memory>
 #include <cmath>
 #include <array>
 #include <limits>
@@ -237,7 +238,7 @@ struct OverlayRenderer::Impl {
 };
 
 OverlayRenderer::OverlayRenderer(OverlayScene scene, const io::CameraIntrinsics& camera, const OverlayOptions& options)
-    : scene_(std::move(scene)), camera_(camera), options_(options), impl_(new Impl) {
+    : scene_(std::move(scene)), camera_(camera), options_(options), impl_(std::make_unique<Impl>()) {
   base::CheckOptions(options_, "overlay");
   impl_->K = (cv::Mat_<double>(3, 3) << camera.K(0, 0), camera.K(0, 1), camera.K(0, 2), camera.K(1, 0), camera.K(1, 1),
               camera.K(1, 2), camera.K(2, 0), camera.K(2, 1), camera.K(2, 2));
@@ -255,7 +256,7 @@ OverlayRenderer::OverlayRenderer(OverlayScene scene, const io::CameraIntrinsics&
   impl_->max_tan_y = 1.3 * std::max(camera.K(1, 2), camera.height - camera.K(1, 2)) / camera.K(1, 1);
 }
 
-OverlayRenderer::~OverlayRenderer() { delete impl_; }
+OverlayRenderer::~OverlayRenderer() = default;
 
 namespace {
 

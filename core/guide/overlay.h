@@ -12,6 +12,8 @@
 // hidden-ring test renders the organ's depth at a quarter of the resolution.
 #pragma once
 
+#include <memory>
+
 #include <string>
 #include <vector>
 
@@ -116,7 +118,7 @@ class OverlayRenderer {
   OverlayScene scene_;
   io::CameraIntrinsics camera_;
   OverlayOptions options_;
-  Impl* impl_;
+  std::unique_ptr<Impl> impl_;  // owned: a throwing constructor frees it
 };
 
 }  // namespace resectar::guide

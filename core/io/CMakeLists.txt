@@ -8,6 +8,10 @@ add_library(resectar_io STATIC
   colmap_model.cc colmap_model.h
   describe.cc describe.h
   label_volume.cc label_volume.h
+  label_volume_codec.cc label_volume_codec.h
+  metaimage.cc
+  nifti.cc
+  nrrd.cc
   mesh_io.cc mesh_io.h
   parse_util.cc parse_util.h
   ply.cc ply.h

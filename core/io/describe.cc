@@ -1,5 +1,7 @@
 #include "core/io/describe.h"
 
+#include "core/io/ports.h"
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -297,7 +299,21 @@ Description DescribeCase(const fs::path& dir) {
       parts[field] = {{"path", rel}, {"status", "missing"}};
       continue;
     }
-    if (fs::is_directory(p, ec) || field == "ports") {
+    if (field == "ports") {
+      // Checked by its schema like every other file (a truncated ports.json once passed).
+      try {
+        const PortsFile ports = ReadPorts(p);
+        parts[field] = {{"path", rel},
+                        {"status", "ok"},
+                        {"summary", std::to_string(ports.ports.size()) + " port(s) at exploration frame " +
+                                        std::to_string(ports.frame)}};
+      } catch (const base::Error& e) {
+        d.errors.push_back(field + ": " + e.what());
+        parts[field] = {{"path", rel}, {"status", "invalid"}, {"problem", e.what()}};
+      }
+      continue;
+    }
+    if (fs::is_directory(p, ec)) {
       parts[field] = {{"path", rel}, {"status", "present"}};
       continue;
     }

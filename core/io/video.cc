@@ -19,6 +19,8 @@ namespace {
 // one line naming the file. A user who wants FFmpeg's can set OPENCV_FFMPEG_LOGLEVEL.
 void QuietFfmpeg() {
   static const bool once = [] {
+    // OpenCV reads this in our own process when its FFmpeg backend starts: it configures a
+    // library we link, not a program we run, so it cannot go through ProcessOptions.
     ::setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", /*overwrite=*/0);  // AV_LOG_QUIET
     return true;
   }();

@@ -4,7 +4,9 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <sstream>
 
+#include "core/base/stats.h"
 #include "core/base/error.h"
 #include "core/base/log.h"
 #include "core/base/option_set.h"
@@ -49,11 +51,7 @@ Eigen::VectorXd MaterialColumn(const io::TetMesh& mesh, const std::string& name,
   return it->second.col(0);
 }
 
-double Median(Eigen::VectorXd v) {
-  std::sort(v.data(), v.data() + v.size());
-  const auto n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
+double Median(const Eigen::VectorXd& v) { return base::Median(std::vector<double>(v.data(), v.data() + v.size())); }
 
 StageOutcome InspectFem(const FemOptions& o) {
   CheckStageOptions(o, "fem");
@@ -97,13 +95,18 @@ StageOutcome InspectFem(const FemOptions& o) {
   const std::string energy_unit = o.young_unit + "·" + o.length_unit + "³";
   const std::string force_unit = o.young_unit + "·" + o.length_unit + "²";
   const double max_force = force.rowwise().norm().maxCoeff();
+  auto num = [](double v) {  // six significant digits, as a stream prints them ("0", "18.3108")
+    std::ostringstream s;
+    s << v;
+    return s.str();
+  };
   out.summary = {
-      "StVK energy: " + std::to_string(energy) + " " + energy_unit,
+      "StVK energy: " + num(energy) + " " + energy_unit,
       "nodes: " + std::to_string(rest.mesh.V.rows()) + ", tetrahedra: " + std::to_string(rest.mesh.T.rows()),
-      "material: E " + (young_from_mesh ? std::string("from cell data young_modulus") : std::to_string(o.young) + " " + o.young_unit) +
-          ", nu " + (poisson_from_mesh ? std::string("from cell data poisson_ratio") : std::to_string(o.poisson)),
-      "max |internal force|: " + std::to_string(max_force) + " " + force_unit,
-      "rest quality (mean ratio): min " + std::to_string(quality.minCoeff()) + ", median " + std::to_string(Median(quality)),
+      "material: E " + (young_from_mesh ? std::string("from cell data young_modulus") : num(o.young) + " " + o.young_unit) +
+          ", nu " + (poisson_from_mesh ? std::string("from cell data poisson_ratio") : num(o.poisson)),
+      "max |internal force|: " + num(max_force) + " " + force_unit,
+      "rest quality (mean ratio): min " + num(quality.minCoeff()) + ", median " + num(Median(quality)),
       "inverted tetrahedra: " + std::to_string(inverted)};
   out.inputs = {fs::absolute(o.rest).string(), fs::absolute(o.deformed).string()};
   if (!o.out.empty()) {
@@ -130,7 +133,7 @@ StageOutcome InspectFem(const FemOptions& o) {
   nlohmann::json forces = nlohmann::json::array();
   for (Eigen::Index i = 0; i < force.rows(); ++i) forces.push_back({force(i, 0), force(i, 1), force(i, 2)});
   m["internal_force"] = forces;
-  out.message = "StVK energy " + std::to_string(energy) + " " + energy_unit;
+  out.message = "StVK energy " + num(energy) + " " + energy_unit;
   return out;
 }
 

@@ -90,6 +90,10 @@ OpenedCase OpenCase(const fs::path& case_dir) {
     throw base::IoError(c.dir.string(), fs::exists(c.dir, ec) ? "is not a folder" : "no such case folder");
   }
   c.recovered = base::RecoverInterruptedCommits(c.dir);
+  // A commit of the case folder itself (phantom --out) is journalled beside it.
+  for (auto& line : base::RecoverInterruptedCommits(c.dir.parent_path(), c.dir.filename().string())) {
+    c.recovered.push_back(std::move(line));
+  }
   c.manifest = io::LoadCase(c.dir);
   return c;
 }
@@ -132,7 +136,7 @@ StageResult RunStage(const StageSpec& spec, const fs::path& case_dir, const base
       if (c.dir.filename().empty()) c.dir = c.dir.parent_path();
     }
     result.case_dir = c.dir;
-    if (spec.needs_case) {
+    if (spec.has_case && spec.needs_case) {
       log = std::make_unique<CaseLog>(c.dir, spec.name);
       can_report = true;
       for (const auto& line : c.recovered) base::LogWarning() << line;

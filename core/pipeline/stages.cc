@@ -5,6 +5,7 @@
 #include "core/base/error.h"
 #include "core/base/log.h"
 #include "core/base/report.h"
+#include "core/base/staged_dir.h"
 #include "core/pipeline/stages.h"
 
 namespace resectar::pipeline {
@@ -41,6 +42,7 @@ StageResult RunPrepare(const fs::path& case_dir, const prep::PrepareOptions& opt
     const prep::PrepareResult r = prep::RunPrepare(c.dir, options, p);
     StageOutcome out = FromResult(r);
     out.ok = true;
+    for (const auto& w : base::FindStaleInputs(c.dir, preop)) out.warnings.push_back(w);
     const auto& m = r.metrics;
     out.summary = {"nodes " + Num(m["nodes"]) + ", tets " + Num(m["tets"]) + ", quality min " + Num(m["quality_min"]) +
                        " / median " + Num(m["quality_median"]),
@@ -148,6 +150,10 @@ StageResult RunPhantom(const fs::path& out_dir, const phantom::PhantomOptions& o
   spec.needs_case = false;
   return RunStage(spec, out_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     CheckStageOptions(options, "phantom");
+    if (out_dir.empty()) throw base::InputError("phantom: no folder given for the new case (--out DIR)");
+    for (const auto& line : base::RecoverInterruptedCommits(c.dir.parent_path(), c.dir.filename().string())) {
+      base::LogWarning() << line;
+    }
     const phantom::PhantomResult r = phantom::GeneratePhantom(c.dir, options, p);
     StageOutcome out;
     out.metrics = r.metrics;

@@ -1,5 +1,6 @@
 #include "core/prep/prepare.h"
 
+#include "core/base/stats.h"
 #include "core/base/staged_dir.h"
 #include "core/base/option_set.h"
 
@@ -86,12 +87,7 @@ class Timer {
   std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
 };
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
+using base::Median;
 
 double Round(double v, int digits) {
   const double s = std::pow(10.0, digits);

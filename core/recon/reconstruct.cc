@@ -15,6 +15,7 @@
 #include "core/base/options.h"
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
+#include "core/io/ports.h"
 #include "core/io/pose_csv.h"
 
 namespace resectar::recon {
@@ -120,12 +121,10 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
   if (layout == StereoLayout::kTwoFiles) result.inputs.push_back(m.exploration_video_right);
   // The frame ports.json names enters the keyframes.
   KeyframeOptions kopt = o.keyframes;
-  if (!m.ports.empty() && fs::exists(case_dir / m.ports)) {
-    const json ports = json::parse(base::ReadFileBytes(case_dir / m.ports), nullptr, false);
-    if (ports.is_object() && ports.contains("frame") && ports["frame"].is_number_integer()) {
-      kopt.extra_frame = ports["frame"].get<int>();
-      result.inputs.push_back(m.ports);
-    }
+  if (!m.ports.empty()) {
+    // A malformed ports.json is an error here, not a silently missing reference keyframe.
+    kopt.extra_frame = io::ReadPorts(case_dir / m.ports).frame;
+    result.inputs.push_back(m.ports);
   }
   // keyframes/, sfm/ and cloud/ are replaced as one unit, only when the new ones are complete.
   std::error_code ec;

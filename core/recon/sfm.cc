@@ -42,9 +42,6 @@ SfmResult RunColmapSfm(const fs::path& workspace, const fs::path& image_dir, con
   fs::remove_all(workspace, ec);
   fs::create_directories(workspace / "sparse", ec);
   if (ec) throw base::IoError(workspace.string(), "cannot create the COLMAP workspace: " + ec.message());
-  // Debian's colmap is a Qt program even for its command-line steps; without a display it
-  // needs Qt's offscreen platform.
-  setenv("QT_QPA_PLATFORM", "offscreen", 0);
   // Only the keyframe images, listed explicitly (the folder may hold others).
   {
     std::ostringstream list;
@@ -96,6 +93,9 @@ SfmResult RunColmapSfm(const fs::path& workspace, const fs::path& image_dir, con
     p.debian_package = "colmap";
     p.timeout_s = options.timeout_s;
     p.cancel = progress.token();
+    // Debian's colmap is a Qt program even for its command-line steps; without a display it
+    // needs Qt's offscreen platform (a user's own QT_QPA_PLATFORM is kept).
+    p.environment = {{"QT_QPA_PLATFORM", "offscreen"}};
     int registered = 0;
     p.on_line = [&](const std::string& line) {
       if (log_line) log_line("colmap " + step.name + ": " + line);

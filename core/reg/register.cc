@@ -8,6 +8,7 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 
+#include "core/base/stats.h"
 #include "core/base/error.h"
 #include "core/base/file_util.h"
 #include "core/base/options.h"
@@ -102,12 +103,7 @@ namespace {
 
 double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-double Quantile(std::vector<double> v, double q) {
-  if (v.empty()) return 0.0;
-  const std::size_t k = std::min(v.size() - 1, static_cast<std::size_t>(q * (v.size() - 1) + 0.5));
-  std::nth_element(v.begin(), v.begin() + k, v.end());
-  return v[k];
-}
+using base::Quantile;
 
 geometry::TriMesh DeformedMesh(const EmbeddedSurface& s, const Eigen::MatrixX3d& X) {
   geometry::TriMesh m = s.rest;

@@ -1,5 +1,7 @@
 #include "core/track/hamming.h"
 
+#include "core/base/thread_pool.h"
+
 #include <cstring>
 
 #include <opencv2/core.hpp>
@@ -90,8 +92,9 @@ void HammingKnn2(const std::uint8_t* queries, int nq, const std::uint8_t* databa
   const bool popcnt = HavePopcnt();
   // Blocks of 64 queries, shared among the pool's threads.
   const int blocks = (nq + 63) / 64;
-  cv::parallel_for_(cv::Range(0, blocks), [&](const cv::Range& range) {
-    for (int b = range.start; b < range.end; ++b) {
+  base::SharedThreadPool().ParallelFor(0, blocks, [&](std::ptrdiff_t block) {
+    {
+      const int b = static_cast<int>(block);
       const int begin = 64 * b, end = std::min(nq, begin + 64);
       if (popcnt) {
         Knn2Popcnt(queries, begin, end, database, ndb, out);

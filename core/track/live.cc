@@ -1,5 +1,6 @@
 #include "core/track/live.h"
 
+#include "core/base/stats.h"
 #include "core/base/staged_dir.h"
 #include "core/base/option_set.h"
 
@@ -300,14 +301,7 @@ void WritePosesCsv(const fs::path& path, const std::vector<TrackedFrame>& rows) 
   base::WriteFileAtomic(path, o.str());
 }
 
-double Percentile(std::vector<double> v, double q) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const double pos = q * (v.size() - 1);
-  const std::size_t i = static_cast<std::size_t>(pos);
-  const double f = pos - i;
-  return i + 1 < v.size() ? v[i] * (1 - f) + v[i + 1] * f : v[i];
-}
+double Percentile(std::vector<double> v, double q) { return base::Quantile(std::move(v), q); }
 
 }  // namespace
 

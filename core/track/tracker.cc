@@ -1,6 +1,7 @@
 #include "core/track/tracker.h"
 
 #include <algorithm>
+#include <memory>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -12,6 +13,7 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/base/thread_pool.h"
 #include "core/base/error.h"
 #include "core/base/options.h"
 #include "core/geometry/rasterizer.h"
@@ -95,13 +97,10 @@ void DetectOrb(const std::vector<cv::Ptr<cv::ORB>>& orbs, const cv::Mat& image, 
       dd.row(keep[i]).copyTo(d[s].row(static_cast<int>(i)));
     }
   };
-  // Threads of our own rather than cv::parallel_for_: OpenCV's pool serves one parallel region
-  // at a time, and the live loop calls this from the detection thread while the matching
-  // thread uses the pool, so the stripes ran one after the other.
-  std::vector<std::thread> helpers;
-  for (int s = 1; s < stripes; ++s) helpers.emplace_back(stripe, s);
-  stripe(0);
-  for (std::thread& t : helpers) t.join();
+  // Our pool rather than cv::parallel_for_: OpenCV's pool serves one parallel region at a time,
+  // and the live loop calls this from the detection thread while the matching thread matches,
+  // so the stripes ran one after the other.
+  base::SharedThreadPool().ParallelFor(0, stripes, [&](std::ptrdiff_t s) { stripe(static_cast<int>(s)); });
   kps->clear();
   std::vector<cv::Mat> rows;
   for (int s = 0; s < stripes; ++s) {
@@ -266,7 +265,7 @@ cv::Point3f P3(const Eigen::Vector3d& X) {
 }  // namespace
 
 Tracker::Tracker(FeatureDatabase database, const io::CameraIntrinsics& camera, const TrackerOptions& options)
-    : db_(std::move(database)), camera_(camera), options_(options), impl_(new Impl) {
+    : db_(std::move(database)), camera_(camera), options_(options), impl_(std::make_unique<Impl>()) {
   base::CheckOptions(options_, "tracker");
   if (db_.size() == 0) throw base::InputError("the tracker's feature database is empty");
   db_.points_f.clear();
@@ -280,7 +279,7 @@ Tracker::Tracker(FeatureDatabase database, const io::CameraIntrinsics& camera, c
   for (Eigen::Index i = 0; i < camera_.distortion.size(); ++i) impl_->D.at<double>(static_cast<int>(i)) = camera_.distortion[i];
 }
 
-Tracker::~Tracker() { delete impl_; }
+Tracker::~Tracker() = default;
 
 void Tracker::Reset() { impl_->have_prior = impl_->have_motion = false; }
 

@@ -25,6 +25,8 @@
 // 2, 3) 95 % and 98 %, with rotation errors ≤ 0.9°.
 #pragma once
 
+#include <memory>
+
 #include <string>
 #include <vector>
 
@@ -142,7 +144,7 @@ class Tracker {
   FeatureDatabase db_;
   io::CameraIntrinsics camera_;
   TrackerOptions options_;
-  Impl* impl_;
+  std::unique_ptr<Impl> impl_;  // owned: a throwing constructor frees it
 };
 
 }  // namespace resectar::track

@@ -138,9 +138,36 @@ check track-no-registration 1 "$resectar" track --case "$work/phantom" && contai
 if [ ! -e "$work/phantom/tracking" ]; then pass=$((pass + 1)); else echo "FAIL track wrote tracking/"; fail=$((fail + 1)); fi
 check overlay-no-registration 1 "$resectar" overlay --case "$work/phantom" && contains overlay-no-registration-msg "run resectar"
 check track-help 0 "$resectar" track --help && contains track-help-realtime "--realtime" && contains track-help-camera "--camera"
-check track-video-and-camera 2 "$resectar" track --case "$work/phantom" --video x.avi --camera 0
+check track-video-and-camera 1 "$resectar" track --case "$work/phantom" --video x.avi --camera 0 \
+  && contains track-video-and-camera-msg "--video and --camera exclude each other"
 check register-help 0 "$resectar" register --help && contains register-help-terms "--terms" && contains register-help-rigid "--rigid"
-check register-bad-terms 1 "$resectar" register --case "$work/phantom" --terms everything && contains register-bad-terms-msg "terms"
+check register-bad-terms 2 "$resectar" register --case "$work/phantom" --terms everything \
+  && contains register-bad-terms-msg "--terms: must be one of both, points, contours"
+# A value out of its declared range names the flag and the range (LastOptionFailure was stale once).
+check evaluate-bad-frames 1 "$resectar" evaluate --case "$work/phantom" --frames 0 \
+  && contains evaluate-bad-frames-msg "--frames: must be ≥ 1, got 0"
+check prepare-bad-spacing 1 "$resectar" prepare --case "$work/phantom" --spacing 0 \
+  && contains prepare-bad-spacing-msg "--spacing: must be in [0.5, 50] mm, got 0"
+
+# Relative paths from another working directory, and paths with spaces (a relative --out was
+# once resolved twice): every case command takes them as the user meant.
+mkdir -p "$work/with space/sub"
+cp -r "$source_dir/sample_cases/kidney" "$work/with space/my case"
+cd "$work/with space/sub"
+check rel-prepare 0 "$resectar" prepare --case "../my case" && contains rel-prepare-out "model in $work/with space/my case/model"
+if [ -f "$work/with space/my case/model/model.json" ] && [ -f "$work/with space/my case/reports/prepare.json" ] \
+   && python3 -c "import json,sys; r=json.load(open('$work/with space/my case/reports/prepare.json')); sys.exit(0 if r['inputs'] and all(not i['path'].startswith('/') and '..' not in i['path'] for i in r['inputs']+r['outputs']) else 1)"; then
+  pass=$((pass + 1)); else echo "FAIL prepare with a relative case path: report or model"; fail=$((fail + 1)); fi
+check rel-annotate-none 1 "$resectar" annotate --case "../my case" && contains rel-annotate-none-msg "no annotations to check"
+cd "$work/with space"
+check rel-phantom 0 "$resectar" phantom --out "new phantom" --preop-only
+if [ -f "$work/with space/new phantom/case.json" ] && [ -f "$work/with space/new phantom/reports/phantom.json" ]; then
+  pass=$((pass + 1)); else echo "FAIL phantom with a relative --out"; fail=$((fail + 1)); fi
+cd "$work"
+check rel-fem 0 "$resectar" fem --rest "with space/my case/model/fem.vtu" --deformed "with space/my case/model/fem.vtu" \
+  --report "with space/fem report.json"
+if [ -f "$work/with space/fem report.json" ]; then pass=$((pass + 1)); else echo "FAIL fem --report with a relative path"; fail=$((fail + 1)); fi
+cd "$source_dir"
 
 # Options from a JSON file; the command line wins; unknown keys are refused.
 echo '{"json": true}' >"$work/opts.json"
@@ -210,7 +237,7 @@ if [ "$(head -1 "$work/demo/tracking/poses.csv" | cut -d, -f1-3)" = "frame,time_
 # A bad overlay request changes nothing; a missing video is named.
 before_ov=$(sha256sum <"$work/demo/overlay/overlay.avi")
 check overlay-bad-frame 1 "$resectar" overlay --case "$work/demo" --frames 5000 && contains overlay-bad-frame-msg "past the end"
-check overlay-bad-frames 1 "$resectar" overlay --case "$work/demo" --frames 1,x && contains overlay-bad-frames-msg "not a frame index"
+check overlay-bad-frames 2 "$resectar" overlay --case "$work/demo" --frames 1,x && contains overlay-bad-frames-msg '--frames: "x" is not a whole number'
 if [ "$before_ov" = "$(sha256sum <"$work/demo/overlay/overlay.avi")" ]; then pass=$((pass + 1)); else
   echo "FAIL a refused overlay replaced overlay/overlay.avi"; fail=$((fail + 1)); fi
 before_poses=$(sha256sum <"$work/demo/tracking/poses.csv")
@@ -230,6 +257,10 @@ if [ "$before_reg" = "$(sha256sum <"$work/demo/registration/result.json")" ]; th
   echo "FAIL a failed registration replaced registration/result.json"; fail=$((fail + 1)); fi
 if grep -qF '"status": "failed"' "$work/demo/reports/register.json"; then pass=$((pass + 1)); else
   echo "FAIL failed register report"; fail=$((fail + 1)); fi
+# Kill tests on a copy of the demo's case: every stage that writes a result folder, at every
+# commit point (RESECTAR_FAULT).
+if bash "$(dirname "$0")/kill_test.sh" "$resectar" "$work/demo" "$work" >"$work/kill.log" 2>&1; then pass=$((pass + 1)); else
+  echo "FAIL kill tests:"; sed 's/^/    /' "$work/kill.log" | tail -30; fail=$((fail + 1)); fi
 "$resectar" -q demo --case "$work/static" --out "$work/demo-quiet" >"$work/quiet.out" 2>"$work/quiet.err"
 if [ $? -eq 0 ] && [ ! -s "$work/quiet.err" ]; then pass=$((pass + 1)); else
   echo "FAIL --quiet still printed on stderr:"; head -5 "$work/quiet.err"; fail=$((fail + 1)); fi

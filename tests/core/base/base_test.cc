@@ -1,4 +1,5 @@
 #include <atomic>
+#include <cmath>
 #include <fstream>
 #include <thread>
 
@@ -12,6 +13,7 @@
 #include "core/base/progress.h"
 #include "core/base/report.h"
 #include "core/base/sha256.h"
+#include "core/base/stats.h"
 #include "core/base/thread_pool.h"
 #include "tests/test_util.h"
 
@@ -240,6 +242,24 @@ TEST(Report, StaleInputsAreFound) {
   EXPECT_EQ(FindStaleInputs(dir.path(), {"model/fem.vtu"}).size(), 2u);
   // Inputs no stage produced are not judged.
   EXPECT_TRUE(FindStaleInputs(dir.path(), {"preop/organ.stl"}).empty());
+}
+
+TEST(Quantile, OneDefinitionForEveryReport) {
+  // Linear interpolation between order statistics (NumPy's default).
+  EXPECT_DOUBLE_EQ(Median({3, 1, 2}), 2.0);
+  EXPECT_DOUBLE_EQ(Median({4, 1, 3, 2}), 2.5);
+  std::vector<double> v;
+  for (int i = 1; i <= 21; ++i) v.push_back(i);
+  EXPECT_DOUBLE_EQ(Quantile(v, 0.95), 20.0);
+  EXPECT_DOUBLE_EQ(Quantile({0, 10}, 0.25), 2.5);
+  EXPECT_DOUBLE_EQ(Quantile({5}, 0.99), 5.0);
+  EXPECT_DOUBLE_EQ(Quantile({1, std::nan(""), 3}, 0.5), 2.0);  // non-finite values ignored
+  EXPECT_DOUBLE_EQ(Quantile({}, 0.5), 0.0);
+  // The reports' distribution agrees with it.
+  const nlohmann::json d = Distribution(v);
+  EXPECT_DOUBLE_EQ(d["median"].get<double>(), 11.0);
+  EXPECT_DOUBLE_EQ(d["p95"].get<double>(), 20.0);
+  EXPECT_DOUBLE_EQ(d["max"].get<double>(), 21.0);
 }
 
 }  // namespace

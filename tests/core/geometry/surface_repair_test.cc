@@ -73,6 +73,82 @@ TEST(RepairSurface, FixesWhatIsSafeToFix) {
   EXPECT_FALSE(r.Actions().empty());
 }
 
+// Defects real segmentation exports carry (issue 8): each alone, then all together, must be
+// repaired — not refused — and the result is the clean sphere: closed, outward, its volume kept.
+TriMesh WithTinyPieces(TriMesh m) {
+  for (int k = 0; k < 3; ++k) m = Join(m, MakeIcosphere(0, 0.4, {40.0 + 5 * k, 0, 0}));
+  return m;
+}
+TriMesh WithHoles(TriMesh m) {  // three single-triangle holes: a handful of boundary edges
+  TriMesh out;
+  out.V = m.V;
+  out.F.resize(m.F.rows() - 3, 3);
+  for (Eigen::Index f = 0, k = 0; f < m.F.rows(); ++f) {
+    if (f == 7 || f == 300 || f == 901) continue;
+    out.F.row(k++) = m.F.row(f);
+  }
+  return out;
+}
+TriMesh WithFin(TriMesh m) {  // one triangle on an existing edge: that edge has 3 triangles
+  const int a = m.F(100, 0), b = m.F(100, 1);
+  const Eigen::Vector3d tip = 1.3 * (m.V.row(a) + m.V.row(b)).transpose() / 2;
+  m.V.conservativeResize(m.V.rows() + 1, 3);
+  m.V.row(m.V.rows() - 1) = tip.transpose();
+  m.F.conservativeResize(m.F.rows() + 1, 3);
+  m.F.row(m.F.rows() - 1) << a, b, static_cast<int>(m.V.rows() - 1);
+  return m;
+}
+TriMesh WithTouchingSheet(TriMesh m) {  // a small closed sheet sharing one vertex of the surface
+  int top = 0;
+  m.V.col(2).maxCoeff(&top);
+  const Eigen::Vector3d p = m.V.row(top).transpose();
+  TriMesh tet;
+  tet.V.resize(4, 3);
+  tet.V << p.transpose(), (p + Eigen::Vector3d(1, 0, 1)).transpose(), (p + Eigen::Vector3d(-1, 1, 1)).transpose(),
+      (p + Eigen::Vector3d(0, -1, 1.2)).transpose();
+  tet.F.resize(4, 3);
+  tet.F << 0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3;
+  TriMesh joined = Join(m, tet);
+  // The tetrahedron's first vertex is the surface's vertex itself (shared, not a copy).
+  for (Eigen::Index f = m.F.rows(); f < joined.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k)
+      if (joined.F(f, k) == m.V.rows()) joined.F(f, k) = top;
+  return joined;
+}
+
+TEST(RepairSurface, RepairsTheDefectsOfRealSegmentationExports) {
+  const TriMesh sphere = MakeIcosphere(3, 20.0);
+  const double volume = AnalyzeMesh(sphere).signed_volume;
+  struct Case {
+    const char* name;
+    TriMesh mesh;
+  };
+  const std::vector<Case> cases = {
+      {"tiny pieces", WithTinyPieces(sphere)},
+      {"boundary edges", WithHoles(sphere)},
+      {"non-manifold edge", WithFin(sphere)},
+      {"vertex shared by two sheets", WithTouchingSheet(sphere)},
+      {"all together", WithTinyPieces(WithTouchingSheet(WithFin(WithHoles(sphere))))},
+  };
+  for (const Case& c : cases) {
+    ASSERT_FALSE(AnalyzeMesh(c.mesh).closed && c.mesh.F.rows() == sphere.F.rows()) << c.name;
+    RepairReport r;
+    TriMesh fixed;
+    try {
+      fixed = RepairSurface(c.mesh, "organ.stl", {}, &r);
+    } catch (const base::Error& e) {
+      ADD_FAILURE() << c.name << ": refused: " << e.what();
+      continue;
+    }
+    const MeshStats st = AnalyzeMesh(fixed);
+    EXPECT_TRUE(st.closed) << c.name;
+    EXPECT_EQ(st.num_components, 1) << c.name;
+    // Filled holes are flat patches: the volume changes by well under 1 %.
+    EXPECT_NEAR(st.signed_volume, volume, 0.01 * volume) << c.name;
+    EXPECT_FALSE(r.Actions().empty()) << c.name << ": the repair must be reported";
+  }
+}
+
 TEST(RepairSurface, RefusesWhatIsNotSafe) {
   // A large hole.
   TriMesh open = MakeIcosphere(3, 20.0);

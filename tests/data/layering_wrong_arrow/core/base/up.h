@@ -1,0 +1,2 @@
+// A wrong arrow: base is the bottom of core.
+#include "core/reg/register.h"
