@@ -81,6 +81,11 @@ add_test(NAME readme_demo_command
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/readme_test.sh ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar>)
 set_tests_properties(readme_demo_command PROPERTIES TIMEOUT 900)
 
+# A phantom that once failed its own consistency check (seed 5), and a wrong truth pose that must.
+add_test(NAME phantom_seed5_consistency
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/phantom_consistency_test.sh $<TARGET_FILE:resectar>)
+set_tests_properties(phantom_seed5_consistency PROPERTIES TIMEOUT 600)
+
 # The bundled sample case is the default phantom's small files: regenerate them, compare bytes.
 add_test(NAME sample_case_reproducible
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/sample_case_test.sh

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <functional>
 #include <map>
 #include <optional>
 #include <sstream>
@@ -16,6 +17,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
+#include "core/base/stats.h"
 #include "core/base/file_util.h"
 #include "core/base/log.h"
 #include "core/base/options.h"
@@ -42,6 +44,9 @@ void EvaluateOptions::Declare(base::OptionSet& set) {
   set.Int("frames", frames_per_video, "", "frames checked against the truth poses per video", base::AtLeast(1));
   set.Int("cut-stride", cut_frame_stride, "", "the cut-along-the-ray metric on every Nth confidently tracked frame",
           base::AtLeast(1));
+  set.Double("max-outline-px", max_outline_px, "px",
+             "a truth pose whose rendered outline lies farther (median) from the organ's edge in its frame fails",
+             {0.5, 100});
 }
 
 namespace fs = std::filesystem;
@@ -308,6 +313,176 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
 
 }  // namespace
 
+namespace {
+
+// Truth poses against the videos: the organ rendered under each checked exploration frame's
+// truth pose against the red organ pixels of the recorded frame — the silhouettes' overlap
+// (reported) and the outlines' distance (decides, see below) — and one truth pose per frame of
+// every video (right eyes through the stereo calibration).
+void CheckTruthAgainstVideos(const fs::path& case_dir, const io::CaseManifest& m, const io::Calibration& calibration,
+                             const geometry::TriMesh& organ,
+                             const std::function<const std::vector<Eigen::Isometry3d>&(const std::string&)>& truth,
+                             const EvaluateOptions& options, const base::Progress& progress, EvaluateResult* out) {
+  EvaluateResult& r = *out;
+  auto& metrics = r.metrics;
+  // Every video with its eye: the right eye's truth pose is the stereo extrinsics composed with
+  // the left's (camera_from_scene is the left camera's).
+  struct EyeVideo {
+    std::string name, rel, poses;
+    const io::CameraIntrinsics* intrinsics;
+    Eigen::Isometry3d from_left = Eigen::Isometry3d::Identity();
+  };
+  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+  if (calibration.is_stereo()) {
+    right_from_left.linear() = calibration.stereo->right_from_left_R;
+    right_from_left.translation() = calibration.stereo->right_from_left_t;
+  }
+  std::vector<EyeVideo> videos = {{"exploration", m.exploration_video, "exploration", &calibration.left},
+                                  {"live", m.live_video, "live", &calibration.left}};
+  if (!m.exploration_video_right.empty() || !m.live_video_right.empty()) {
+    if (!calibration.is_stereo()) {
+      throw base::FormatError((case_dir / m.calibration).string(), "has no right camera, but case.json names right-eye videos");
+    }
+    videos.push_back({"exploration_right", m.exploration_video_right, "exploration", &*calibration.right, right_from_left});
+    videos.push_back({"live_right", m.live_video_right, "live", &*calibration.right, right_from_left});
+  }
+  std::vector<double> ious, outline_px;
+  struct FrameCheck {
+    std::string video;
+    int frame;
+    double value;
+  };
+  std::vector<FrameCheck> outline_frames;
+  int mismatched = 0;
+  for (const EyeVideo& eye : videos) {
+    const std::string& name = eye.name;
+    const std::string& rel = eye.rel;
+    if (rel.empty()) continue;
+    const geometry::PinholeCamera cam = io::ToPinhole(*eye.intrinsics);
+    const geometry::LensDistortion lens(eye.intrinsics->K, eye.intrinsics->distortion, cam.width, cam.height);
+    std::vector<Eigen::Isometry3d> poses = truth(eye.poses);
+    for (auto& T : poses) T = eye.from_left * T;
+    r.inputs.push_back(m.ground_truth + "/" + eye.poses + "_camera_from_scene.csv");
+    io::VideoReader video = io::VideoReader::OpenFile(case_dir / rel);
+    r.inputs.push_back(rel);
+    if (static_cast<std::int64_t>(poses.size()) != video.info().frame_count) {
+      ++mismatched;
+      r.problems.push_back(name + ": " + std::to_string(poses.size()) + " truth poses for " +
+                           std::to_string(video.info().frame_count) + " frames");
+    }
+    if (eye.poses != "exploration") continue;  // the live video has tools over the organ
+    geometry::RenderBuffers b;
+    for (int k = 0; k < options.frames_per_video; ++k) {
+      progress.Report(static_cast<double>(k) / options.frames_per_video, "checking truth poses");
+      const int frame = static_cast<int>((poses.size() - 1) * k / std::max(1, options.frames_per_video - 1));
+      video.Seek(frame);
+      cv::Mat img;
+      if (!video.Read(&img)) break;
+      geometry::Rasterize(organ, poses[frame], cam, &b);
+      cv::Mat mask(cam.height, cam.width, CV_8UC3, cv::Scalar(0, 0, 0));
+      for (int y = 0; y < cam.height; ++y)
+        for (int x = 0; x < cam.width; ++x)
+          if (b.covered(x, y)) mask.at<cv::Vec3b>(y, x) = cv::Vec3b(255, 255, 255);
+      cv::Mat rendered;
+      cv::cvtColor(lens.Apply(mask), rendered, cv::COLOR_BGR2GRAY);
+      // The organ's capsule is deep red (R > 2.6 G; the neighbouring tissue is about 2 G, fat
+      // 1.4 G). Thin red vessels of the surroundings are
+      // removed by an opening; both masks are compared where the image is lit (R > 40), as the
+      // grazing rim and the field stop are dark in the video.
+      cv::Mat f;
+      img.convertTo(f, CV_32FC3);
+      std::vector<cv::Mat> ch;
+      cv::split(f, ch);
+      const cv::Mat lit = ch[2] > 40;
+      cv::Mat red = (ch[2] > 2.6 * ch[1]) & lit;
+      cv::morphologyEx(red, red, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(9, 9)));
+      const cv::Mat organ_px = (rendered > 127) & lit;
+      const double inter = cv::countNonZero(red & organ_px);
+      const double uni = cv::countNonZero(red | organ_px);
+      if (uni > 0) ious.push_back(inter / uni);
+      // The outlines: the rendered silhouette's, against the nearest edge of the red organ
+      // pixels. Highlights and the lit centre of a frontal view wash the capsule's red out and
+      // punch holes into the red area (seed 5: IoU 0.67 at a correct pose), but they never move
+      // the organ's outline, which a wrong pose does.
+      {
+        const cv::Mat organ_bin = rendered > 127;
+        cv::Mat eroded;
+        cv::erode(organ_bin, eroded, cv::Mat());
+        const cv::Mat rendered_edge = organ_bin & ~eroded;
+        cv::erode(red, eroded, cv::Mat());
+        const cv::Mat red_edge = red & ~eroded;
+        cv::Mat dist;
+        cv::distanceTransform(~red_edge, dist, cv::DIST_L2, 3);
+        std::vector<double> d;
+        const int border = 12;  // the image border and the field stop cut the outline
+        for (int y = border; y < dist.rows - border; ++y)
+          for (int x = border; x < dist.cols - border; ++x)
+            if (rendered_edge.at<unsigned char>(y, x) && lit.at<unsigned char>(y, x)) d.push_back(dist.at<float>(y, x));
+        if (d.size() >= 50) {
+          outline_px.push_back(base::Median(d));
+          outline_frames.push_back({name, frame, outline_px.back()});
+        }
+      }
+    }
+  }
+  metrics["truth_pose_frame_mismatches"] = mismatched;
+  metrics["truth_videos"] = static_cast<int>(std::count_if(videos.begin(), videos.end(),
+                                                           [](const EyeVideo& v) { return !v.rel.empty(); }));
+
+  // The silhouette overlap is reported; the outline decides. Measured at correct poses (seeds
+  // 1, 2, 3, 5; 24 frames each): outline medians ≤ 5.5 px while the IoU fell to 0.67 where the
+  // lit centre of a frontal view is not red enough; a 1° rotation of the truth pose gives
+  // 6–15 px (and IoUs still up to 0.96).
+  metrics["truth_video_silhouette_iou"] = base::Distribution(ious);
+  metrics["truth_video_outline_px"] = base::Distribution(outline_px);
+  std::string wrong;
+  for (const FrameCheck& c : outline_frames) {
+    if (c.value <= options.max_outline_px) continue;
+    char buf[96];
+    std::snprintf(buf, sizeof(buf), "%s%s frame %d (%.1f px)", wrong.empty() ? "" : ", ", c.video.c_str(), c.frame,
+                  c.value);
+    wrong += buf;
+  }
+  if (!wrong.empty()) {
+    r.problems.push_back("a truth pose does not match its video frame: the organ's outline under the truth pose "
+                         "lies more than " + std::to_string(static_cast<int>(options.max_outline_px)) +
+                         " px (median) from the organ's edge in " + wrong);
+  }
+}
+
+// True guidance rings: on the true organ surface, and as many as tumours × ports.
+void CheckTruthRings(const fs::path& gt, const std::string& gt_rel, const geometry::SurfaceQuery& organ_query,
+                     EvaluateResult* out) {
+  EvaluateResult& r = *out;
+  auto& metrics = r.metrics;
+  if (fs::exists(gt / "rings.json")) {
+    r.inputs.push_back(gt_rel + "/rings.json");
+    const json rings = ReadTruthJson(gt / "rings.json");
+    std::vector<double> off;
+    int drawn = 0, unreachable = 0;
+    InTruthFile(gt / "rings.json", [&] {
+      for (const json& ring : rings.value("rings", json::array())) {
+        if (ring.value("status", "") != "ok" && ring.value("status", "") != "blocked") ++unreachable;
+        for (const json& loop : ring.value("loops", json::array())) {
+          ++drawn;
+          for (const json& q : loop) {
+            off.push_back(organ_query.Distance(Eigen::Vector3d(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>())));
+          }
+        }
+      }
+    });
+    metrics["truth_ring_loops"] = drawn;
+    metrics["truth_rings_unreachable"] = unreachable;
+    metrics["truth_ring_off_organ_mm"] = base::Distribution(off);
+    if (!off.empty() && *std::max_element(off.begin(), off.end()) > 0.1) {
+      r.problems.push_back("a true guidance ring leaves the true organ surface (by " +
+                           std::to_string(*std::max_element(off.begin(), off.end())) + " mm)");
+    }
+  }
+}
+
+}  // namespace
+
 EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& options,
                            const base::Progress& progress) {
   base::CheckOptions(options, "evaluate");
@@ -363,30 +538,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     metrics["truth_rigid_fit_tumour_error_mm"] = base::Distribution(errors);
   }
 
-  // Truth poses against the videos: the organ rendered with the truth pose must cover the
-  // red organ pixels of the recorded frame (silhouette IoU).
   const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
-  // Every video with its eye: the right eye's truth pose is the stereo extrinsics composed with
-  // the left's (camera_from_scene is the left camera's).
-  struct EyeVideo {
-    std::string name, rel, poses;
-    const io::CameraIntrinsics* intrinsics;
-    Eigen::Isometry3d from_left = Eigen::Isometry3d::Identity();
-  };
-  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
-  if (calibration.is_stereo()) {
-    right_from_left.linear() = calibration.stereo->right_from_left_R;
-    right_from_left.translation() = calibration.stereo->right_from_left_t;
-  }
-  std::vector<EyeVideo> videos = {{"exploration", m.exploration_video, "exploration", &calibration.left},
-                                  {"live", m.live_video, "live", &calibration.left}};
-  if (!m.exploration_video_right.empty() || !m.live_video_right.empty()) {
-    if (!calibration.is_stereo()) {
-      throw base::FormatError((case_dir / m.calibration).string(), "has no right camera, but case.json names right-eye videos");
-    }
-    videos.push_back({"exploration_right", m.exploration_video_right, "exploration", &*calibration.right, right_from_left});
-    videos.push_back({"live_right", m.live_video_right, "live", &*calibration.right, right_from_left});
-  }
   // Truth trajectories, each read once (the keyframe checks below reuse the exploration one).
   std::map<std::string, std::vector<Eigen::Isometry3d>> truth_poses;
   auto truth = [&](const std::string& video) -> const std::vector<Eigen::Isometry3d>& {
@@ -394,91 +546,8 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     if (it == truth_poses.end()) it = truth_poses.emplace(video, ReadPoses(gt / (video + "_camera_from_scene.csv"))).first;
     return it->second;
   };
-  std::vector<double> ious;
-  int mismatched = 0;
-  for (const EyeVideo& eye : videos) {
-    const std::string& name = eye.name;
-    const std::string& rel = eye.rel;
-    if (rel.empty()) continue;
-    const geometry::PinholeCamera cam = io::ToPinhole(*eye.intrinsics);
-    const geometry::LensDistortion lens(eye.intrinsics->K, eye.intrinsics->distortion, cam.width, cam.height);
-    std::vector<Eigen::Isometry3d> poses = truth(eye.poses);
-    for (auto& T : poses) T = eye.from_left * T;
-    r.inputs.push_back(m.ground_truth + "/" + eye.poses + "_camera_from_scene.csv");
-    io::VideoReader video = io::VideoReader::OpenFile(case_dir / rel);
-    r.inputs.push_back(rel);
-    if (static_cast<std::int64_t>(poses.size()) != video.info().frame_count) {
-      ++mismatched;
-      r.problems.push_back(name + ": " + std::to_string(poses.size()) + " truth poses for " +
-                           std::to_string(video.info().frame_count) + " frames");
-    }
-    if (eye.poses != "exploration") continue;  // the live video has tools over the organ
-    geometry::RenderBuffers b;
-    for (int k = 0; k < options.frames_per_video; ++k) {
-      progress.Report(static_cast<double>(k) / options.frames_per_video, "checking truth poses");
-      const int frame = static_cast<int>((poses.size() - 1) * k / std::max(1, options.frames_per_video - 1));
-      video.Seek(frame);
-      cv::Mat img;
-      if (!video.Read(&img)) break;
-      geometry::Rasterize(organ, poses[frame], cam, &b);
-      cv::Mat mask(cam.height, cam.width, CV_8UC3, cv::Scalar(0, 0, 0));
-      for (int y = 0; y < cam.height; ++y)
-        for (int x = 0; x < cam.width; ++x)
-          if (b.covered(x, y)) mask.at<cv::Vec3b>(y, x) = cv::Vec3b(255, 255, 255);
-      cv::Mat rendered;
-      cv::cvtColor(lens.Apply(mask), rendered, cv::COLOR_BGR2GRAY);
-      // The organ's capsule is deep red (R > 2.6 G; the neighbouring tissue is about 2 G, fat
-      // 1.4 G). Thin red vessels of the surroundings are
-      // removed by an opening; both masks are compared where the image is lit (R > 40), as the
-      // grazing rim and the field stop are dark in the video.
-      cv::Mat f;
-      img.convertTo(f, CV_32FC3);
-      std::vector<cv::Mat> ch;
-      cv::split(f, ch);
-      const cv::Mat lit = ch[2] > 40;
-      cv::Mat red = (ch[2] > 2.6 * ch[1]) & lit;
-      cv::morphologyEx(red, red, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(9, 9)));
-      const cv::Mat organ_px = (rendered > 127) & lit;
-      const double inter = cv::countNonZero(red & organ_px);
-      const double uni = cv::countNonZero(red | organ_px);
-      if (uni > 0) ious.push_back(inter / uni);
-    }
-  }
-  metrics["truth_pose_frame_mismatches"] = mismatched;
-  metrics["truth_videos"] = static_cast<int>(std::count_if(videos.begin(), videos.end(),
-                                                           [](const EyeVideo& v) { return !v.rel.empty(); }));
-
-  // True guidance rings: on the true organ surface, and as many as tumours × ports.
-  if (fs::exists(gt / "rings.json")) {
-    r.inputs.push_back(m.ground_truth + "/rings.json");
-    const json rings = ReadTruthJson(gt / "rings.json");
-    std::vector<double> off;
-    int drawn = 0, unreachable = 0;
-    InTruthFile(gt / "rings.json", [&] {
-      for (const json& ring : rings.value("rings", json::array())) {
-        if (ring.value("status", "") != "ok" && ring.value("status", "") != "blocked") ++unreachable;
-        for (const json& loop : ring.value("loops", json::array())) {
-          ++drawn;
-          for (const json& q : loop) {
-            off.push_back(organ_query.Distance(Eigen::Vector3d(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>())));
-          }
-        }
-      }
-    });
-    metrics["truth_ring_loops"] = drawn;
-    metrics["truth_rings_unreachable"] = unreachable;
-    metrics["truth_ring_off_organ_mm"] = base::Distribution(off);
-    if (!off.empty() && *std::max_element(off.begin(), off.end()) > 0.1) {
-      r.problems.push_back("a true guidance ring leaves the true organ surface (by " +
-                           std::to_string(*std::max_element(off.begin(), off.end())) + " mm)");
-    }
-  }
-  metrics["truth_video_silhouette_iou"] = base::Distribution(ious);
-  if (!ious.empty()) {
-    double lo = 1.0;
-    for (double v : ious) lo = std::min(lo, v);
-    if (lo < 0.8) r.problems.push_back("a truth pose does not match its video frame (silhouette IoU " + std::to_string(lo) + ")");
-  }
+  CheckTruthAgainstVideos(case_dir, m, calibration, organ, truth, options, progress, &r);
+  CheckTruthRings(gt, m.ground_truth, organ_query, &r);
   // ---- Reconstruction (when the case has one): posed keyframes, and the cloud's shape after a
   // similarity alignment of the SfM camera centres to the true ones (SfM has no scale).
   const bool have_keyframes = fs::exists(case_dir / "keyframes" / "keyframes.json");

@@ -23,6 +23,9 @@ namespace resectar::eval {
 struct EvaluateOptions {
   int frames_per_video = 6;  // frames checked against the truth poses per video
   int cut_frame_stride = 5;  // the cut-along-the-ray metric on every Nth confidently tracked frame
+  // A truth pose fails its video frame when the organ's outline rendered under it lies farther
+  // than this (median) from the red organ's edge in the frame [px].
+  double max_outline_px = 8.0;
   // The flags of `evaluate`.
   void Declare(base::OptionSet& set);
   bool Check() const {

@@ -4,6 +4,7 @@
 #include "core/base/option_set.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <random>
 #include <sstream>
@@ -420,18 +421,26 @@ PhantomResult GeneratePhantom(const fs::path& out, const PhantomOptions& o, cons
 }
 
 namespace {
-PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, const base::Progress& progress) {
-  std::error_code ec;
-  std::mt19937 rng(o.seed);
-  PhantomResult result;
-  progress.Report(0.0, "organ and tumours");
-
-  // ---- Pre-operative model in the canonical frame, then the scanner's frame.
-  const TriMesh organ = MakeOrgan(o, o.seed);
-  const geometry::SurfaceQuery organ_query(organ);
-  const Eigen::MatrixX3d normals = geometry::VertexNormals(organ);
+// The pre-operative organ and its tumours in the canonical frame: each tumour on the side the
+// camera sees, inside with its depth, apart from the others.
+struct PreopModel {
+  TriMesh organ;
+  std::unique_ptr<geometry::SurfaceQuery> query;
+  Eigen::MatrixX3d normals;  // per organ vertex
   std::vector<TriMesh> tumours;
-  std::vector<double> radii;
+  std::vector<double> radii;  // [mm]
+};
+
+PreopModel MakePreopModel(const PhantomOptions& o, std::mt19937& rng) {
+  PreopModel m;
+  m.organ = MakeOrgan(o, o.seed);
+  m.query = std::make_unique<geometry::SurfaceQuery>(m.organ);
+  m.normals = geometry::VertexNormals(m.organ);
+  const TriMesh& organ = m.organ;
+  const geometry::SurfaceQuery& organ_query = *m.query;
+  const Eigen::MatrixX3d& normals = m.normals;
+  std::vector<TriMesh>& tumours = m.tumours;
+  std::vector<double>& radii = m.radii;
   std::uniform_real_distribution<double> diameter(o.tumour_min_diameter_mm, o.tumour_max_diameter_mm);
   std::uniform_real_distribution<double> depth(o.tumour_min_depth_mm, o.tumour_max_depth_mm);
   std::uniform_int_distribution<int> vertex(0, static_cast<int>(organ.V.rows()) - 1);
@@ -462,15 +471,29 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
                              " with these sizes and depths inside the organ");
     }
   }
-  // The scanner frame of the pre-operative files: a rotation and an offset, as a CT would give.
+  return m;
+}
+
+// The scanner frame of the pre-operative files: a rotation and an offset, as a CT would give.
+Eigen::Isometry3d PreopFromCanonical() {
   Eigen::Isometry3d preop_from_canonical = Eigen::Isometry3d::Identity();
   preop_from_canonical.linear() = (Eigen::AngleAxisd(0.35, Eigen::Vector3d::UnitZ()) *
                                    Eigen::AngleAxisd(-0.2, Eigen::Vector3d::UnitX())).toRotationMatrix();
   preop_from_canonical.translation() = Eigen::Vector3d(-68.0, -171.0, -242.0);
-  auto to_preop = [&](TriMesh m) {
-    for (Eigen::Index i = 0; i < m.V.rows(); ++i) m.V.row(i) = (preop_from_canonical * Eigen::Vector3d(m.V.row(i).transpose())).transpose();
-    return m;
-  };
+  return preop_from_canonical;
+}
+
+TriMesh ToPreop(TriMesh m, const Eigen::Isometry3d& preop_from_canonical) {
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i) m.V.row(i) = (preop_from_canonical * Eigen::Vector3d(m.V.row(i).transpose())).transpose();
+  return m;
+}
+
+// preop/organ.stl and preop/tumour_NN.stl (RAS) and the case manifest that names them.
+io::CaseManifest WritePreopFiles(const fs::path& out, const PhantomOptions& o, const PreopModel& model) {
+  const Eigen::Isometry3d preop_from_canonical = PreopFromCanonical();
+  auto to_preop = [&](const TriMesh& m) { return ToPreop(m, preop_from_canonical); };
+  const TriMesh& organ = model.organ;
+  const std::vector<TriMesh>& tumours = model.tumours;
   io::WriteMesh(out / "preop" / "organ.stl", to_preop(organ), io::Space::kRAS);
   io::CaseManifest manifest;
   manifest.name = "phantom-" + (o.organ == "kidney" || o.organ == "uterus" ? o.organ : std::string("custom")) +
@@ -485,8 +508,26 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
     manifest.tumours.push_back({"T" + std::to_string(i + 1), name, 5.0});
   }
 
-  // ---- Intra-operative truth: deformed, resting on the tray (z = 0) in the scene frame.
+  return manifest;
+}
+
+// The intra-operative truth: the organ and tumours deformed (an indentation over each tumour,
+// bending, compression), resting on the tray (z = 0) in the scene frame.
+struct IntraopTruth {
   Deformation deformation;
+  TriMesh organ;
+  std::vector<TriMesh> tumours;
+  double lift = 0.0;  // the shift along z that puts the organ on the tray [mm]
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  double max_strain = 0.0;  // the largest stretch of organ edges
+};
+
+IntraopTruth DeformToScene(const PhantomOptions& o, const PreopModel& model, std::mt19937& rng) {
+  const TriMesh& organ = model.organ;
+  const Eigen::MatrixX3d& normals = model.normals;
+  const std::vector<TriMesh>& tumours = model.tumours;
+  IntraopTruth truth;
+  Deformation& deformation = truth.deformation;
   deformation.magnitude = o.deformation;
   // One indentation over each tumour: centred on the organ surface near the point above it
   // (a few mm off), pushing along the surface normal there.
@@ -502,18 +543,19 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
     const int v = nearest[std::uniform_int_distribution<std::size_t>(0, keep - 1)(rng)].second;
     deformation.dents.push_back({organ.V.row(v).transpose(), normals.row(v).transpose()});
   }
-  TriMesh organ_scene = deformation.Apply(organ);
-  const double lift = -organ_scene.V.col(2).minCoeff();
+  TriMesh& organ_scene = truth.organ;
+  organ_scene = deformation.Apply(organ);
+  const double lift = truth.lift = -organ_scene.V.col(2).minCoeff();
   organ_scene.V.col(2).array() += lift;
-  std::vector<TriMesh> tumours_scene;
+  std::vector<TriMesh>& tumours_scene = truth.tumours;
   for (const auto& t : tumours) {
     TriMesh s = deformation.Apply(t);
     s.V.col(2).array() += lift;
     tumours_scene.push_back(s);
   }
-  const Eigen::Vector3d centre = organ_scene.V.colwise().mean();
+  truth.centre = organ_scene.V.colwise().mean();
   // Strain of the field: the largest stretch of organ edges.
-  double max_strain = 0.0;
+  double& max_strain = truth.max_strain;
   for (Eigen::Index f = 0; f < organ.F.rows(); ++f)
     for (int k = 0; k < 3; ++k) {
       const int a = organ.F(f, k), b = organ.F(f, (k + 1) % 3);
@@ -521,6 +563,172 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
       const double l1 = (organ_scene.V.row(a) - organ_scene.V.row(b)).norm();
       if (l0 > 0) max_strain = std::max(max_strain, std::abs(l1 / l0 - 1.0));
     }
+
+  return truth;
+}
+
+// The two incision ports of the phantom, above the organ, in the scene frame [mm].
+constexpr const char* kPortNames[2] = {"left", "right"};
+std::array<Eigen::Vector3d, 2> PortsInScene(const Eigen::Vector3d& centre) {
+  return {centre + Eigen::Vector3d(-70, 60, 150), centre + Eigen::Vector3d(70, 60, 150)};
+}
+
+// ports.json: the ports in the laparoscope frame of exploration frame 0 (camera_from_scene T0).
+void WritePorts(const fs::path& path, const Eigen::Isometry3d& T0, const std::array<Eigen::Vector3d, 2>& port_scene) {
+  json ports = {{"frame", 0}, {"units", "mm"}, {"frame_of_reference", "laparoscope at exploration frame 0"}};
+  json port_list = json::array();
+  for (int k = 0; k < 2; ++k) {
+    const Eigen::Vector3d p = T0 * port_scene[k];
+    port_list.push_back({{"name", kPortNames[k]}, {"position_mm", {p.x(), p.y(), p.z()}}});
+  }
+  ports["ports"] = port_list;
+  base::WriteFileAtomic(path, ports.dump(2) + "\n");
+}
+
+// What the videos recorded, for the ground truth.
+struct Recording {
+  std::string exploration_poses, live_poses, visibility;  // the CSV files' text
+  int exploration_frames = 0, live_frames = 0;
+  LiveEvents events;
+};
+
+// ground_truth/: the camera trajectories, the visible fractions, the intra-operative organ (with
+// each vertex's pre-operative position), tumours and margins, truth.json and the true guidance
+// rings of each tumour's margin from each port.
+void WriteGroundTruth(const fs::path& gt, const PhantomOptions& o, const PreopModel& model, const IntraopTruth& intraop,
+                      const Recording& rec, const std::array<Eigen::Vector3d, 2>& port_scene,
+                      const base::Progress& progress) {
+  const TriMesh& organ = model.organ;
+  const geometry::SurfaceQuery& organ_query = *model.query;
+  const std::vector<TriMesh>& tumours = model.tumours;
+  const std::vector<double>& radii = model.radii;
+  const Eigen::Isometry3d preop_from_canonical = PreopFromCanonical();
+  const TriMesh& organ_scene = intraop.organ;
+  const std::vector<TriMesh>& tumours_scene = intraop.tumours;
+  const Deformation& deformation = intraop.deformation;
+  const double lift = intraop.lift;
+  const double max_strain = intraop.max_strain;
+  base::WriteFileAtomic(gt / "exploration_camera_from_scene.csv", rec.exploration_poses);
+  base::WriteFileAtomic(gt / "live_camera_from_scene.csv", rec.live_poses);
+  base::WriteFileAtomic(gt / "visible_fraction.csv", rec.visibility);
+  // The organ with each vertex's pre-operative position: the correspondence a simulated
+  // operator uses to pick model points (annotate --simulate), and that evaluate can use.
+  {
+    Eigen::MatrixXd preop_position(organ.V.rows(), 3);
+    for (Eigen::Index v = 0; v < organ.V.rows(); ++v) {
+      preop_position.row(v) = (preop_from_canonical * Eigen::Vector3d(organ.V.row(v).transpose())).transpose();
+    }
+    io::WriteVtpWithData(gt / "organ.vtp", organ_scene, io::Space::kUnknown, {{"preop_position", preop_position}});
+  }
+  json tumours_json = json::array();
+  for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
+    io::WriteMesh(gt / io::StructureFileName("tumour", i), tumours_scene[i]);
+    io::WriteMesh(gt / io::StructureFileName("margin", i), geometry::OffsetSurface(tumours_scene[i], 5.0));
+    const Eigen::Vector3d c = tumours_scene[i].V.colwise().mean();
+    const Eigen::Vector3d c_pre = preop_from_canonical * Eigen::Vector3d(tumours[i].V.colwise().mean().transpose());
+    const double top_depth = organ_query.Distance(Eigen::Vector3d(tumours[i].V.colwise().mean().transpose())) - radii[i];
+    tumours_json.push_back({{"name", "T" + std::to_string(i + 1)}, {"centroid_scene_mm", {c.x(), c.y(), c.z()}},
+                            {"centroid_preop_mm", {c_pre.x(), c_pre.y(), c_pre.z()}},
+                            {"diameter_mm", 2 * radii[i]}, {"depth_mm", top_depth}});
+  }
+  const Eigen::Isometry3d scene_from_preop_rigid = [&] {
+    Eigen::Isometry3d lift_T = Eigen::Isometry3d::Identity();
+    lift_T.translation() = Eigen::Vector3d(0, 0, lift);
+    return lift_T * preop_from_canonical.inverse();
+  }();
+  json truth = {{"units", "mm"},
+                {"frame", "scene: tray plane z = -0.5, organ resting on it"},
+                {"tumours", tumours_json},
+                {"scene_from_preop_without_deformation", io::TransformJson(scene_from_preop_rigid)},
+                {"deformation", {{"magnitude", o.deformation}, {"bend_radius_mm", deformation.bend_radius / std::max(1e-9, o.deformation)},
+                                 {"compression", deformation.compression * o.deformation},
+                                 {"indentation_mm", deformation.dent_depth * o.deformation},
+                                 {"indentations", static_cast<int>(deformation.dents.size())},
+                                 {"indentation_sigma_mm", deformation.dent_sigma},
+                                 {"indentation_decay_mm", deformation.dent_decay}, {"max_edge_strain", max_strain}}},
+                {"live_events_s", {{"out_of_view", {rec.events.out_of_view_start, rec.events.out_of_view_end}},
+                                   {"blackout", {rec.events.blackout_start, rec.events.blackout_end}}}},
+                {"videos", {{"exploration", {{"frames", rec.exploration_frames}, {"fps", o.fps}}}, {"live", {{"frames", rec.live_frames}, {"fps", o.fps}}}}}};
+  base::WriteFileAtomic(gt / "truth.json", truth.dump(2) + "\n");
+  // The true guidance rings (DESIGN.md §4) of each tumour's margin from each port, on the true
+  // intra-operative shapes; the other tumours are the structures a tool must not cross.
+  progress.Report(0.98, "guidance rings");
+  json rings = json::array();
+  for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
+    const TriMesh margin = geometry::OffsetSurface(tumours_scene[i], 5.0);
+    std::vector<const TriMesh*> others;
+    for (std::size_t k = 0; k < tumours_scene.size(); ++k) if (k != i) others.push_back(&tumours_scene[k]);
+    for (int k = 0; k < 2; ++k) {
+      const guide::RingResult ring = guide::ComputeGuidanceRing(organ_scene, margin, port_scene[k], others);
+      json loops = json::array();
+      for (const auto& loop : ring.loops) {
+        json l = json::array();
+        for (const Eigen::Vector3d& q : loop) l.push_back({q.x(), q.y(), q.z()});
+        loops.push_back(l);
+      }
+      rings.push_back({{"tumour", "T" + std::to_string(i + 1)}, {"port", kPortNames[k]},
+                       {"status", guide::RingStatusName(ring.status)}, {"message", ring.message},
+                       {"perimeter_mm", ring.perimeter_mm}, {"loops", loops}});
+    }
+  }
+  base::WriteFileAtomic(gt / "rings.json", json({{"units", "mm"}, {"frame", "scene"}, {"margin_mm", 5.0},
+                                                  {"rings", rings}}).dump(1) + "\n");
+}
+
+// A label map of the pre-operative organ (1) and tumours (2, 3, ...), 0.8 mm voxels, RAS.
+void WriteLabelMap(const fs::path& path, const PreopModel& model, io::CaseManifest* manifest) {
+  const Eigen::Isometry3d preop_from_canonical = PreopFromCanonical();
+  auto to_preop = [&](const TriMesh& m) { return ToPreop(m, preop_from_canonical); };
+  const TriMesh& organ = model.organ;
+  const std::vector<TriMesh>& tumours = model.tumours;
+  // A label map of the pre-operative organ (1) and tumours (2, 3, ...), 0.8 mm voxels.
+  io::LabelVolume v;
+  const TriMesh organ_pre = to_preop(organ);
+  const Eigen::Vector3d lo = organ_pre.V.colwise().minCoeff().transpose().array() - 3.0;
+  const Eigen::Vector3d hi = organ_pre.V.colwise().maxCoeff().transpose().array() + 3.0;
+  v.spacing = Eigen::Vector3d::Constant(0.8);
+  v.origin = lo;
+  v.space = io::Space::kRAS;
+  for (int a = 0; a < 3; ++a) v.size[a] = static_cast<int>(std::ceil((hi[a] - lo[a]) / 0.8));
+  v.labels.assign(v.num_voxels(), 0);
+  const geometry::SurfaceQuery q(organ_pre);
+  std::vector<std::unique_ptr<geometry::SurfaceQuery>> tq;
+  for (const auto& t : tumours) tq.push_back(std::make_unique<geometry::SurfaceQuery>(to_preop(t)));
+  for (int k = 0; k < v.size.z(); ++k)
+    for (int j = 0; j < v.size.y(); ++j)
+      for (int i = 0; i < v.size.x(); ++i) {
+        const Eigen::Vector3d p = v.WorldFromIndex(Eigen::Vector3d(i, j, k));
+        auto& l = v.labels[i + static_cast<std::size_t>(v.size.x()) * (j + static_cast<std::size_t>(v.size.y()) * k)];
+        if (!q.Inside(p)) continue;
+        l = 1;
+        for (std::size_t t = 0; t < tq.size(); ++t) {
+          if (tq[t]->Inside(p)) l = static_cast<std::int32_t>(2 + t);
+        }
+      }
+  io::WriteLabelVolume(path, v);
+  manifest->label_volume = "preop/labels.nii.gz";
+  manifest->labels[1] = {"organ", manifest->organ_type};
+  for (std::size_t t = 0; t < tumours.size(); ++t) {
+    manifest->labels[static_cast<int>(2 + t)] = {"tumour", "T" + std::to_string(t + 1)};
+  }
+}
+
+PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, const base::Progress& progress) {
+  std::error_code ec;
+  std::mt19937 rng(o.seed);
+  PhantomResult result;
+  progress.Report(0.0, "organ and tumours");
+
+  // ---- Pre-operative model in the canonical frame, then the scanner's frame.
+  const PreopModel model = MakePreopModel(o, rng);
+  const TriMesh& organ = model.organ;
+  const Eigen::MatrixX3d& normals = model.normals;
+  io::CaseManifest manifest = WritePreopFiles(out, o, model);
+
+  // ---- Intra-operative truth: deformed, resting on the tray (z = 0) in the scene frame.
+  const IntraopTruth intraop = DeformToScene(o, model, rng);
+  const TriMesh& organ_scene = intraop.organ;
+  const Eigen::Vector3d centre = intraop.centre;
 
   // ---- Scene: organ + tray, textures.
   progress.Report(0.05, "textures");
@@ -798,123 +1006,20 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   }
 
   // ---- Ports: two incision ports above the organ, in the camera frame of exploration frame 0.
-  const Eigen::Isometry3d T0 = ExplorationPose(ExplorationTau(0.0, o.exploration_s), o.exploration_s, phase, centre);
-  json ports = {{"frame", 0}, {"units", "mm"}, {"frame_of_reference", "laparoscope at exploration frame 0"}};
-  json port_list = json::array();
-  const Eigen::Vector3d port_scene[2] = {centre + Eigen::Vector3d(-70, 60, 150), centre + Eigen::Vector3d(70, 60, 150)};
-  const char* port_names[2] = {"left", "right"};
-  for (int k = 0; k < 2; ++k) {
-    const Eigen::Vector3d p = T0 * port_scene[k];
-    port_list.push_back({{"name", port_names[k]}, {"position_mm", {p.x(), p.y(), p.z()}}});
-  }
-  ports["ports"] = port_list;
-  base::WriteFileAtomic(out / "ports.json", ports.dump(2) + "\n");
+  const std::array<Eigen::Vector3d, 2> port_scene = PortsInScene(centre);
+  WritePorts(out / "ports.json", ExplorationPose(ExplorationTau(0.0, o.exploration_s), o.exploration_s, phase, centre),
+             port_scene);
   manifest.ports = "ports.json";
 
   // ---- Ground truth.
   manifest.ground_truth = "ground_truth";
   if (!o.preop_only) {
-  progress.Report(0.97, "ground truth");
-  const fs::path gt = out / "ground_truth";
-  base::WriteFileAtomic(gt / "exploration_camera_from_scene.csv", explore_poses.str());
-  base::WriteFileAtomic(gt / "live_camera_from_scene.csv", live_poses.str());
-  base::WriteFileAtomic(gt / "visible_fraction.csv", visibility.str());
-  // The organ with each vertex's pre-operative position: the correspondence a simulated
-  // operator uses to pick model points (annotate --simulate), and that evaluate can use.
-  {
-    Eigen::MatrixXd preop_position(organ.V.rows(), 3);
-    for (Eigen::Index v = 0; v < organ.V.rows(); ++v) {
-      preop_position.row(v) = (preop_from_canonical * Eigen::Vector3d(organ.V.row(v).transpose())).transpose();
-    }
-    io::WriteVtpWithData(gt / "organ.vtp", organ_scene, io::Space::kUnknown, {{"preop_position", preop_position}});
-  }
-  json tumours_json = json::array();
-  for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
-    io::WriteMesh(gt / io::StructureFileName("tumour", i), tumours_scene[i]);
-    io::WriteMesh(gt / io::StructureFileName("margin", i), geometry::OffsetSurface(tumours_scene[i], 5.0));
-    const Eigen::Vector3d c = tumours_scene[i].V.colwise().mean();
-    const Eigen::Vector3d c_pre = preop_from_canonical * Eigen::Vector3d(tumours[i].V.colwise().mean().transpose());
-    const double top_depth = organ_query.Distance(Eigen::Vector3d(tumours[i].V.colwise().mean().transpose())) - radii[i];
-    tumours_json.push_back({{"name", "T" + std::to_string(i + 1)}, {"centroid_scene_mm", {c.x(), c.y(), c.z()}},
-                            {"centroid_preop_mm", {c_pre.x(), c_pre.y(), c_pre.z()}},
-                            {"diameter_mm", 2 * radii[i]}, {"depth_mm", top_depth}});
-  }
-  const Eigen::Isometry3d scene_from_preop_rigid = [&] {
-    Eigen::Isometry3d lift_T = Eigen::Isometry3d::Identity();
-    lift_T.translation() = Eigen::Vector3d(0, 0, lift);
-    return lift_T * preop_from_canonical.inverse();
-  }();
-  json truth = {{"units", "mm"},
-                {"frame", "scene: tray plane z = -0.5, organ resting on it"},
-                {"tumours", tumours_json},
-                {"scene_from_preop_without_deformation", io::TransformJson(scene_from_preop_rigid)},
-                {"deformation", {{"magnitude", o.deformation}, {"bend_radius_mm", deformation.bend_radius / std::max(1e-9, o.deformation)},
-                                 {"compression", deformation.compression * o.deformation},
-                                 {"indentation_mm", deformation.dent_depth * o.deformation},
-                                 {"indentations", static_cast<int>(deformation.dents.size())},
-                                 {"indentation_sigma_mm", deformation.dent_sigma},
-                                 {"indentation_decay_mm", deformation.dent_decay}, {"max_edge_strain", max_strain}}},
-                {"live_events_s", {{"out_of_view", {events.out_of_view_start, events.out_of_view_end}},
-                                   {"blackout", {events.blackout_start, events.blackout_end}}}},
-                {"videos", {{"exploration", {{"frames", n_explore}, {"fps", o.fps}}}, {"live", {{"frames", n_live}, {"fps", o.fps}}}}}};
-  base::WriteFileAtomic(gt / "truth.json", truth.dump(2) + "\n");
-  // The true guidance rings (DESIGN.md §4) of each tumour's margin from each port, on the true
-  // intra-operative shapes; the other tumours are the structures a tool must not cross.
-  progress.Report(0.98, "guidance rings");
-  json rings = json::array();
-  for (std::size_t i = 0; i < tumours_scene.size(); ++i) {
-    const TriMesh margin = geometry::OffsetSurface(tumours_scene[i], 5.0);
-    std::vector<const TriMesh*> others;
-    for (std::size_t k = 0; k < tumours_scene.size(); ++k) if (k != i) others.push_back(&tumours_scene[k]);
-    for (int k = 0; k < 2; ++k) {
-      const guide::RingResult ring = guide::ComputeGuidanceRing(organ_scene, margin, port_scene[k], others);
-      json loops = json::array();
-      for (const auto& loop : ring.loops) {
-        json l = json::array();
-        for (const Eigen::Vector3d& q : loop) l.push_back({q.x(), q.y(), q.z()});
-        loops.push_back(l);
-      }
-      rings.push_back({{"tumour", "T" + std::to_string(i + 1)}, {"port", port_names[k]},
-                       {"status", guide::RingStatusName(ring.status)}, {"message", ring.message},
-                       {"perimeter_mm", ring.perimeter_mm}, {"loops", loops}});
-    }
-  }
-  base::WriteFileAtomic(gt / "rings.json", json({{"units", "mm"}, {"frame", "scene"}, {"margin_mm", 5.0},
-                                                  {"rings", rings}}).dump(1) + "\n");
+    progress.Report(0.97, "ground truth");
+    const Recording rec{explore_poses.str(), live_poses.str(), visibility.str(), n_explore, n_live, events};
+    WriteGroundTruth(out / "ground_truth", o, model, intraop, rec, port_scene, progress);
   }
   base::WriteFileAtomic(out / "phantom.json", o.ToJson().dump(2) + "\n");
-  if (o.label_volume) {
-    // A label map of the pre-operative organ (1) and tumours (2, 3, ...), 0.8 mm voxels.
-    io::LabelVolume v;
-    const TriMesh organ_pre = to_preop(organ);
-    const Eigen::Vector3d lo = organ_pre.V.colwise().minCoeff().transpose().array() - 3.0;
-    const Eigen::Vector3d hi = organ_pre.V.colwise().maxCoeff().transpose().array() + 3.0;
-    v.spacing = Eigen::Vector3d::Constant(0.8);
-    v.origin = lo;
-    v.space = io::Space::kRAS;
-    for (int a = 0; a < 3; ++a) v.size[a] = static_cast<int>(std::ceil((hi[a] - lo[a]) / 0.8));
-    v.labels.assign(v.num_voxels(), 0);
-    const geometry::SurfaceQuery q(organ_pre);
-    std::vector<std::unique_ptr<geometry::SurfaceQuery>> tq;
-    for (const auto& t : tumours) tq.push_back(std::make_unique<geometry::SurfaceQuery>(to_preop(t)));
-    for (int k = 0; k < v.size.z(); ++k)
-      for (int j = 0; j < v.size.y(); ++j)
-        for (int i = 0; i < v.size.x(); ++i) {
-          const Eigen::Vector3d p = v.WorldFromIndex(Eigen::Vector3d(i, j, k));
-          auto& l = v.labels[i + static_cast<std::size_t>(v.size.x()) * (j + static_cast<std::size_t>(v.size.y()) * k)];
-          if (!q.Inside(p)) continue;
-          l = 1;
-          for (std::size_t t = 0; t < tq.size(); ++t) {
-            if (tq[t]->Inside(p)) l = static_cast<std::int32_t>(2 + t);
-          }
-        }
-    io::WriteLabelVolume(out / "preop" / "labels.nii.gz", v);
-    manifest.label_volume = "preop/labels.nii.gz";
-    manifest.labels[1] = {"organ", manifest.organ_type};
-    for (std::size_t t = 0; t < tumours.size(); ++t) {
-      manifest.labels[static_cast<int>(2 + t)] = {"tumour", "T" + std::to_string(t + 1)};
-    }
-  }
+  if (o.label_volume) WriteLabelMap(out / "preop" / "labels.nii.gz", model, &manifest);
   io::SaveCase(out, manifest);
   for (const auto& e : fs::recursive_directory_iterator(out)) {
     if (e.is_regular_file()) result.outputs.push_back(fs::relative(e.path(), out).generic_string());
@@ -923,8 +1028,8 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   result.outputs.erase(std::unique(result.outputs.begin(), result.outputs.end()), result.outputs.end());
   result.metrics["exploration_frames"] = n_explore;
   result.metrics["live_frames"] = n_live;
-  result.metrics["tumours"] = static_cast<int>(tumours.size());
-  result.metrics["max_edge_strain"] = max_strain;
+  result.metrics["tumours"] = static_cast<int>(model.tumours.size());
+  result.metrics["max_edge_strain"] = intraop.max_strain;
   progress.Report(1.0, "done");
   return result;
 }

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <tuple>
 
 #include <Eigen/Dense>
 
@@ -109,21 +110,62 @@ std::map<std::string, Eigen::MatrixXd> EmbeddingData(const fem::Embedding& e, in
 
 }  // namespace
 
-PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options,
-                         const base::Progress& progress) {
-  base::CheckOptions(options, "prepare");
-  Timer timer;
-  json timings = json::object();
-  PrepareResult result;
-  const io::CaseManifest manifest = io::LoadCase(case_dir);
-  const io::Space space = io::ParseSpace(manifest.preop_space);
-  const MaterialPresets presets = DefaultMaterialPresets();
-  const auto [healthy, tumour_material] = presets.ForOrgan(manifest.organ_type);
+namespace {
 
-  // ---- 1. Surfaces, from files or from the label volume.
-  progress.Report(0.0, "reading the segmentation");
+// Everything the steps of RunPrepare hand each other, in the order they fill it.
+struct PrepareContext {
+  PrepareContext(const fs::path& dir, const PrepareOptions& o, const base::Progress& p, PrepareResult& r)
+      : case_dir(dir), options(o), progress(p), result(r) {}
+  const fs::path& case_dir;
+  const PrepareOptions& options;
+  const base::Progress& progress;
+  PrepareResult& result;
+  json timings = json::object();
+  Timer timer;
+  io::CaseManifest manifest;
+  io::Space space = io::Space::kUnknown;
+  Material healthy, tumour_material;
+  // 1. Read.
   Structure organ;
   std::vector<Structure> tumours;
+  json label_volumes = json::object();
+  // 2. Repaired.
+  geometry::MeshStats organ_stats;
+  // 3. Placed, with margins.
+  std::unique_ptr<geometry::SurfaceQuery> organ_query;
+  json tumours_json = json::array();
+  std::vector<TriMesh> margins;
+  // 4. The FEM.
+  std::vector<std::unique_ptr<geometry::SurfaceQuery>> tumour_queries;
+  Eigen::MatrixX3d V;
+  Eigen::MatrixX4i T;
+  fem::GridModel grid;
+  json mesher;
+  // 5. Materials.
+  Eigen::VectorXd fraction, young, poisson, quality, volumes;
+  // 6. Embeddings.
+  bool trilinear = true;
+  int k = 8;
+  fem::Embedding organ_embedding;
+  std::vector<fem::Embedding> tumour_embeddings, margin_embeddings;
+  int extrapolated_tumour = 0, extrapolated_margin = 0;
+};
+
+// Surfaces from files or from the label volume (with its label table).
+void ReadSegmentation(PrepareContext& c) {
+  const fs::path& case_dir = c.case_dir;
+  const PrepareOptions& options = c.options;
+  const base::Progress& progress = c.progress;
+  PrepareResult& result = c.result;
+  json& timings = c.timings;
+  Timer& timer = c.timer;
+  const io::CaseManifest& manifest = c.manifest;
+  const io::Space space = c.space;
+  Structure& organ = c.organ;
+  std::vector<Structure>& tumours = c.tumours;
+  json& label_volumes = c.label_volumes;
+  // ---- 1. Surfaces, from files or from the label volume.
+  progress.Report(0.0, "reading the segmentation");
   io::MeshReadOptions read;
   read.assume_space = space;
   read.convert_to = space;
@@ -131,7 +173,7 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
     if (options.margin_mm) return *options.margin_mm;
     return entry ? entry->margin_mm : 5.0;
   };
-  json label_volumes = json::object();
+  label_volumes = json::object();
   if (!manifest.organ.empty()) {
     organ.name = "organ";
     organ.source = manifest.organ;
@@ -201,7 +243,19 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
     }
   }
   timings["read_s"] = timer.Lap();
+}
 
+// Validation and repair (CGAL), and the units check.
+void RepairStructures(PrepareContext& c) {
+  const fs::path& case_dir = c.case_dir;
+  const PrepareOptions& options = c.options;
+  const base::Progress& progress = c.progress;
+  PrepareResult& result = c.result;
+  json& timings = c.timings;
+  Timer& timer = c.timer;
+  Structure& organ = c.organ;
+  std::vector<Structure>& tumours = c.tumours;
+  geometry::MeshStats& organ_stats = c.organ_stats;
   // ---- 2. Validation and repair.
   progress.Report(0.15, "checking and repairing surfaces");
   auto repair = [&](Structure& s) {
@@ -214,7 +268,7 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   };
   repair(organ);
   for (auto& t : tumours) repair(t);
-  const geometry::MeshStats organ_stats = geometry::AnalyzeMesh(organ.mesh);
+  organ_stats = geometry::AnalyzeMesh(organ.mesh);
   const double organ_extent = organ_stats.extent().maxCoeff();
   const std::string units = geometry::UnitsHint(organ_extent, /*whole_organ=*/true);
   if (!units.empty()) {
@@ -225,12 +279,26 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
     result.warnings.push_back(organ.source + ": " + units);
   }
   timings["repair_s"] = timer.Lap();
+}
 
+// Each tumour inside / exophytic / outside, and its safe margin (§2.1).
+void PlaceTumoursAndMargins(PrepareContext& c) {
+  const fs::path& case_dir = c.case_dir;
+  const PrepareOptions& options = c.options;
+  const base::Progress& progress = c.progress;
+  PrepareResult& result = c.result;
+  json& timings = c.timings;
+  Timer& timer = c.timer;
+  Structure& organ = c.organ;
+  std::vector<Structure>& tumours = c.tumours;
+  json& label_volumes = c.label_volumes;
+  json& tumours_json = c.tumours_json;
+  std::vector<TriMesh>& margins = c.margins;
   // ---- 3. Tumour positions and safe margins.
   progress.Report(0.3, "tumour positions and safe margins");
-  const geometry::SurfaceQuery organ_query(organ.mesh);
-  json tumours_json = json::array();
-  std::vector<TriMesh> margins;
+  c.organ_query = std::make_unique<geometry::SurfaceQuery>(organ.mesh);
+  const geometry::SurfaceQuery& organ_query = *c.organ_query;
+  tumours_json = json::array();
   for (std::size_t i = 0; i < tumours.size(); ++i) {
     const Structure& t = tumours[i];
     int inside = 0;
@@ -267,15 +335,27 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
     progress.ThrowIfCancelled();
   }
   timings["margins_s"] = timer.Lap();
+}
 
+// The core paper's vertex grid cropped to the cells touching the structures, or TetGen.
+void BuildFem(PrepareContext& c) {
+  const PrepareOptions& options = c.options;
+  const base::Progress& progress = c.progress;
+  json& timings = c.timings;
+  Timer& timer = c.timer;
+  Structure& organ = c.organ;
+  std::vector<Structure>& tumours = c.tumours;
+  geometry::MeshStats& organ_stats = c.organ_stats;
+  std::vector<std::unique_ptr<geometry::SurfaceQuery>>& tumour_queries = c.tumour_queries;
+  Eigen::MatrixX3d& V = c.V;
+  Eigen::MatrixX4i& T = c.T;
+  fem::GridModel& grid = c.grid;
+  json& mesher = c.mesher;
   // ---- 4. The FEM.
   progress.Report(0.55, std::string("building the FEM (") + ToString(options.mesher) + ")");
-  std::vector<std::unique_ptr<geometry::SurfaceQuery>> tumour_queries;
   for (const auto& t : tumours) tumour_queries.push_back(std::make_unique<geometry::SurfaceQuery>(t.mesh));
-  Eigen::MatrixX3d V;
-  Eigen::MatrixX4i T;
-  fem::GridModel grid;
-  json mesher = {{"type", ToString(options.mesher)}};
+  const geometry::SurfaceQuery& organ_query = *c.organ_query;
+  mesher = {{"type", ToString(options.mesher)}};
   if (options.mesher == Mesher::kGrid) {
     Eigen::Vector3d lo = organ_stats.bbox_min, hi = organ_stats.bbox_max;
     for (const auto& t : tumours) {
@@ -327,10 +407,27 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
     mesher["max_volume_mm3"] = options.tetgen.max_volume_mm3;
   }
   timings["mesh_s"] = timer.Lap();
+}
 
+// Each tet blends healthy and tumour material by its tumour fraction.
+void AssignMaterials(PrepareContext& c) {
+  const base::Progress& progress = c.progress;
+  json& timings = c.timings;
+  Timer& timer = c.timer;
+  std::vector<Structure>& tumours = c.tumours;
+  std::vector<std::unique_ptr<geometry::SurfaceQuery>>& tumour_queries = c.tumour_queries;
+  Eigen::MatrixX3d& V = c.V;
+  Eigen::MatrixX4i& T = c.T;
+  Eigen::VectorXd& fraction = c.fraction;
+  Eigen::VectorXd& young = c.young;
+  Eigen::VectorXd& poisson = c.poisson;
+  Eigen::VectorXd& quality = c.quality;
+  Eigen::VectorXd& volumes = c.volumes;
+  const Material& healthy = c.healthy;
+  const Material& tumour_material = c.tumour_material;
   // ---- 5. Materials: each tet blends healthy and tumour material by its tumour fraction.
   progress.Report(0.75, "materials");
-  Eigen::VectorXd fraction = Eigen::VectorXd::Zero(T.rows());
+  fraction = Eigen::VectorXd::Zero(T.rows());
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> tumour_boxes;
   for (const auto& t : tumours) {
     tumour_boxes.emplace_back(t.mesh.V.colwise().minCoeff().transpose(), t.mesh.V.colwise().maxCoeff().transpose());
@@ -357,27 +454,47 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
       fraction[t] = std::min(1.0, fraction[t] + static_cast<double>(in) / lattice.size());
     }
   }
-  const Eigen::VectorXd young = (1.0 - fraction.array()) * healthy.young_modulus_kpa + fraction.array() * tumour_material.young_modulus_kpa;
-  const Eigen::VectorXd poisson = (1.0 - fraction.array()) * healthy.poisson_ratio + fraction.array() * tumour_material.poisson_ratio;
+  young = (1.0 - fraction.array()) * healthy.young_modulus_kpa + fraction.array() * tumour_material.young_modulus_kpa;
+  poisson = (1.0 - fraction.array()) * healthy.poisson_ratio + fraction.array() * tumour_material.poisson_ratio;
   try {
     const fem::StvkModel check(V, T, young, poisson);  // validates the mesh as the registration will
   } catch (const std::invalid_argument& e) {
     throw base::InputError(std::string("the tetrahedral mesh is unusable: ") + e.what());
   }
-  const Eigen::VectorXd quality = fem::TetQuality(V, T);
-  const Eigen::VectorXd volumes = fem::TetSignedVolumes(V, T);
+  quality = fem::TetQuality(V, T);
+  volumes = fem::TetSignedVolumes(V, T);
   timings["materials_s"] = timer.Lap();
+}
 
+// Organ, tumour and margin vertices as combinations of FEM nodes.
+void EmbedSurfaces(PrepareContext& c) {
+  const PrepareOptions& options = c.options;
+  const base::Progress& progress = c.progress;
+  PrepareResult& result = c.result;
+  json& timings = c.timings;
+  Timer& timer = c.timer;
+  Structure& organ = c.organ;
+  std::vector<Structure>& tumours = c.tumours;
+  json& tumours_json = c.tumours_json;
+  std::vector<TriMesh>& margins = c.margins;
+  Eigen::MatrixX3d& V = c.V;
+  Eigen::MatrixX4i& T = c.T;
+  fem::GridModel& grid = c.grid;
+  bool& trilinear = c.trilinear;
+  int& k = c.k;
+  fem::Embedding& organ_embedding = c.organ_embedding;
+  std::vector<fem::Embedding>& tumour_embeddings = c.tumour_embeddings;
+  std::vector<fem::Embedding>& margin_embeddings = c.margin_embeddings;
+  int& extrapolated_tumour = c.extrapolated_tumour;
+  int& extrapolated_margin = c.extrapolated_margin;
   // ---- 6. Embeddings.
   progress.Report(0.85, "embedding the surfaces");
-  const bool trilinear = options.mesher == Mesher::kGrid;
+  trilinear = options.mesher == Mesher::kGrid;
   auto embed = [&](const TriMesh& m) {
     return trilinear ? fem::EmbedTrilinear(grid, m.V) : fem::EmbedBarycentric(V, T, m.V);
   };
-  const int k = trilinear ? 8 : 4;
-  const fem::Embedding organ_embedding = embed(organ.mesh);
-  std::vector<fem::Embedding> tumour_embeddings, margin_embeddings;
-  int extrapolated_tumour = 0, extrapolated_margin = 0;
+  k = trilinear ? 8 : 4;
+  organ_embedding = embed(organ.mesh);
   for (std::size_t i = 0; i < tumours.size(); ++i) {
     tumour_embeddings.push_back(embed(tumours[i].mesh));
     margin_embeddings.push_back(embed(margins[i]));
@@ -395,7 +512,36 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
                               " tumour surface vertices lie outside the FEM and are extrapolated");
   }
   timings["embedding_s"] = timer.Lap();
+}
 
+// model/, staged and swapped in complete.
+void WritePackage(PrepareContext& c) {
+  const fs::path& case_dir = c.case_dir;
+  const base::Progress& progress = c.progress;
+  PrepareResult& result = c.result;
+  json& timings = c.timings;
+  Timer& timer = c.timer;
+  const io::CaseManifest& manifest = c.manifest;
+  const io::Space space = c.space;
+  Structure& organ = c.organ;
+  std::vector<Structure>& tumours = c.tumours;
+  geometry::MeshStats& organ_stats = c.organ_stats;
+  json& tumours_json = c.tumours_json;
+  std::vector<TriMesh>& margins = c.margins;
+  Eigen::MatrixX3d& V = c.V;
+  Eigen::MatrixX4i& T = c.T;
+  json& mesher = c.mesher;
+  Eigen::VectorXd& fraction = c.fraction;
+  Eigen::VectorXd& young = c.young;
+  Eigen::VectorXd& poisson = c.poisson;
+  Eigen::VectorXd& quality = c.quality;
+  bool& trilinear = c.trilinear;
+  int& k = c.k;
+  fem::Embedding& organ_embedding = c.organ_embedding;
+  std::vector<fem::Embedding>& tumour_embeddings = c.tumour_embeddings;
+  std::vector<fem::Embedding>& margin_embeddings = c.margin_embeddings;
+  const Material& healthy = c.healthy;
+  const Material& tumour_material = c.tumour_material;
   // ---- 7. The package, written beside the old one and swapped in when complete.
   progress.Report(0.92, "writing the model package");
   const fs::path final_dir = case_dir / "model";
@@ -453,7 +599,23 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   }
   std::sort(result.outputs.begin(), result.outputs.end());
   timings["write_s"] = timer.Lap();
+}
 
+// The report's figures.
+void FillMetrics(PrepareContext& c) {
+  PrepareResult& result = c.result;
+  json& timings = c.timings;
+  Structure& organ = c.organ;
+  std::vector<Structure>& tumours = c.tumours;
+  geometry::MeshStats& organ_stats = c.organ_stats;
+  json& tumours_json = c.tumours_json;
+  Eigen::MatrixX3d& V = c.V;
+  Eigen::MatrixX4i& T = c.T;
+  Eigen::VectorXd& quality = c.quality;
+  Eigen::VectorXd& volumes = c.volumes;
+  fem::Embedding& organ_embedding = c.organ_embedding;
+  int& extrapolated_tumour = c.extrapolated_tumour;
+  int& extrapolated_margin = c.extrapolated_margin;
   // ---- 8. Metrics.
   std::vector<double> q(quality.data(), quality.data() + quality.size());
   auto& m = result.metrics;
@@ -480,9 +642,29 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   for (const auto& t : tumours) repairs += static_cast<int>(t.repair.Actions().size());
   m["repairs"] = repairs;
   for (const auto& [key, value] : timings.items()) m["time_" + key] = Round(value.get<double>(), 4);
+}
+
+}  // namespace
+
+PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options,
+                         const base::Progress& progress) {
+  base::CheckOptions(options, "prepare");
+  PrepareResult result;
+  PrepareContext c{case_dir, options, progress, result};
+  c.manifest = io::LoadCase(case_dir);
+  c.space = io::ParseSpace(c.manifest.preop_space);
+  std::tie(c.healthy, c.tumour_material) = DefaultMaterialPresets().ForOrgan(c.manifest.organ_type);
+  ReadSegmentation(c);
+  RepairStructures(c);
+  PlaceTumoursAndMargins(c);
+  BuildFem(c);
+  AssignMaterials(c);
+  EmbedSurfaces(c);
+  WritePackage(c);
+  FillMetrics(c);
   result.ok = true;
-  result.message = "model with " + std::to_string(T.rows()) + " tets (" + ToString(options.mesher) + "), " +
-                   std::to_string(tumours.size()) + " tumour(s) with safe margins";
+  result.message = "model with " + std::to_string(c.T.rows()) + " tets (" + ToString(options.mesher) + "), " +
+                   std::to_string(c.tumours.size()) + " tumour(s) with safe margins";
   progress.Report(1.0, "done");
   return result;
 }

@@ -135,6 +135,178 @@ json StateJson(const RegistrationState& st) {
 
 }  // namespace
 
+namespace {
+
+// The registered organ, tumours and margins for FEM nodes X (reference frame) into `dir`; the
+// organ with point data residual_mm when given.
+void WriteSurfaces(const RegistrationModel& model, const fs::path& dir, const Eigen::MatrixX3d& X,
+                   const Eigen::VectorXd* residual_mm) {
+  geometry::TriMesh organ = model.organ.rest;
+  organ.V = model.organ.Deformed(X);
+  std::map<std::string, Eigen::MatrixXd> data;
+  if (residual_mm) data["residual_mm"] = *residual_mm;
+  io::WriteVtpWithData(dir / "organ.vtp", organ, io::Space::kUnknown, data);
+  for (std::size_t i = 0; i < model.tumours.size(); ++i) {
+    geometry::TriMesh t = model.tumours[i].rest;
+    t.V = model.tumours[i].Deformed(X);
+    io::WriteMesh(dir / io::StructureFileName("tumour", i), t);
+  }
+  for (std::size_t i = 0; i < model.margins.size(); ++i) {
+    geometry::TriMesh t = model.margins[i].rest;
+    t.V = model.margins[i].Deformed(X);
+    io::WriteMesh(dir / io::StructureFileName("margin", i), t);
+  }
+}
+
+// Guidance rings (core paper §2.5): computed once per registration in the reference frame,
+// only re-projected per live frame; rings.json into `stage`.
+void WriteRings(const fs::path& case_dir, const io::CaseManifest& manifest, const RegistrationModel& model,
+                const RegistrationState& final_state, const fs::path& stage, const base::Progress& progress,
+                std::vector<std::string>* warnings, json* mt) {
+  std::string why;
+  const std::vector<io::Port> ports = PortsInReferenceFrame(case_dir, final_state.scale, &why);
+  if (ports.empty()) {
+    warnings->push_back("no guidance rings: " + why);
+  } else {
+    progress.Report(0.93, "guidance rings");
+    std::vector<guide::OverlayTumour> tumours;
+    geometry::TriMesh organ = model.organ.rest;
+    organ.V = model.organ.Deformed(final_state.nodes);
+    for (std::size_t i = 0; i < model.tumours.size() && i < model.margins.size(); ++i) {
+      guide::OverlayTumour t;
+      t.name = i < manifest.tumours.size() ? manifest.tumours[i].name : "T" + std::to_string(i + 1);
+      t.margin_mm = i < manifest.tumours.size() ? manifest.tumours[i].margin_mm : 5.0;
+      t.tumour = model.tumours[i].rest;
+      t.tumour.V = model.tumours[i].Deformed(final_state.nodes);
+      t.margin = model.margins[i].rest;
+      t.margin.V = model.margins[i].Deformed(final_state.nodes);
+      tumours.push_back(std::move(t));
+    }
+    const std::vector<guide::OverlayRing> rings = guide::ComputeRings(organ, tumours, ports);
+    int drawn = 0;
+    for (const auto& ring : rings) {
+      const bool ok = ring.ring.status == guide::RingStatus::kOk || ring.ring.status == guide::RingStatus::kBlocked;
+      drawn += ok;
+      if (!ok) warnings->push_back(tumours[ring.tumour].name + " from port " + ring.port + ": " + ring.ring.message);
+    }
+    (*mt)["rings"] = static_cast<int>(rings.size());
+    (*mt)["rings_drawable"] = drawn;
+    base::WriteFileAtomic(stage / "rings.json",
+                          guide::RingsToJson(rings, tumours, "reference (scaled SfM world)").dump(1) + "\n");
+  }
+}
+
+// fem.vtu (the deformed nodes) and fem_rest.vtu (the rest mesh with point data displacement,
+// pre-operative frame, rigid part removed) into `stage`; returns the largest displacement [mm].
+double WriteDeformedFem(const fs::path& case_dir, const RegistrationState& final_state, const fs::path& stage) {
+  io::TetMesh fem = io::ReadTetMesh(case_dir / "model" / "fem.vtu").mesh;
+  const Eigen::MatrixX3d rest = fem.V;
+  fem.V = final_state.nodes;
+  fem.point_data.clear();
+  io::WriteTetMesh(stage / "fem.vtu", fem);
+  // The deformation on the rest FEM, pre-operative frame, rigid part removed.
+  const Eigen::Isometry3d inv = final_state.reference_from_model.inverse();
+  Eigen::MatrixXd displacement(rest.rows(), 3);
+  for (Eigen::Index k = 0; k < rest.rows(); ++k) {
+    displacement.row(k) = (inv * Eigen::Vector3d(final_state.nodes.row(k).transpose())).transpose() - rest.row(k);
+  }
+  fem.V = rest;
+  fem.point_data["displacement"] = displacement;
+  io::WriteTetMesh(stage / "fem_rest.vtu", fem);
+  return displacement.rowwise().norm().maxCoeff();
+}
+
+// The per-iteration log (iterations.csv).
+void WriteIterationLog(const std::vector<IterationRecord>& log, const fs::path& path) {
+  std::ostringstream csv;
+  csv << "stage,level,iteration,lambda_internal,e_point,e_contour,e_internal,total,step,scale,points,contour_pixels,"
+         "seconds_correspondences,seconds_assembly,seconds_solve\n";
+  csv.precision(10);
+  for (const auto& it : log) {
+    csv << it.stage << ',' << it.level << ',' << it.iteration << ',' << it.lambda_internal << ',' << it.e_point << ','
+        << it.e_contour << ',' << it.e_internal << ',' << it.total << ',' << it.step << ',' << it.scale << ',' << it.points
+        << ',' << it.contour_pixels << ',' << it.seconds_correspondences << ',' << it.seconds_assembly << ','
+        << it.seconds_solve << '\n';
+  }
+  base::WriteFileAtomic(path, csv.str());
+}
+
+// Check images (registration/check_NNNNNN.png): every contour keyframe and the initialisation
+// keyframe with the registered silhouette, the rigid baseline, tumours, strokes and fragments.
+void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, const RegistrationState& final_state,
+                      const RegistrationState& rigid, const io::ContourAnnotations& contours,
+                      const io::InitAnnotations& init, const Eigen::Matrix3d& K, int width, int height,
+                      const std::function<const recon::KeyframeRecord&(int, const std::string&)>& pose_of,
+                      const fs::path& stage) {
+  geometry::TriMesh organ = model.organ.rest, rigid_organ = model.organ.rest;
+  organ.V = model.organ.Deformed(final_state.nodes);
+  rigid_organ.V = model.organ.Deformed(rigid.nodes);
+  std::vector<geometry::TriMesh> tumours;
+  for (const auto& t : model.tumours) {
+    tumours.push_back(t.rest);
+    tumours.back().V = t.Deformed(final_state.nodes);
+  }
+  std::map<int, const io::ContourKeyframe*> frames;
+  for (const auto& c : contours.keyframes) frames[c.frame] = &c;
+  if (!frames.count(init.frame)) frames[init.frame] = nullptr;
+  const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(K, width, height);
+  for (const auto& [frame, c] : frames) {
+    const auto& k = pose_of(frame, "a check image");
+    const cv::Mat bgr = cv::imread((case_dir / k.image).string(), cv::IMREAD_COLOR);
+    if (bgr.empty()) continue;
+    Eigen::Isometry3d pose = k.camera_from_world;
+    pose.translation() *= final_state.scale;
+    char name[48];
+    std::snprintf(name, sizeof(name), "check_%06d.png", frame);
+    const cv::Mat img = CheckImage(bgr, organ, tumours, rigid_organ, pose, cam, c);
+    std::vector<unsigned char> png;
+    cv::imencode(".png", img, png);
+    base::WriteFileAtomic(stage / name, std::string(png.begin(), png.end()));
+  }
+}
+
+// registration/result.json and rigid/result.json.
+std::pair<json, json> ResultJson(const CaseRegisterOptions& options, const RegistrationPreset& preset,
+                                 const io::InitAnnotations& init, const InitResult& ir, bool fixed, const RegisterResult& r,
+                                 const json& levels) {
+  const double lc = options.solver.lambda_contour > 0 ? options.solver.lambda_contour : preset.lambda_contour;
+  const double li = options.solver.lambda_internal > 0 ? options.solver.lambda_internal : preset.lambda_internal;
+  const bool deformable = r.deformable.nodes.rows() > 0;
+  const RegistrationState& final_state = deformable ? r.deformable : r.rigid;
+  json res = {{"schema_version", 1},
+              {"frame", "reference: the SfM world scaled by s [mm]; keyframe i sees it through (R_i, s·t_i)"},
+              {"status", "ok"},
+              {"mode", deformable ? "deformable" : "rigid"},
+              {"terms", ToString(options.solver.terms)},
+              {"preset", preset.name},
+              {"lambda_contour", lc},
+              {"lambda_internal", li},
+              {"levels", options.solver.levels},
+              {"initialisation",
+               {{"frame", init.frame},
+                {"pairs", static_cast<int>(init.pairs.size())},
+                {"reprojection_rms_px", ir.reprojection_rms_px},
+                {"reprojection_max_px", ir.reprojection_max_px},
+                {"scale_mm_per_sfm_unit", ir.scale},
+                {"scale_points", ir.scale_points},
+                {"scale_fixed", fixed},
+                {"reference_from_model", io::TransformJson(ir.scaledworld_from_model)}}},
+              {"result", StateJson(final_state)},
+              {"rigid", StateJson(r.rigid)},
+              {"scale_mm_per_sfm_unit", final_state.scale},
+              {"reference_from_model", io::TransformJson(final_state.reference_from_model)},
+              {"surfaces", {{"organ", "organ.vtp"}, {"fem", "fem.vtu"}, {"fem_rest", "fem_rest.vtu"}}},
+              {"seconds", {{"correspondences", r.seconds_correspondences}, {"assembly", r.seconds_assembly},
+                           {"solve", r.seconds_solve}, {"total", r.seconds_total}, {"per_level", levels}}}};
+  json rigid_res = {{"schema_version", 1}, {"status", r.rigid_ok ? "ok" : "failed"}, {"mode", "rigid"},
+                    {"scale_mm_per_sfm_unit", r.rigid.scale},
+                    {"reference_from_model", io::TransformJson(r.rigid.reference_from_model)},
+                    {"result", StateJson(r.rigid)}};
+  return {res, rigid_res};
+}
+
+}  // namespace
+
 CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptions& options, const base::Progress& progress,
                                const std::function<void(const std::string&)>& log_line) {
   base::CheckOptions(options, "register");
@@ -348,150 +520,13 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   fs::create_directories(stage / "rigid");
   const bool deformable = r.deformable.nodes.rows() > 0;
   const RegistrationState& final_state = deformable ? r.deformable : r.rigid;
-  auto write_surfaces = [&](const fs::path& dir, const Eigen::MatrixX3d& X, bool residual) {
-    geometry::TriMesh organ = model.organ.rest;
-    organ.V = model.organ.Deformed(X);
-    std::map<std::string, Eigen::MatrixXd> data;
-    if (residual) data["residual_mm"] = r.organ_residual_mm;
-    io::WriteVtpWithData(dir / "organ.vtp", organ, io::Space::kUnknown, data);
-    for (std::size_t i = 0; i < model.tumours.size(); ++i) {
-      geometry::TriMesh t = model.tumours[i].rest;
-      t.V = model.tumours[i].Deformed(X);
-      io::WriteMesh(dir / io::StructureFileName("tumour", i), t);
-    }
-    for (std::size_t i = 0; i < model.margins.size(); ++i) {
-      geometry::TriMesh t = model.margins[i].rest;
-      t.V = model.margins[i].Deformed(X);
-      io::WriteMesh(dir / io::StructureFileName("margin", i), t);
-    }
-  };
-  write_surfaces(stage, final_state.nodes, true);
-  write_surfaces(stage / "rigid", r.rigid.nodes, false);
-  // Guidance rings (core paper §2.5): computed once per registration in the reference frame,
-  // only re-projected per live frame.
-  {
-    std::string why;
-    const std::vector<io::Port> ports = PortsInReferenceFrame(case_dir, final_state.scale, &why);
-    if (ports.empty()) {
-      result.warnings.push_back("no guidance rings: " + why);
-    } else {
-      progress.Report(0.93, "guidance rings");
-      std::vector<guide::OverlayTumour> tumours;
-      geometry::TriMesh organ = model.organ.rest;
-      organ.V = model.organ.Deformed(final_state.nodes);
-      for (std::size_t i = 0; i < model.tumours.size() && i < model.margins.size(); ++i) {
-        guide::OverlayTumour t;
-        t.name = i < manifest.tumours.size() ? manifest.tumours[i].name : "T" + std::to_string(i + 1);
-        t.margin_mm = i < manifest.tumours.size() ? manifest.tumours[i].margin_mm : 5.0;
-        t.tumour = model.tumours[i].rest;
-        t.tumour.V = model.tumours[i].Deformed(final_state.nodes);
-        t.margin = model.margins[i].rest;
-        t.margin.V = model.margins[i].Deformed(final_state.nodes);
-        tumours.push_back(std::move(t));
-      }
-      const std::vector<guide::OverlayRing> rings = guide::ComputeRings(organ, tumours, ports);
-      int drawn = 0;
-      for (const auto& ring : rings) {
-        const bool ok = ring.ring.status == guide::RingStatus::kOk || ring.ring.status == guide::RingStatus::kBlocked;
-        drawn += ok;
-        if (!ok) result.warnings.push_back(tumours[ring.tumour].name + " from port " + ring.port + ": " + ring.ring.message);
-      }
-      mt["rings"] = static_cast<int>(rings.size());
-      mt["rings_drawable"] = drawn;
-      base::WriteFileAtomic(stage / "rings.json",
-                            guide::RingsToJson(rings, tumours, "reference (scaled SfM world)").dump(1) + "\n");
-    }
-  }
-  {
-    io::TetMesh fem = io::ReadTetMesh(case_dir / "model" / "fem.vtu").mesh;
-    const Eigen::MatrixX3d rest = fem.V;
-    fem.V = final_state.nodes;
-    fem.point_data.clear();
-    io::WriteTetMesh(stage / "fem.vtu", fem);
-    // The deformation on the rest FEM, pre-operative frame, rigid part removed.
-    const Eigen::Isometry3d inv = final_state.reference_from_model.inverse();
-    Eigen::MatrixXd displacement(rest.rows(), 3);
-    for (Eigen::Index k = 0; k < rest.rows(); ++k) {
-      displacement.row(k) = (inv * Eigen::Vector3d(final_state.nodes.row(k).transpose())).transpose() - rest.row(k);
-    }
-    fem.V = rest;
-    fem.point_data["displacement"] = displacement;
-    io::WriteTetMesh(stage / "fem_rest.vtu", fem);
-    mt["displacement_max_mm"] = displacement.rowwise().norm().maxCoeff();
-  }
-  // Check images: every contour keyframe and the initialisation keyframe.
-  {
-    geometry::TriMesh organ = model.organ.rest, rigid_organ = model.organ.rest;
-    organ.V = model.organ.Deformed(final_state.nodes);
-    rigid_organ.V = model.organ.Deformed(r.rigid.nodes);
-    std::vector<geometry::TriMesh> tumours;
-    for (const auto& t : model.tumours) {
-      tumours.push_back(t.rest);
-      tumours.back().V = t.Deformed(final_state.nodes);
-    }
-    std::map<int, const io::ContourKeyframe*> frames;
-    for (const auto& c : contours.keyframes) frames[c.frame] = &c;
-    if (!frames.count(init.frame)) frames[init.frame] = nullptr;
-    const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(K, width, height);
-    for (const auto& [frame, c] : frames) {
-      const auto& k = pose_of(frame, "a check image");
-      const cv::Mat bgr = cv::imread((case_dir / k.image).string(), cv::IMREAD_COLOR);
-      if (bgr.empty()) continue;
-      Eigen::Isometry3d pose = k.camera_from_world;
-      pose.translation() *= final_state.scale;
-      char name[48];
-      std::snprintf(name, sizeof(name), "check_%06d.png", frame);
-      const cv::Mat img = CheckImage(bgr, organ, tumours, rigid_organ, pose, cam, c);
-      std::vector<unsigned char> png;
-      cv::imencode(".png", img, png);
-      base::WriteFileAtomic(stage / name, std::string(png.begin(), png.end()));
-    }
-  }
-  // The per-iteration log.
-  {
-    std::ostringstream csv;
-    csv << "stage,level,iteration,lambda_internal,e_point,e_contour,e_internal,total,step,scale,points,contour_pixels,"
-           "seconds_correspondences,seconds_assembly,seconds_solve\n";
-    csv.precision(10);
-    for (const auto& it : r.log) {
-      csv << it.stage << ',' << it.level << ',' << it.iteration << ',' << it.lambda_internal << ',' << it.e_point << ','
-          << it.e_contour << ',' << it.e_internal << ',' << it.total << ',' << it.step << ',' << it.scale << ',' << it.points
-          << ',' << it.contour_pixels << ',' << it.seconds_correspondences << ',' << it.seconds_assembly << ','
-          << it.seconds_solve << '\n';
-    }
-    base::WriteFileAtomic(stage / "iterations.csv", csv.str());
-  }
-  const double lc = options.solver.lambda_contour > 0 ? options.solver.lambda_contour : preset.lambda_contour;
-  const double li = options.solver.lambda_internal > 0 ? options.solver.lambda_internal : preset.lambda_internal;
-  json res = {{"schema_version", 1},
-              {"frame", "reference: the SfM world scaled by s [mm]; keyframe i sees it through (R_i, s·t_i)"},
-              {"status", "ok"},
-              {"mode", deformable ? "deformable" : "rigid"},
-              {"terms", ToString(options.solver.terms)},
-              {"preset", preset.name},
-              {"lambda_contour", lc},
-              {"lambda_internal", li},
-              {"levels", options.solver.levels},
-              {"initialisation",
-               {{"frame", init.frame},
-                {"pairs", static_cast<int>(init.pairs.size())},
-                {"reprojection_rms_px", ir.reprojection_rms_px},
-                {"reprojection_max_px", ir.reprojection_max_px},
-                {"scale_mm_per_sfm_unit", ir.scale},
-                {"scale_points", ir.scale_points},
-                {"scale_fixed", fixed},
-                {"reference_from_model", io::TransformJson(ir.scaledworld_from_model)}}},
-              {"result", StateJson(final_state)},
-              {"rigid", StateJson(r.rigid)},
-              {"scale_mm_per_sfm_unit", final_state.scale},
-              {"reference_from_model", io::TransformJson(final_state.reference_from_model)},
-              {"surfaces", {{"organ", "organ.vtp"}, {"fem", "fem.vtu"}, {"fem_rest", "fem_rest.vtu"}}},
-              {"seconds", {{"correspondences", r.seconds_correspondences}, {"assembly", r.seconds_assembly},
-                           {"solve", r.seconds_solve}, {"total", r.seconds_total}, {"per_level", levels}}}};
-  json rigid_res = {{"schema_version", 1}, {"status", r.rigid_ok ? "ok" : "failed"}, {"mode", "rigid"},
-                    {"scale_mm_per_sfm_unit", r.rigid.scale},
-                    {"reference_from_model", io::TransformJson(r.rigid.reference_from_model)},
-                    {"result", StateJson(r.rigid)}};
+  WriteSurfaces(model, stage, final_state.nodes, &r.organ_residual_mm);
+  WriteSurfaces(model, stage / "rigid", r.rigid.nodes, nullptr);
+  WriteRings(case_dir, manifest, model, final_state, stage, progress, &result.warnings, &mt);
+  mt["displacement_max_mm"] = WriteDeformedFem(case_dir, final_state, stage);
+  WriteCheckImages(case_dir, model, final_state, r.rigid, contours, init, K, width, height, pose_of, stage);
+  WriteIterationLog(r.log, stage / "iterations.csv");
+  const auto [res, rigid_res] = ResultJson(options, preset, init, ir, fixed, r, levels);
   base::WriteFileAtomic(stage / "result.json", res.dump(1) + "\n");
   base::WriteFileAtomic(stage / "rigid" / "result.json", rigid_res.dump(1) + "\n");
   progress.ThrowIfCancelled();
