@@ -32,6 +32,7 @@ add_executable(resectar_unit_tests
   core/recon/reconstruct_test.cc
   core/io/case_manifest_test.cc
   core/phantom/phantom_test.cc
+  core/pipeline/stage_test.cc
   core/prep/prepare_test.cc
   fem/getfem_test.cc
   fem/grid_model_test.cc
@@ -43,7 +44,7 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_SHARED_DATA_DIR="${RESECTAR_SHARED_DATA_DIR}"
   RESECTAR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
-target_link_libraries(resectar_unit_tests PRIVATE resectar_track resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
+target_link_libraries(resectar_unit_tests PRIVATE resectar_pipeline resectar_track resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
   opencv_videoio opencv_imgproc opencv_calib3d VTK::IOImage VTK::CommonCore Ceres::ceres GTest::gtest GTest::gtest_main)
 # The timeout only guards against hangs: the end-to-end tests (phantom + COLMAP) take 60–100 s
 # when two heavy tests share the 2 cores (120 s timed out once under load).

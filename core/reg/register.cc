@@ -619,7 +619,8 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
   double s = in.initial_scale;
   const int total_steps = options.rigid_iterations + (options.deformable ? options.levels * options.iterations_per_level : 0);
   int step = 0;
-  auto report = [&](const std::string& what) {
+  auto report = [&](const std::string& what) {  // once per iteration: also where a cancel stops it
+    progress.ThrowIfCancelled();
     progress.Report(std::min(0.99, static_cast<double>(++step) / std::max(1, total_steps)), what);
   };
   // ---- Rigid + scale (the baseline, and the deformable stage's start).
