@@ -184,7 +184,7 @@ std::vector<std::string> RecoverInterruptedCommits(const fs::path& folder, const
                                      "checking the result folders it names");
     }
     const std::string id = j["id"].get<std::string>();
-    if (ProcessAlive(IdPid(id)) && IdPid(id) != ::getpid()) continue;  // still committing
+    if (ProcessAlive(IdPid(id))) continue;  // still committing (in this process too: another thread)
     for (const auto& e : j["entries"]) {
       const fs::path final_dir = e.at("final").get<std::string>();
       const fs::path staging = e.at("staging").get<std::string>();

@@ -8,6 +8,7 @@
 #include "core/base/log.h"
 #include "core/base/option_set.h"
 #include "core/base/options.h"
+#include "core/base/report.h"
 #include "core/base/staged_dir.h"
 #include "core/io/case_manifest.h"
 #include "core/io/describe.h"
@@ -70,10 +71,15 @@ void PrepareWorkingCopy(const fs::path& source, const fs::path& out, bool force)
   const fs::path tmp = tx.Stage(out);
   fs::copy(source, tmp, fs::copy_options::recursive, ec);
   if (ec) throw base::IoError(source.string(), "cannot copy the case to " + out.string() + ": " + ec.message());
-  // The copy starts clean: no logs or reports of the source.
+  // The copy starts clean: no logs or reports of the source, only a demo report that says the
+  // demo has not finished — so a demo killed half-way is still a demo output --force replaces.
   fs::remove_all(tmp / "logs", ec);
   fs::remove_all(tmp / "reports", ec);
-  fs::remove(tmp / ".resectar-commit", ec);
+  base::Report unfinished;
+  unfinished.command = "demo";
+  unfinished.status = "failed";
+  unfinished.message = "the demo did not finish (interrupted)";
+  base::WriteReport(tmp, unfinished);
   tx.Commit();
 }
 

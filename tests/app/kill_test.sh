@@ -78,5 +78,28 @@ for point in before-commit mid-commit after-commit; do
   rm -rf "$p"
 done
 
+# demo --out: the working copy appears whole or not at all, and a new demo replaces a killed one.
+mkdir -p "$work/kill-static" && cp -r "$demo/preop" "$demo/calibration" "$demo/case.json" "$work/kill-static/"
+python3 - "$work/kill-static/case.json" <<'PY'
+import json, sys
+c = json.load(open(sys.argv[1]))
+for k in ("video", "ground_truth", "ports"):
+    c.pop(k, None)
+json.dump(c, open(sys.argv[1], "w"), indent=2)
+PY
+for point in before-commit mid-commit after-commit; do
+  d="$work/kill-demo-$point"
+  rm -rf "$d"
+  RESECTAR_FAULT="demo:$point" "$resectar" -q demo --case "$work/kill-static" --out "$d" >/dev/null 2>&1
+  if [ "$point" = before-commit ]; then
+    [ ! -e "$d" ] && ok || bad "demo $point: $d exists"
+  else
+    [ -f "$d/case.json" ] && [ -f "$d/preop/organ.stl" ] && ok || bad "demo $point: the copy is incomplete"
+  fi
+  "$resectar" -q demo --case "$work/kill-static" --out "$d" --force >/dev/null 2>&1 && ok || bad "demo $point: a new demo over it failed"
+  if [ -z "$(debris "$work")" ]; then ok; else bad "demo $point: left $(debris "$work")"; fi
+  rm -rf "$d"
+done
+
 echo "kill tests: $pass passed, $fail failed"
 [ $fail -eq 0 ]
