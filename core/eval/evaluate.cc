@@ -481,6 +481,53 @@ void CheckTruthRings(const fs::path& gt, const std::string& gt_rel, const geomet
   }
 }
 
+// The reconstruction: posed keyframes, and the cloud's shape after a similarity alignment of the
+// SfM camera centres to the true ones (SfM has no scale); for stereo, the scale it measured.
+void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
+                            const std::vector<recon::KeyframeRecord>& keyframes,
+                            const std::vector<Eigen::Isometry3d>& exploration, const geometry::SurfaceQuery& organ_query,
+                            EvaluateResult* out) {
+  EvaluateResult& r = *out;
+  auto& metrics = r.metrics;
+  r.inputs.push_back("keyframes/keyframes.json");
+  metrics["keyframes_posed"] = static_cast<int>(keyframes.size());
+  Eigen::Matrix3Xd sfm_c(3, keyframes.size()), true_c(3, keyframes.size());
+  int n = 0;
+  for (const auto& k : keyframes) {
+    if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
+    sfm_c.col(n) = k.camera_from_world.inverse().translation();
+    true_c.col(n) = exploration[k.frame].inverse().translation();
+    ++n;
+  }
+  const fs::path cloud_path = case_dir / "cloud" / "dense.ply";
+  if (n >= 3 && fs::exists(cloud_path)) {
+    const Eigen::Matrix4d scene_from_sfm = metrics::FitSimilarity(sfm_c.leftCols(n), true_c.leftCols(n)).Matrix();
+    const Eigen::Matrix3Xd aligned = (scene_from_sfm * sfm_c.leftCols(n).colwise().homogeneous()).topRows(3);
+    // A stereo reconstruction knows its scale: compare it with the alignment's.
+    const double stereo_scale = recon::ReadKeyframeCamera(case_dir, K).stereo_scale;
+    const double aligned_scale = std::cbrt(scene_from_sfm.topLeftCorner<3, 3>().determinant());
+    metrics["sfm_aligned_scale_mm_per_unit"] = aligned_scale;
+    if (stereo_scale > 0) metrics["stereo_scale_error"] = std::abs(stereo_scale / aligned_scale - 1.0);
+    metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
+    const io::PointCloud cloud = io::ReadPointCloud(cloud_path);
+    r.inputs.push_back("cloud/dense.ply");
+    // The phantom's tray is the plane z = −0.5 mm of the scene; tray points beside the organ's
+    // base are within 5 mm of it too, so the error is also given without them.
+    std::vector<double> errors, above_tray;
+    for (Eigen::Index i = 0; i < cloud.points.rows(); ++i) {
+      const Eigen::Vector3d q = (scene_from_sfm * cloud.points.row(i).transpose().homogeneous()).head<3>();
+      const double d = organ_query.Distance(q);
+      if (d > 5.0) continue;
+      errors.push_back(d);
+      if (q.z() > 1.5) above_tray.push_back(d);
+    }
+    metrics["cloud_error_mm"] = base::Distribution(errors);
+    metrics["cloud_error_above_tray_mm"] = base::Distribution(above_tray);
+    metrics["cloud_organ_points"] = static_cast<int>(errors.size());
+    metrics["cloud_off_organ_fraction"] = cloud.size() ? 1.0 - static_cast<double>(errors.size()) / cloud.size() : 0.0;
+  }
+}
+
 }  // namespace
 
 EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& options,
@@ -548,51 +595,11 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   };
   CheckTruthAgainstVideos(case_dir, m, calibration, organ, truth, options, progress, &r);
   CheckTruthRings(gt, m.ground_truth, organ_query, &r);
-  // ---- Reconstruction (when the case has one): posed keyframes, and the cloud's shape after a
-  // similarity alignment of the SfM camera centres to the true ones (SfM has no scale).
+  // ---- Reconstruction (when the case has one).
   const bool have_keyframes = fs::exists(case_dir / "keyframes" / "keyframes.json");
   const std::vector<recon::KeyframeRecord> keyframes =
       have_keyframes ? recon::ReadKeyframes(case_dir) : std::vector<recon::KeyframeRecord>{};
-  if (have_keyframes) {
-    r.inputs.push_back("keyframes/keyframes.json");
-    metrics["keyframes_posed"] = static_cast<int>(keyframes.size());
-    const std::vector<Eigen::Isometry3d>& exploration = truth("exploration");
-    Eigen::Matrix3Xd sfm_c(3, keyframes.size()), true_c(3, keyframes.size());
-    int n = 0;
-    for (const auto& k : keyframes) {
-      if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
-      sfm_c.col(n) = k.camera_from_world.inverse().translation();
-      true_c.col(n) = exploration[k.frame].inverse().translation();
-      ++n;
-    }
-    const fs::path cloud_path = case_dir / "cloud" / "dense.ply";
-    if (n >= 3 && fs::exists(cloud_path)) {
-      const Eigen::Matrix4d scene_from_sfm = metrics::FitSimilarity(sfm_c.leftCols(n), true_c.leftCols(n)).Matrix();
-      const Eigen::Matrix3Xd aligned = (scene_from_sfm * sfm_c.leftCols(n).colwise().homogeneous()).topRows(3);
-      // A stereo reconstruction knows its scale: compare it with the alignment's.
-      const double stereo_scale = recon::ReadKeyframeCamera(case_dir, calibration.left.K).stereo_scale;
-      const double aligned_scale = std::cbrt(scene_from_sfm.topLeftCorner<3, 3>().determinant());
-      metrics["sfm_aligned_scale_mm_per_unit"] = aligned_scale;
-      if (stereo_scale > 0) metrics["stereo_scale_error"] = std::abs(stereo_scale / aligned_scale - 1.0);
-      metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
-      const io::PointCloud cloud = io::ReadPointCloud(cloud_path);
-      r.inputs.push_back("cloud/dense.ply");
-      // The phantom's tray is the plane z = −0.5 mm of the scene; tray points beside the organ's
-      // base are within 5 mm of it too, so the error is also given without them.
-      std::vector<double> errors, above_tray;
-      for (Eigen::Index i = 0; i < cloud.points.rows(); ++i) {
-        const Eigen::Vector3d q = (scene_from_sfm * cloud.points.row(i).transpose().homogeneous()).head<3>();
-        const double d = organ_query.Distance(q);
-        if (d > 5.0) continue;
-        errors.push_back(d);
-        if (q.z() > 1.5) above_tray.push_back(d);
-      }
-      metrics["cloud_error_mm"] = base::Distribution(errors);
-      metrics["cloud_error_above_tray_mm"] = base::Distribution(above_tray);
-      metrics["cloud_organ_points"] = static_cast<int>(errors.size());
-      metrics["cloud_off_organ_fraction"] = cloud.size() ? 1.0 - static_cast<double>(errors.size()) / cloud.size() : 0.0;
-    }
-  }
+  if (have_keyframes) EvaluateReconstruction(case_dir, calibration.left.K, keyframes, truth("exploration"), organ_query, &r);
 
   // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ
   // under each posed keyframe's estimated pose (R_i, s·t_i) against the truth under that frame's

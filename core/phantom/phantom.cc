@@ -713,6 +713,76 @@ void WriteLabelMap(const fs::path& path, const PreopModel& model, io::CaseManife
   }
 }
 
+// The organ and the tray with its surroundings: a large plane (z = -0.5 mm) in 50 mm cells, so
+// that cells crossing the camera's near plane (skipped by the rasterizer) are small and out of
+// view. The organ's faces come first.
+TriMesh WithTray(const TriMesh& organ_scene, const Eigen::Vector3d& centre) {
+  TriMesh scene = organ_scene;
+  constexpr int kCells = 60;
+  constexpr double kHalf = 1500.0;
+  const Eigen::Index nv = scene.V.rows();
+  scene.V.conservativeResize(nv + (kCells + 1) * (kCells + 1), 3);
+  for (int j = 0; j <= kCells; ++j)
+    for (int i = 0; i <= kCells; ++i) {
+      scene.V.row(nv + j * (kCells + 1) + i) << centre.x() - kHalf + 2 * kHalf * i / kCells,
+          centre.y() - kHalf + 2 * kHalf * j / kCells, -0.5;
+    }
+  const Eigen::Index nf = scene.F.rows();
+  scene.F.conservativeResize(nf + 2 * kCells * kCells, 3);
+  for (int j = 0; j < kCells; ++j)
+    for (int i = 0; i < kCells; ++i) {
+      const int a = static_cast<int>(nv) + j * (kCells + 1) + i, b = a + 1, c = a + kCells + 1, d = c + 1;
+      scene.F.row(nf + 2 * (j * kCells + i)) << a, b, d;
+      scene.F.row(nf + 2 * (j * kCells + i) + 1) << a, d, c;
+    }
+  return scene;
+}
+
+// The eyes: the left camera, and with --stereo a right one `stereo_baseline_mm` to its right,
+// toed in slightly, with its own small differences of intrinsics (as a calibration finds).
+struct Eye {
+  Eigen::Isometry3d from_left = Eigen::Isometry3d::Identity();
+  geometry::PinholeCamera pinhole;
+  std::unique_ptr<geometry::LensDistortion> lens;
+  double tool_shift_px = 0.0;  // disparity of the tool shafts (drawn in the image) [px]
+};
+
+// The calibration the phantom's cameras have (written as the case's camera.yml) and the eyes
+// that render with it.
+std::vector<Eye> MakeEyes(const PhantomOptions& o, io::Calibration* out) {
+  io::Calibration& calibration = *out;
+  calibration.left.width = o.width;
+  calibration.left.height = o.height;
+  const double f = 0.5 * o.width / std::tan(0.5 * o.fov_deg * kDeg);
+  calibration.left.K << f, 0, 0.5 * (o.width - 1) + 3.2, 0, f, 0.5 * (o.height - 1) - 2.1, 0, 0, 1;
+  calibration.left.distortion.resize(5);
+  calibration.left.distortion << -0.12, 0.05, 0.0005, -0.0003, 0.0;
+  std::vector<Eye> eyes(o.stereo ? 2 : 1);
+  if (o.stereo) {
+    io::CameraIntrinsics right = calibration.left;
+    right.K(0, 0) *= 1.004;
+    right.K(1, 1) *= 1.004;
+    right.K(0, 2) -= 4.1;
+    right.K(1, 2) += 1.3;
+    right.distortion << -0.115, 0.048, -0.0004, 0.0002, 0.0;
+    io::StereoExtrinsics x;
+    x.right_from_left_R = Eigen::AngleAxisd(-0.3 * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    x.right_from_left_t = -x.right_from_left_R * Eigen::Vector3d(o.stereo_baseline_mm, 0, 0);
+    calibration.right = right;
+    calibration.stereo = x;
+    eyes[1].from_left.linear() = x.right_from_left_R;
+    eyes[1].from_left.translation() = x.right_from_left_t;
+    eyes[1].tool_shift_px = -right.K(0, 0) * o.stereo_baseline_mm / 70.0;  // tools ~70 mm away
+  }
+  eyes[0].pinhole = io::ToPinhole(calibration.left);
+  eyes[0].lens = std::make_unique<geometry::LensDistortion>(calibration.left.K, calibration.left.distortion, o.width, o.height);
+  if (o.stereo) {
+    eyes[1].pinhole = io::ToPinhole(*calibration.right);
+    eyes[1].lens = std::make_unique<geometry::LensDistortion>(calibration.right->K, calibration.right->distortion, o.width, o.height);
+  }
+  return eyes;
+}
+
 PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, const base::Progress& progress) {
   std::error_code ec;
   std::mt19937 rng(o.seed);
@@ -737,29 +807,8 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   Eigen::Vector3f background_mean = Eigen::Vector3f::Zero();
   for (const auto& t : background_tex.texels) background_mean += t;
   background_mean /= static_cast<float>(background_tex.texels.size());
-  TriMesh scene = organ_scene;
-  const int organ_faces = scene.num_faces();
-  {
-    // The tray and surroundings: a large plane in 50 mm cells, so that cells crossing the
-    // camera's near plane (skipped by the rasterizer) are small and out of view.
-    constexpr int kCells = 60;
-    constexpr double kHalf = 1500.0;
-    const Eigen::Index nv = scene.V.rows();
-    scene.V.conservativeResize(nv + (kCells + 1) * (kCells + 1), 3);
-    for (int j = 0; j <= kCells; ++j)
-      for (int i = 0; i <= kCells; ++i) {
-        scene.V.row(nv + j * (kCells + 1) + i) << centre.x() - kHalf + 2 * kHalf * i / kCells,
-            centre.y() - kHalf + 2 * kHalf * j / kCells, -0.5;
-      }
-    const Eigen::Index nf = scene.F.rows();
-    scene.F.conservativeResize(nf + 2 * kCells * kCells, 3);
-    for (int j = 0; j < kCells; ++j)
-      for (int i = 0; i < kCells; ++i) {
-        const int a = static_cast<int>(nv) + j * (kCells + 1) + i, b = a + 1, c = a + kCells + 1, d = c + 1;
-        scene.F.row(nf + 2 * (j * kCells + i)) << a, b, d;
-        scene.F.row(nf + 2 * (j * kCells + i) + 1) << a, d, c;
-      }
-  }
+  const TriMesh scene = WithTray(organ_scene, centre);
+  const int organ_faces = organ_scene.num_faces();
   // Material coordinates of organ vertices (canonical pre-op positions) and their normals for
   // a triplanar texture that sticks to the tissue; weakly textured patches from a smooth mask.
   std::vector<float> detail(static_cast<std::size_t>(organ.V.rows()));
@@ -794,45 +843,9 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
 
   // ---- Camera.
   io::Calibration calibration;
-  calibration.left.width = o.width;
-  calibration.left.height = o.height;
-  const double f = 0.5 * o.width / std::tan(0.5 * o.fov_deg * kDeg);
-  calibration.left.K << f, 0, 0.5 * (o.width - 1) + 3.2, 0, f, 0.5 * (o.height - 1) - 2.1, 0, 0, 1;
-  calibration.left.distortion.resize(5);
-  calibration.left.distortion << -0.12, 0.05, 0.0005, -0.0003, 0.0;
-  // The eyes: the left camera, and with --stereo a right one `stereo_baseline_mm` to its right,
-  // toed in slightly, with its own small differences of intrinsics (as a calibration finds).
-  struct Eye {
-    Eigen::Isometry3d from_left = Eigen::Isometry3d::Identity();
-    geometry::PinholeCamera pinhole;
-    std::unique_ptr<geometry::LensDistortion> lens;
-    double tool_shift_px = 0.0;  // disparity of the tool shafts (drawn in the image) [px]
-  };
-  std::vector<Eye> eyes(o.stereo ? 2 : 1);
-  if (o.stereo) {
-    io::CameraIntrinsics right = calibration.left;
-    right.K(0, 0) *= 1.004;
-    right.K(1, 1) *= 1.004;
-    right.K(0, 2) -= 4.1;
-    right.K(1, 2) += 1.3;
-    right.distortion << -0.115, 0.048, -0.0004, 0.0002, 0.0;
-    io::StereoExtrinsics x;
-    x.right_from_left_R = Eigen::AngleAxisd(-0.3 * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
-    x.right_from_left_t = -x.right_from_left_R * Eigen::Vector3d(o.stereo_baseline_mm, 0, 0);
-    calibration.right = right;
-    calibration.stereo = x;
-    eyes[1].from_left.linear() = x.right_from_left_R;
-    eyes[1].from_left.translation() = x.right_from_left_t;
-    eyes[1].tool_shift_px = -right.K(0, 0) * o.stereo_baseline_mm / 70.0;  // tools ~70 mm away
-  }
+  const std::vector<Eye> eyes = MakeEyes(o, &calibration);
   io::WriteCalibration(out / "calibration" / "camera.yml", calibration);
   manifest.calibration = "calibration/camera.yml";
-  eyes[0].pinhole = io::ToPinhole(calibration.left);
-  eyes[0].lens = std::make_unique<geometry::LensDistortion>(calibration.left.K, calibration.left.distortion, o.width, o.height);
-  if (o.stereo) {
-    eyes[1].pinhole = io::ToPinhole(*calibration.right);
-    eyes[1].lens = std::make_unique<geometry::LensDistortion>(calibration.right->K, calibration.right->distortion, o.width, o.height);
-  }
   const geometry::PinholeCamera& pinhole = eyes[0].pinhole;
   // The scope's circular field stop, as in real laparoscopic images.
   cv::Mat field_stop(o.height, o.width, CV_32F);

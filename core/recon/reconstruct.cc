@@ -97,6 +97,124 @@ std::vector<KeyframeRecord> ReadKeyframes(const fs::path& case_dir) {
   return out;
 }
 
+namespace {
+
+// The dense cloud of a stereo reconstruction: each posed keyframe's own stereo pair in mm, the
+// SfM frame's scale (mm per unit, into `scale_mm`) as the median ratio of stereo to SfM depth at
+// the sparse points, the depth maps fused in the SfM frame.
+DenseResult DensifyStereoKeyframes(const std::vector<Keyframe>& keyframes, const SfmResult& sfm,
+                                   const std::vector<Eigen::Vector3d>& sparse, const io::Calibration& calibration,
+                                   const ReconstructOptions& o, const base::Progress& pd, double* scale_mm) {
+  // Each keyframe's own stereo pair, in mm; the SfM frame's scale from the sparse points.
+  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+  right_from_left.linear() = calibration.stereo->right_from_left_R;
+  right_from_left.translation() = calibration.stereo->right_from_left_t;
+  std::vector<DepthMap> maps;
+  std::vector<double> ratios;
+  for (std::size_t i = 0; i < keyframes.size(); ++i) {
+    pd.Sub(0.0, 0.8).Report(static_cast<double>(i) / keyframes.size(), "stereo depth maps");
+    const Keyframe& k = keyframes[i];
+    if (!sfm.camera_from_world.count(k.frame) || k.image_right.empty()) continue;
+    DepthMap map = DepthFromPair(k.image, calibration.left.K, k.image_right, calibration.right->K, right_from_left,
+                                 20.0, 400.0, o.dense);
+    if (map.points.empty()) continue;
+    map.frame = k.frame;
+    map.camera_from_world = sfm.camera_from_world.at(k.frame);
+    for (const auto& p : sparse) {
+      const Eigen::Vector3d q = map.camera_from_world * p;
+      if (q.z() <= 0) continue;
+      const Eigen::Vector3d h = map.K_scaled * q;
+      const int x = static_cast<int>(std::lround(h.x() / h.z())), y = static_cast<int>(std::lround(h.y() / h.z()));
+      if (x < 0 || y < 0 || x >= map.depth.cols || y >= map.depth.rows) continue;
+      const float d = map.depth.at<float>(y, x);
+      if (d > 0) ratios.push_back(d / q.z());
+    }
+    maps.push_back(std::move(map));
+  }
+  if (ratios.size() < 20 || maps.empty()) {
+    DenseResult failed;
+    failed.message = "too few sparse SfM points fall on valid stereo depth to fix the scale (stereo)";
+    return failed;
+  }
+  std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+  *scale_mm = ratios[ratios.size() / 2];
+  std::vector<double> medians;
+  for (auto& map : maps) {
+    const Eigen::Isometry3d world_from_cam = map.camera_from_world.inverse();
+    std::vector<double> z;
+    for (auto& p : map.points) {
+      z.push_back(p.z());
+      p = world_from_cam * (p / *scale_mm);
+    }
+    for (auto& n : map.normals) n = world_from_cam.linear() * n;
+    map.depth /= *scale_mm;
+    std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
+    medians.push_back(z[z.size() / 2] / *scale_mm / map.K_scaled(0, 0));
+  }
+  std::sort(medians.begin(), medians.end());
+  return FuseDepthMaps(std::move(maps), o.dense.voxel_px * medians[medians.size() / 2], o.dense, pd.Sub(0.8, 1.0));
+}
+
+// keyframes/keyframes.json: the posed keyframes with camera_from_world [SfM units], the
+// unposed ones, the undistorted images' camera matrix and (stereo) the SfM frame's scale.
+json KeyframesJson(const std::vector<Keyframe>& keyframes, const SfmResult& sfm, const Eigen::Matrix3d& K,
+                   const std::string& video, int intervals, double scale_mm) {
+  json kf = json::array(), unposed = json::array();
+  for (const auto& k : keyframes) {
+    if (!sfm.camera_from_world.count(k.frame)) {
+      unposed.push_back(k.frame);
+      continue;
+    }
+    json e = {{"frame", k.frame}, {"time_s", k.time_s}, {"score", k.score}, {"forced", k.forced},
+              {"image", "keyframes/images/" + KeyframeImageName(k.frame)},
+              {"camera_from_world", io::TransformJson(sfm.camera_from_world.at(k.frame))}};
+    if (!k.image_right.empty()) e["image_right"] = "keyframes/images_right/" + KeyframeImageName(k.frame);
+    kf.push_back(e);
+  }
+  json camera = json::array();
+  for (int r = 0; r < 3; ++r) camera.push_back({K(r, 0), K(r, 1), K(r, 2)});
+  json kj = {{"schema_version", 1},
+             {"video", video},
+             {"intervals", intervals},
+             {"images", "undistorted with the calibration: camera_matrix below, zero distortion"},
+             {"camera_matrix", camera},
+             {"world", "the SfM frame (arbitrary scale; the registration's reference frame is it scaled by s)"},
+             {"keyframes", kf},
+             {"unposed", unposed}};
+  if (scale_mm > 0) kj["scale_mm_per_sfm_unit"] = scale_mm;
+  return kj;
+}
+
+// The keyframes' median texture strength (corners per megapixel).
+double MedianTexture(const std::vector<Keyframe>& keyframes) {
+  std::vector<double> texture;
+  for (const auto& k : keyframes) texture.push_back(TextureStrength(k.image));
+  std::sort(texture.begin(), texture.end());
+  return texture[texture.size() / 2];
+}
+
+// keyframes/images/ (and images_right/ for stereo) of the staged keyframes folder; returns the
+// frame indices. Throws IoError when an image cannot be written.
+std::vector<int> WriteKeyframeImages(const std::vector<Keyframe>& keyframes, const fs::path& kf_dir) {
+  std::error_code ec;
+  fs::create_directories(kf_dir / "images", ec);
+  std::vector<int> frames;
+  for (const auto& k : keyframes) {
+    frames.push_back(k.frame);
+    if (!cv::imwrite((kf_dir / "images" / KeyframeImageName(k.frame)).string(), k.image)) {
+      throw base::IoError((kf_dir / "images").string(), "cannot write keyframe images");
+    }
+    if (k.image_right.empty()) continue;
+    fs::create_directories(kf_dir / "images_right", ec);
+    if (!cv::imwrite((kf_dir / "images_right" / KeyframeImageName(k.frame)).string(), k.image_right)) {
+      throw base::IoError((kf_dir / "images_right").string(), "cannot write keyframe images");
+    }
+  }
+  return frames;
+}
+
+}  // namespace
+
 ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOptions& o, const base::Progress& progress,
                                  const std::function<void(const std::string&)>& log_line) {
   base::CheckOptions(o, "reconstruct");
@@ -151,10 +269,7 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
                                 layout == StereoLayout::kTwoFiles ? case_dir / m.exploration_video_right : fs::path(),
                                 p.Sub(0.0, 0.15));
     // A video without texture cannot be reconstructed; say so before COLMAP does obscurely.
-    std::vector<double> texture;
-    for (const auto& k : keyframes) texture.push_back(TextureStrength(k.image));
-    std::sort(texture.begin(), texture.end());
-    const double median_texture = texture[texture.size() / 2];
+    const double median_texture = MedianTexture(keyframes);
     result.metrics["keyframe_texture"] = median_texture;
     if (median_texture < o.min_texture) {
       result.message = (case_dir / m.exploration_video).string() + ": the keyframes show almost no texture (median " +
@@ -163,16 +278,7 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
       result.metrics["keyframes_asked"] = kopt.intervals;
       return result;
     }
-    fs::create_directories(kf_dir / "images", ec);
-    if (layout != StereoLayout::kMono) fs::create_directories(kf_dir / "images_right", ec);
-    std::vector<int> frames;
-    for (const auto& k : keyframes) {
-      frames.push_back(k.frame);
-      if (!cv::imwrite((kf_dir / "images" / KeyframeImageName(k.frame)).string(), k.image)) {
-        throw base::IoError((kf_dir / "images").string(), "cannot write keyframe images");
-      }
-      if (!k.image_right.empty()) cv::imwrite((kf_dir / "images_right" / KeyframeImageName(k.frame)).string(), k.image_right);
-    }
+    const std::vector<int> frames = WriteKeyframeImages(keyframes, kf_dir);
     t_keyframes += Seconds(t0);
     t0 = std::chrono::steady_clock::now();
     sfm = RunColmapSfm(sfm_dir, kf_dir / "images", calibration.left, frames, o.sfm, p.Sub(0.15, 1.0), log_line);
@@ -217,54 +323,8 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
     }
     dense = DensifyKeyframes(views, sparse, o.dense, pd);
   } else {
-    // Each keyframe's own stereo pair, in mm; the SfM frame's scale from the sparse points.
-    Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
-    right_from_left.linear() = calibration.stereo->right_from_left_R;
-    right_from_left.translation() = calibration.stereo->right_from_left_t;
-    std::vector<DepthMap> maps;
-    std::vector<double> ratios;
-    for (std::size_t i = 0; i < keyframes.size(); ++i) {
-      pd.Sub(0.0, 0.8).Report(static_cast<double>(i) / keyframes.size(), "stereo depth maps");
-      const Keyframe& k = keyframes[i];
-      if (!sfm.camera_from_world.count(k.frame) || k.image_right.empty()) continue;
-      DepthMap map = DepthFromPair(k.image, calibration.left.K, k.image_right, calibration.right->K, right_from_left,
-                                   20.0, 400.0, o.dense);
-      if (map.points.empty()) continue;
-      map.frame = k.frame;
-      map.camera_from_world = sfm.camera_from_world.at(k.frame);
-      for (const auto& p : sparse) {
-        const Eigen::Vector3d q = map.camera_from_world * p;
-        if (q.z() <= 0) continue;
-        const Eigen::Vector3d h = map.K_scaled * q;
-        const int x = static_cast<int>(std::lround(h.x() / h.z())), y = static_cast<int>(std::lround(h.y() / h.z()));
-        if (x < 0 || y < 0 || x >= map.depth.cols || y >= map.depth.rows) continue;
-        const float d = map.depth.at<float>(y, x);
-        if (d > 0) ratios.push_back(d / q.z());
-      }
-      maps.push_back(std::move(map));
-    }
-    if (ratios.size() < 20 || maps.empty()) {
-      result.message = "stereo: too few sparse SfM points fall on valid stereo depth to fix the scale";
-      return result;
-    }
-    std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
-    scale_mm = ratios[ratios.size() / 2];
-    std::vector<double> medians;
-    for (auto& map : maps) {
-      const Eigen::Isometry3d world_from_cam = map.camera_from_world.inverse();
-      std::vector<double> z;
-      for (auto& p : map.points) {
-        z.push_back(p.z());
-        p = world_from_cam * (p / scale_mm);
-      }
-      for (auto& n : map.normals) n = world_from_cam.linear() * n;
-      map.depth /= scale_mm;
-      std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
-      medians.push_back(z[z.size() / 2] / scale_mm / map.K_scaled(0, 0));
-    }
-    std::sort(medians.begin(), medians.end());
-    dense = FuseDepthMaps(std::move(maps), o.dense.voxel_px * medians[medians.size() / 2], o.dense, pd.Sub(0.8, 1.0));
-    result.metrics["scale_mm_per_sfm_unit"] = scale_mm;
+    dense = DensifyStereoKeyframes(keyframes, sfm, sparse, calibration, o, pd, &scale_mm);
+    if (dense.ok) result.metrics["scale_mm_per_sfm_unit"] = scale_mm;
   }
   const double t_dense = Seconds(t_dense0);
   if (!dense.ok) {
@@ -273,29 +333,7 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
   }
 
   // ---- Write, then move into the case.
-  json kf = json::array(), unposed = json::array();
-  for (const auto& k : keyframes) {
-    if (!sfm.camera_from_world.count(k.frame)) {
-      unposed.push_back(k.frame);
-      continue;
-    }
-    json e = {{"frame", k.frame}, {"time_s", k.time_s}, {"score", k.score}, {"forced", k.forced},
-              {"image", "keyframes/images/" + KeyframeImageName(k.frame)},
-              {"camera_from_world", io::TransformJson(sfm.camera_from_world.at(k.frame))}};
-    if (!k.image_right.empty()) e["image_right"] = "keyframes/images_right/" + KeyframeImageName(k.frame);
-    kf.push_back(e);
-  }
-  json camera = json::array();
-  for (int r = 0; r < 3; ++r) camera.push_back({calibration.left.K(r, 0), calibration.left.K(r, 1), calibration.left.K(r, 2)});
-  json kj = {{"schema_version", 1},
-             {"video", m.exploration_video},
-             {"intervals", kopt.intervals},
-             {"images", "undistorted with the calibration: camera_matrix below, zero distortion"},
-             {"camera_matrix", camera},
-             {"world", "the SfM frame (arbitrary scale; the registration's reference frame is it scaled by s)"},
-             {"keyframes", kf},
-             {"unposed", unposed}};
-  if (scale_mm > 0) kj["scale_mm_per_sfm_unit"] = scale_mm;
+  const json kj = KeyframesJson(keyframes, sfm, calibration.left.K, m.exploration_video, kopt.intervals, scale_mm);
   base::WriteFileAtomic(kf_dir / "keyframes.json", kj.dump(1) + "\n");
   io::WritePointCloud(cloud_dir / "dense.ply", dense.cloud);
   progress.ThrowIfCancelled();

@@ -305,6 +305,87 @@ std::pair<json, json> ResultJson(const CaseRegisterOptions& options, const Regis
   return {res, rigid_res};
 }
 
+// The organ's points: cloud/dense.ply cropped with the lasso into cloud/organ.ply, or an
+// organ.ply newer than its inputs as it is (the operator may have cropped it by hand), or the
+// whole cloud when there is no lasso. Throws InputError when there is no cloud or the crop keeps
+// nothing.
+io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationContext& ctx, const Eigen::Matrix3d& K,
+                              int width, int height, const CaseRegisterOptions& options,
+                              const std::function<const recon::KeyframeRecord&(int, const std::string&)>& pose_of,
+                              const std::function<void(const std::string&)>& log, CaseRegisterResult* out) {
+  CaseRegisterResult& result = *out;
+  const fs::path ann = case_dir / "annotations";
+  const fs::path dense = case_dir / "cloud" / "dense.ply", organ_ply = case_dir / "cloud" / "organ.ply";
+  if (!fs::exists(dense)) {
+    throw base::InputError(dense.string() + " is missing: run resectar reconstruct --case " + case_dir.string() + " first");
+  }
+  io::PointCloud cloud;
+  const bool have_crop = fs::exists(ann / "crop.json");
+  if (fs::exists(organ_ply) && NewerThan(organ_ply, dense) && (!have_crop || NewerThan(organ_ply, ann / "crop.json"))) {
+    cloud = io::ReadPointCloud(organ_ply);
+    log("using " + organ_ply.string() + " (newer than the dense cloud and the lasso)");
+  } else if (have_crop) {
+    const io::CropAnnotations crop = io::ReadCrop(ann / "crop.json", ctx);
+    std::vector<recon::CropView> views;
+    for (const auto& l : crop.lassos) {
+      const auto& k = pose_of(l.frame, (ann / "crop.json").string() + ": a lasso");
+      views.push_back({k.frame, K, width, height, k.camera_from_world});
+    }
+    const io::PointCloud all = io::ReadPointCloud(dense);
+    cloud = recon::CropCloud(all, crop, views);
+    result.metrics["cloud_points_dense"] = all.size();
+    if (cloud.size() > 0) {
+      io::WritePointCloud(organ_ply, cloud);
+      result.outputs.push_back("cloud/organ.ply");
+    }
+    result.inputs.push_back("annotations/crop.json");
+  } else {
+    cloud = io::ReadPointCloud(dense);
+    result.warnings.push_back("no annotations/crop.json: the whole dense cloud is used (the robust point term must handle "
+                              "every non-organ point)");
+  }
+  result.inputs.push_back("cloud/dense.ply");
+  result.metrics["cloud_points"] = cloud.size();
+  if (cloud.size() == 0 && options.solver.terms != Terms::kContours) {
+    throw base::InputError("the cropped cloud is empty: the lasso in " + (ann / "crop.json").string() +
+                           " keeps no point of " + dense.string());
+  }
+
+  return cloud;
+}
+
+// The contour fragments (core paper §2.3): each stroke snapped to the keyframe's edges with
+// intelligent scissors, saved beside the strokes in annotations/contours.json; the views with
+// fragments for the registration.
+std::vector<ContourView> SnapContours(const fs::path& case_dir, const SnapOptions& snap,
+                                      const std::function<const recon::KeyframeRecord&(int, const std::string&)>& pose_of,
+                                      io::ContourAnnotations* contours, int* fragment_pixels, CaseRegisterResult* out) {
+  const fs::path ann = case_dir / "annotations";
+  std::vector<ContourView> views;
+  for (auto& c : contours->keyframes) {
+    const auto& k = pose_of(c.frame, (ann / "contours.json").string() + ": a stroke");
+    const fs::path image = case_dir / k.image;
+    const cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR);
+    if (bgr.empty()) throw base::IoError(image.string(), "cannot read the keyframe image");
+    c.fragments = SnapStrokes(bgr, c.strokes, snap);
+    ContourView v;
+    v.frame = c.frame;
+    v.camera_from_world = k.camera_from_world;
+    for (const auto& f : c.fragments) {
+      if (f.size() >= 2) {
+        v.fragments.push_back(f);
+        *fragment_pixels += static_cast<int>(f.size());
+      }
+    }
+    if (!v.fragments.empty()) views.push_back(v);
+  }
+  if (!contours->keyframes.empty()) {
+    io::WriteAnnotation(ann / "contours.json", io::ToJson(*contours));
+    out->outputs.push_back("annotations/contours.json");
+  }
+  return views;
+}
+
 }  // namespace
 
 CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptions& options, const base::Progress& progress,
@@ -365,41 +446,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
 
   // ---- The cloud, cropped with the lasso (cloud/organ.ply; an organ.ply newer than its inputs
   // is taken as it is, as the operator may have cropped it by hand).
-  const fs::path dense = case_dir / "cloud" / "dense.ply", organ_ply = case_dir / "cloud" / "organ.ply";
-  if (!fs::exists(dense)) {
-    throw base::InputError(dense.string() + " is missing: run resectar reconstruct --case " + case_dir.string() + " first");
-  }
-  io::PointCloud cloud;
-  const bool have_crop = fs::exists(ann / "crop.json");
-  if (fs::exists(organ_ply) && NewerThan(organ_ply, dense) && (!have_crop || NewerThan(organ_ply, ann / "crop.json"))) {
-    cloud = io::ReadPointCloud(organ_ply);
-    log("using " + organ_ply.string() + " (newer than the dense cloud and the lasso)");
-  } else if (have_crop) {
-    const io::CropAnnotations crop = io::ReadCrop(ann / "crop.json", ctx);
-    std::vector<recon::CropView> views;
-    for (const auto& l : crop.lassos) {
-      const auto& k = pose_of(l.frame, (ann / "crop.json").string() + ": a lasso");
-      views.push_back({k.frame, K, width, height, k.camera_from_world});
-    }
-    const io::PointCloud all = io::ReadPointCloud(dense);
-    cloud = recon::CropCloud(all, crop, views);
-    result.metrics["cloud_points_dense"] = all.size();
-    if (cloud.size() > 0) {
-      io::WritePointCloud(organ_ply, cloud);
-      result.outputs.push_back("cloud/organ.ply");
-    }
-    result.inputs.push_back("annotations/crop.json");
-  } else {
-    cloud = io::ReadPointCloud(dense);
-    result.warnings.push_back("no annotations/crop.json: the whole dense cloud is used (the robust point term must handle "
-                              "every non-organ point)");
-  }
-  result.inputs.push_back("cloud/dense.ply");
-  result.metrics["cloud_points"] = cloud.size();
-  if (cloud.size() == 0 && options.solver.terms != Terms::kContours) {
-    throw base::InputError("the cropped cloud is empty: the lasso in " + (ann / "crop.json").string() +
-                           " keeps no point of " + dense.string());
-  }
+  const io::PointCloud cloud = LoadOrganCloud(case_dir, ctx, K, width, height, options, pose_of, log, &result);
 
   // ---- Contour fragments: the strokes snapped to edges, saved beside them.
   progress.Report(0.05, "snapping contour strokes");
@@ -408,29 +455,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   input.width = width;
   input.height = height;
   int fragment_pixels = 0;
-  if (want_contours) {
-    for (auto& c : contours.keyframes) {
-      const auto& k = pose_of(c.frame, (ann / "contours.json").string() + ": a stroke");
-      const fs::path image = case_dir / k.image;
-      const cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR);
-      if (bgr.empty()) throw base::IoError(image.string(), "cannot read the keyframe image");
-      c.fragments = SnapStrokes(bgr, c.strokes, options.snap);
-      ContourView v;
-      v.frame = c.frame;
-      v.camera_from_world = k.camera_from_world;
-      for (const auto& f : c.fragments) {
-        if (f.size() >= 2) {
-          v.fragments.push_back(f);
-          fragment_pixels += static_cast<int>(f.size());
-        }
-      }
-      if (!v.fragments.empty()) input.views.push_back(v);
-    }
-    if (!contours.keyframes.empty()) {
-      io::WriteAnnotation(ann / "contours.json", io::ToJson(contours));
-      result.outputs.push_back("annotations/contours.json");
-    }
-  }
+  if (want_contours) input.views = SnapContours(case_dir, options.snap, pose_of, &contours, &fragment_pixels, &result);
   result.metrics["contour_keyframes"] = static_cast<int>(input.views.size());
   result.metrics["contour_fragment_pixels"] = fragment_pixels;
 
