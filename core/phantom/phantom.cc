@@ -783,6 +783,188 @@ std::vector<Eye> MakeEyes(const PhantomOptions& o, io::Calibration* out) {
   return eyes;
 }
 
+// The phantom's laparoscope: renders the scene (shading with the albedo), then records it as
+// the scope does — lens distortion, the circular field stop, sensor noise — and measures the
+// organ's visible fraction in the last rendered view.
+class PhantomCamera {
+ public:
+  PhantomCamera(const PhantomOptions& o, const TriMesh& scene, geometry::AlbedoFn albedo, const TriMesh& organ_scene,
+                const geometry::PinholeCamera& pinhole)
+      : o_(o), scene_(scene), albedo_(std::move(albedo)), pinhole_(pinhole), cvrng_(o.seed) {
+    // The scope's circular field stop, as in real laparoscopic images.
+    cv::Mat field_stop(o.height, o.width, CV_32F);
+    const double r = 0.58 * o.width, soft = 0.02 * o.width;
+    for (int y = 0; y < o.height; ++y)
+      for (int x = 0; x < o.width; ++x) {
+        const double d = std::hypot(x - 0.5 * o.width, y - 0.5 * o.height);
+        field_stop.at<float>(y, x) = static_cast<float>(std::clamp((r - d) / soft, 0.0, 1.0));
+      }
+    cv::merge(std::vector<cv::Mat>{field_stop, field_stop, field_stop}, field_stop3_);
+    // Organ sample points for the visible fraction.
+    const Eigen::MatrixX3d n = geometry::VertexNormals(organ_scene);
+    for (Eigen::Index i = 0; i < organ_scene.V.rows(); i += 5) {
+      samples_.emplace_back(organ_scene.V.row(i).transpose(), n.row(i).transpose());
+    }
+    // Sensor noise: a few pre-drawn noise fields, one per frame shifted by a random offset, so
+    // that noise is cheap and still changes every frame.
+    if (o.noise_sigma > 0) {
+      for (int k = 0; k < 4; ++k) {
+        cv::Mat f(o.height, o.width, CV_32FC3);
+        cvrng_.fill(f, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(o.noise_sigma));
+        noise_fields_.push_back(f);
+      }
+    }
+    shading_.ambient = 0.12;
+    shading_.reference_distance_mm = 120.0;
+  }
+
+  // The shaded pinhole image; leaves this view's depth buffer for VisibleFraction.
+  cv::Mat Render(const Eigen::Isometry3d& camera_from_scene, const geometry::PinholeCamera& camera) {
+    geometry::Rasterize(scene_, camera_from_scene, camera, &buffers_);
+    return geometry::ShadeImage(scene_, camera_from_scene, camera, buffers_, albedo_, shading_);
+  }
+
+  // What the scope records of a pinhole image (black during a lens-cleaning blackout).
+  cv::Mat Finish(cv::Mat img, bool blackout, const geometry::LensDistortion& lens) {
+    if (blackout) img.setTo(cv::Scalar(0, 0, 0));
+    img = lens.Apply(img);
+    cv::Mat f32;
+    img.convertTo(f32, CV_32FC3);
+    cv::multiply(f32, field_stop3_, f32);
+    if (!noise_fields_.empty()) {
+      const cv::Mat& n = noise_fields_[cvrng_.uniform(0, static_cast<int>(noise_fields_.size()))];
+      const int shift = cvrng_.uniform(0, o_.height);
+      f32.rowRange(0, o_.height - shift) += n.rowRange(shift, o_.height);
+      if (shift > 0) f32.rowRange(o_.height - shift, o_.height) += n.rowRange(0, shift);
+    }
+    f32.convertTo(img, CV_8UC3);
+    return img;
+  }
+
+  // The share of the camera-facing organ samples seen in the last rendered view (left eye),
+  // inside the field stop and not under `occluder` (non-zero pixels).
+  double VisibleFraction(const Eigen::Isometry3d& T, const cv::Mat& occluder) const {
+    int facing = 0, seen = 0;
+    for (const auto& [p, n] : samples_) {
+      const Eigen::Vector3d pc = T * p;
+      if (pc.z() <= 1.0 || (T.linear() * n).dot(-pc) <= 0) continue;
+      ++facing;
+      const Eigen::Vector2d px = pinhole_.Project(pc);
+      const int x = static_cast<int>(std::lround(px.x())), y = static_cast<int>(std::lround(px.y()));
+      if (x < 0 || y < 0 || x >= o_.width || y >= o_.height) continue;
+      if (std::hypot(x - 0.5 * o_.width, y - 0.5 * o_.height) > 0.58 * o_.width) continue;
+      if (buffers_.depth[buffers_.index(x, y)] < pc.z() - 1.0) continue;
+      if (!occluder.empty() && occluder.at<unsigned char>(y, x)) continue;
+      ++seen;
+    }
+    return facing ? static_cast<double>(seen) / facing : 0.0;
+  }
+
+ private:
+  const PhantomOptions& o_;
+  const TriMesh& scene_;
+  geometry::AlbedoFn albedo_;
+  geometry::PinholeCamera pinhole_;
+  cv::RNG cvrng_;
+  cv::Mat field_stop3_;
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> samples_;  // position, normal
+  std::vector<cv::Mat> noise_fields_;
+  geometry::ShadingOptions shading_;
+  geometry::RenderBuffers buffers_;
+};
+
+// video/<name>.avi (and <name>_right.avi for stereo): Motion JPEG at the phantom's rate.
+std::vector<cv::VideoWriter> OpenVideoWriters(const fs::path& out, const std::string& name, const PhantomOptions& o) {
+  auto open = [&](const fs::path& path) {
+    fs::create_directories(path.parent_path());
+    cv::VideoWriter w(path.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), o.fps, cv::Size(o.width, o.height));
+    if (!w.isOpened()) throw base::IoError(path.string(), "cannot open a video writer (OpenCV without MJPG?)");
+    w.set(cv::VIDEOWRITER_PROP_QUALITY, 92);
+    return w;
+  };
+  std::vector<cv::VideoWriter> w;
+  w.push_back(open(out / "video" / (name + ".avi")));
+  if (o.stereo) w.push_back(open(out / "video" / (name + "_right.avi")));
+  return w;
+}
+
+// The exploration video: a sweep around the organ, motion-blurred where it is fast; its truth
+// poses and visible fractions appended to `poses` and `visibility`.
+void RecordExploration(const fs::path& out, const PhantomOptions& o, const std::vector<Eye>& eyes, PhantomCamera& camera,
+                       double phase, const Eigen::Vector3d& centre, int frames, const base::Progress& progress,
+                       std::ostringstream* poses, std::ostringstream* visibility) {
+  std::vector<cv::VideoWriter> writers = OpenVideoWriters(out, "exploration", o);
+  for (int i = 0; i < frames; ++i) {
+    progress.Report(static_cast<double>(i) / frames, "exploration video");
+    progress.ThrowIfCancelled();
+    const double t = i / o.fps;
+    const double tau = ExplorationTau(t, o.exploration_s);
+    const double dtau = ExplorationTau(t + 1.0 / o.fps, o.exploration_s) - tau;
+    const Eigen::Isometry3d T = ExplorationPose(tau, o.exploration_s, phase, centre);
+    // The right eye first, so that the buffers left behind are the left eye's sharp frame.
+    for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
+      const Eye& eye = eyes[e];
+      cv::Mat img;
+      if (dtau > 1.5 / o.fps) {
+        // Fast sweep: motion blur over the exposure (half a frame interval).
+        cv::Mat acc = cv::Mat::zeros(o.height, o.width, CV_32FC3);
+        constexpr int kSub = 4;
+        for (int k = 0; k < kSub; ++k) {
+          const double ts = tau + (k / static_cast<double>(kSub) - 0.5) * 0.5 * dtau;
+          cv::Mat sub;
+          camera.Render(eye.from_left * ExplorationPose(ts, o.exploration_s, phase, centre), eye.pinhole).convertTo(sub, CV_32FC3);
+          acc += sub;
+        }
+        acc /= kSub;
+        acc.convertTo(img, CV_8UC3);
+      }
+      cv::Mat sharp = camera.Render(eye.from_left * T, eye.pinhole);  // also leaves the buffers of this pose
+      if (img.empty()) img = sharp;
+      writers[e].write(camera.Finish(img, false, *eye.lens));
+    }
+    *poses << PoseRow(i, t, T) << "\n";
+    *visibility << "exploration," << i << ',' << camera.VisibleFraction(T, cv::Mat()) << "\n";
+  }
+}
+
+// The live video: tool shafts moving in and out, the organ out of view for a while, a
+// lens-cleaning blackout; its truth poses and visible fractions appended.
+void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<Eye>& eyes, PhantomCamera& camera,
+                const LiveEvents& events, const Eigen::Vector3d& centre, int frames, const base::Progress& progress,
+                std::ostringstream* poses, std::ostringstream* visibility) {
+  std::vector<cv::VideoWriter> writers = OpenVideoWriters(out, "live", o);
+  for (int i = 0; i < frames; ++i) {
+    progress.Report(static_cast<double>(i) / frames, "live video");
+    progress.ThrowIfCancelled();
+    const double t = i / o.fps, s = t / o.live_s;
+    const Eigen::Isometry3d T = LivePose(t, o.live_s, events, centre);
+    const bool blackout = t >= events.blackout_start && t < events.blackout_end;
+    cv::Mat occluder = cv::Mat::zeros(o.height, o.width, CV_8U);
+    for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
+      const Eye& eye = eyes[e];
+      cv::Mat img = camera.Render(eye.from_left * T, eye.pinhole);
+      // Tool shafts from the image border, moving in and out (drawn in the pinhole image).
+      for (int k = 0; k < 2; ++k) {
+        const double on = k == 0 ? (s > 0.08 && s < 0.38) : (s > 0.25 && s < 0.66);
+        if (!on || o.occlusion <= 0) continue;
+        const double reach = 0.5 + 0.25 * std::sin(2 * kPi * (1.5 + k) * s);
+        const cv::Point2d from(k == 0 ? -40.0 : o.width + 40.0, o.height * (k == 0 ? 0.85 : 0.2));
+        const cv::Point2d dir = cv::Point2d(0.5 * o.width, 0.5 * o.height) - from;
+        const cv::Point2d shift(eye.tool_shift_px, 0.0);
+        const cv::Point2d to = from + dir * (o.occlusion * reach);
+        const int thick = static_cast<int>(0.05 * o.width);
+        if (e == 0) cv::line(occluder, from, to, cv::Scalar(255), thick);
+        cv::line(img, from + shift, to + shift, cv::Scalar(95, 100, 105), thick, cv::LINE_AA);
+        cv::line(img, from + shift + cv::Point2d(0, -0.2 * thick), to + shift + cv::Point2d(0, -0.2 * thick),
+                 cv::Scalar(190, 195, 200), thick / 5, cv::LINE_AA);
+      }
+      writers[e].write(camera.Finish(img, blackout, *eye.lens));
+    }
+    *poses << PoseRow(i, t, T) << "\n";
+    *visibility << "live," << i << ',' << (blackout ? 0.0 : camera.VisibleFraction(T, occluder)) << "\n";
+  }
+}
+
 PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, const base::Progress& progress) {
   std::error_code ec;
   std::mt19937 rng(o.seed);
@@ -846,86 +1028,7 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   const std::vector<Eye> eyes = MakeEyes(o, &calibration);
   io::WriteCalibration(out / "calibration" / "camera.yml", calibration);
   manifest.calibration = "calibration/camera.yml";
-  const geometry::PinholeCamera& pinhole = eyes[0].pinhole;
-  // The scope's circular field stop, as in real laparoscopic images.
-  cv::Mat field_stop(o.height, o.width, CV_32F);
-  {
-    const double r = 0.58 * o.width, soft = 0.02 * o.width;
-    for (int y = 0; y < o.height; ++y)
-      for (int x = 0; x < o.width; ++x) {
-        const double d = std::hypot(x - 0.5 * o.width, y - 0.5 * o.height);
-        field_stop.at<float>(y, x) = static_cast<float>(std::clamp((r - d) / soft, 0.0, 1.0));
-      }
-  }
-  // Organ sample points for the visible fraction.
-  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> samples;
-  for (Eigen::Index i = 0; i < organ_scene.V.rows(); i += 5) {
-    samples.emplace_back(organ_scene.V.row(i).transpose(), Eigen::Vector3d::Zero());
-  }
-  {
-    const Eigen::MatrixX3d n = geometry::VertexNormals(organ_scene);
-    for (std::size_t s = 0; s < samples.size(); ++s) samples[s].second = n.row(5 * s).transpose();
-  }
-
-  // Sensor noise: a few pre-drawn noise fields, one per frame shifted by a random offset, so
-  // that noise is cheap and still changes every frame.
-  cv::RNG cvrng(o.seed);
-  std::vector<cv::Mat> noise_fields;
-  if (o.noise_sigma > 0) {
-    for (int k = 0; k < 4; ++k) {
-      cv::Mat n(o.height, o.width, CV_32FC3);
-      cvrng.fill(n, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(o.noise_sigma));
-      noise_fields.push_back(n);
-    }
-  }
-  cv::Mat field_stop3;
-  cv::merge(std::vector<cv::Mat>{field_stop, field_stop, field_stop}, field_stop3);
-  geometry::ShadingOptions shading;
-  shading.ambient = 0.12;
-  shading.reference_distance_mm = 120.0;
-  geometry::RenderBuffers buffers;
-  auto render = [&](const Eigen::Isometry3d& camera_from_scene, const geometry::PinholeCamera& camera) {
-    geometry::Rasterize(scene, camera_from_scene, camera, &buffers);
-    return geometry::ShadeImage(scene, camera_from_scene, camera, buffers, albedo, shading);
-  };
-  auto finish = [&](cv::Mat img, bool blackout, const geometry::LensDistortion& lens) {
-    if (blackout) img.setTo(cv::Scalar(0, 0, 0));
-    img = lens.Apply(img);
-    cv::Mat f32;
-    img.convertTo(f32, CV_32FC3);
-    cv::multiply(f32, field_stop3, f32);
-    if (!noise_fields.empty()) {
-      const cv::Mat& n = noise_fields[cvrng.uniform(0, static_cast<int>(noise_fields.size()))];
-      const int shift = cvrng.uniform(0, o.height);
-      f32.rowRange(0, o.height - shift) += n.rowRange(shift, o.height);
-      if (shift > 0) f32.rowRange(o.height - shift, o.height) += n.rowRange(0, shift);
-    }
-    f32.convertTo(img, CV_8UC3);
-    return img;
-  };
-  auto visible_fraction = [&](const Eigen::Isometry3d& T, const cv::Mat& occluder) {
-    int facing = 0, seen = 0;
-    for (const auto& [p, n] : samples) {
-      const Eigen::Vector3d pc = T * p;
-      if (pc.z() <= 1.0 || (T.linear() * n).dot(-pc) <= 0) continue;
-      ++facing;
-      const Eigen::Vector2d px = pinhole.Project(pc);
-      const int x = static_cast<int>(std::lround(px.x())), y = static_cast<int>(std::lround(px.y()));
-      if (x < 0 || y < 0 || x >= o.width || y >= o.height) continue;
-      if (std::hypot(x - 0.5 * o.width, y - 0.5 * o.height) > 0.58 * o.width) continue;
-      if (buffers.depth[buffers.index(x, y)] < pc.z() - 1.0) continue;
-      if (!occluder.empty() && occluder.at<unsigned char>(y, x)) continue;
-      ++seen;
-    }
-    return facing ? static_cast<double>(seen) / facing : 0.0;
-  };
-  auto open_writer = [&](const fs::path& path) {
-    fs::create_directories(path.parent_path());
-    cv::VideoWriter w(path.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), o.fps, cv::Size(o.width, o.height));
-    if (!w.isOpened()) throw base::IoError(path.string(), "cannot open a video writer (OpenCV without MJPG?)");
-    w.set(cv::VIDEOWRITER_PROP_QUALITY, 92);
-    return w;
-  };
+  PhantomCamera camera(o, scene, albedo, organ_scene, eyes[0].pinhole);
 
   // ---- Exploration video.
   const int n_explore = static_cast<int>(std::lround(o.exploration_s * o.fps));
@@ -933,45 +1036,8 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   std::ostringstream explore_poses, visibility;
   explore_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
   visibility << "video,frame,visible_fraction\n";
-  auto open_writers = [&](const char* name) {
-    std::vector<cv::VideoWriter> w;
-    w.push_back(open_writer(out / "video" / (std::string(name) + ".avi")));
-    if (o.stereo) w.push_back(open_writer(out / "video" / (std::string(name) + "_right.avi")));
-    return w;
-  };
   if (!o.preop_only) {
-    std::vector<cv::VideoWriter> writers = open_writers("exploration");
-    for (int i = 0; i < n_explore; ++i) {
-      progress.Sub(0.1, 0.6).Report(static_cast<double>(i) / n_explore, "exploration video");
-      progress.ThrowIfCancelled();
-      const double t = i / o.fps;
-      const double tau = ExplorationTau(t, o.exploration_s);
-      const double dtau = ExplorationTau(t + 1.0 / o.fps, o.exploration_s) - tau;
-      const Eigen::Isometry3d T = ExplorationPose(tau, o.exploration_s, phase, centre);
-      // The right eye first, so that the buffers left behind are the left eye's sharp frame.
-      for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
-        const Eye& eye = eyes[e];
-        cv::Mat img;
-        if (dtau > 1.5 / o.fps) {
-          // Fast sweep: motion blur over the exposure (half a frame interval).
-          cv::Mat acc = cv::Mat::zeros(o.height, o.width, CV_32FC3);
-          constexpr int kSub = 4;
-          for (int k = 0; k < kSub; ++k) {
-            const double ts = tau + (k / static_cast<double>(kSub) - 0.5) * 0.5 * dtau;
-            cv::Mat sub;
-            render(eye.from_left * ExplorationPose(ts, o.exploration_s, phase, centre), eye.pinhole).convertTo(sub, CV_32FC3);
-            acc += sub;
-          }
-          acc /= kSub;
-          acc.convertTo(img, CV_8UC3);
-        }
-        cv::Mat sharp = render(eye.from_left * T, eye.pinhole);  // also leaves the buffers of this pose
-        if (img.empty()) img = sharp;
-        writers[e].write(finish(img, false, *eye.lens));
-      }
-      explore_poses << PoseRow(i, t, T) << "\n";
-      visibility << "exploration," << i << ',' << visible_fraction(T, cv::Mat()) << "\n";
-    }
+    RecordExploration(out, o, eyes, camera, phase, centre, n_explore, progress.Sub(0.1, 0.6), &explore_poses, &visibility);
   }
   // ---- Live video: tools, the organ out of view, a lens-cleaning blackout.
   const int n_live = static_cast<int>(std::lround(o.live_s * o.fps));
@@ -979,37 +1045,7 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   std::ostringstream live_poses;
   live_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
   if (!o.preop_only) {
-    std::vector<cv::VideoWriter> writers = open_writers("live");
-    for (int i = 0; i < n_live; ++i) {
-      progress.Sub(0.6, 0.97).Report(static_cast<double>(i) / n_live, "live video");
-      progress.ThrowIfCancelled();
-      const double t = i / o.fps, s = t / o.live_s;
-      const Eigen::Isometry3d T = LivePose(t, o.live_s, events, centre);
-      const bool blackout = t >= events.blackout_start && t < events.blackout_end;
-      cv::Mat occluder = cv::Mat::zeros(o.height, o.width, CV_8U);
-      for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
-        const Eye& eye = eyes[e];
-        cv::Mat img = render(eye.from_left * T, eye.pinhole);
-        // Tool shafts from the image border, moving in and out (drawn in the pinhole image).
-        for (int k = 0; k < 2; ++k) {
-          const double on = k == 0 ? (s > 0.08 && s < 0.38) : (s > 0.25 && s < 0.66);
-          if (!on || o.occlusion <= 0) continue;
-          const double reach = 0.5 + 0.25 * std::sin(2 * kPi * (1.5 + k) * s);
-          const cv::Point2d from(k == 0 ? -40.0 : o.width + 40.0, o.height * (k == 0 ? 0.85 : 0.2));
-          const cv::Point2d dir = cv::Point2d(0.5 * o.width, 0.5 * o.height) - from;
-          const cv::Point2d shift(eye.tool_shift_px, 0.0);
-          const cv::Point2d to = from + dir * (o.occlusion * reach);
-          const int thick = static_cast<int>(0.05 * o.width);
-          if (e == 0) cv::line(occluder, from, to, cv::Scalar(255), thick);
-          cv::line(img, from + shift, to + shift, cv::Scalar(95, 100, 105), thick, cv::LINE_AA);
-          cv::line(img, from + shift + cv::Point2d(0, -0.2 * thick), to + shift + cv::Point2d(0, -0.2 * thick),
-                   cv::Scalar(190, 195, 200), thick / 5, cv::LINE_AA);
-        }
-        writers[e].write(finish(img, blackout, *eye.lens));
-      }
-      live_poses << PoseRow(i, t, T) << "\n";
-      visibility << "live," << i << ',' << (blackout ? 0.0 : visible_fraction(T, occluder)) << "\n";
-    }
+    RecordLive(out, o, eyes, camera, events, centre, n_live, progress.Sub(0.6, 0.97), &live_poses, &visibility);
   }
   manifest.exploration_video = "video/exploration.avi";
   manifest.live_video = "video/live.avi";

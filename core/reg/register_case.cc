@@ -386,6 +386,38 @@ std::vector<ContourView> SnapContours(const fs::path& case_dir, const SnapOption
   return views;
 }
 
+// The registration's figures for the report: iterations, timings, and per state (the rigid
+// baseline as rigid_*, the result) the scale, residuals, energies and inverted tets. Returns the
+// seconds per level.
+json AddRegistrationMetrics(const RegisterResult& r, json* metrics) {
+  json& mt = *metrics;
+  mt["rigid_ok"] = r.rigid_ok;
+  mt["iterations"] = static_cast<int>(r.log.size());
+  mt["seconds_correspondences"] = r.seconds_correspondences;
+  mt["seconds_assembly"] = r.seconds_assembly;
+  mt["seconds_solve"] = r.seconds_solve;
+  mt["seconds_optimisation"] = r.seconds_total;
+  json levels = json::array();
+  for (double s : r.seconds_per_level) levels.push_back(s);
+  mt["seconds_per_level"] = levels;
+  auto add_state = [&](const std::string& prefix, const RegistrationState& st) {
+    if (st.nodes.rows() == 0) return;
+    mt[prefix + "scale"] = st.scale;
+    mt[prefix + "point_median_mm"] = st.residuals.point_median_mm;
+    mt[prefix + "point_p95_mm"] = st.residuals.point_p95_mm;
+    mt[prefix + "point_inlier_fraction"] = st.residuals.point_inlier_fraction;
+    mt[prefix + "contour_median_px"] = st.residuals.contour_median_px;
+    mt[prefix + "contour_p95_px"] = st.residuals.contour_p95_px;
+    mt[prefix + "e_point"] = st.e_point;
+    mt[prefix + "e_contour"] = st.e_contour;
+    mt[prefix + "e_internal"] = st.e_internal;
+    mt[prefix + "inverted_tets"] = st.inverted_tets;
+  };
+  add_state("rigid_", r.rigid);
+  add_state("", r.deformable);
+  return levels;
+}
+
 }  // namespace
 
 CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptions& options, const base::Progress& progress,
@@ -508,30 +540,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
          << it.e_point << ", contour " << it.e_contour << ", internal " << it.e_internal << "), α " << it.step << ", s " << it.scale;
     log(line.str());
   }
-  mt["rigid_ok"] = r.rigid_ok;
-  mt["iterations"] = static_cast<int>(r.log.size());
-  mt["seconds_correspondences"] = r.seconds_correspondences;
-  mt["seconds_assembly"] = r.seconds_assembly;
-  mt["seconds_solve"] = r.seconds_solve;
-  mt["seconds_optimisation"] = r.seconds_total;
-  json levels = json::array();
-  for (double s : r.seconds_per_level) levels.push_back(s);
-  mt["seconds_per_level"] = levels;
-  auto add_state = [&](const std::string& prefix, const RegistrationState& st) {
-    if (st.nodes.rows() == 0) return;
-    mt[prefix + "scale"] = st.scale;
-    mt[prefix + "point_median_mm"] = st.residuals.point_median_mm;
-    mt[prefix + "point_p95_mm"] = st.residuals.point_p95_mm;
-    mt[prefix + "point_inlier_fraction"] = st.residuals.point_inlier_fraction;
-    mt[prefix + "contour_median_px"] = st.residuals.contour_median_px;
-    mt[prefix + "contour_p95_px"] = st.residuals.contour_p95_px;
-    mt[prefix + "e_point"] = st.e_point;
-    mt[prefix + "e_contour"] = st.e_contour;
-    mt[prefix + "e_internal"] = st.e_internal;
-    mt[prefix + "inverted_tets"] = st.inverted_tets;
-  };
-  add_state("rigid_", r.rigid);
-  add_state("", r.deformable);
+  const json levels = AddRegistrationMetrics(r, &mt);
   if (!r.ok) {
     result.message = r.message;
     return result;
