@@ -157,8 +157,6 @@ void ReadSegmentation(PrepareContext& c) {
   const PrepareOptions& options = c.options;
   const base::Progress& progress = c.progress;
   PrepareResult& result = c.result;
-  json& timings = c.timings;
-  Timer& timer = c.timer;
   const io::CaseManifest& manifest = c.manifest;
   const io::Space space = c.space;
   Structure& organ = c.organ;
@@ -242,7 +240,6 @@ void ReadSegmentation(PrepareContext& c) {
       tumours.push_back(std::move(s));
     }
   }
-  timings["read_s"] = timer.Lap();
 }
 
 // Validation and repair (CGAL), and the units check.
@@ -251,8 +248,6 @@ void RepairStructures(PrepareContext& c) {
   const PrepareOptions& options = c.options;
   const base::Progress& progress = c.progress;
   PrepareResult& result = c.result;
-  json& timings = c.timings;
-  Timer& timer = c.timer;
   Structure& organ = c.organ;
   std::vector<Structure>& tumours = c.tumours;
   geometry::MeshStats& organ_stats = c.organ_stats;
@@ -278,7 +273,6 @@ void RepairStructures(PrepareContext& c) {
     }
     result.warnings.push_back(organ.source + ": " + units);
   }
-  timings["repair_s"] = timer.Lap();
 }
 
 // Each tumour inside / exophytic / outside, and its safe margin (§2.1).
@@ -287,8 +281,6 @@ void PlaceTumoursAndMargins(PrepareContext& c) {
   const PrepareOptions& options = c.options;
   const base::Progress& progress = c.progress;
   PrepareResult& result = c.result;
-  json& timings = c.timings;
-  Timer& timer = c.timer;
   Structure& organ = c.organ;
   std::vector<Structure>& tumours = c.tumours;
   json& label_volumes = c.label_volumes;
@@ -334,15 +326,12 @@ void PlaceTumoursAndMargins(PrepareContext& c) {
     tumours_json.push_back(tj);
     progress.ThrowIfCancelled();
   }
-  timings["margins_s"] = timer.Lap();
 }
 
 // The core paper's vertex grid cropped to the cells touching the structures, or TetGen.
 void BuildFem(PrepareContext& c) {
   const PrepareOptions& options = c.options;
   const base::Progress& progress = c.progress;
-  json& timings = c.timings;
-  Timer& timer = c.timer;
   Structure& organ = c.organ;
   std::vector<Structure>& tumours = c.tumours;
   geometry::MeshStats& organ_stats = c.organ_stats;
@@ -406,14 +395,11 @@ void BuildFem(PrepareContext& c) {
     mesher["radius_edge_ratio"] = options.tetgen.radius_edge_ratio;
     mesher["max_volume_mm3"] = options.tetgen.max_volume_mm3;
   }
-  timings["mesh_s"] = timer.Lap();
 }
 
 // Each tet blends healthy and tumour material by its tumour fraction.
 void AssignMaterials(PrepareContext& c) {
   const base::Progress& progress = c.progress;
-  json& timings = c.timings;
-  Timer& timer = c.timer;
   std::vector<Structure>& tumours = c.tumours;
   std::vector<std::unique_ptr<geometry::SurfaceQuery>>& tumour_queries = c.tumour_queries;
   Eigen::MatrixX3d& V = c.V;
@@ -463,7 +449,6 @@ void AssignMaterials(PrepareContext& c) {
   }
   quality = fem::TetQuality(V, T);
   volumes = fem::TetSignedVolumes(V, T);
-  timings["materials_s"] = timer.Lap();
 }
 
 // Organ, tumour and margin vertices as combinations of FEM nodes.
@@ -471,8 +456,6 @@ void EmbedSurfaces(PrepareContext& c) {
   const PrepareOptions& options = c.options;
   const base::Progress& progress = c.progress;
   PrepareResult& result = c.result;
-  json& timings = c.timings;
-  Timer& timer = c.timer;
   Structure& organ = c.organ;
   std::vector<Structure>& tumours = c.tumours;
   json& tumours_json = c.tumours_json;
@@ -511,7 +494,6 @@ void EmbedSurfaces(PrepareContext& c) {
     result.warnings.push_back(std::to_string(extrapolated_tumour) +
                               " tumour surface vertices lie outside the FEM and are extrapolated");
   }
-  timings["embedding_s"] = timer.Lap();
 }
 
 // model/, staged and swapped in complete.
@@ -519,8 +501,6 @@ void WritePackage(PrepareContext& c) {
   const fs::path& case_dir = c.case_dir;
   const base::Progress& progress = c.progress;
   PrepareResult& result = c.result;
-  json& timings = c.timings;
-  Timer& timer = c.timer;
   const io::CaseManifest& manifest = c.manifest;
   const io::Space space = c.space;
   Structure& organ = c.organ;
@@ -598,7 +578,6 @@ void WritePackage(PrepareContext& c) {
     result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
   }
   std::sort(result.outputs.begin(), result.outputs.end());
-  timings["write_s"] = timer.Lap();
 }
 
 // The report's figures.
@@ -654,13 +633,14 @@ PrepareResult RunPrepare(const fs::path& case_dir, const PrepareOptions& options
   c.manifest = io::LoadCase(case_dir);
   c.space = io::ParseSpace(c.manifest.preop_space);
   std::tie(c.healthy, c.tumour_material) = DefaultMaterialPresets().ForOrgan(c.manifest.organ_type);
-  ReadSegmentation(c);
-  RepairStructures(c);
-  PlaceTumoursAndMargins(c);
-  BuildFem(c);
-  AssignMaterials(c);
-  EmbedSurfaces(c);
-  WritePackage(c);
+  // Each step, timed for the report.
+  for (const auto& [step, name] : {std::pair{ReadSegmentation, "read_s"}, std::pair{RepairStructures, "repair_s"},
+                                   std::pair{PlaceTumoursAndMargins, "margins_s"}, std::pair{BuildFem, "mesh_s"},
+                                   std::pair{AssignMaterials, "materials_s"}, std::pair{EmbedSurfaces, "embedding_s"},
+                                   std::pair{WritePackage, "write_s"}}) {
+    step(c);
+    c.timings[name] = c.timer.Lap();
+  }
   FillMetrics(c);
   result.ok = true;
   result.message = "model with " + std::to_string(c.T.rows()) + " tets (" + ToString(options.mesher) + "), " +
