@@ -153,34 +153,25 @@ struct PrepareContext {
 
 // Surfaces from files or from the label volume (with its label table).
 void ReadSegmentation(PrepareContext& c) {
-  const fs::path& case_dir = c.case_dir;
-  const PrepareOptions& options = c.options;
-  const base::Progress& progress = c.progress;
-  PrepareResult& result = c.result;
-  const io::CaseManifest& manifest = c.manifest;
-  const io::Space space = c.space;
-  Structure& organ = c.organ;
-  std::vector<Structure>& tumours = c.tumours;
-  json& label_volumes = c.label_volumes;
   // ---- 1. Surfaces, from files or from the label volume.
-  progress.Report(0.0, "reading the segmentation");
+  c.progress.Report(0.0, "reading the segmentation");
   io::MeshReadOptions read;
-  read.assume_space = space;
-  read.convert_to = space;
+  read.assume_space = c.space;
+  read.convert_to = c.space;
   auto margin_for = [&](const io::TumourEntry* entry) {
-    if (options.margin_mm) return *options.margin_mm;
+    if (c.options.margin_mm) return *c.options.margin_mm;
     return entry ? entry->margin_mm : 5.0;
   };
-  label_volumes = json::object();
-  if (!manifest.organ.empty()) {
-    organ.name = "organ";
-    organ.source = manifest.organ;
-    organ.mesh = io::ReadMesh(case_dir / manifest.organ, read).mesh;
-    result.inputs.push_back(manifest.organ);
-    for (const auto& t : manifest.tumours) {
+  c.label_volumes = json::object();
+  if (!c.manifest.organ.empty()) {
+    c.organ.name = "organ";
+    c.organ.source = c.manifest.organ;
+    c.organ.mesh = io::ReadMesh(c.case_dir / c.manifest.organ, read).mesh;
+    c.result.inputs.push_back(c.manifest.organ);
+    for (const auto& t : c.manifest.tumours) {
       if (t.surface.empty()) {
-        if (manifest.label_volume.empty()) {
-          throw base::InputError((case_dir / "case.json").string() + ": tumour '" + t.name +
+        if (c.manifest.label_volume.empty()) {
+          throw base::InputError((c.case_dir / "case.json").string() + ": tumour '" + t.name +
                                  "' has no surface and the case has no label volume");
         }
         continue;  // from the label volume below
@@ -188,21 +179,21 @@ void ReadSegmentation(PrepareContext& c) {
       Structure s;
       s.name = t.name;
       s.source = t.surface;
-      s.mesh = io::ReadMesh(case_dir / t.surface, read).mesh;
+      s.mesh = io::ReadMesh(c.case_dir / t.surface, read).mesh;
       s.margin_mm = margin_for(&t);
-      tumours.push_back(std::move(s));
-      result.inputs.push_back(t.surface);
+      c.tumours.push_back(std::move(s));
+      c.result.inputs.push_back(t.surface);
     }
   }
-  if (!manifest.label_volume.empty()) {
-    io::LabelVolume volume = io::ReadLabelVolume(case_dir / manifest.label_volume);
-    result.inputs.push_back(manifest.label_volume);
-    if (space != io::Space::kUnknown && volume.space != io::Space::kUnknown) volume.ConvertTo(space);
+  if (!c.manifest.label_volume.empty()) {
+    io::LabelVolume volume = io::ReadLabelVolume(c.case_dir / c.manifest.label_volume);
+    c.result.inputs.push_back(c.manifest.label_volume);
+    if (c.space != io::Space::kUnknown && volume.space != io::Space::kUnknown) volume.ConvertTo(c.space);
     const auto counts = volume.LabelCounts();
     std::vector<std::int32_t> organ_labels, all_tissue;
-    for (const auto& [label, entry] : manifest.labels) {
+    for (const auto& [label, entry] : c.manifest.labels) {
       if (!counts.count(label)) {
-        throw base::InputError((case_dir / manifest.label_volume).string() + ": label " +
+        throw base::InputError((c.case_dir / c.manifest.label_volume).string() + ": label " +
                                std::to_string(label) + " ('" + entry.name +
                                "') of case.json does not occur in the volume");
       }
@@ -211,106 +202,90 @@ void ReadSegmentation(PrepareContext& c) {
     }
     auto world = [&](const Eigen::Vector3d& ijk) { return volume.WorldFromIndex(ijk); };
     const double voxel_ml = volume.spacing.prod() / 1000.0;
-    if (manifest.organ.empty()) {
+    if (c.manifest.organ.empty()) {
       if (organ_labels.empty()) {
-        throw base::InputError((case_dir / "case.json").string() +
+        throw base::InputError((c.case_dir / "case.json").string() +
                                ": the label table names no label with role 'organ'");
       }
-      organ.name = "organ";
-      organ.source = manifest.label_volume;
+      c.organ.name = "organ";
+      c.organ.source = c.manifest.label_volume;
       // The organ is its own tissue plus the tumours inside it.
-      organ.mesh = geometry::SurfaceFromLabels(volume.labels, volume.size, all_tissue, world,
-                                               options.label_surface);
+      c.organ.mesh = geometry::SurfaceFromLabels(volume.labels, volume.size, all_tissue, world,
+                                               c.options.label_surface);
     }
-    for (const auto& [label, entry] : manifest.labels) {
+    for (const auto& [label, entry] : c.manifest.labels) {
       if (entry.role != "tumour") continue;
       const io::TumourEntry* t = nullptr;
-      for (const auto& e : manifest.tumours) {
+      for (const auto& e : c.manifest.tumours) {
         if (e.name == entry.name) t = &e;
       }
       if (t && !t->surface.empty()) continue;  // given as a surface
       Structure s;
       s.name = entry.name;
-      s.source = manifest.label_volume;
-      geometry::LabelSurfaceOptions small = options.label_surface;
+      s.source = c.manifest.label_volume;
+      geometry::LabelSurfaceOptions small = c.options.label_surface;
       small.target_triangles = std::min(small.target_triangles == 0 ? 4000 : small.target_triangles, 4000);
       s.mesh = geometry::SurfaceFromLabels(volume.labels, volume.size, {label}, world, small);
       s.margin_mm = margin_for(t);
-      label_volumes[entry.name] = Round(counts.at(label) * voxel_ml, 4);
-      tumours.push_back(std::move(s));
+      c.label_volumes[entry.name] = Round(counts.at(label) * voxel_ml, 4);
+      c.tumours.push_back(std::move(s));
     }
   }
 }
 
 // Validation and repair (CGAL), and the units check.
 void RepairStructures(PrepareContext& c) {
-  const fs::path& case_dir = c.case_dir;
-  const PrepareOptions& options = c.options;
-  const base::Progress& progress = c.progress;
-  PrepareResult& result = c.result;
-  Structure& organ = c.organ;
-  std::vector<Structure>& tumours = c.tumours;
-  geometry::MeshStats& organ_stats = c.organ_stats;
   // ---- 2. Validation and repair.
-  progress.Report(0.15, "checking and repairing surfaces");
+  c.progress.Report(0.15, "checking and repairing surfaces");
   auto repair = [&](Structure& s) {
-    s.mesh = geometry::RepairSurface(s.mesh, (case_dir / s.source).string() +
+    s.mesh = geometry::RepairSurface(s.mesh, (c.case_dir / s.source).string() +
                                                  (s.name == "organ" ? "" : " (" + s.name + ")"),
-                                     options.repair, &s.repair);
+                                     c.options.repair, &s.repair);
     for (const auto& a : s.repair.Actions()) {
       base::LogInfo() << s.name << ": " << a;
     }
   };
-  repair(organ);
-  for (auto& t : tumours) repair(t);
-  organ_stats = geometry::AnalyzeMesh(organ.mesh);
-  const double organ_extent = organ_stats.extent().maxCoeff();
+  repair(c.organ);
+  for (auto& t : c.tumours) repair(t);
+  c.organ_stats = geometry::AnalyzeMesh(c.organ.mesh);
+  const double organ_extent = c.organ_stats.extent().maxCoeff();
   const std::string units = geometry::UnitsHint(organ_extent, /*whole_organ=*/true);
   if (!units.empty()) {
-    if (options.units_check) {
-      throw base::InputError((case_dir / organ.source).string() + ": " + units +
+    if (c.options.units_check) {
+      throw base::InputError((c.case_dir / c.organ.source).string() + ": " + units +
                              " (if the size is right, run with --no-units-check)");
     }
-    result.warnings.push_back(organ.source + ": " + units);
+    c.result.warnings.push_back(c.organ.source + ": " + units);
   }
 }
 
 // Each tumour inside / exophytic / outside, and its safe margin (§2.1).
 void PlaceTumoursAndMargins(PrepareContext& c) {
-  const fs::path& case_dir = c.case_dir;
-  const PrepareOptions& options = c.options;
-  const base::Progress& progress = c.progress;
-  PrepareResult& result = c.result;
-  Structure& organ = c.organ;
-  std::vector<Structure>& tumours = c.tumours;
-  json& label_volumes = c.label_volumes;
-  json& tumours_json = c.tumours_json;
-  std::vector<TriMesh>& margins = c.margins;
   // ---- 3. Tumour positions and safe margins.
-  progress.Report(0.3, "tumour positions and safe margins");
-  c.organ_query = std::make_unique<geometry::SurfaceQuery>(organ.mesh);
+  c.progress.Report(0.3, "tumour positions and safe margins");
+  c.organ_query = std::make_unique<geometry::SurfaceQuery>(c.organ.mesh);
   const geometry::SurfaceQuery& organ_query = *c.organ_query;
-  tumours_json = json::array();
-  for (std::size_t i = 0; i < tumours.size(); ++i) {
-    const Structure& t = tumours[i];
+  c.tumours_json = json::array();
+  for (std::size_t i = 0; i < c.tumours.size(); ++i) {
+    const Structure& t = c.tumours[i];
     int inside = 0;
     for (Eigen::Index v = 0; v < t.mesh.V.rows(); ++v) inside += organ_query.Inside(t.mesh.V.row(v).transpose());
     const double fraction_outside = 1.0 - static_cast<double>(inside) / static_cast<double>(t.mesh.V.rows());
     std::string position = "inside";
     if (inside == 0) {
-      throw base::InputError((case_dir / t.source).string() + ": tumour '" + t.name +
+      throw base::InputError((c.case_dir / t.source).string() + ": tumour '" + t.name +
                              "' lies entirely outside the organ (check the space: RAS vs LPS)");
     }
     if (inside < t.mesh.V.rows()) {
       position = "exophytic";
-      result.warnings.push_back("tumour '" + t.name + "' is exophytic: " +
+      c.result.warnings.push_back("tumour '" + t.name + "' is exophytic: " +
                                 std::to_string(static_cast<int>(std::round(100 * fraction_outside))) +
                                 " % of its surface lies outside the organ");
     }
-    progress.Sub(0.3, 0.55).Report(static_cast<double>(i) / tumours.size(), "safe margin of " + t.name);
-    margins.push_back(geometry::OffsetSurface(t.mesh, t.margin_mm, options.margin_voxel_mm));
+    c.progress.Sub(0.3, 0.55).Report(static_cast<double>(i) / c.tumours.size(), "safe margin of " + t.name);
+    c.margins.push_back(geometry::OffsetSurface(t.mesh, t.margin_mm, c.options.margin_voxel_mm));
     const geometry::MeshStats ts = geometry::AnalyzeMesh(t.mesh);
-    const geometry::MeshStats ms = geometry::AnalyzeMesh(margins.back());
+    const geometry::MeshStats ms = geometry::AnalyzeMesh(c.margins.back());
     json tj;
     tj["name"] = t.name;
     tj["source"] = t.source;
@@ -321,33 +296,23 @@ void PlaceTumoursAndMargins(PrepareContext& c) {
     tj["margin_volume_ml"] = Round(std::abs(ms.signed_volume) / 1000.0, 4);
     tj["centroid_mm"] = {Round(t.mesh.V.col(0).mean(), 3), Round(t.mesh.V.col(1).mean(), 3),
                          Round(t.mesh.V.col(2).mean(), 3)};
-    if (label_volumes.contains(t.name)) tj["label_volume_ml"] = label_volumes[t.name];
+    if (c.label_volumes.contains(t.name)) tj["label_volume_ml"] = c.label_volumes[t.name];
     tj["repairs"] = t.repair.Actions();
-    tumours_json.push_back(tj);
-    progress.ThrowIfCancelled();
+    c.tumours_json.push_back(tj);
+    c.progress.ThrowIfCancelled();
   }
 }
 
 // The core paper's vertex grid cropped to the cells touching the structures, or TetGen.
 void BuildFem(PrepareContext& c) {
-  const PrepareOptions& options = c.options;
-  const base::Progress& progress = c.progress;
-  Structure& organ = c.organ;
-  std::vector<Structure>& tumours = c.tumours;
-  geometry::MeshStats& organ_stats = c.organ_stats;
-  std::vector<std::unique_ptr<geometry::SurfaceQuery>>& tumour_queries = c.tumour_queries;
-  Eigen::MatrixX3d& V = c.V;
-  Eigen::MatrixX4i& T = c.T;
-  fem::GridModel& grid = c.grid;
-  json& mesher = c.mesher;
   // ---- 4. The FEM.
-  progress.Report(0.55, std::string("building the FEM (") + ToString(options.mesher) + ")");
-  for (const auto& t : tumours) tumour_queries.push_back(std::make_unique<geometry::SurfaceQuery>(t.mesh));
+  c.progress.Report(0.55, std::string("building the FEM (") + ToString(c.options.mesher) + ")");
+  for (const auto& t : c.tumours) c.tumour_queries.push_back(std::make_unique<geometry::SurfaceQuery>(t.mesh));
   const geometry::SurfaceQuery& organ_query = *c.organ_query;
-  mesher = {{"type", ToString(options.mesher)}};
-  if (options.mesher == Mesher::kGrid) {
-    Eigen::Vector3d lo = organ_stats.bbox_min, hi = organ_stats.bbox_max;
-    for (const auto& t : tumours) {
+  c.mesher = {{"type", ToString(c.options.mesher)}};
+  if (c.options.mesher == Mesher::kGrid) {
+    Eigen::Vector3d lo = c.organ_stats.bbox_min, hi = c.organ_stats.bbox_max;
+    for (const auto& t : c.tumours) {
       lo = lo.cwiseMin(t.mesh.V.colwise().minCoeff().transpose());
       hi = hi.cwiseMax(t.mesh.V.colwise().maxCoeff().transpose());
     }
@@ -355,9 +320,9 @@ void BuildFem(PrepareContext& c) {
       return q.BoxTouchesSurface(a, b) || q.Inside(0.5 * (a + b));
     };
     try {
-      grid = fem::BuildGridModel(lo, hi, options.spacing_mm, [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+      c.grid = fem::BuildGridModel(lo, hi, c.options.spacing_mm, [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
         if (touches(organ_query, a, b)) return true;
-        for (const auto& q : tumour_queries) {
+        for (const auto& q : c.tumour_queries) {
           if (touches(*q, a, b)) return true;
         }
         return false;
@@ -365,23 +330,23 @@ void BuildFem(PrepareContext& c) {
     } catch (const std::invalid_argument& e) {
       throw base::InputError(std::string("grid model: ") + e.what());
     }
-    V = grid.V;
-    T = grid.T;
-    mesher["spacing_mm"] = options.spacing_mm;
-    mesher["origin_mm"] = {grid.origin.x(), grid.origin.y(), grid.origin.z()};
-    mesher["num_cells"] = {grid.num_cells.x(), grid.num_cells.y(), grid.num_cells.z()};
-    mesher["kept_cells"] = grid.num_kept_cells();
+    c.V = c.grid.V;
+    c.T = c.grid.T;
+    c.mesher["spacing_mm"] = c.options.spacing_mm;
+    c.mesher["origin_mm"] = {c.grid.origin.x(), c.grid.origin.y(), c.grid.origin.z()};
+    c.mesher["num_cells"] = {c.grid.num_cells.x(), c.grid.num_cells.y(), c.grid.num_cells.z()};
+    c.mesher["kept_cells"] = c.grid.num_kept_cells();
   } else {
     const fs::path work = fs::temp_directory_path() / ("resectar-tetgen-" + std::to_string(::getpid()));
     TetgenMesh m;
     try {
-      TriMesh coarse = organ.mesh;
-      if (coarse.num_faces() > options.tetgen_surface_triangles) {
-        coarse = geometry::RepairSurface(geometry::DecimateSurface(coarse, options.tetgen_surface_triangles),
-                                         organ.source + " (decimated for TetGen)", options.repair, nullptr);
-        mesher["surface_triangles"] = coarse.num_faces();
+      TriMesh coarse = c.organ.mesh;
+      if (coarse.num_faces() > c.options.tetgen_surface_triangles) {
+        coarse = geometry::RepairSurface(geometry::DecimateSurface(coarse, c.options.tetgen_surface_triangles),
+                                         c.organ.source + " (decimated for TetGen)", c.options.repair, nullptr);
+        c.mesher["surface_triangles"] = coarse.num_faces();
       }
-      m = RunTetgen(coarse, organ.source, options.tetgen, work, progress.Sub(0.55, 0.75));
+      m = RunTetgen(coarse, c.organ.source, c.options.tetgen, work, c.progress.Sub(0.55, 0.75));
     } catch (...) {
       std::error_code ec;
       fs::remove_all(work, ec);
@@ -390,237 +355,171 @@ void BuildFem(PrepareContext& c) {
     std::error_code ec;
     fs::remove_all(work, ec);
     base::LogDebug() << m.log;
-    V = m.V;
-    T = m.T;
-    mesher["radius_edge_ratio"] = options.tetgen.radius_edge_ratio;
-    mesher["max_volume_mm3"] = options.tetgen.max_volume_mm3;
+    c.V = m.V;
+    c.T = m.T;
+    c.mesher["radius_edge_ratio"] = c.options.tetgen.radius_edge_ratio;
+    c.mesher["max_volume_mm3"] = c.options.tetgen.max_volume_mm3;
   }
 }
 
 // Each tet blends healthy and tumour material by its tumour fraction.
 void AssignMaterials(PrepareContext& c) {
-  const base::Progress& progress = c.progress;
-  std::vector<Structure>& tumours = c.tumours;
-  std::vector<std::unique_ptr<geometry::SurfaceQuery>>& tumour_queries = c.tumour_queries;
-  Eigen::MatrixX3d& V = c.V;
-  Eigen::MatrixX4i& T = c.T;
-  Eigen::VectorXd& fraction = c.fraction;
-  Eigen::VectorXd& young = c.young;
-  Eigen::VectorXd& poisson = c.poisson;
-  Eigen::VectorXd& quality = c.quality;
-  Eigen::VectorXd& volumes = c.volumes;
-  const Material& healthy = c.healthy;
-  const Material& tumour_material = c.tumour_material;
   // ---- 5. Materials: each tet blends healthy and tumour material by its tumour fraction.
-  progress.Report(0.75, "materials");
-  fraction = Eigen::VectorXd::Zero(T.rows());
+  c.progress.Report(0.75, "materials");
+  c.fraction = Eigen::VectorXd::Zero(c.T.rows());
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> tumour_boxes;
-  for (const auto& t : tumours) {
+  for (const auto& t : c.tumours) {
     tumour_boxes.emplace_back(t.mesh.V.colwise().minCoeff().transpose(), t.mesh.V.colwise().maxCoeff().transpose());
   }
   // 20 sample points per tet: the barycentric lattice of order 3.
   std::vector<Eigen::Vector4d> lattice;
   for (int a = 0; a <= 3; ++a)
     for (int b = 0; a + b <= 3; ++b)
-      for (int c = 0; a + b + c <= 3; ++c) lattice.emplace_back(a / 3.0, b / 3.0, c / 3.0, (3 - a - b - c) / 3.0);
-  for (Eigen::Index t = 0; t < T.rows(); ++t) {
-    Eigen::Vector3d lo = V.row(T(t, 0)).transpose(), hi = lo;
+      for (int e = 0; a + b + e <= 3; ++e) lattice.emplace_back(a / 3.0, b / 3.0, e / 3.0, (3 - a - b - e) / 3.0);
+  for (Eigen::Index t = 0; t < c.T.rows(); ++t) {
+    Eigen::Vector3d lo = c.V.row(c.T(t, 0)).transpose(), hi = lo;
     for (int k = 1; k < 4; ++k) {
-      lo = lo.cwiseMin(V.row(T(t, k)).transpose());
-      hi = hi.cwiseMax(V.row(T(t, k)).transpose());
+      lo = lo.cwiseMin(c.V.row(c.T(t, k)).transpose());
+      hi = hi.cwiseMax(c.V.row(c.T(t, k)).transpose());
     }
-    for (std::size_t i = 0; i < tumours.size(); ++i) {
+    for (std::size_t i = 0; i < c.tumours.size(); ++i) {
       if ((hi.array() < tumour_boxes[i].first.array()).any() || (lo.array() > tumour_boxes[i].second.array()).any()) continue;
       int in = 0;
       for (const auto& w : lattice) {
         Eigen::Vector3d p = Eigen::Vector3d::Zero();
-        for (int k = 0; k < 4; ++k) p += w[k] * V.row(T(t, k)).transpose();
-        in += tumour_queries[i]->Inside(p);
+        for (int k = 0; k < 4; ++k) p += w[k] * c.V.row(c.T(t, k)).transpose();
+        in += c.tumour_queries[i]->Inside(p);
       }
-      fraction[t] = std::min(1.0, fraction[t] + static_cast<double>(in) / lattice.size());
+      c.fraction[t] = std::min(1.0, c.fraction[t] + static_cast<double>(in) / lattice.size());
     }
   }
-  young = (1.0 - fraction.array()) * healthy.young_modulus_kpa + fraction.array() * tumour_material.young_modulus_kpa;
-  poisson = (1.0 - fraction.array()) * healthy.poisson_ratio + fraction.array() * tumour_material.poisson_ratio;
+  c.young = (1.0 - c.fraction.array()) * c.healthy.young_modulus_kpa + c.fraction.array() * c.tumour_material.young_modulus_kpa;
+  c.poisson = (1.0 - c.fraction.array()) * c.healthy.poisson_ratio + c.fraction.array() * c.tumour_material.poisson_ratio;
   try {
-    const fem::StvkModel check(V, T, young, poisson);  // validates the mesh as the registration will
+    const fem::StvkModel check(c.V, c.T, c.young, c.poisson);  // validates the mesh as the registration will
   } catch (const std::invalid_argument& e) {
     throw base::InputError(std::string("the tetrahedral mesh is unusable: ") + e.what());
   }
-  quality = fem::TetQuality(V, T);
-  volumes = fem::TetSignedVolumes(V, T);
+  c.quality = fem::TetQuality(c.V, c.T);
+  c.volumes = fem::TetSignedVolumes(c.V, c.T);
 }
 
 // Organ, tumour and margin vertices as combinations of FEM nodes.
 void EmbedSurfaces(PrepareContext& c) {
-  const PrepareOptions& options = c.options;
-  const base::Progress& progress = c.progress;
-  PrepareResult& result = c.result;
-  Structure& organ = c.organ;
-  std::vector<Structure>& tumours = c.tumours;
-  json& tumours_json = c.tumours_json;
-  std::vector<TriMesh>& margins = c.margins;
-  Eigen::MatrixX3d& V = c.V;
-  Eigen::MatrixX4i& T = c.T;
-  fem::GridModel& grid = c.grid;
-  bool& trilinear = c.trilinear;
-  int& k = c.k;
-  fem::Embedding& organ_embedding = c.organ_embedding;
-  std::vector<fem::Embedding>& tumour_embeddings = c.tumour_embeddings;
-  std::vector<fem::Embedding>& margin_embeddings = c.margin_embeddings;
-  int& extrapolated_tumour = c.extrapolated_tumour;
-  int& extrapolated_margin = c.extrapolated_margin;
   // ---- 6. Embeddings.
-  progress.Report(0.85, "embedding the surfaces");
-  trilinear = options.mesher == Mesher::kGrid;
+  c.progress.Report(0.85, "embedding the surfaces");
+  c.trilinear = c.options.mesher == Mesher::kGrid;
   auto embed = [&](const TriMesh& m) {
-    return trilinear ? fem::EmbedTrilinear(grid, m.V) : fem::EmbedBarycentric(V, T, m.V);
+    return c.trilinear ? fem::EmbedTrilinear(c.grid, m.V) : fem::EmbedBarycentric(c.V, c.T, m.V);
   };
-  k = trilinear ? 8 : 4;
-  organ_embedding = embed(organ.mesh);
-  for (std::size_t i = 0; i < tumours.size(); ++i) {
-    tumour_embeddings.push_back(embed(tumours[i].mesh));
-    margin_embeddings.push_back(embed(margins[i]));
-    extrapolated_tumour += static_cast<int>(tumour_embeddings.back().extrapolated.size());
-    extrapolated_margin += static_cast<int>(margin_embeddings.back().extrapolated.size());
-    tumours_json[i]["margin_vertices_extrapolated"] = margin_embeddings.back().extrapolated.size();
+  c.k = c.trilinear ? 8 : 4;
+  c.organ_embedding = embed(c.organ.mesh);
+  for (std::size_t i = 0; i < c.tumours.size(); ++i) {
+    c.tumour_embeddings.push_back(embed(c.tumours[i].mesh));
+    c.margin_embeddings.push_back(embed(c.margins[i]));
+    c.extrapolated_tumour += static_cast<int>(c.tumour_embeddings.back().extrapolated.size());
+    c.extrapolated_margin += static_cast<int>(c.margin_embeddings.back().extrapolated.size());
+    c.tumours_json[i]["margin_vertices_extrapolated"] = c.margin_embeddings.back().extrapolated.size();
   }
-  if (!organ_embedding.extrapolated.empty()) {
-    result.warnings.push_back(std::to_string(organ_embedding.extrapolated.size()) +
+  if (!c.organ_embedding.extrapolated.empty()) {
+    c.result.warnings.push_back(std::to_string(c.organ_embedding.extrapolated.size()) +
                               " organ surface vertices lie outside the FEM and are extrapolated" +
-                              (trilinear ? "" : " (the TetGen mesh follows the decimated surface)"));
+                              (c.trilinear ? "" : " (the TetGen mesh follows the decimated surface)"));
   }
-  if (extrapolated_tumour > 0) {
-    result.warnings.push_back(std::to_string(extrapolated_tumour) +
+  if (c.extrapolated_tumour > 0) {
+    c.result.warnings.push_back(std::to_string(c.extrapolated_tumour) +
                               " tumour surface vertices lie outside the FEM and are extrapolated");
   }
 }
 
 // model/, staged and swapped in complete.
 void WritePackage(PrepareContext& c) {
-  const fs::path& case_dir = c.case_dir;
-  const base::Progress& progress = c.progress;
-  PrepareResult& result = c.result;
-  const io::CaseManifest& manifest = c.manifest;
-  const io::Space space = c.space;
-  Structure& organ = c.organ;
-  std::vector<Structure>& tumours = c.tumours;
-  geometry::MeshStats& organ_stats = c.organ_stats;
-  json& tumours_json = c.tumours_json;
-  std::vector<TriMesh>& margins = c.margins;
-  Eigen::MatrixX3d& V = c.V;
-  Eigen::MatrixX4i& T = c.T;
-  json& mesher = c.mesher;
-  Eigen::VectorXd& fraction = c.fraction;
-  Eigen::VectorXd& young = c.young;
-  Eigen::VectorXd& poisson = c.poisson;
-  Eigen::VectorXd& quality = c.quality;
-  bool& trilinear = c.trilinear;
-  int& k = c.k;
-  fem::Embedding& organ_embedding = c.organ_embedding;
-  std::vector<fem::Embedding>& tumour_embeddings = c.tumour_embeddings;
-  std::vector<fem::Embedding>& margin_embeddings = c.margin_embeddings;
-  const Material& healthy = c.healthy;
-  const Material& tumour_material = c.tumour_material;
   // ---- 7. The package, written beside the old one and swapped in when complete.
-  progress.Report(0.92, "writing the model package");
-  const fs::path final_dir = case_dir / "model";
+  c.progress.Report(0.92, "writing the model package");
+  const fs::path final_dir = c.case_dir / "model";
   base::ResultTransaction tx("prepare");
   const fs::path tmp_dir = tx.Stage(final_dir);
   {
     const auto name = io::StructureFileName;
-    io::WriteVtpWithData(tmp_dir / "organ.vtp", organ.mesh, space, EmbeddingData(organ_embedding, k));
-    for (std::size_t i = 0; i < tumours.size(); ++i) {
-      io::WriteVtpWithData(tmp_dir / name("tumour", i), tumours[i].mesh, space, EmbeddingData(tumour_embeddings[i], k));
-      io::WriteVtpWithData(tmp_dir / name("margin", i), margins[i], space, EmbeddingData(margin_embeddings[i], k));
-      tumours_json[i]["surface"] = name("tumour", i);
-      tumours_json[i]["margin"] = name("margin", i);
+    io::WriteVtpWithData(tmp_dir / "organ.vtp", c.organ.mesh, c.space, EmbeddingData(c.organ_embedding, c.k));
+    for (std::size_t i = 0; i < c.tumours.size(); ++i) {
+      io::WriteVtpWithData(tmp_dir / name("tumour", i), c.tumours[i].mesh, c.space, EmbeddingData(c.tumour_embeddings[i], c.k));
+      io::WriteVtpWithData(tmp_dir / name("margin", i), c.margins[i], c.space, EmbeddingData(c.margin_embeddings[i], c.k));
+      c.tumours_json[i]["surface"] = name("tumour", i);
+      c.tumours_json[i]["margin"] = name("margin", i);
     }
     io::TetMesh fem_mesh;
-    fem_mesh.V = V;
-    fem_mesh.T = T;
-    fem_mesh.cell_data["young_modulus"] = young;
-    fem_mesh.cell_data["poisson_ratio"] = poisson;
-    fem_mesh.cell_data["tumour_fraction"] = fraction;
-    fem_mesh.cell_data["region"] = (fraction.array() >= 0.5).cast<double>().matrix();
-    fem_mesh.cell_data["quality"] = quality;
+    fem_mesh.V = c.V;
+    fem_mesh.T = c.T;
+    fem_mesh.cell_data["young_modulus"] = c.young;
+    fem_mesh.cell_data["poisson_ratio"] = c.poisson;
+    fem_mesh.cell_data["tumour_fraction"] = c.fraction;
+    fem_mesh.cell_data["region"] = (c.fraction.array() >= 0.5).cast<double>().matrix();
+    fem_mesh.cell_data["quality"] = c.quality;
     io::WriteTetMesh(tmp_dir / "fem.vtu", fem_mesh);
     json model;
     model["schema_version"] = 1;
     model["units"] = "mm";
-    model["space"] = io::SpaceName(space);
-    model["organ_type"] = manifest.organ_type;
+    model["space"] = io::SpaceName(c.space);
+    model["organ_type"] = c.manifest.organ_type;
     model["materials"] = {
-        {"healthy", {{"preset", healthy.name}, {"young_modulus_kpa", healthy.young_modulus_kpa},
-                     {"poisson_ratio", healthy.poisson_ratio}, {"source", healthy.source}}},
-        {"tumour", {{"preset", tumour_material.name}, {"young_modulus_kpa", tumour_material.young_modulus_kpa},
-                    {"poisson_ratio", tumour_material.poisson_ratio}, {"source", tumour_material.source}}},
+        {"healthy", {{"preset", c.healthy.name}, {"young_modulus_kpa", c.healthy.young_modulus_kpa},
+                     {"poisson_ratio", c.healthy.poisson_ratio}, {"source", c.healthy.source}}},
+        {"tumour", {{"preset", c.tumour_material.name}, {"young_modulus_kpa", c.tumour_material.young_modulus_kpa},
+                    {"poisson_ratio", c.tumour_material.poisson_ratio}, {"source", c.tumour_material.source}}},
         {"blend", "per tet, by the fraction of its volume inside a tumour (20 samples)"}};
-    model["mesher"] = mesher;
-    model["fem"] = {{"file", "fem.vtu"}, {"nodes", V.rows()}, {"tets", T.rows()},
-                    {"embedding", trilinear ? "trilinear" : "barycentric"},
+    model["mesher"] = c.mesher;
+    model["fem"] = {{"file", "fem.vtu"}, {"nodes", c.V.rows()}, {"tets", c.T.rows()},
+                    {"embedding", c.trilinear ? "trilinear" : "barycentric"},
                     {"embedding_point_data", {"embedding_nodes", "embedding_weights"}}};
-    model["organ"] = {{"surface", "organ.vtp"}, {"source", organ.source},
-                      {"volume_ml", Round(organ_stats.signed_volume / 1000.0, 4)},
-                      {"size_mm", {Round(organ_stats.extent().x(), 3), Round(organ_stats.extent().y(), 3),
-                                   Round(organ_stats.extent().z(), 3)}},
-                      {"repairs", organ.repair.Actions()}};
-    model["tumours"] = tumours_json;
+    model["organ"] = {{"surface", "organ.vtp"}, {"source", c.organ.source},
+                      {"volume_ml", Round(c.organ_stats.signed_volume / 1000.0, 4)},
+                      {"size_mm", {Round(c.organ_stats.extent().x(), 3), Round(c.organ_stats.extent().y(), 3),
+                                   Round(c.organ_stats.extent().z(), 3)}},
+                      {"repairs", c.organ.repair.Actions()}};
+    model["tumours"] = c.tumours_json;
     json inputs = json::array();
-    for (const auto& in : result.inputs) inputs.push_back({{"path", in}, {"sha256", base::Sha256File(case_dir / in)}});
+    for (const auto& in : c.result.inputs) inputs.push_back({{"path", in}, {"sha256", base::Sha256File(c.case_dir / in)}});
     model["inputs"] = inputs;
     base::WriteFileAtomic(tmp_dir / "model.json", model.dump(2) + "\n");
-    progress.ThrowIfCancelled();
+    c.progress.ThrowIfCancelled();
     tx.Commit();
   }
   for (const auto& e : fs::directory_iterator(final_dir)) {
     if (e.path().filename().string()[0] == '.') continue;
-    result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
+    c.result.outputs.push_back(fs::relative(e.path(), c.case_dir).generic_string());
   }
-  std::sort(result.outputs.begin(), result.outputs.end());
+  std::sort(c.result.outputs.begin(), c.result.outputs.end());
 }
 
 // The report's figures.
 void FillMetrics(PrepareContext& c) {
-  PrepareResult& result = c.result;
-  json& timings = c.timings;
-  Structure& organ = c.organ;
-  std::vector<Structure>& tumours = c.tumours;
-  geometry::MeshStats& organ_stats = c.organ_stats;
-  json& tumours_json = c.tumours_json;
-  Eigen::MatrixX3d& V = c.V;
-  Eigen::MatrixX4i& T = c.T;
-  Eigen::VectorXd& quality = c.quality;
-  Eigen::VectorXd& volumes = c.volumes;
-  fem::Embedding& organ_embedding = c.organ_embedding;
-  int& extrapolated_tumour = c.extrapolated_tumour;
-  int& extrapolated_margin = c.extrapolated_margin;
   // ---- 8. Metrics.
-  std::vector<double> q(quality.data(), quality.data() + quality.size());
-  auto& m = result.metrics;
-  m["nodes"] = static_cast<int>(V.rows());
-  m["tets"] = static_cast<int>(T.rows());
-  m["tumours"] = static_cast<int>(tumours.size());
-  m["quality_min"] = Round(quality.minCoeff(), 4);
+  std::vector<double> q(c.quality.data(), c.quality.data() + c.quality.size());
+  auto& m = c.result.metrics;
+  m["nodes"] = static_cast<int>(c.V.rows());
+  m["tets"] = static_cast<int>(c.T.rows());
+  m["tumours"] = static_cast<int>(c.tumours.size());
+  m["quality_min"] = Round(c.quality.minCoeff(), 4);
   m["quality_median"] = Round(Median(q), 4);
-  m["fem_volume_ml"] = Round(volumes.cwiseAbs().sum() / 1000.0, 4);
-  m["organ_volume_ml"] = Round(organ_stats.signed_volume / 1000.0, 4);
+  m["fem_volume_ml"] = Round(c.volumes.cwiseAbs().sum() / 1000.0, 4);
+  m["organ_volume_ml"] = Round(c.organ_stats.signed_volume / 1000.0, 4);
   double tumour_ml = 0, margin_ml = 0;
-  for (const auto& t : tumours_json) {
+  for (const auto& t : c.tumours_json) {
     tumour_ml += t["volume_ml"].get<double>();
     margin_ml += t["margin_volume_ml"].get<double>();
   }
   m["tumour_volume_ml"] = Round(tumour_ml, 4);
   m["margin_volume_ml"] = Round(margin_ml, 4);
-  m["exophytic_tumours"] = static_cast<int>(std::count_if(tumours_json.begin(), tumours_json.end(),
+  m["exophytic_tumours"] = static_cast<int>(std::count_if(c.tumours_json.begin(), c.tumours_json.end(),
                                                           [](const json& t) { return t["position"] == "exophytic"; }));
-  m["organ_vertices_extrapolated"] = static_cast<int>(organ_embedding.extrapolated.size());
-  m["tumour_vertices_extrapolated"] = extrapolated_tumour;
-  m["margin_vertices_extrapolated"] = extrapolated_margin;
-  int repairs = static_cast<int>(organ.repair.Actions().size());
-  for (const auto& t : tumours) repairs += static_cast<int>(t.repair.Actions().size());
+  m["organ_vertices_extrapolated"] = static_cast<int>(c.organ_embedding.extrapolated.size());
+  m["tumour_vertices_extrapolated"] = c.extrapolated_tumour;
+  m["margin_vertices_extrapolated"] = c.extrapolated_margin;
+  int repairs = static_cast<int>(c.organ.repair.Actions().size());
+  for (const auto& t : c.tumours) repairs += static_cast<int>(t.repair.Actions().size());
   m["repairs"] = repairs;
-  for (const auto& [key, value] : timings.items()) m["time_" + key] = Round(value.get<double>(), 4);
+  for (const auto& [key, value] : c.timings.items()) m["time_" + key] = Round(value.get<double>(), 4);
 }
 
 }  // namespace
