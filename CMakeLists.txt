@@ -47,12 +47,17 @@ target_include_directories(cholmod_lib INTERFACE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(cholmod_lib INTERFACE ${CHOLMOD_LIBRARY})
 # Debian's VTK 9.1 config needs MPI::MPI_C to exist before it is loaded (DESIGN.md §7).
 find_package(MPI COMPONENTS C REQUIRED)
-find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel IOXML IOLegacy IOImage FiltersCore)
+# The GUI's modules (GUISupportQt, RenderingOpenGL2, InteractionStyle) are linked by ui/ only; they
+# are found here because VTK's imported targets and their dependencies (Qt, X11) are set up once.
+find_package(Qt5 5.15 REQUIRED COMPONENTS Widgets Test)
+find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel IOXML IOLegacy IOImage FiltersCore
+             GUISupportQt RenderingOpenGL2 InteractionStyle)
 
 configure_file(cmake/version.h.in ${CMAKE_BINARY_DIR}/generated/resectar_version.h @ONLY)
 
 add_subdirectory(fem)
 add_subdirectory(core)
+add_subdirectory(ui)
 add_subdirectory(app)
 
 if(RESECTAR_BUILD_TESTS)

@@ -6,6 +6,7 @@ add_executable(resectar
   cmd_demo.cc
   cmd_evaluate.cc
   cmd_fem.cc
+  cmd_gui.cc
   cmd_info.cc
   cmd_phantom.cc
   cmd_prepare.cc
@@ -17,4 +18,4 @@ add_executable(resectar
   option_cli.cc option_cli.h
 )
 target_include_directories(resectar PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(resectar PRIVATE resectar_pipeline resectar_base resectar_io CLI11::CLI11)
+target_link_libraries(resectar PRIVATE resectar_ui resectar_pipeline resectar_base resectar_io CLI11::CLI11)

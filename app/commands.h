@@ -20,11 +20,12 @@ Command ReconstructCommand();
 Command RegisterCommand();
 Command TrackCommand();
 Command OverlayCommand();
+Command GuiCommand();
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(),
           RegisterCommand(), TrackCommand(),   OverlayCommand(), FemCommand(),         EvaluateCommand(),
-          DemoCommand()};
+          DemoCommand(),     GuiCommand()};
 }
 
 }  // namespace resectar::app

@@ -32,6 +32,8 @@ PACKAGES=(
   libgmock-dev
   libbenchmark-dev    # tests/bench
   python3-getfem      # independent StVK oracle for tests/fem (run with /usr/bin/python3)
+  qtbase5-dev         # the desktop workstation (ui/: Qt 5 Widgets, QtTest)
+  libvtk9-qt-dev      # VTK's Qt widgets (QVTKOpenGLNativeWidget) for the GUI's 3D views
   xvfb                # display-needing tests run under xvfb-run
   xauth
 )

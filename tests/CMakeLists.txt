@@ -92,4 +92,12 @@ add_test(NAME sample_case_reproducible
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/sample_case_test.sh
           $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)
 
+# The workstation under Xvfb (DESIGN.md §6): QtTest, label gui.
+add_executable(resectar_gui_tests ui/gui_test.cc)
+set_target_properties(resectar_gui_tests PROPERTIES AUTOMOC ON)
+target_include_directories(resectar_gui_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline Qt5::Widgets Qt5::Test)
+add_test(NAME gui COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>)
+set_tests_properties(gui PROPERTIES LABELS gui TIMEOUT 600)
+
 add_subdirectory(bench)

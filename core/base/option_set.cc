@@ -152,6 +152,18 @@ json ParseWord(const OptionInfo& info, const std::string& word, std::string& why
   return {};
 }
 
+OptionField Field(const char* name, const char* help, const char* unit, OptionType type, std::function<json()> get,
+                  std::function<void(const json&)> set) {
+  OptionField f;
+  f.info.name = name;
+  f.info.help = help;
+  f.info.unit = unit;
+  f.info.type = type;
+  f.get = std::move(get);
+  f.set = std::move(set);
+  return f;
+}
+
 }  // namespace
 
 std::string OptionInfo::Flag() const {
@@ -181,37 +193,37 @@ OptionSet& OptionSet::Add(OptionField field) {
 
 OptionSet& OptionSet::Flag(const char* name, bool& field, const char* help) {
   bool* p = &field;
-  return Add({{name, help, "", OptionType::kFlag}, [p] { return json(*p); },
-              [p](const json& v) { *p = v.get<bool>(); }});
+  return Add(Field(name, help, "", OptionType::kFlag, [p] { return json(*p); },
+              [p](const json& v) { *p = v.get<bool>(); }));
 }
 
 OptionSet& OptionSet::NoFlag(const char* name, bool& field, const char* help) {
   bool* p = &field;
-  OptionField f{{name, help, "", OptionType::kFlag}, [p] { return json(*p); },
-                [p](const json& v) { *p = v.get<bool>(); }};
+  OptionField f = Field(name, help, "", OptionType::kFlag, [p] { return json(*p); },
+                [p](const json& v) { *p = v.get<bool>(); });
   f.info.negated = true;
   return Add(std::move(f));
 }
 
 OptionSet& OptionSet::InverseFlag(const char* name, bool& field, const char* help) {
   bool* p = &field;
-  return Add({{name, help, "", OptionType::kFlag}, [p] { return json(!*p); },
-              [p](const json& v) { *p = !v.get<bool>(); }});
+  return Add(Field(name, help, "", OptionType::kFlag, [p] { return json(!*p); },
+              [p](const json& v) { *p = !v.get<bool>(); }));
 }
 
-OptionSet& OptionSet::Positional(const char* name, std::string& field, const char* help) {
+OptionSet& OptionSet::Positional(const char* name, std::string& field, const char* help, bool required) {
   std::string* p = &field;
-  OptionField f{{name, help, "", OptionType::kPath}, [p] { return json(*p); },
-                [p](const json& v) { *p = v.get<std::string>(); }};
+  OptionField f = Field(name, help, "", OptionType::kPath, [p] { return json(*p); },
+                [p](const json& v) { *p = v.get<std::string>(); });
   f.info.positional = true;
-  f.info.required = true;
+  f.info.required = required;
   return Add(std::move(f));
 }
 
 OptionSet& OptionSet::Int(const char* name, int& field, const char* unit, const char* help, Range range) {
   int* p = &field;
-  OptionField f{{name, help, unit, OptionType::kInt}, [p] { return json(*p); },
-                [p](const json& v) { *p = v.get<int>(); }};
+  OptionField f = Field(name, help, unit, OptionType::kInt, [p] { return json(*p); },
+                [p](const json& v) { *p = v.get<int>(); });
   f.info.min = range.min;
   f.info.max = range.max;
   return Add(std::move(f));
@@ -219,8 +231,8 @@ OptionSet& OptionSet::Int(const char* name, int& field, const char* unit, const 
 
 OptionSet& OptionSet::Double(const char* name, double& field, const char* unit, const char* help, Range range) {
   double* p = &field;
-  OptionField f{{name, help, unit, OptionType::kDouble}, [p] { return json(*p); },
-                [p](const json& v) { *p = v.get<double>(); }};
+  OptionField f = Field(name, help, unit, OptionType::kDouble, [p] { return json(*p); },
+                [p](const json& v) { *p = v.get<double>(); });
   f.info.min = range.min;
   f.info.max = range.max;
   return Add(std::move(f));
@@ -229,12 +241,12 @@ OptionSet& OptionSet::Double(const char* name, double& field, const char* unit, 
 OptionSet& OptionSet::OptionalDouble(const char* name, std::optional<double>& field, const char* unit,
                                      const char* help, const char* null_meaning, Range range) {
   auto* p = &field;
-  OptionField f{{name, help, unit, OptionType::kDouble},
+  OptionField f = Field(name, help, unit, OptionType::kDouble,
                 [p] { return *p ? json(**p) : json(nullptr); },
                 [p](const json& v) {
                   if (v.is_null()) p->reset();
                   else *p = v.get<double>();
-                }};
+                });
   f.info.min = range.min;
   f.info.max = range.max;
   f.info.nullable = true;
@@ -245,12 +257,12 @@ OptionSet& OptionSet::OptionalDouble(const char* name, std::optional<double>& fi
 OptionSet& OptionSet::OptionalInt(const char* name, std::optional<int>& field, const char* unit, const char* help,
                                   const char* null_meaning, Range range) {
   auto* p = &field;
-  OptionField f{{name, help, unit, OptionType::kInt},
+  OptionField f = Field(name, help, unit, OptionType::kInt,
                 [p] { return *p ? json(**p) : json(nullptr); },
                 [p](const json& v) {
                   if (v.is_null()) p->reset();
                   else *p = v.get<int>();
-                }};
+                });
   f.info.min = range.min;
   f.info.max = range.max;
   f.info.nullable = true;
@@ -260,8 +272,8 @@ OptionSet& OptionSet::OptionalInt(const char* name, std::optional<int>& field, c
 
 OptionSet& OptionSet::Seed(const char* name, std::uint32_t& field, const char* help) {
   std::uint32_t* p = &field;
-  OptionField f{{name, help, "", OptionType::kInt}, [p] { return json(*p); },
-                [p](const json& v) { *p = static_cast<std::uint32_t>(v.get<long long>()); }};
+  OptionField f = Field(name, help, "", OptionType::kInt, [p] { return json(*p); },
+                [p](const json& v) { *p = static_cast<std::uint32_t>(v.get<long long>()); });
   f.info.min = 0;
   f.info.max = 4294967295.0;
   return Add(std::move(f));
@@ -269,22 +281,22 @@ OptionSet& OptionSet::Seed(const char* name, std::uint32_t& field, const char* h
 
 OptionSet& OptionSet::String(const char* name, std::string& field, const char* help) {
   std::string* p = &field;
-  return Add({{name, help, "", OptionType::kString}, [p] { return json(*p); },
-              [p](const json& v) { *p = v.get<std::string>(); }});
+  return Add(Field(name, help, "", OptionType::kString, [p] { return json(*p); },
+              [p](const json& v) { *p = v.get<std::string>(); }));
 }
 
 OptionSet& OptionSet::Path(const char* name, std::string& field, const char* help, bool required) {
   std::string* p = &field;
-  OptionField f{{name, help, "", OptionType::kPath}, [p] { return json(*p); },
-                [p](const json& v) { *p = v.get<std::string>(); }};
+  OptionField f = Field(name, help, "", OptionType::kPath, [p] { return json(*p); },
+                [p](const json& v) { *p = v.get<std::string>(); });
   f.info.required = required;
   return Add(std::move(f));
 }
 
 OptionSet& OptionSet::IntList(const char* name, std::vector<int>& field, const char* help, Range range) {
   auto* p = &field;
-  OptionField f{{name, help, "", OptionType::kIntList}, [p] { return json(*p); },
-                [p](const json& v) { *p = v.get<std::vector<int>>(); }};
+  OptionField f = Field(name, help, "", OptionType::kIntList, [p] { return json(*p); },
+                [p](const json& v) { *p = v.get<std::vector<int>>(); });
   f.info.min = range.min;
   f.info.max = range.max;
   return Add(std::move(f));
@@ -292,8 +304,7 @@ OptionSet& OptionSet::IntList(const char* name, std::vector<int>& field, const c
 
 OptionSet& OptionSet::EnumImpl(const char* name, std::function<int()> get, std::function<void(int)> set,
                                std::vector<std::pair<int, std::string>> choices, const char* help) {
-  OptionField f;
-  f.info = {name, help, "", OptionType::kEnum};
+  OptionField f = Field(name, help, "", OptionType::kEnum, nullptr, nullptr);
   for (const auto& c : choices) f.info.choices.push_back(c.second);
   f.get = [get, choices]() -> json {
     const int v = get();

@@ -84,7 +84,7 @@ class OptionSet {
   // !field.
   OptionSet& InverseFlag(const char* name, bool& field, const char* help);
   // A positional argument (info's PATH); at most one per set.
-  OptionSet& Positional(const char* name, std::string& field, const char* help);
+  OptionSet& Positional(const char* name, std::string& field, const char* help, bool required = true);
   OptionSet& Int(const char* name, int& field, const char* unit, const char* help, Range range = {});
   OptionSet& Double(const char* name, double& field, const char* unit, const char* help,
                     Range range = {});

@@ -13,6 +13,7 @@
 #include "core/io/case_manifest.h"
 #include "core/io/describe.h"
 #include "core/phantom/phantom.h"
+#include "core/pipeline/readiness.h"
 #include "core/pipeline/stages.h"
 
 #ifndef RESECTAR_SAMPLE_CASES_DIR
@@ -87,31 +88,12 @@ void PrepareWorkingCopy(const fs::path& source, const fs::path& out, bool force)
 enum class Step { kInfo, kPrepare, kReconstruct, kAnnotate, kRegister, kTrack, kOverlay, kEvaluate };
 constexpr const char* kStepNames[] = {"info", "prepare", "reconstruct", "annotate", "register", "track", "overlay", "evaluate"};
 
-// Why a step cannot run on this case ("" when it can).
+// Why a step cannot run on this case ("" when it can). Simulating annotations needs the truth.
 std::string MissingInput(Step step, const fs::path& out) {
-  const io::CaseManifest m = io::LoadCase(out);
-  switch (step) {
-    case Step::kReconstruct:
-      return m.exploration_video.empty() ? "the case has no exploration video" : "";
-    case Step::kAnnotate:
-      return !fs::exists(out / "keyframes" / "keyframes.json") || m.ground_truth.empty()
-                 ? "it needs keyframes (reconstruct) and, to simulate, ground truth"
-                 : "";
-    case Step::kRegister:
-      return !fs::exists(out / "annotations" / "init.json") || !fs::exists(out / "cloud" / "dense.ply")
-                 ? "it needs a reconstruction and annotations"
-                 : "";
-    case Step::kTrack:
-      return !fs::exists(out / "registration" / "result.json") || m.live_video.empty()
-                 ? "it needs a registration and a live video"
-                 : "";
-    case Step::kOverlay:
-      return !fs::exists(out / "tracking" / "poses.csv") ? "it needs tracked poses" : "";
-    case Step::kEvaluate:
-      return m.ground_truth.empty() ? "the case has no ground truth" : "";
-    default:
-      return "";
-  }
+  if (step == Step::kInfo) return "";
+  const std::string missing = MissingInputs(kStepNames[static_cast<int>(step)], out);
+  if (!missing.empty() || step != Step::kAnnotate) return missing;
+  return io::LoadCase(out).ground_truth.empty() ? "simulating annotations needs ground truth" : "";
 }
 
 // The figures of each stage the demo report repeats.

@@ -1,0 +1,16 @@
+// What each stage needs from a case before it can run, said as a person reads it: the GUI's step
+// bar enables a step once this is empty and shows it otherwise; `demo` skips a stage with it.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+namespace resectar::pipeline {
+
+// "" when `stage` ("prepare", "reconstruct", "annotate", "register", "track", "overlay",
+// "evaluate", "live") can run on the case, else what is missing and which command makes it
+// ("no model: run Prepare"). Reads only file existence and case.json; never throws for a case
+// it cannot read (it says so).
+std::string MissingInputs(const std::string& stage, const std::filesystem::path& case_dir);
+
+}  // namespace resectar::pipeline

@@ -1,0 +1,70 @@
+#include "ui/gui.h"
+
+#include <iostream>
+
+#include <QApplication>
+#include <QSurfaceFormat>
+#include <QTimer>
+#include <QVTKOpenGLNativeWidget.h>
+
+#include "core/base/option_set.h"
+#include "core/base/options.h"
+#include "ui/main_window.h"
+
+namespace resectar::ui {
+
+void GuiOptions::Declare(base::OptionSet& set) {
+  set.Positional("case", case_dir, "case folder to open", /*required=*/false);
+  set.String("step", step, "open this step: case, prepare, reconstruct, annotate, register, live, replay");
+  set.Path("screenshot", screenshot, "save a PNG of the window once it is drawn");
+  set.Flag("quit", quit, "exit after the screenshot");
+}
+
+bool GuiOptions::Check() const {
+  bool known = false;
+  for (const auto& s : Steps()) known = known || step == s.name;
+  RESECTAR_CHECK_OPTION_MSG(known, "--step: must be one of case, prepare, reconstruct, annotate, register, live, replay");
+  return true;
+}
+
+void SetDefaultSurfaceFormat() {
+  QSurfaceFormat format = QVTKOpenGLNativeWidget::defaultFormat();
+  format.setSamples(0);  // MSAA off: pixel-exact screenshots under Mesa
+  QSurfaceFormat::setDefaultFormat(format);
+}
+
+int RunGui(const GuiOptions& options) {
+  SetDefaultSurfaceFormat();
+  static int argc = 1;
+  static char name[] = "resectar";
+  static char* argv[] = {name, nullptr};
+  QApplication app(argc, argv);
+  QCoreApplication::setOrganizationName("ResectAR");
+  QCoreApplication::setApplicationName("ResectAR");
+  MainWindow window;
+  if (!options.case_dir.empty() && !window.OpenCase(options.case_dir)) {
+    std::cerr << "resectar gui: " << options.case_dir << " is not a case folder" << std::endl;
+    if (options.quit) return 1;
+  }
+  if (options.step != "case" && !window.ShowStep(options.step)) {
+    std::cerr << "resectar gui: step '" << options.step << "' is not enabled: " << window.StepMissing(options.step)
+              << std::endl;
+    if (!options.screenshot.empty()) return 1;
+  }
+  window.show();
+  int code = 0;
+  if (!options.screenshot.empty()) {
+    // Once the window is drawn: the event loop has run and the window is exposed.
+    QTimer::singleShot(300, &window, [&] {
+      if (!window.grab().save(QString::fromStdString(options.screenshot), "PNG")) {
+        std::cerr << "resectar gui: " << options.screenshot << ": cannot write the screenshot" << std::endl;
+        code = 1;
+      }
+      if (options.quit) app.quit();
+    });
+  }
+  const int rc = app.exec();
+  return code != 0 ? code : rc;
+}
+
+}  // namespace resectar::ui

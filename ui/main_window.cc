@@ -1,0 +1,227 @@
+#include "ui/main_window.h"
+
+#include <QFileDialog>
+#include <QHBoxLayout>
+#include <QLabel>
+#include <QListWidget>
+#include <QMessageBox>
+#include <QPlainTextEdit>
+#include <QPushButton>
+#include <QSettings>
+#include <QStackedWidget>
+#include <QVBoxLayout>
+
+#include "core/base/error.h"
+#include "core/io/case_manifest.h"
+#include "core/io/describe.h"
+#include "core/pipeline/readiness.h"
+#include "core/pipeline/stages.h"
+#include "ui/stage_page.h"
+
+namespace resectar::ui {
+
+const std::vector<StepInfo>& Steps() {
+  static const std::vector<StepInfo> steps = {{"case", "Case"},         {"prepare", "Prepare"},
+                                              {"reconstruct", "Reconstruct"}, {"annotate", "Annotate"},
+                                              {"register", "Register"}, {"live", "Live AR"},
+                                              {"replay", "Replay"}};
+  return steps;
+}
+
+namespace {
+
+int StepIndex(const std::string& name) {
+  for (std::size_t i = 0; i < Steps().size(); ++i) {
+    if (name == Steps()[i].name) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+// The Replay step waits for recorded sessions (issue 10); it says so instead of pretending.
+QWidget* MakeReplayPage() {
+  auto* w = new QWidget;
+  auto* layout = new QVBoxLayout(w);
+  layout->addWidget(new QLabel("<h2>Replay</h2>"));
+  auto* text = new QLabel(
+      "Replaying recorded sessions and the study statistics are not built yet: this step is a placeholder "
+      "until session recording (issue 10) lands.");
+  text->setWordWrap(true);
+  layout->addWidget(text);
+  layout->addStretch(1);
+  return w;
+}
+
+}  // namespace
+
+MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
+  setWindowTitle("ResectAR");
+  auto* central = new QWidget;
+  auto* layout = new QHBoxLayout(central);
+  layout->setContentsMargins(0, 0, 0, 0);
+  steps_ = new QListWidget;
+  steps_->setObjectName("steps");
+  steps_->setFixedWidth(250);
+  steps_->setWordWrap(true);
+  steps_->setHorizontalScrollBarPolicy(Qt::ScrollBarAlwaysOff);
+  // A dark step bar (its colour is asserted by the screenshot test).
+  steps_->setStyleSheet(
+      "QListWidget { background: #1f2a36; color: #e8edf2; font-size: 15px; border: none; }"
+      "QListWidget::item { padding: 10px 12px; }"
+      "QListWidget::item:selected { background: #2e86c1; color: white; }"
+      "QListWidget::item:disabled { color: #7f8c99; }");
+  pages_ = new QStackedWidget;
+  layout->addWidget(steps_);
+  layout->addWidget(pages_, 1);
+  setCentralWidget(central);
+
+  stage_pages_.assign(Steps().size(), nullptr);
+  missing_.assign(Steps().size(), "open a case first");
+  for (std::size_t i = 0; i < Steps().size(); ++i) {
+    const std::string name = Steps()[i].name;
+    auto* item = new QListWidgetItem(Steps()[i].title, steps_);
+    item->setData(Qt::UserRole, QString::fromStdString(name));
+    QWidget* page = nullptr;
+    StagePage* sp = nullptr;
+    if (name == "case") {
+      page = MakeCasePage();
+    } else if (name == "prepare") {
+      sp = MakeStagePage<prep::PrepareOptions>("Prepare", pipeline::RunPrepare);
+    } else if (name == "reconstruct") {
+      sp = MakeStagePage<recon::ReconstructOptions>("Reconstruct", pipeline::RunReconstruct);
+    } else if (name == "annotate") {
+      sp = MakeStagePage<pipeline::AnnotateOptions>("Annotate", pipeline::RunAnnotate);
+    } else if (name == "register") {
+      sp = MakeStagePage<reg::CaseRegisterOptions>("Register", pipeline::RunRegister);
+    } else if (name == "live") {
+      sp = MakeStagePage<track::TrackCaseOptions>("Live AR", pipeline::RunTrack);
+    } else {
+      page = MakeReplayPage();
+    }
+    if (sp) {
+      sp->on_finished = [this](const pipeline::StageResult&) { Refresh(); };
+      page = sp;
+      stage_pages_[i] = sp;
+    }
+    pages_->addWidget(page);
+  }
+  connect(steps_, &QListWidget::currentRowChanged, pages_, &QStackedWidget::setCurrentIndex);
+  Refresh();
+  steps_->setCurrentRow(0);
+  resize(1600, 900);
+}
+
+QWidget* MainWindow::MakeCasePage() {
+  auto* w = new QWidget;
+  auto* layout = new QVBoxLayout(w);
+  layout->addWidget(new QLabel("<h2>Case</h2>"));
+  case_label_ = new QLabel("No case open.");
+  case_label_->setObjectName("case-label");
+  layout->addWidget(case_label_);
+  auto* buttons = new QHBoxLayout;
+  auto* open = new QPushButton("Open case…");
+  open->setObjectName("open-case");
+  buttons->addWidget(open);
+  buttons->addStretch(1);
+  layout->addLayout(buttons);
+  layout->addWidget(new QLabel("Recent cases (double-click to open):"));
+  recent_ = new QListWidget;
+  recent_->setObjectName("recent");
+  recent_->setMaximumHeight(120);
+  layout->addWidget(recent_);
+  layout->addWidget(new QLabel("Summary (as `resectar info` gives it):"));
+  summary_ = new QPlainTextEdit;
+  summary_->setObjectName("summary");
+  summary_->setReadOnly(true);
+  summary_->setFont(QFont("Monospace"));
+  layout->addWidget(summary_, 1);
+  connect(open, &QPushButton::clicked, this, [this] {
+    const QString dir = QFileDialog::getExistingDirectory(this, "Open a case folder");
+    if (!dir.isEmpty()) OpenCase(dir.toStdString());
+  });
+  connect(recent_, &QListWidget::itemDoubleClicked, this,
+          [this](QListWidgetItem* item) { OpenCase(item->text().toStdString()); });
+  QSettings settings;  // the application organisation (tests use their own)
+  for (const QString& r : settings.value("recent_cases").toStringList()) recent_->addItem(r);
+  return w;
+}
+
+void MainWindow::RememberRecent(const fs::path& dir) {
+  QSettings settings;  // the application organisation (tests use their own)
+  QStringList list = settings.value("recent_cases").toStringList();
+  const QString d = QString::fromStdString(dir.string());
+  list.removeAll(d);
+  list.prepend(d);
+  while (list.size() > 10) list.removeLast();
+  settings.setValue("recent_cases", list);
+  recent_->clear();
+  for (const QString& r : list) recent_->addItem(r);
+}
+
+bool MainWindow::OpenCase(const fs::path& dir) {
+  const fs::path abs = fs::absolute(dir).lexically_normal();
+  try {
+    io::LoadCase(abs);
+  } catch (const base::Error& e) {
+    case_label_->setText(QString::fromStdString(std::string("Not a case: ") + e.what()));
+    return false;
+  }
+  case_dir_ = abs;
+  case_label_->setText(QString::fromStdString("Case: " + abs.string()));
+  for (StagePage* p : stage_pages_) {
+    if (p) p->SetCase(abs);
+  }
+  RememberRecent(abs);
+  Refresh();
+  return true;
+}
+
+void MainWindow::Refresh() {
+  if (!case_dir_.empty()) {
+    const io::Description d = io::Describe(case_dir_);
+    summary_->setPlainText(QString::fromStdString(d.ToText()));
+  }
+  for (std::size_t i = 0; i < Steps().size(); ++i) {
+    const std::string name = Steps()[i].name;
+    std::string missing;
+    if (name == "case") {
+      missing = "";
+    } else if (case_dir_.empty()) {
+      missing = "open a case first";
+    } else if (name == "replay") {
+      missing = "no recorded sessions yet (issue 10)";
+    } else {
+      missing = pipeline::MissingInputs(name, case_dir_);
+    }
+    missing_[i] = missing;
+    QListWidgetItem* item = steps_->item(static_cast<int>(i));
+    const QString title = Steps()[i].title;
+    item->setText(missing.empty() ? title : title + "\n  needs: " + QString::fromStdString(missing));
+    item->setToolTip(QString::fromStdString(missing));
+    item->setFlags(missing.empty() ? (Qt::ItemIsEnabled | Qt::ItemIsSelectable) : Qt::NoItemFlags);
+    if (stage_pages_[i]) stage_pages_[i]->SetMissing(missing);
+  }
+}
+
+bool MainWindow::ShowStep(const std::string& name) {
+  const int i = StepIndex(name);
+  if (i < 0 || !missing_[i].empty()) return false;
+  steps_->setCurrentRow(i);
+  return true;
+}
+
+bool MainWindow::StepEnabled(const std::string& name) const {
+  const int i = StepIndex(name);
+  return i >= 0 && missing_[i].empty();
+}
+
+std::string MainWindow::StepMissing(const std::string& name) const {
+  const int i = StepIndex(name);
+  return i < 0 ? "unknown step" : missing_[i];
+}
+
+StagePage* MainWindow::Page(const std::string& name) const {
+  const int i = StepIndex(name);
+  return i < 0 ? nullptr : stage_pages_[i];
+}
+
+}  // namespace resectar::ui

@@ -1,0 +1,63 @@
+// The workstation's main window (issue 9): a step bar along the side — Case, Prepare,
+// Reconstruct, Annotate, Register, Live AR, Replay — each step enabled once its inputs exist
+// (pipeline::MissingInputs) and naming what is missing, each with its own page.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <QMainWindow>
+
+class QListWidget;
+class QPlainTextEdit;
+class QStackedWidget;
+class QLabel;
+class QPushButton;
+
+namespace resectar::ui {
+
+namespace fs = std::filesystem;
+
+class StagePage;
+
+// The steps, in order, with their --step names.
+struct StepInfo {
+  const char* name;   // "case", "prepare", ...
+  const char* title;  // "Case", "Prepare", ...
+};
+const std::vector<StepInfo>& Steps();
+
+class MainWindow : public QMainWindow {
+ public:
+  explicit MainWindow(QWidget* parent = nullptr);
+
+  // Opens a case folder (remembered among the recent cases); false with a message when it is not
+  // a case.
+  bool OpenCase(const fs::path& dir);
+  const fs::path& case_dir() const { return case_dir_; }
+  // Shows a step by its --step name; false when unknown or not enabled.
+  bool ShowStep(const std::string& name);
+  // Whether a step is enabled, and what it says is missing ("" when enabled).
+  bool StepEnabled(const std::string& name) const;
+  std::string StepMissing(const std::string& name) const;
+  // The page of a stage step (prepare, reconstruct, annotate, register, live), else nullptr.
+  StagePage* Page(const std::string& name) const;
+  // Re-reads the case: the summary and every step's readiness.
+  void Refresh();
+
+ private:
+  QWidget* MakeCasePage();
+  void RememberRecent(const fs::path& dir);
+
+  fs::path case_dir_;
+  QListWidget* steps_;
+  QStackedWidget* pages_;
+  QLabel* case_label_;
+  QPlainTextEdit* summary_;
+  QListWidget* recent_;
+  std::vector<std::string> missing_;   // per step
+  std::vector<StagePage*> stage_pages_;  // per step (nullptr for case and replay)
+};
+
+}  // namespace resectar::ui
