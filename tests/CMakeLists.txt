@@ -80,7 +80,7 @@ set_tests_properties(bad_input_corpus PROPERTIES TIMEOUT 300)
 # The README's first command, verbatim, from the repository root (relative --out).
 add_test(NAME readme_demo_command
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/readme_test.sh ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar>)
-set_tests_properties(readme_demo_command PROPERTIES TIMEOUT 900)
+set_tests_properties(readme_demo_command PROPERTIES TIMEOUT 900 FIXTURES_SETUP demo_case)
 
 # A phantom that once failed its own consistency check (seed 5), and a wrong truth pose that must.
 add_test(NAME phantom_seed5_consistency
@@ -96,8 +96,13 @@ add_test(NAME sample_case_reproducible
 add_executable(resectar_gui_tests ui/gui_test.cc)
 set_target_properties(resectar_gui_tests PROPERTIES AUTOMOC ON)
 target_include_directories(resectar_gui_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline Qt5::Widgets Qt5::Test)
+target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline resectar_track resectar_guide resectar_io Qt5::Widgets Qt5::Test opencv_core)
 add_test(NAME gui COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>)
 set_tests_properties(gui PROPERTIES LABELS gui TIMEOUT 600)
+# The Live AR view on the README demo's registered case (a fixture: after readme_demo_command).
+add_test(NAME gui_live COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>
+         LiveShowsTheOverlayRenderersPixels NoOverlayWhenUnsure)
+set_tests_properties(gui_live PROPERTIES LABELS gui TIMEOUT 600 FIXTURES_REQUIRED demo_case
+                     ENVIRONMENT RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo)
 
 add_subdirectory(bench)

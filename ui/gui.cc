@@ -9,6 +9,8 @@
 
 #include "core/base/option_set.h"
 #include "core/base/options.h"
+#include "core/base/error.h"
+#include "ui/live_page.h"
 #include "ui/main_window.h"
 
 namespace resectar::ui {
@@ -16,6 +18,7 @@ namespace resectar::ui {
 void GuiOptions::Declare(base::OptionSet& set) {
   set.Positional("case", case_dir, "case folder to open", /*required=*/false);
   set.String("step", step, "open this step: case, prepare, reconstruct, annotate, register, live, replay");
+  set.Int("frame", frame, "", "with --step live: track and show this live-video frame (-1: none)", {-1, 1e9});
   set.Path("screenshot", screenshot, "save a PNG of the window once it is drawn");
   set.Flag("quit", quit, "exit after the screenshot");
 }
@@ -53,10 +56,18 @@ int RunGui(const GuiOptions& options) {
   }
   window.show();
   int code = 0;
+  if (options.step == "live" && options.frame >= 0) {
+    try {
+      window.Live()->ShowFrame(options.frame);
+    } catch (const base::Error& e) {
+      std::cerr << "resectar gui: " << e.what() << std::endl;
+      if (options.quit) return 1;
+    }
+  }
   if (!options.screenshot.empty()) {
     // Once the window is drawn: the event loop has run and the window is exposed.
     QTimer::singleShot(300, &window, [&] {
-      if (!window.grab().save(QString::fromStdString(options.screenshot), "PNG")) {
+      if (!window.grab().save(QString::fromStdString(options.screenshot))) {  // format from the suffix
         std::cerr << "resectar gui: " << options.screenshot << ": cannot write the screenshot" << std::endl;
         code = 1;
       }

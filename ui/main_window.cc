@@ -16,6 +16,7 @@
 #include "core/io/describe.h"
 #include "core/pipeline/readiness.h"
 #include "core/pipeline/stages.h"
+#include "ui/live_page.h"
 #include "ui/stage_page.h"
 
 namespace resectar::ui {
@@ -93,7 +94,9 @@ MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
     } else if (name == "register") {
       sp = MakeStagePage<reg::CaseRegisterOptions>("Register", pipeline::RunRegister);
     } else if (name == "live") {
-      sp = MakeStagePage<track::TrackCaseOptions>("Live AR", pipeline::RunTrack);
+      live_ = new LivePage;
+      live_->on_surgeon_mode = [this](bool on) { steps_->setVisible(!on); };
+      page = live_;
     } else {
       page = MakeReplayPage();
     }
@@ -170,6 +173,7 @@ bool MainWindow::OpenCase(const fs::path& dir) {
   for (StagePage* p : stage_pages_) {
     if (p) p->SetCase(abs);
   }
+  live_->SetCase(abs);
   RememberRecent(abs);
   Refresh();
   return true;
@@ -199,6 +203,7 @@ void MainWindow::Refresh() {
     item->setToolTip(QString::fromStdString(missing));
     item->setFlags(missing.empty() ? (Qt::ItemIsEnabled | Qt::ItemIsSelectable) : Qt::NoItemFlags);
     if (stage_pages_[i]) stage_pages_[i]->SetMissing(missing);
+    if (name == "live") live_->SetMissing(missing);
   }
 }
 

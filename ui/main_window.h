@@ -19,6 +19,7 @@ namespace resectar::ui {
 
 namespace fs = std::filesystem;
 
+class LivePage;
 class StagePage;
 
 // The steps, in order, with their --step names.
@@ -43,6 +44,7 @@ class MainWindow : public QMainWindow {
   std::string StepMissing(const std::string& name) const;
   // The page of a stage step (prepare, reconstruct, annotate, register, live), else nullptr.
   StagePage* Page(const std::string& name) const;
+  LivePage* Live() const { return live_; }
   // Re-reads the case: the summary and every step's readiness.
   void Refresh();
 
@@ -57,7 +59,8 @@ class MainWindow : public QMainWindow {
   QPlainTextEdit* summary_;
   QListWidget* recent_;
   std::vector<std::string> missing_;   // per step
-  std::vector<StagePage*> stage_pages_;  // per step (nullptr for case and replay)
+  std::vector<StagePage*> stage_pages_;  // per step (nullptr for case, live and replay)
+  LivePage* live_ = nullptr;
 };
 
 }  // namespace resectar::ui

@@ -6,6 +6,7 @@
 
 #include <QApplication>
 #include <QImage>
+#include <QLabel>
 #include <QtTest/QtTest>
 
 #include "core/base/file_util.h"
@@ -13,7 +14,11 @@
 #include "core/pipeline/stages.h"
 #include "ui/gui.h"
 #include "ui/main_window.h"
+#include "ui/live_page.h"
 #include "ui/stage_page.h"
+#include "core/io/case_manifest.h"
+#include "core/io/video.h"
+#include "core/track/live.h"
 
 namespace fs = std::filesystem;
 using resectar::ui::MainWindow;
@@ -108,6 +113,84 @@ class GuiTest : public QObject {
     QVERIFY(page->last_result());
     QCOMPARE(page->last_result()->status, resectar::pipeline::StageStatus::kCancelled);
     QVERIFY(ModelHashes(c) == before);
+  }
+
+  // The Live AR view on a registered case (the README demo's output, a CTest fixture): the
+  // displayed frame is exactly what the OverlayRenderer composes for the tracked pose.
+  void LiveShowsTheOverlayRenderersPixels() {
+    const QByteArray demo = qgetenv("RESECTAR_DEMO_CASE");
+    if (demo.isEmpty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    const fs::path c = demo.toStdString();
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    QVERIFY(w.ShowStep("live"));
+    w.show();
+    QVERIFY(QTest::qWaitForWindowExposed(&w));
+    const auto shown = w.Live()->ShowFrame(30);
+    QCOMPARE(shown.tracked.status, resectar::track::TrackStatus::kTracking);
+    // An independent tracker and renderer on the same frame.
+    const auto live = resectar::track::LoadLiveCase(c);
+    resectar::track::Tracker tracker(resectar::track::BuildCaseDatabase(c, live, {}), live.camera);
+    resectar::guide::OverlayRenderer renderer(live.scene, live.camera);
+    auto video = resectar::io::VideoReader::OpenFile(c / resectar::io::LoadCase(c).live_video);
+    video.Seek(30);
+    cv::Mat frame;
+    QVERIFY(video.Read(&frame));
+    const auto tracked = tracker.Track(frame);
+    cv::Mat expected = frame.clone();
+    renderer.Draw(&expected, tracked.camera_from_reference, {true, resectar::track::StatusText(tracked)});
+    const QImage img = w.Live()->view()->frame();
+    QCOMPARE(img.width(), expected.cols);
+    QCOMPARE(img.height(), expected.rows);
+    int differing = 0;
+    for (int y = 0; y < expected.rows; y += 3)
+      for (int x = 0; x < expected.cols; x += 3) {
+        const cv::Vec3b e = expected.at<cv::Vec3b>(y, x);
+        const QColor q = img.pixelColor(x, y);
+        differing += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
+      }
+    QCOMPARE(differing, 0);
+    // On screen, scaled to fit: the centre of the drawn image shows the frame's centre.
+    const QRect r = w.Live()->view()->ImageRect();
+    QVERIFY(r.width() > 0);
+    const QImage screen = w.Live()->view()->grab().toImage();
+    const QColor on_screen = screen.pixelColor(r.center());
+    const QColor source = img.pixelColor(img.width() / 2, img.height() / 2);
+    QVERIFY(std::abs(on_screen.red() - source.red()) < 40 && std::abs(on_screen.green() - source.green()) < 40);
+    // The display cost of a frame (measured, not asserted): converting the composited frame to a
+    // QImage and painting it scaled.
+    QElapsedTimer t;
+    t.start();
+    for (int i = 0; i < 30; ++i) {
+      w.Live()->view()->SetFrame(QImage(expected.data, expected.cols, expected.rows, static_cast<int>(expected.step),
+                                        QImage::Format_BGR888).copy());
+      w.Live()->view()->repaint();
+    }
+    qInfo("display cost: %.2f ms per 1280x720 frame (QImage copy + scaled paint)", t.nsecsElapsed() / 1e6 / 30);
+  }
+
+  // A frame without a confident pose (the lens-cleaning blackout) shows no model: the centre of
+  // the frame is the recorded one, and the status says NO OVERLAY.
+  void NoOverlayWhenUnsure() {
+    const QByteArray demo = qgetenv("RESECTAR_DEMO_CASE");
+    if (demo.isEmpty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    const fs::path c = demo.toStdString();
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    const auto shown = w.Live()->ShowFrame(222);  // 14.8 s: inside the blackout (14.4–15.4 s)
+    QVERIFY(shown.tracked.status != resectar::track::TrackStatus::kTracking);
+    QVERIFY(w.Live()->status()->text().startsWith("NO OVERLAY"));
+    auto video = resectar::io::VideoReader::OpenFile(c / resectar::io::LoadCase(c).live_video);
+    video.Seek(222);
+    cv::Mat frame;
+    QVERIFY(video.Read(&frame));
+    const QImage img = w.Live()->view()->frame();
+    for (int y = frame.rows / 4; y < 3 * frame.rows / 4; y += 7)
+      for (int x = frame.cols / 4; x < 3 * frame.cols / 4; x += 7) {
+        const cv::Vec3b e = frame.at<cv::Vec3b>(y, x);
+        const QColor q = img.pixelColor(x, y);
+        QVERIFY(q.red() == e[2] && q.green() == e[1] && q.blue() == e[0]);
+      }
   }
 
   void ScreenshotHasTheStepBarColour() {

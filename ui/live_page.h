@@ -1,0 +1,100 @@
+// The Live AR step (issue 9): the surgeon's monitor. The live video (the case's, another file or
+// a camera) tracked frame by frame by the same Tracker and composited by the same
+// OverlayRenderer as `track` and `overlay`; the composited frame is shown as an image (a
+// QImage painted scaled to fit, aspect kept — a VTK image actor costs ~58 ms a frame under
+// llvmpipe, a raster paint ~1.4 ms), with a status line and a big red NO OVERLAY when the pose
+// is not confident. The loop runs on a worker thread; the GUI shows the newest frame only.
+// Space pauses, F11 toggles the surgeon mode (full screen, the video and a minimal status only).
+#pragma once
+
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include <QImage>
+#include <QWidget>
+
+#include "core/guide/overlay.h"
+#include "core/track/tracker.h"
+
+class QLabel;
+class QPushButton;
+
+namespace resectar::ui {
+
+namespace fs = std::filesystem;
+
+// Paints an image scaled to fit, aspect kept, on black.
+class FrameView : public QWidget {
+ public:
+  explicit FrameView(QWidget* parent = nullptr);
+  void SetFrame(QImage image);
+  const QImage& frame() const { return image_; }
+  // Where the image is drawn in the widget (letterboxed).
+  QRect ImageRect() const;
+
+ protected:
+  void paintEvent(QPaintEvent* event) override;
+
+ private:
+  QImage image_;
+};
+
+// One tracked, composited frame.
+struct LiveFrame {
+  int index = -1;
+  cv::Mat composited;  // BGR, the video's size
+  track::TrackResult tracked;
+  double latency_ms = 0.0;  // tracking + compositing
+};
+
+class LivePage : public QWidget {
+ public:
+  explicit LivePage(QWidget* parent = nullptr);
+  ~LivePage() override;
+
+  void SetCase(const fs::path& case_dir);
+  void SetMissing(const std::string& missing);
+  // Plays the case's live video (or `video`) from the start on the worker thread.
+  bool Start(const std::string& video = "");
+  void Stop();
+  void TogglePause();
+  void ToggleSurgeonMode();
+  bool running() const { return worker_.joinable(); }
+  // Tracks and shows frame `index` of the live video synchronously (for --frame and tests);
+  // throws base::Error for a case that cannot be tracked.
+  LiveFrame ShowFrame(int index);
+  FrameView* view() const { return view_; }
+  const QLabel* status() const { return status_; }
+  // Called with true when the surgeon mode starts, false when it ends (the window hides its
+  // step bar meanwhile).
+  std::function<void(bool)> on_surgeon_mode;
+
+ protected:
+  void keyPressEvent(QKeyEvent* event) override;
+
+ private:
+  struct Session;  // the case's tracker and renderer
+  void EnsureSession();
+  void Present(const LiveFrame& f, double fps);
+  void Loop(std::string video);
+
+  fs::path case_dir_;
+  std::unique_ptr<Session> session_;
+  std::thread worker_;
+  std::atomic<bool> stop_{false}, paused_{false};
+  std::mutex latest_mutex_;
+  std::unique_ptr<LiveFrame> latest_;
+  std::atomic<bool> frame_pending_{false};
+  FrameView* view_;
+  QLabel* status_;
+  QLabel* missing_;
+  QPushButton* play_;
+  QWidget* chrome_;
+};
+
+}  // namespace resectar::ui
