@@ -14,6 +14,7 @@
 #include "core/io/case_manifest.h"
 #include "core/io/video.h"
 #include "core/track/live.h"
+#include "ui/options_form.h"
 
 namespace resectar::ui {
 
@@ -48,7 +49,8 @@ struct LivePage::Session {
   track::LiveCase live;
   std::unique_ptr<track::Tracker> tracker;
   std::unique_ptr<guide::OverlayRenderer> renderer;
-  std::string live_video;  // case-relative
+  int overlay_version = -1;  // of the options the renderer was built with
+  std::string live_video;    // case-relative
 };
 
 namespace {
@@ -92,8 +94,25 @@ LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   buttons->addStretch(1);
   top->addLayout(buttons);
   layout->addWidget(chrome_);
+  auto* middle = new QHBoxLayout;
   view_ = new FrameView;
-  layout->addWidget(view_, 1);
+  middle->addWidget(view_, 1);
+  // Layer toggles, opacities and the port, from the overlay's declared options.
+  track::DeclareOverlayOptions(overlay_set_, gui_overlay_);
+  shared_overlay_ = gui_overlay_;
+  controls_ = new QWidget;
+  controls_->setFixedWidth(330);
+  auto* controls_layout = new QVBoxLayout(controls_);
+  controls_layout->addWidget(new QLabel("<b>Layers</b>"));
+  controls_layout->addWidget(new OptionsForm(&overlay_set_, [this](const std::string& error) {
+    if (!error.empty()) return;
+    std::lock_guard<std::mutex> lock(overlay_mutex_);
+    shared_overlay_ = gui_overlay_;
+    ++overlay_version_;
+  }));
+  controls_layout->addStretch(1);
+  middle->addWidget(controls_);
+  layout->addLayout(middle, 1);
   status_ = new QLabel("not started");
   status_->setObjectName("live-status");
   layout->addWidget(status_);
@@ -121,13 +140,25 @@ void LivePage::EnsureSession() {
   s->live = track::LoadLiveCase(case_dir_);
   track::FeatureDatabase db = track::BuildCaseDatabase(case_dir_, s->live, {});
   s->tracker = std::make_unique<track::Tracker>(std::move(db), s->live.camera);
-  s->renderer = std::make_unique<guide::OverlayRenderer>(s->live.scene, s->live.camera);
   s->live_video = io::LoadCase(case_dir_).live_video;
   session_ = std::move(s);
+  UpdateRenderer();
+}
+
+void LivePage::UpdateRenderer() {
+  const int version = overlay_version_;
+  if (session_->renderer && session_->overlay_version == version) return;
+  guide::OverlayOptions options;
+  {
+    std::lock_guard<std::mutex> lock(overlay_mutex_);
+    options = shared_overlay_;
+  }
+  session_->renderer = std::make_unique<guide::OverlayRenderer>(session_->live.scene, session_->live.camera, options);
+  session_->overlay_version = version;
 }
 
 void LivePage::Present(const LiveFrame& f, double fps) {
-  view_->SetFrame(ToQImage(f.composited));
+  view_->SetFrame(f.image.isNull() ? ToQImage(f.composited) : f.image);
   const bool confident = f.tracked.status == track::TrackStatus::kTracking;
   QString text = QString("frame %1 · %2 · %3 ms").arg(f.index).arg(QString::fromStdString(track::StatusText(f.tracked))).arg(f.latency_ms, 0, 'f', 1);
   if (fps > 0) text += QString(" · %1 fps").arg(fps, 0, 'f', 1);
@@ -145,6 +176,7 @@ LiveFrame LivePage::ShowFrame(int index) {
   cv::Mat frame;
   if (!video.Read(&frame)) throw base::InputError("frame " + std::to_string(index) + " is past the end of the live video");
   session_->tracker->Reset();
+  UpdateRenderer();
   LiveFrame f = TrackAndDraw(*session_->tracker, *session_->renderer, frame, index);
   Present(f, 0.0);
   return f;
@@ -174,7 +206,9 @@ void LivePage::Loop(std::string video_path) {
     auto t0 = std::chrono::steady_clock::now();
     while (!stop_ && video.Read(&frame)) {
       while (paused_ && !stop_) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      UpdateRenderer();
       auto f = std::make_unique<LiveFrame>(TrackAndDraw(*session_->tracker, *session_->renderer, frame, index++));
+      f->image = ToQImage(f->composited);  // here, not on the GUI thread
       const double fps = index / std::max(1e-9, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       {
         std::lock_guard<std::mutex> lock(latest_mutex_);
@@ -216,6 +250,7 @@ void LivePage::ToggleSurgeonMode() {
   QWidget* top = window();
   const bool surgeon = !top->isFullScreen();
   chrome_->setVisible(!surgeon);
+  controls_->setVisible(!surgeon);
   if (on_surgeon_mode) on_surgeon_mode(surgeon);
   if (surgeon) {
     top->showFullScreen();

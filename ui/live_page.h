@@ -18,6 +18,7 @@
 #include <QImage>
 #include <QWidget>
 
+#include "core/base/option_set.h"
 #include "core/guide/overlay.h"
 #include "core/track/tracker.h"
 
@@ -48,6 +49,7 @@ class FrameView : public QWidget {
 struct LiveFrame {
   int index = -1;
   cv::Mat composited;  // BGR, the video's size
+  QImage image;        // the same, ready to paint (made on the worker thread)
   track::TrackResult tracked;
   double latency_ms = 0.0;  // tracking + compositing
 };
@@ -80,6 +82,8 @@ class LivePage : public QWidget {
  private:
   struct Session;  // the case's tracker and renderer
   void EnsureSession();
+  // Rebuilds the session's renderer when the layer controls changed (worker or GUI thread).
+  void UpdateRenderer();
   void Present(const LiveFrame& f, double fps);
   void Loop(std::string video);
 
@@ -95,6 +99,13 @@ class LivePage : public QWidget {
   QLabel* missing_;
   QPushButton* play_;
   QWidget* chrome_;
+  QWidget* controls_;
+  // The layer controls: the form edits gui_overlay_ (GUI thread); each change is copied to
+  // shared_overlay_ under the mutex and bumps the version the renderer is rebuilt for.
+  guide::OverlayOptions gui_overlay_, shared_overlay_;
+  base::OptionSet overlay_set_{"overlay"};
+  std::mutex overlay_mutex_;
+  std::atomic<int> overlay_version_{0};
 };
 
 }  // namespace resectar::ui

@@ -18,7 +18,9 @@ namespace resectar::ui {
 namespace {
 
 QString Label(const base::OptionInfo& info) {
-  QString name = QString::fromStdString(info.Flag());
+  // A negated flag is shown as its feature, checked = on ("organ-wireframe", not
+  // "--no-organ-wireframe" checked).
+  QString name = QString::fromStdString(info.negated ? info.name : info.Flag());
   if (!info.unit.empty() && info.type != base::OptionType::kFlag) name += " [" + QString::fromStdString(info.unit) + "]";
   return name;
 }

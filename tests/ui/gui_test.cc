@@ -6,6 +6,7 @@
 
 #include <QApplication>
 #include <QImage>
+#include <QCheckBox>
 #include <QLabel>
 #include <QtTest/QtTest>
 
@@ -157,16 +158,47 @@ class GuiTest : public QObject {
     const QColor on_screen = screen.pixelColor(r.center());
     const QColor source = img.pixelColor(img.width() / 2, img.height() / 2);
     QVERIFY(std::abs(on_screen.red() - source.red()) < 40 && std::abs(on_screen.green() - source.green()) < 40);
-    // The display cost of a frame (measured, not asserted): converting the composited frame to a
-    // QImage and painting it scaled.
+    // The display cost of a frame on the GUI thread (measured, not asserted): painting the
+    // QImage scaled (the worker thread makes the QImage; its copy is timed apart).
+    const QImage ready = QImage(expected.data, expected.cols, expected.rows, static_cast<int>(expected.step),
+                                QImage::Format_BGR888).copy();
     QElapsedTimer t;
     t.start();
     for (int i = 0; i < 30; ++i) {
-      w.Live()->view()->SetFrame(QImage(expected.data, expected.cols, expected.rows, static_cast<int>(expected.step),
-                                        QImage::Format_BGR888).copy());
+      w.Live()->view()->SetFrame(ready);
       w.Live()->view()->repaint();
     }
-    qInfo("display cost: %.2f ms per 1280x720 frame (QImage copy + scaled paint)", t.nsecsElapsed() / 1e6 / 30);
+    const double paint_ms = t.nsecsElapsed() / 1e6 / 30;
+    t.restart();
+    for (int i = 0; i < 30; ++i) {
+      const QImage copy = QImage(expected.data, expected.cols, expected.rows, static_cast<int>(expected.step),
+                                 QImage::Format_BGR888).copy();
+      Q_UNUSED(copy);
+    }
+    qInfo("display cost: %.2f ms per 1280x720 frame painted scaled to %dx%d on the GUI thread; the QImage copy "
+          "on the worker %.2f ms", paint_ms, r.width(), r.height(), t.nsecsElapsed() / 1e6 / 30);
+
+    // A layer toggle: without the organ's wireframe the view shows what a renderer without it draws.
+    auto* wire = w.Live()->findChild<QCheckBox*>("option-organ-wireframe");
+    QVERIFY(wire && wire->isChecked());
+    wire->setChecked(false);
+    const auto again = w.Live()->ShowFrame(30);
+    resectar::guide::OverlayOptions no_wire;
+    no_wire.organ_wireframe = false;
+    resectar::guide::OverlayRenderer plain(live.scene, live.camera, no_wire);
+    cv::Mat expected_plain = frame.clone();
+    plain.Draw(&expected_plain, again.tracked.camera_from_reference, {true, resectar::track::StatusText(again.tracked)});
+    const QImage img2 = w.Live()->view()->frame();
+    int differ_plain = 0, differ_first = 0;
+    for (int y = 0; y < expected.rows; y += 3)
+      for (int x = 0; x < expected.cols; x += 3) {
+        const cv::Vec3b e = expected_plain.at<cv::Vec3b>(y, x);
+        const QColor q = img2.pixelColor(x, y);
+        differ_plain += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
+        differ_first += img2.pixelColor(x, y) != img.pixelColor(x, y);
+      }
+    QCOMPARE(differ_plain, 0);
+    QVERIFY(differ_first > 100);  // the wireframe is gone
   }
 
   // A frame without a confident pose (the lens-cleaning blackout) shows no model: the centre of
