@@ -64,6 +64,21 @@ struct Command {
   std::function<std::function<int(CommandContext&)>(base::OptionSet& set)> setup;
 };
 
+// A command whose options are all `Options` (declared by Options::Declare):
+// `run(options, context)` returns the exit code.
+template <typename Options, typename Run>
+Command OptionsCommand(std::string name, std::string summary, Run run) {
+  Command c;
+  c.name = std::move(name);
+  c.summary = std::move(summary);
+  c.setup = [run](base::OptionSet& set) -> std::function<int(CommandContext&)> {
+    auto options = std::make_shared<Options>();
+    options->Declare(set);
+    return [options, run](CommandContext& context) { return run(*options, context); };
+  };
+  return c;
+}
+
 // A command that runs one stage on --case DIR with options `Options` (declared by
 // Options::Declare): `run(case, options, progress, cancel)`.
 template <typename Options, typename Run>

@@ -6,17 +6,11 @@
 namespace resectar::app {
 
 Command FemCommand() {
-  Command c;
-  c.name = "fem";
-  c.summary = "StVK energy, internal forces and element quality of a deformed tet mesh";
-  c.setup = [](base::OptionSet& set) -> std::function<int(CommandContext&)> {
-    auto options = std::make_shared<pipeline::FemOptions>();
-    options->Declare(set);
-    return [options](CommandContext& context) {
-      return context.Finish(pipeline::RunFem(*options, context.progress(), context.cancel()));
-    };
-  };
-  return c;
+  return OptionsCommand<pipeline::FemOptions>(
+      "fem", "StVK energy, internal forces and element quality of a deformed tet mesh",
+      [](const pipeline::FemOptions& o, CommandContext& context) {
+        return context.Finish(pipeline::RunFem(o, context.progress(), context.cancel()));
+      });
 }
 
 }  // namespace resectar::app

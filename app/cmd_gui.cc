@@ -1,23 +1,16 @@
-// `resectar gui [CASE] [--step NAME] [--screenshot FILE] [--quit]`: the desktop workstation
-// (ui/gui.h).
+// `resectar gui [CASE] [--step NAME] [--frame N] [--screenshot FILE] [--quit]`: the desktop
+// workstation (ui/gui.h).
 #include "app/commands.h"
 #include "ui/gui.h"
 
 namespace resectar::app {
 
 Command GuiCommand() {
-  Command c;
-  c.name = "gui";
-  c.summary = "the desktop workstation: the workflow steps, their options and results";
-  c.setup = [](base::OptionSet& set) -> std::function<int(CommandContext&)> {
-    auto options = std::make_shared<ui::GuiOptions>();
-    options->Declare(set);
-    return [options](CommandContext&) {
-      base::CheckOptions(*options, "gui");
-      return ui::RunGui(*options);
-    };
-  };
-  return c;
+  return OptionsCommand<ui::GuiOptions>("gui", "the desktop workstation: the workflow steps, their options and results",
+                                        [](const ui::GuiOptions& o, CommandContext&) {
+                                          base::CheckOptions(o, "gui");
+                                          return ui::RunGui(o);
+                                        });
 }
 
 }  // namespace resectar::app

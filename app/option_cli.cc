@@ -55,7 +55,7 @@ void BindOptions(CLI::App* sub, base::OptionSet& set) {
     if (info.required && info.positional) opt->required();
     if (info.type == base::OptionType::kInt) opt->type_name("INT");
     else if (info.type == base::OptionType::kDouble) opt->type_name("NUMBER");
-    else if (info.type == base::OptionType::kPath) opt->type_name(info.positional ? "PATH" : "PATH");
+    else if (info.type == base::OptionType::kPath) opt->type_name("PATH");
     else if (info.type == base::OptionType::kIntList) opt->type_name("N,N,...");
     else if (info.type == base::OptionType::kEnum) opt->type_name("CHOICE");
     else opt->type_name("TEXT");

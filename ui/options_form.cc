@@ -33,21 +33,20 @@ OptionsForm::OptionsForm(base::OptionSet* set, std::function<void(const std::str
     : QWidget(parent) {
   auto* layout = new QFormLayout(this);
   layout->setFieldGrowthPolicy(QFormLayout::AllNonFixedFieldsGrow);
-  auto apply = [set, on_error](const std::string& name, const nlohmann::json& value) {
+  // Every edit goes through the declaration; a refused value is reported, an accepted one clears it.
+  auto guarded = [on_error](const std::function<void()>& store) {
     try {
-      set->SetJson(name, value);
+      store();
       if (on_error) on_error("");
     } catch (const base::Error& e) {
       if (on_error) on_error(e.what());
     }
   };
-  auto apply_word = [set, on_error](const std::string& name, const std::string& word) {
-    try {
-      set->SetWord(name, word);
-      if (on_error) on_error("");
-    } catch (const base::Error& e) {
-      if (on_error) on_error(e.what());
-    }
+  auto apply = [set, guarded](const std::string& name, const nlohmann::json& value) {
+    guarded([&] { set->SetJson(name, value); });
+  };
+  auto apply_word = [set, guarded](const std::string& name, const std::string& word) {
+    guarded([&] { set->SetWord(name, word); });
   };
   for (const base::OptionField& f : set->fields()) {
     const base::OptionInfo& info = f.info;

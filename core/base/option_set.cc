@@ -238,36 +238,33 @@ OptionSet& OptionSet::Double(const char* name, double& field, const char* unit, 
   return Add(std::move(f));
 }
 
-OptionSet& OptionSet::OptionalDouble(const char* name, std::optional<double>& field, const char* unit,
-                                     const char* help, const char* null_meaning, Range range) {
+namespace {
+// An optional number: unset (JSON null) has the meaning `null_meaning`.
+template <typename T>
+OptionField OptionalField(const char* name, std::optional<T>& field, const char* unit, const char* help,
+                          const char* null_meaning, Range range, OptionType type) {
   auto* p = &field;
-  OptionField f = Field(name, help, unit, OptionType::kDouble,
-                [p] { return *p ? json(**p) : json(nullptr); },
-                [p](const json& v) {
-                  if (v.is_null()) p->reset();
-                  else *p = v.get<double>();
-                });
+  OptionField f = Field(name, help, unit, type, [p] { return *p ? json(**p) : json(nullptr); },
+                        [p](const json& v) {
+                          if (v.is_null()) p->reset();
+                          else *p = v.get<T>();
+                        });
   f.info.min = range.min;
   f.info.max = range.max;
   f.info.nullable = true;
   f.info.null_meaning = null_meaning;
-  return Add(std::move(f));
+  return f;
+}
+}  // namespace
+
+OptionSet& OptionSet::OptionalDouble(const char* name, std::optional<double>& field, const char* unit,
+                                     const char* help, const char* null_meaning, Range range) {
+  return Add(OptionalField(name, field, unit, help, null_meaning, range, OptionType::kDouble));
 }
 
 OptionSet& OptionSet::OptionalInt(const char* name, std::optional<int>& field, const char* unit, const char* help,
                                   const char* null_meaning, Range range) {
-  auto* p = &field;
-  OptionField f = Field(name, help, unit, OptionType::kInt,
-                [p] { return *p ? json(**p) : json(nullptr); },
-                [p](const json& v) {
-                  if (v.is_null()) p->reset();
-                  else *p = v.get<int>();
-                });
-  f.info.min = range.min;
-  f.info.max = range.max;
-  f.info.nullable = true;
-  f.info.null_meaning = null_meaning;
-  return Add(std::move(f));
+  return Add(OptionalField(name, field, unit, help, null_meaning, range, OptionType::kInt));
 }
 
 OptionSet& OptionSet::Seed(const char* name, std::uint32_t& field, const char* help) {
@@ -422,8 +419,6 @@ std::string OptionSet::CheckDeclared() const {
           return info.Flag() + ": every entry must be " + RangeText(info) + ", got " + NumberText(d);
         }
       }
-    } else if (info.type == OptionType::kEnum && v.is_null()) {
-      return info.Flag() + ": has no valid value";
     }
   }
   return "";

@@ -99,9 +99,7 @@ StageOutcome Import(const fs::path targets[3], const AnnotateOptions& o, const i
 
 StageResult RunAnnotate(const fs::path& case_dir, const AnnotateOptions& options, const ProgressCallback& progress,
                         const CancellationToken& cancel) {
-  const StageSpec spec{"annotate", base::EffectiveOptions(options, "annotate"), {"keyframes/keyframes.json"}};
-  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "annotate");
+  return RunDeclaredStage({"annotate", {}, {"keyframes/keyframes.json"}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     const fs::path dir = c.dir / "annotations";
     const fs::path targets[3] = {dir / kNames[0], dir / kNames[1], dir / kNames[2]};
     const io::AnnotationContext ctx = io::CaseAnnotationContext(c.dir);

@@ -147,11 +147,10 @@ StageResult RunStep(Step step, const fs::path& out, const ProgressCallback& prog
 
 StageResult RunDemo(const DemoOptions& options, const ProgressCallback& progress, const CancellationToken& cancel,
                     const std::function<void(const StageResult&)>& on_stage) {
-  StageSpec spec{"demo", base::EffectiveOptions(options, "demo"), {}};
+  StageSpec spec{"demo", {}, {}};
   spec.needs_case = false;
   const fs::path out = fs::absolute(options.out.empty() ? fs::path("resectar-demo") : fs::path(options.out)).lexically_normal();
-  return RunStage(spec, out, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "demo");
+  return RunDeclaredStage(spec, options, out, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     const fs::path source = options.case_dir.empty() ? DefaultSampleCase() : fs::absolute(options.case_dir);
     io::LoadCase(source);  // fail early, before copying, if it is not a valid case
     p.Report(0.0, "copying the case");

@@ -32,9 +32,7 @@ void LogLineDebug(const std::string& line) { base::LogDebug() << line; }
 
 StageResult RunPrepare(const fs::path& case_dir, const prep::PrepareOptions& options, const ProgressCallback& progress,
                        const CancellationToken& cancel) {
-  const StageSpec spec{"prepare", base::EffectiveOptions(options, "prepare"), {}};
-  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "prepare");
+  return RunDeclaredStage({"prepare", {}, {}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     std::vector<std::string> preop;
     for (const auto& [field, path] : c.manifest.ReferencedPaths()) {
       if (field.rfind("preop.", 0) == 0) preop.push_back(path);
@@ -55,9 +53,7 @@ StageResult RunPrepare(const fs::path& case_dir, const prep::PrepareOptions& opt
 
 StageResult RunReconstruct(const fs::path& case_dir, const recon::ReconstructOptions& options,
                            const ProgressCallback& progress, const CancellationToken& cancel) {
-  const StageSpec spec{"reconstruct", base::EffectiveOptions(options, "reconstruct"), {}};
-  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "reconstruct");
+  return RunDeclaredStage({"reconstruct", {}, {}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     const recon::ReconstructResult r = recon::RunReconstruct(c.dir, options, p, LogLineDebug);
     StageOutcome out = FromResult(r);
     // The keyframe images are many; the report keeps keyframes.json and the cloud.
@@ -81,11 +77,9 @@ StageResult RunReconstruct(const fs::path& case_dir, const recon::ReconstructOpt
 
 StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions& options, const ProgressCallback& progress,
                         const CancellationToken& cancel) {
-  const StageSpec spec{"register",
-                       base::EffectiveOptions(options, "register"),
-                       {"model/model.json", "keyframes/keyframes.json", "cloud/dense.ply", "annotations/init.json"}};
-  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "register");
+  const StageSpec spec{
+      "register", {}, {"model/model.json", "keyframes/keyframes.json", "cloud/dense.ply", "annotations/init.json"}};
+  return RunDeclaredStage(spec, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     const reg::CaseRegisterResult r = reg::RunRegister(c.dir, options, p, LogLineDebug);
     StageOutcome out = FromResult(r);
     if (!r.ok) {
@@ -105,10 +99,8 @@ StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions
 
 StageResult RunTrack(const fs::path& case_dir, const track::TrackCaseOptions& options, const ProgressCallback& progress,
                      const CancellationToken& cancel) {
-  const StageSpec spec{"track", base::EffectiveOptions(options, "track"),
-                       {"registration/result.json", "keyframes/keyframes.json"}};
-  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "track");
+  return RunDeclaredStage({"track", {},
+                       {"registration/result.json", "keyframes/keyframes.json"}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     StageOutcome out = FromResult(track::RunTrack(c.dir, options, p));
     out.summary = {"poses " + (c.dir / "tracking" / "poses.csv").string()};
     return out;
@@ -117,10 +109,8 @@ StageResult RunTrack(const fs::path& case_dir, const track::TrackCaseOptions& op
 
 StageResult RunOverlay(const fs::path& case_dir, const track::OverlayCaseOptions& options,
                        const ProgressCallback& progress, const CancellationToken& cancel) {
-  const StageSpec spec{"overlay", base::EffectiveOptions(options, "overlay"),
-                       {"tracking/poses.csv", "registration/result.json"}};
-  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "overlay");
+  return RunDeclaredStage({"overlay", {},
+                       {"tracking/poses.csv", "registration/result.json"}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     StageOutcome out = FromResult(track::RunOverlay(c.dir, options, p));
     out.summary = {"overlay in " + (c.dir / "overlay").string()};
     return out;
@@ -129,9 +119,7 @@ StageResult RunOverlay(const fs::path& case_dir, const track::OverlayCaseOptions
 
 StageResult RunEvaluate(const fs::path& case_dir, const eval::EvaluateOptions& options,
                         const ProgressCallback& progress, const CancellationToken& cancel) {
-  const StageSpec spec{"evaluate", base::EffectiveOptions(options, "evaluate"), {}};
-  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "evaluate");
+  return RunDeclaredStage({"evaluate", {}, {}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     const eval::EvaluateResult r = eval::RunEvaluate(c.dir, options, p);
     StageOutcome out;
     out.ok = r.ok;
@@ -146,10 +134,9 @@ StageResult RunEvaluate(const fs::path& case_dir, const eval::EvaluateOptions& o
 
 StageResult RunPhantom(const fs::path& out_dir, const phantom::PhantomOptions& options, const ProgressCallback& progress,
                        const CancellationToken& cancel) {
-  StageSpec spec{"phantom", base::EffectiveOptions(options, "phantom"), {}};
+  StageSpec spec{"phantom", {}, {}};
   spec.needs_case = false;
-  return RunStage(spec, out_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
-    CheckStageOptions(options, "phantom");
+  return RunDeclaredStage(spec, options, out_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     if (out_dir.empty()) throw base::InputError("phantom: no folder given for the new case (--out DIR)");
     for (const auto& line : base::RecoverInterruptedCommits(c.dir.parent_path(), c.dir.filename().string())) {
       base::LogWarning() << line;

@@ -102,4 +102,17 @@ void CheckStageOptions(const Options& options, const std::string& owner) {
   base::CheckOptionSet(set, [&] { return options.Check(); });
 }
 
+// RunStage for a stage over declared options: the report's effective options and the options
+// check come from the same declaration, under the stage's name (spec.name).
+template <typename Options, typename Body>
+StageResult RunDeclaredStage(StageSpec spec, const Options& options, const fs::path& case_dir,
+                             const ProgressCallback& progress, const CancellationToken& cancel, Body body) {
+  spec.options = base::EffectiveOptions(options, spec.name);
+  const std::string name = spec.name;
+  return RunStage(spec, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    CheckStageOptions(options, name);
+    return body(c, p);
+  });
+}
+
 }  // namespace resectar::pipeline

@@ -301,7 +301,6 @@ void WritePosesCsv(const fs::path& path, const std::vector<TrackedFrame>& rows) 
   base::WriteFileAtomic(path, o.str());
 }
 
-double Percentile(std::vector<double> v, double q) { return base::Quantile(std::move(v), q); }
 
 }  // namespace
 
@@ -564,8 +563,8 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
   mt["video_fps"] = fps;
   mt["realtime_factor"] = processed / std::max(1e-9, wall) / fps;
   if (drop) mt["offered_fps"] = video.is_device() ? fps : pace;
-  mt["latency_ms_p50"] = Percentile(latency, 0.5);
-  mt["latency_ms_p99"] = Percentile(latency, 0.99);
+  mt["latency_ms_p50"] = base::Quantile(latency, 0.5);
+  mt["latency_ms_p99"] = base::Quantile(latency, 0.99);
   mt["latency_ms"] = base::Distribution(latency);
   mt["detect_ms"] = base::Distribution(detect_ms);
   mt["match_ms"] = base::Distribution(track_ms);
@@ -576,7 +575,7 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
   result.ok = true;
   char msg[200];
   std::snprintf(msg, sizeof(msg), "%d frames: %d tracking, %d low confidence, %d lost; %.1f fps, latency p99 %.1f ms",
-                processed, counts[0], counts[1], counts[2], processed / std::max(1e-9, wall), Percentile(latency, 0.99));
+                processed, counts[0], counts[1], counts[2], processed / std::max(1e-9, wall), base::Quantile(latency, 0.99));
   result.message = msg;
   if (counts[0] == 0) result.warnings.push_back("no frame was tracked with confidence: no overlay would be shown");
   if (stopped) result.message += " (camera stream stopped by the user)";
