@@ -51,7 +51,8 @@ find_package(MPI COMPONENTS C REQUIRED)
 # are found here because VTK's imported targets and their dependencies (Qt, X11) are set up once.
 find_package(Qt5 5.15 REQUIRED COMPONENTS Widgets Test)
 find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel IOXML IOLegacy IOImage FiltersCore
-             GUISupportQt RenderingOpenGL2 InteractionStyle)
+             GUISupportQt RenderingOpenGL2 InteractionStyle InteractionWidgets RenderingAnnotation
+             RenderingFreeType IOGeometry IOPLY)
 
 configure_file(cmake/version.h.in ${CMAKE_BINARY_DIR}/generated/resectar_version.h @ONLY)
 

@@ -53,10 +53,11 @@ struct LivePage::Session {
   std::string live_video;    // case-relative
 };
 
-namespace {
 QImage ToQImage(const cv::Mat& bgr) {
   return QImage(bgr.data, bgr.cols, bgr.rows, static_cast<int>(bgr.step), QImage::Format_BGR888).copy();
 }
+
+namespace {
 
 LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer, const cv::Mat& frame, int index) {
   const auto t0 = std::chrono::steady_clock::now();

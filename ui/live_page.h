@@ -29,6 +29,9 @@ namespace resectar::ui {
 
 namespace fs = std::filesystem;
 
+// A deep copy of a BGR image as a QImage.
+QImage ToQImage(const cv::Mat& bgr);
+
 // Paints an image scaled to fit, aspect kept, on black.
 class FrameView : public QWidget {
  public:

@@ -4,7 +4,11 @@
 #include <QHBoxLayout>
 #include <QLabel>
 #include <QListWidget>
+#include <QGroupBox>
+#include <QGridLayout>
 #include <QMessageBox>
+#include <QPointer>
+#include <QProgressBar>
 #include <QPlainTextEdit>
 #include <QPushButton>
 #include <QSettings>
@@ -16,8 +20,11 @@
 #include "core/io/describe.h"
 #include "core/pipeline/readiness.h"
 #include "core/pipeline/stages.h"
+#include "core/reg/register.h"
+#include "ui/convergence_plot.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
+#include "ui/step_views.h"
 
 namespace resectar::ui {
 
@@ -87,12 +94,25 @@ MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
       page = MakeCasePage();
     } else if (name == "prepare") {
       sp = MakeStagePage<prep::PrepareOptions>("Prepare", pipeline::RunPrepare);
+      AddPrepareViews(sp, [this] { Refresh(); });
     } else if (name == "reconstruct") {
       sp = MakeStagePage<recon::ReconstructOptions>("Reconstruct", pipeline::RunReconstruct);
+      AddReconstructViews(sp);
     } else if (name == "annotate") {
       sp = MakeStagePage<pipeline::AnnotateOptions>("Annotate", pipeline::RunAnnotate);
+      AddAnnotateViews(sp);
     } else if (name == "register") {
-      sp = MakeStagePage<reg::CaseRegisterOptions>("Register", pipeline::RunRegister);
+      // The convergence plot is fed live: each iteration is posted to the GUI thread.
+      plot_ = new ConvergencePlot;
+      QPointer<ConvergencePlot> plot(plot_);
+      sp = MakeStagePage<reg::CaseRegisterOptions>(
+          "Register", pipeline::RunRegister, [plot](reg::CaseRegisterOptions& o) {
+            QMetaObject::invokeMethod(plot.data(), [plot] { if (plot) plot->Clear(); }, Qt::QueuedConnection);
+            o.solver.on_iteration = [plot](const reg::IterationRecord& r) {
+              QMetaObject::invokeMethod(plot.data(), [plot, r] { if (plot) plot->Add(r); }, Qt::QueuedConnection);
+            };
+          });
+      AddRegisterViews(sp, plot_, [this] { Refresh(); });
     } else if (name == "live") {
       live_ = new LivePage;
       live_->on_surgeon_mode = [this](bool on) { steps_->setVisible(!on); };
@@ -101,7 +121,12 @@ MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
       page = MakeReplayPage();
     }
     if (sp) {
-      sp->on_finished = [this](const pipeline::StageResult&) { Refresh(); };
+      sp->on_finished = [this, name](const pipeline::StageResult& r) {
+        Refresh();
+        RunAllFinished(name, r);
+      };
+      sp->on_progress = [this, name](double f, const std::string& message) { RunAllProgress(name, f, message); };
+      sp->on_maximised = [this](bool on) { steps_->setVisible(!on); };
       page = sp;
       stage_pages_[i] = sp;
     }
@@ -131,6 +156,7 @@ QWidget* MainWindow::MakeCasePage() {
   recent_->setObjectName("recent");
   recent_->setMaximumHeight(120);
   layout->addWidget(recent_);
+  layout->addWidget(MakeRunAll());
   layout->addWidget(new QLabel("Summary (as `resectar info` gives it):"));
   summary_ = new QPlainTextEdit;
   summary_->setObjectName("summary");
@@ -146,6 +172,99 @@ QWidget* MainWindow::MakeCasePage() {
   QSettings settings;  // the application organisation (tests use their own)
   for (const QString& r : settings.value("recent_cases").toStringList()) recent_->addItem(r);
   return w;
+}
+
+const std::vector<std::string>& MainWindow::RunAllStages() {
+  static const std::vector<std::string> stages = {"prepare", "reconstruct", "annotate", "register"};
+  return stages;
+}
+
+QWidget* MainWindow::MakeRunAll() {
+  auto* box = new QGroupBox("Run all: Prepare, Reconstruct, Annotate (simulated on phantoms), Register");
+  auto* grid = new QGridLayout(box);
+  run_all_ = new QPushButton("Run all");
+  run_all_->setObjectName("run-all");
+  grid->addWidget(run_all_, 0, 0);
+  run_all_status_ = new QLabel;
+  run_all_status_->setObjectName("run-all-status");
+  run_all_status_->setWordWrap(true);
+  grid->addWidget(run_all_status_, 0, 1, 1, 2);
+  int row = 1;
+  for (const std::string& stage : RunAllStages()) {
+    grid->addWidget(new QLabel(QString::fromStdString(stage)), row, 0);
+    auto* bar = new QProgressBar;
+    bar->setRange(0, 1000);
+    bar->setValue(0);
+    bar->setObjectName(QString::fromStdString("run-all-" + stage));
+    grid->addWidget(bar, row, 1);
+    auto* phase = new QLabel;
+    phase->setMinimumWidth(320);
+    grid->addWidget(phase, row, 2);
+    run_all_bars_.push_back(bar);
+    run_all_phases_.push_back(phase);
+    ++row;
+  }
+  connect(run_all_, &QPushButton::clicked, this, [this] { RunAll(); });
+  return box;
+}
+
+bool MainWindow::RunAll() {
+  if (case_dir_.empty() || run_all_next_ >= 0) return false;
+  for (auto* bar : run_all_bars_) bar->setValue(0);
+  for (auto* phase : run_all_phases_) phase->clear();
+  run_all_next_ = 0;
+  run_all_->setEnabled(false);
+  RunAllStart();
+  return true;
+}
+
+void MainWindow::RunAllStart() {
+  while (run_all_next_ >= 0 && run_all_next_ < static_cast<int>(RunAllStages().size())) {
+    const std::string stage = RunAllStages()[run_all_next_];
+    // Annotations the operator made are kept: Annotate runs only where there are none.
+    if (stage == "annotate" && fs::exists(case_dir_ / "annotations" / "init.json")) {
+      run_all_phases_[run_all_next_]->setText("kept the case's annotations");
+      run_all_bars_[run_all_next_]->setValue(1000);
+      ++run_all_next_;
+      continue;
+    }
+    const std::string missing = StepMissing(stage);
+    StagePage* page = Page(stage);
+    if (!missing.empty() || !page->Run()) {
+      run_all_status_->setText(QString::fromStdString("Stopped before " + stage + ": " +
+                                                      (missing.empty() ? std::string("it is already running") : missing)));
+      RunAllEnd();
+      return;
+    }
+    run_all_status_->setText(QString::fromStdString("Running " + stage + "…"));
+    return;
+  }
+  run_all_status_->setText("All stages done: review the registration in the Register step and Accept it.");
+  RunAllEnd();
+}
+
+void MainWindow::RunAllEnd() {
+  run_all_next_ = -1;
+  run_all_->setEnabled(!case_dir_.empty());
+}
+
+void MainWindow::RunAllProgress(const std::string& stage, double f, const std::string& message) {
+  if (run_all_next_ < 0 || RunAllStages()[run_all_next_] != stage) return;
+  run_all_bars_[run_all_next_]->setValue(static_cast<int>(1000 * f));
+  run_all_phases_[run_all_next_]->setText(QString::fromStdString(message));
+}
+
+void MainWindow::RunAllFinished(const std::string& stage, const pipeline::StageResult& r) {
+  if (run_all_next_ < 0 || RunAllStages()[run_all_next_] != stage) return;
+  run_all_phases_[run_all_next_]->setText(QString::fromStdString(std::string(pipeline::ToString(r.status)) + ": " + r.message));
+  if (!r.ok()) {
+    run_all_status_->setText(QString::fromStdString("Stopped: " + stage + " " + pipeline::ToString(r.status) + " — " + r.message));
+    RunAllEnd();
+    return;
+  }
+  run_all_bars_[run_all_next_]->setValue(1000);
+  ++run_all_next_;
+  RunAllStart();
 }
 
 void MainWindow::RememberRecent(const fs::path& dir) {

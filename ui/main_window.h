@@ -9,16 +9,20 @@
 
 #include <QMainWindow>
 
+#include "core/pipeline/stage.h"
+
 class QListWidget;
 class QPlainTextEdit;
 class QStackedWidget;
 class QLabel;
+class QProgressBar;
 class QPushButton;
 
 namespace resectar::ui {
 
 namespace fs = std::filesystem;
 
+class ConvergencePlot;
 class LivePage;
 class StagePage;
 
@@ -47,9 +51,21 @@ class MainWindow : public QMainWindow {
   LivePage* Live() const { return live_; }
   // Re-reads the case: the summary and every step's readiness.
   void Refresh();
+  // The Case step's "Run all": prepare, reconstruct, annotate (when the case has no
+  // annotations), register, one after the other, each with its progress bar; stops at the
+  // first failure. False when it cannot start.
+  bool RunAll();
+  bool running_all() const { return run_all_next_ >= 0; }
+  const QLabel* run_all_status() const { return run_all_status_; }
+  static const std::vector<std::string>& RunAllStages();
 
  private:
   QWidget* MakeCasePage();
+  QWidget* MakeRunAll();
+  void RunAllStart();
+  void RunAllEnd();
+  void RunAllProgress(const std::string& stage, double f, const std::string& message);
+  void RunAllFinished(const std::string& stage, const pipeline::StageResult& r);
   void RememberRecent(const fs::path& dir);
 
   fs::path case_dir_;
@@ -61,6 +77,12 @@ class MainWindow : public QMainWindow {
   std::vector<std::string> missing_;   // per step
   std::vector<StagePage*> stage_pages_;  // per step (nullptr for case, live and replay)
   LivePage* live_ = nullptr;
+  ConvergencePlot* plot_ = nullptr;
+  QPushButton* run_all_ = nullptr;
+  QLabel* run_all_status_ = nullptr;
+  std::vector<QProgressBar*> run_all_bars_;
+  std::vector<QLabel*> run_all_phases_;
+  int run_all_next_ = -1;  // the stage Run all is at, -1 when idle
 };
 
 }  // namespace resectar::ui

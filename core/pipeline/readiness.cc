@@ -1,7 +1,12 @@
 #include "core/pipeline/readiness.h"
 
+#include <nlohmann/json.hpp>
+
 #include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/sha256.h"
 #include "core/io/case_manifest.h"
+#include "core/pipeline/stage.h"
 
 namespace resectar::pipeline {
 
@@ -39,11 +44,37 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
   if (stage == "track" || stage == "live") {
     if (!registration) return "no registration: run Register";
     if (stage == "track" && !has(m.live_video)) return "no live video (case.json video.live)";
+    if (stage == "live" && !RegistrationAccepted(case_dir))
+      return "the registration is not accepted: review it and Accept it in the Register step";
     return "";
   }
   if (stage == "overlay") return has("tracking/poses.csv") ? "" : "no tracked poses: run track";
   if (stage == "evaluate") return m.ground_truth.empty() ? "the case has no ground truth (phantoms only)" : "";
   return "unknown stage '" + stage + "'";
+}
+
+namespace {
+fs::path AcceptedFile(const fs::path& case_dir) { return case_dir / "registration" / "accepted.json"; }
+}  // namespace
+
+void AcceptRegistration(const fs::path& case_dir) {
+  const fs::path result = case_dir / "registration" / "result.json";
+  if (!fs::exists(result)) throw base::InputError(result.string() + ": no registration to accept: run Register first");
+  const nlohmann::json j = {{"result_sha256", base::Sha256File(result)},
+                            {"accepted_utc", UtcStamp("%Y-%m-%dT%H:%M:%SZ")}};
+  base::WriteFileAtomic(AcceptedFile(case_dir), j.dump(1) + "\n");
+}
+
+bool RegistrationAccepted(const fs::path& case_dir) {
+  const fs::path result = case_dir / "registration" / "result.json", accepted = AcceptedFile(case_dir);
+  std::error_code ec;
+  if (!fs::exists(result, ec) || !fs::exists(accepted, ec)) return false;
+  try {
+    const nlohmann::json j = nlohmann::json::parse(base::ReadFileBytes(accepted));
+    return j.value("result_sha256", std::string()) == base::Sha256File(result);
+  } catch (const std::exception&) {
+    return false;  // a malformed acceptance is no acceptance
+  }
 }
 
 }  // namespace resectar::pipeline

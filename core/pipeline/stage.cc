@@ -11,8 +11,6 @@
 
 namespace resectar::pipeline {
 
-namespace {
-
 std::string UtcStamp(const char* format) {
   const std::time_t now = std::time(nullptr);
   std::tm tm{};
@@ -21,6 +19,8 @@ std::string UtcStamp(const char* format) {
   std::strftime(buffer, sizeof(buffer), format, &tm);
   return buffer;
 }
+
+namespace {
 
 // CASE/logs/<stage>-<UTC>.log for the stage's duration (every level).
 class CaseLog {

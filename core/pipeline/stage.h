@@ -77,6 +77,9 @@ using StageBody = std::function<StageOutcome(const OpenedCase& c, const base::Pr
 StageResult RunStage(const StageSpec& spec, const fs::path& case_dir, const base::ProgressCallback& progress,
                      const base::CancellationToken& cancel, const StageBody& body);
 
+// The current UTC time in strftime's `format` ("%Y-%m-%dT%H:%M:%SZ").
+std::string UtcStamp(const char* format);
+
 // The report of a finished stage, as written to CASE/reports/<stage>.json.
 base::Report ToReport(const StageResult& r, const nlohmann::json& options);
 

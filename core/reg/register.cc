@@ -585,6 +585,7 @@ class Solver {
     result_->seconds_assembly += rec.seconds_assembly;
     result_->seconds_solve += rec.seconds_solve;
     result_->log.push_back(rec);
+    if (o_.on_iteration) o_.on_iteration(rec);
   }
 
   const RegistrationModel& model_;

@@ -18,6 +18,7 @@
 // it through (R_i, s·t_i).
 #pragma once
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -50,6 +51,8 @@ enum class ScaleMode { kAuto, kFree, kFixed };
 const char* ToString(Terms t);
 const char* ToString(ScaleMode m);
 
+struct IterationRecord;
+
 struct RegisterOptions {
   Terms terms = Terms::kBoth;
   ScaleMode scale = ScaleMode::kAuto;
@@ -73,6 +76,9 @@ struct RegisterOptions {
   double max_inverted_fraction = 0.01;  // inverted tetrahedra
   double max_scale_change = 3.0;        // s may change by at most this factor from its initial value
   int threads = 0;                      // 0: all cores
+  // Called after every iteration, on the solver's thread (the GUI's live convergence plot); not
+  // an option.
+  std::function<void(const IterationRecord&)> on_iteration;
   bool Check() const;
 };
 

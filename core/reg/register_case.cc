@@ -3,6 +3,7 @@
 #include "core/base/staged_dir.h"
 #include "core/base/option_set.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -69,15 +70,19 @@ bool NewerThan(const fs::path& a, const fs::path& b) {
 // The check image of one keyframe: the keyframe, the registered organ's silhouette (green
 // tint and outline), the rigid baseline's outline (blue), the tumours (magenta), the operator's
 // strokes (thin red) and their snapped fragments (yellow).
+// The rigid baseline is seen through its own scale: each result's reference frame is the SfM
+// world scaled by that result's s.
 cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, const std::vector<geometry::TriMesh>& tumours,
-                   const geometry::TriMesh& rigid_organ, const Eigen::Isometry3d& camera_from_reference,
-                   const geometry::PinholeCamera& cam, const io::ContourKeyframe* contours) {
+                   const Eigen::Isometry3d& camera_from_reference, const geometry::TriMesh& rigid_organ,
+                   const Eigen::Isometry3d& camera_from_rigid_reference, const geometry::PinholeCamera& cam,
+                   const io::ContourKeyframe* contours, const CheckLayers& layers) {
   cv::Mat out = keyframe.clone();
   geometry::RasterOptions ro;
   ro.cull_back_faces = true;
-  auto mask_of = [&](const geometry::TriMesh& m) {
+  auto mask_of = [&](const geometry::TriMesh& m, const Eigen::Isometry3d& pose = Eigen::Isometry3d::Identity(),
+                     bool rigid = false) {
     geometry::RenderBuffers b;
-    geometry::Rasterize(m, camera_from_reference, cam, &b, ro);
+    geometry::Rasterize(m, rigid ? pose : camera_from_reference, cam, &b, ro);
     cv::Mat mask(cam.height, cam.width, CV_8U, cv::Scalar(0));
     for (int y = 0; y < cam.height; ++y)
       for (int x = 0; x < cam.width; ++x)
@@ -89,13 +94,15 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
     cv::findContours(mask, c, cv::RETR_LIST, cv::CHAIN_APPROX_NONE);
     cv::drawContours(out, c, -1, colour, thickness, cv::LINE_AA);
   };
-  const cv::Mat organ_mask = mask_of(organ);
-  cv::Mat tint = out.clone();
-  tint.setTo(cv::Scalar(60, 200, 60), organ_mask);
-  cv::addWeighted(out, 0.7, tint, 0.3, 0.0, out);
-  outline(mask_of(rigid_organ), cv::Scalar(255, 140, 0), 1);
-  outline(organ_mask, cv::Scalar(60, 230, 60), 2);
-  for (const auto& t : tumours) {
+  if (layers.organ) {
+    const cv::Mat organ_mask = mask_of(organ);
+    cv::Mat tint = out.clone();
+    tint.setTo(cv::Scalar(60, 200, 60), organ_mask);
+    cv::addWeighted(out, 0.7, tint, 0.3, 0.0, out);
+    outline(organ_mask, cv::Scalar(60, 230, 60), 2);
+  }
+  if (layers.rigid) outline(mask_of(rigid_organ, camera_from_rigid_reference, true), cv::Scalar(255, 140, 0), 1);
+  for (const auto& t : layers.tumours ? tumours : std::vector<geometry::TriMesh>{}) {
     // Tumours are inside the organ: rendered on their own, i.e. seen through it.
     const cv::Mat mask = mask_of(t);
     cv::Mat t2 = out.clone();
@@ -109,9 +116,12 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
       for (const auto& p : line) pts.emplace_back(static_cast<int>(std::lround(p.x())), static_cast<int>(std::lround(p.y())));
       cv::polylines(out, pts, false, colour, thickness, cv::LINE_AA);
     };
-    for (const auto& s : contours->strokes) draw(s, cv::Scalar(40, 40, 230), 1);
-    for (const auto& f : contours->fragments) draw(f, cv::Scalar(0, 230, 255), 2);
+    if (layers.strokes)
+      for (const auto& s : contours->strokes) draw(s, cv::Scalar(40, 40, 230), 1);
+    if (layers.fragments)
+      for (const auto& f : contours->fragments) draw(f, cv::Scalar(0, 230, 255), 2);
   }
+  if (!layers.legend) return out;
   const std::vector<std::pair<std::string, cv::Scalar>> legend = {
       {"registered organ", cv::Scalar(60, 230, 60)}, {"rigid baseline", cv::Scalar(255, 140, 0)},
       {"tumours", cv::Scalar(200, 40, 220)},         {"contour fragments", cv::Scalar(0, 230, 255)},
@@ -254,11 +264,12 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
     const auto& k = pose_of(frame, "a check image");
     const cv::Mat bgr = cv::imread((case_dir / k.image).string(), cv::IMREAD_COLOR);
     if (bgr.empty()) continue;
-    Eigen::Isometry3d pose = k.camera_from_world;
+    Eigen::Isometry3d pose = k.camera_from_world, rigid_pose = k.camera_from_world;
     pose.translation() *= final_state.scale;
+    rigid_pose.translation() *= rigid.scale;
     char name[48];
     std::snprintf(name, sizeof(name), "check_%06d.png", frame);
-    const cv::Mat img = CheckImage(bgr, organ, tumours, rigid_organ, pose, cam, c);
+    const cv::Mat img = CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, CheckLayers());
     std::vector<unsigned char> png;
     cv::imencode(".png", img, png);
     base::WriteFileAtomic(stage / name, std::string(png.begin(), png.end()));
@@ -574,6 +585,52 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   result.message = r.message;
   progress.Report(1.0, "registered");
   return result;
+}
+
+std::vector<int> CheckFrames(const fs::path& case_dir) {
+  std::vector<int> frames;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(case_dir / "registration", ec)) {
+    const std::string name = e.path().filename().string();
+    int frame = -1;
+    if (std::sscanf(name.c_str(), "check_%d.png", &frame) == 1 && frame >= 0) frames.push_back(frame);
+  }
+  std::sort(frames.begin(), frames.end());
+  return frames;
+}
+
+cv::Mat DrawCheckImage(const fs::path& case_dir, int frame, const CheckLayers& layers) {
+  const RegistrationRecord final_reg = ReadRegistration(case_dir), rigid_reg = ReadRegistration(case_dir, true);
+  auto read = [&](const std::string& rel) { return io::ReadMesh(case_dir / rel).mesh; };
+  const geometry::TriMesh organ = read(final_reg.dir + "/organ.vtp"), rigid_organ = read(rigid_reg.dir + "/organ.vtp");
+  std::vector<geometry::TriMesh> tumours;
+  for (std::size_t i = 0;; ++i) {
+    const std::string rel = final_reg.dir + "/" + io::StructureFileName("tumour", i);
+    if (!fs::exists(case_dir / rel)) break;
+    tumours.push_back(read(rel));
+  }
+  const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
+  const auto k = std::find_if(keyframes.begin(), keyframes.end(), [&](const auto& r) { return r.frame == frame; });
+  if (k == keyframes.end())
+    throw base::InputError((case_dir / "keyframes/keyframes.json").string() + ": frame " + std::to_string(frame) +
+                           " is not a posed keyframe");
+  const cv::Mat bgr = cv::imread((case_dir / k->image).string(), cv::IMREAD_COLOR);
+  if (bgr.empty()) throw base::IoError((case_dir / k->image).string(), "cannot read the keyframe image");
+  const io::CaseManifest manifest = io::LoadCase(case_dir);
+  const io::Calibration calibration = io::ReadCalibration(case_dir / manifest.calibration);
+  const recon::KeyframeCamera kc = recon::ReadKeyframeCamera(case_dir, calibration.left.K);
+  const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(kc.K, bgr.cols, bgr.rows);
+  io::ContourAnnotations contours;
+  const fs::path contours_file = case_dir / "annotations" / "contours.json";
+  if (fs::exists(contours_file)) contours = io::ReadContours(contours_file, io::CaseAnnotationContext(case_dir));
+  const io::ContourKeyframe* c = nullptr;
+  for (const auto& ck : contours.keyframes) {
+    if (ck.frame == frame) c = &ck;
+  }
+  Eigen::Isometry3d pose = k->camera_from_world, rigid_pose = k->camera_from_world;
+  pose.translation() *= final_reg.scale;
+  rigid_pose.translation() *= rigid_reg.scale;
+  return CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, layers);
 }
 
 RegistrationRecord ReadRegistration(const fs::path& case_dir, bool rigid) {

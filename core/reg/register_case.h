@@ -12,6 +12,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 
 #include "core/base/progress.h"
 #include "core/io/ports.h"
@@ -57,6 +58,22 @@ struct RegistrationRecord {
 // Throws base::InputError when the case has no registration, FormatError when it is malformed.
 // `rigid`: the rigid baseline's (registration/rigid/) instead.
 RegistrationRecord ReadRegistration(const std::filesystem::path& case_dir, bool rigid = false);
+
+// The layers of a check image (registration/check_NNNNNN.png and the GUI's Register view).
+struct CheckLayers {
+  bool organ = true;      // the registered organ: green tint and outline
+  bool rigid = true;      // the rigid baseline's outline (blue)
+  bool tumours = true;    // magenta, seen through the organ
+  bool strokes = true;    // the operator's strokes (thin red)
+  bool fragments = true;  // their snapped contour fragments (yellow)
+  bool legend = true;
+};
+// The keyframes that have check images: every contour keyframe and the initialisation's.
+std::vector<int> CheckFrames(const std::filesystem::path& case_dir);
+// The check image of keyframe `frame` drawn from the case's registration on disk (BGR), with
+// the chosen layers. Throws base::Error naming the file when the registration, the keyframe or
+// its pose is missing.
+cv::Mat DrawCheckImage(const std::filesystem::path& case_dir, int frame, const CheckLayers& layers);
 
 // ports.json's ports in the reference frame: the laparoscope frame of the exploration frame it
 // names, under that keyframe's pose (R, s·t). Empty, with `why` set, when the case has no

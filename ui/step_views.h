@@ -1,0 +1,29 @@
+// The views of the workflow steps (issue 9), added to their StagePage as tabs:
+//   Prepare     — the model in 3D (organ, tumours, margins, or the FEM as a wireframe or coloured
+//                 by tumour fraction or quality) in the scanner frame with RAS/LPS axes, the
+//                 repair report, label-volume slices with the label outlines, and the per-tumour
+//                 margin widths (saved to case.json);
+//   Reconstruct — the exploration video with a scrubber, the keyframe strip (scores, posed or
+//                 not) and the dense cloud with the keyframe cameras' frusta;
+//   Annotate    — the case's annotations drawn on their keyframes (read-only; the drawing tools
+//                 are issue 15's);
+//   Register    — the live convergence plot, the check images as toggled layers, the registered
+//                 organ coloured by residual_mm, the per-term figures, and Accept.
+// Each view re-reads the case after a run and when the case changes; a view whose files are
+// missing says which.
+#pragma once
+
+#include <functional>
+
+namespace resectar::ui {
+
+class StagePage;
+class ConvergencePlot;
+
+void AddPrepareViews(StagePage* page, std::function<void()> case_edited);
+void AddReconstructViews(StagePage* page);
+void AddAnnotateViews(StagePage* page);
+// `accepted` is called after Accept (the window re-checks the Live AR step).
+void AddRegisterViews(StagePage* page, ConvergencePlot* plot, std::function<void()> accepted);
+
+}  // namespace resectar::ui

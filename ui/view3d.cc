@@ -1,0 +1,341 @@
+#include "ui/view3d.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <QEvent>
+#include <QMouseEvent>
+#include <QVBoxLayout>
+#include <QVTKOpenGLNativeWidget.h>
+#include <vtkActor.h>
+#include <vtkAxesActor.h>
+#include <vtkCamera.h>
+#include <vtkCaptionActor2D.h>
+#include <vtkCellArray.h>
+#include <vtkCellData.h>
+#include <vtkDataSetMapper.h>
+#include <vtkGenericOpenGLRenderWindow.h>
+#include <vtkInteractorStyleTrackballCamera.h>
+#include <vtkLookupTable.h>
+#include <vtkNew.h>
+#include <vtkObjectFactory.h>
+#include <vtkOrientationMarkerWidget.h>
+#include <vtkPointData.h>
+#include <vtkPoints.h>
+#include <vtkPolyData.h>
+#include <vtkPolyDataMapper.h>
+#include <vtkProperty.h>
+#include <vtkRenderWindowInteractor.h>
+#include <vtkRenderer.h>
+#include <vtkScalarBarActor.h>
+#include <vtkSTLReader.h>
+#include <vtkPLYReader.h>
+#include <vtkSmartPointer.h>
+#include <vtkTextProperty.h>
+#include <vtkUnsignedCharArray.h>
+#include <vtkUnstructuredGrid.h>
+#include <vtkXMLPolyDataReader.h>
+#include <vtkXMLUnstructuredGridReader.h>
+
+#include "core/base/error.h"
+#include "core/io/point_cloud.h"
+
+namespace resectar::ui {
+
+namespace {
+
+// 3D Slicer's mouse habits on VTK's trackball camera, which already rotates on left-drag, pans on
+// middle-drag and Shift+left-drag and zooms on right-drag and the wheel. Its keys are not
+// Slicer's: `e`/`q` would end the application, `w`/`s`/`p`/`3` change every actor's
+// representation — only `r` (reset the view) is kept.
+class SlicerStyle : public vtkInteractorStyleTrackballCamera {
+ public:
+  static SlicerStyle* New();
+  vtkTypeMacro(SlicerStyle, vtkInteractorStyleTrackballCamera);
+  void OnChar() override {
+    const char key = GetInteractor()->GetKeyCode();
+    if ((key == 'r' || key == 'R') && GetCurrentRenderer()) {
+      GetCurrentRenderer()->ResetCamera();
+      GetInteractor()->Render();
+    }
+  }
+};
+vtkStandardNewMacro(SlicerStyle);
+
+std::string Lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return s;
+}
+
+void CheckReadable(const fs::path& file) {
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec)) throw base::IoError(file.string(), "no such file");
+}
+
+vtkSmartPointer<vtkPolyData> ReadSurface(const fs::path& file) {
+  CheckReadable(file);
+  const std::string ext = Lower(file.extension().string());
+  vtkSmartPointer<vtkPolyData> out;
+  if (ext == ".vtp") {
+    vtkNew<vtkXMLPolyDataReader> r;
+    r->SetFileName(file.c_str());
+    r->Update();
+    if (r->GetErrorCode() == 0) out = r->GetOutput();
+  } else if (ext == ".stl") {
+    vtkNew<vtkSTLReader> r;
+    r->SetFileName(file.c_str());
+    r->Update();
+    out = r->GetOutput();
+  } else if (ext == ".ply") {
+    vtkNew<vtkPLYReader> r;
+    r->SetFileName(file.c_str());
+    r->Update();
+    out = r->GetOutput();
+  } else {
+    throw base::InputError(file.string() + ": not a surface the 3D view reads (.vtp, .stl, .ply)");
+  }
+  if (!out || out->GetNumberOfPoints() == 0) throw base::FormatError(file.string(), "unreadable or empty surface");
+  return out;
+}
+
+vtkSmartPointer<vtkLookupTable> BlueRed(double lo, double hi) {
+  auto lut = vtkSmartPointer<vtkLookupTable>::New();
+  lut->SetHueRange(0.667, 0.0);  // blue (low) to red (high)
+  lut->SetTableRange(lo, hi);
+  lut->SetBelowRangeColor(0.6, 0.6, 0.6, 1.0);  // "no data" (−1) in grey
+  lut->UseBelowRangeColorOn();
+  lut->Build();
+  return lut;
+}
+
+}  // namespace
+
+struct View3D::Impl {
+  QVTKOpenGLNativeWidget* widget = nullptr;
+  vtkNew<vtkGenericOpenGLRenderWindow> window;
+  vtkNew<vtkRenderer> renderer;
+  vtkNew<vtkAxesActor> axes;
+  vtkNew<vtkOrientationMarkerWidget> marker;
+  vtkSmartPointer<vtkScalarBarActor> bar;
+  int layers = 0;
+  double diagonal = 0.0;
+
+  void Added(vtkProp* prop, const double* bounds) {
+    renderer->AddViewProp(prop);
+    ++layers;
+    if (bounds) {
+      const double d = std::sqrt(std::pow(bounds[1] - bounds[0], 2) + std::pow(bounds[3] - bounds[2], 2) +
+                                 std::pow(bounds[5] - bounds[4], 2));
+      diagonal = std::max(diagonal, d);
+    }
+  }
+  void ScalarBar(vtkLookupTable* lut, const std::string& title) {
+    if (bar) renderer->RemoveViewProp(bar);
+    bar = vtkSmartPointer<vtkScalarBarActor>::New();
+    bar->SetLookupTable(lut);
+    bar->SetTitle(title.c_str());
+    bar->SetNumberOfLabels(5);
+    bar->SetMaximumWidthInPixels(90);
+    bar->SetPosition(0.88, 0.1);
+    bar->SetHeight(0.8);
+    renderer->AddViewProp(bar);
+  }
+};
+
+View3D::View3D(QWidget* parent) : QWidget(parent), impl_(std::make_unique<Impl>()) {
+  auto* layout = new QVBoxLayout(this);
+  layout->setContentsMargins(0, 0, 0, 0);
+  impl_->widget = new QVTKOpenGLNativeWidget(this);
+  impl_->widget->setRenderWindow(impl_->window);
+  impl_->window->AddRenderer(impl_->renderer);
+  impl_->renderer->SetBackground(0.11, 0.13, 0.16);
+  impl_->renderer->SetBackground2(0.28, 0.32, 0.38);
+  impl_->renderer->GradientBackgroundOn();
+  vtkNew<SlicerStyle> style;
+  impl_->window->GetInteractor()->SetInteractorStyle(style);
+  impl_->marker->SetOrientationMarker(impl_->axes);
+  impl_->marker->SetInteractor(impl_->window->GetInteractor());
+  impl_->marker->SetViewport(0.0, 0.0, 0.18, 0.25);
+  impl_->marker->SetEnabled(1);
+  impl_->marker->InteractiveOff();
+  SetAxes("");
+  // Double-clicks reach Qt before VTK's style, which grabs the mouse on press (a VTK observer
+  // would miss them).
+  impl_->widget->installEventFilter(this);
+  layout->addWidget(impl_->widget);
+}
+
+View3D::~View3D() = default;
+
+bool View3D::eventFilter(QObject* watched, QEvent* event) {
+  if (watched == impl_->widget && event->type() == QEvent::MouseButtonDblClick &&
+      static_cast<QMouseEvent*>(event)->button() == Qt::LeftButton) {
+    if (on_double_click) on_double_click();
+    return true;
+  }
+  return QWidget::eventFilter(watched, event);
+}
+
+void View3D::Clear() {
+  impl_->renderer->RemoveAllViewProps();
+  impl_->bar = nullptr;
+  impl_->layers = 0;
+  impl_->diagonal = 0.0;
+}
+
+void View3D::AddSurface(const fs::path& file, const QColor& colour, double opacity, bool wireframe) {
+  vtkSmartPointer<vtkPolyData> data = ReadSurface(file);
+  data->GetPointData()->SetScalars(nullptr);  // one colour, whatever arrays the file has
+  vtkNew<vtkPolyDataMapper> mapper;
+  mapper->SetInputData(data);
+  mapper->ScalarVisibilityOff();
+  vtkNew<vtkActor> actor;
+  actor->SetMapper(mapper);
+  actor->GetProperty()->SetColor(colour.redF(), colour.greenF(), colour.blueF());
+  actor->GetProperty()->SetOpacity(opacity);
+  if (wireframe) actor->GetProperty()->SetRepresentationToWireframe();
+  impl_->Added(actor, data->GetBounds());
+}
+
+void View3D::AddSurfaceScalars(const fs::path& file, const std::string& array, double lo, double hi,
+                               const std::string& title) {
+  vtkSmartPointer<vtkPolyData> data = ReadSurface(file);
+  if (!data->GetPointData()->GetArray(array.c_str()))
+    throw base::FormatError(file.string(), "has no point-data array '" + array + "'");
+  vtkSmartPointer<vtkLookupTable> lut = BlueRed(lo, hi);
+  vtkNew<vtkPolyDataMapper> mapper;
+  mapper->SetInputData(data);
+  mapper->SetScalarModeToUsePointFieldData();
+  mapper->SelectColorArray(array.c_str());
+  mapper->SetLookupTable(lut);
+  mapper->SetScalarRange(lo, hi);
+  mapper->UseLookupTableScalarRangeOn();
+  mapper->ScalarVisibilityOn();
+  vtkNew<vtkActor> actor;
+  actor->SetMapper(mapper);
+  impl_->Added(actor, data->GetBounds());
+  impl_->ScalarBar(lut, title);
+}
+
+void View3D::AddTetMesh(const fs::path& file, const std::string& cell_array, double lo, double hi,
+                        const std::string& title) {
+  CheckReadable(file);
+  vtkNew<vtkXMLUnstructuredGridReader> reader;
+  reader->SetFileName(file.c_str());
+  reader->Update();
+  vtkUnstructuredGrid* grid = reader->GetOutput();
+  if (reader->GetErrorCode() != 0 || !grid || grid->GetNumberOfCells() == 0)
+    throw base::FormatError(file.string(), "unreadable or empty tetrahedral mesh");
+  vtkNew<vtkDataSetMapper> mapper;
+  mapper->SetInputData(grid);
+  vtkNew<vtkActor> actor;
+  actor->SetMapper(mapper);
+  if (cell_array.empty()) {
+    mapper->ScalarVisibilityOff();
+    actor->GetProperty()->SetRepresentationToWireframe();
+    actor->GetProperty()->SetColor(0.85, 0.85, 0.8);
+    actor->GetProperty()->SetOpacity(0.5);
+  } else {
+    if (!grid->GetCellData()->GetArray(cell_array.c_str()))
+      throw base::FormatError(file.string(), "has no cell-data array '" + cell_array + "'");
+    vtkSmartPointer<vtkLookupTable> lut = BlueRed(lo, hi);
+    mapper->SetScalarModeToUseCellFieldData();
+    mapper->SelectColorArray(cell_array.c_str());
+    mapper->SetLookupTable(lut);
+    mapper->SetScalarRange(lo, hi);
+    mapper->UseLookupTableScalarRangeOn();
+    mapper->ScalarVisibilityOn();
+    actor->GetProperty()->EdgeVisibilityOn();
+    actor->GetProperty()->SetEdgeColor(0.2, 0.2, 0.2);
+    impl_->ScalarBar(lut, title);
+  }
+  impl_->Added(actor, grid->GetBounds());
+}
+
+void View3D::AddPointCloud(const fs::path& file, const QColor& colour, double point_size) {
+  const io::PointCloud cloud = io::ReadPointCloud(file);  // our reader: its errors name the file
+  vtkNew<vtkPoints> points;
+  vtkNew<vtkCellArray> verts;
+  points->SetNumberOfPoints(cloud.size());
+  for (int i = 0; i < cloud.size(); ++i) {
+    points->SetPoint(i, cloud.points(i, 0), cloud.points(i, 1), cloud.points(i, 2));
+    verts->InsertNextCell(1);
+    verts->InsertCellPoint(i);
+  }
+  vtkNew<vtkPolyData> data;
+  data->SetPoints(points);
+  data->SetVerts(verts);
+  vtkNew<vtkPolyDataMapper> mapper;
+  mapper->SetInputData(data);
+  vtkNew<vtkActor> actor;
+  if (cloud.has_colors()) {
+    vtkNew<vtkUnsignedCharArray> rgb;
+    rgb->SetNumberOfComponents(3);
+    rgb->SetNumberOfTuples(cloud.size());
+    for (int i = 0; i < cloud.size(); ++i) {
+      for (int c = 0; c < 3; ++c) rgb->SetValue(3 * i + c, cloud.colors(i, c));
+    }
+    data->GetPointData()->SetScalars(rgb);
+    mapper->SetColorModeToDirectScalars();
+  } else {
+    mapper->ScalarVisibilityOff();
+    actor->GetProperty()->SetColor(colour.redF(), colour.greenF(), colour.blueF());
+  }
+  actor->SetMapper(mapper);
+  actor->GetProperty()->SetPointSize(static_cast<float>(point_size));
+  impl_->Added(actor, data->GetBounds());
+}
+
+void View3D::AddFrustum(const Eigen::Isometry3d& camera_from_world, const Eigen::Matrix3d& K, int width, int height,
+                        double depth, const QColor& colour) {
+  const Eigen::Isometry3d world_from_camera = camera_from_world.inverse();
+  const Eigen::Matrix3d Kinv = K.inverse();
+  vtkNew<vtkPoints> points;
+  const Eigen::Vector3d c = world_from_camera.translation();
+  points->InsertNextPoint(c.data());
+  const double corners[4][2] = {{0, 0}, {double(width), 0}, {double(width), double(height)}, {0, double(height)}};
+  for (const auto& uv : corners) {
+    const Eigen::Vector3d ray = Kinv * Eigen::Vector3d(uv[0], uv[1], 1.0);
+    const Eigen::Vector3d p = world_from_camera * (ray * depth);
+    points->InsertNextPoint(p.data());
+  }
+  vtkNew<vtkCellArray> lines;
+  for (int i = 1; i <= 4; ++i) {
+    const vtkIdType ray[2] = {0, i};
+    lines->InsertNextCell(2, ray);
+    const vtkIdType edge[2] = {i, i % 4 + 1};
+    lines->InsertNextCell(2, edge);
+  }
+  vtkNew<vtkPolyData> data;
+  data->SetPoints(points);
+  data->SetLines(lines);
+  vtkNew<vtkPolyDataMapper> mapper;
+  mapper->SetInputData(data);
+  vtkNew<vtkActor> actor;
+  actor->SetMapper(mapper);
+  actor->GetProperty()->SetColor(colour.redF(), colour.greenF(), colour.blueF());
+  actor->GetProperty()->SetLineWidth(1.5f);
+  impl_->Added(actor, nullptr);
+}
+
+void View3D::SetAxes(const std::string& space) {
+  const char* labels[3] = {"x", "y", "z"};
+  if (space == "RAS") {
+    labels[0] = "R", labels[1] = "A", labels[2] = "S";
+  } else if (space == "LPS") {
+    labels[0] = "L", labels[1] = "P", labels[2] = "S";
+  }
+  impl_->axes->SetXAxisLabelText(labels[0]);
+  impl_->axes->SetYAxisLabelText(labels[1]);
+  impl_->axes->SetZAxisLabelText(labels[2]);
+}
+
+void View3D::ResetCamera() { impl_->renderer->ResetCamera(); }
+
+void View3D::Render() { impl_->window->Render(); impl_->widget->update(); }
+
+int View3D::layers() const { return impl_->layers; }
+
+double View3D::SceneDiagonal() const { return impl_->diagonal; }
+
+}  // namespace resectar::ui
