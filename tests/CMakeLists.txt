@@ -99,10 +99,13 @@ target_include_directories(resectar_gui_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline resectar_track resectar_guide resectar_io Qt5::Widgets Qt5::Test opencv_core)
 add_test(NAME gui COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>)
 set_tests_properties(gui PROPERTIES LABELS gui TIMEOUT 600)
-# The Live AR view on the README demo's registered case (a fixture: after readme_demo_command).
+# On copies of the README demo's case (a fixture: after readme_demo_command): Register, Accept
+# and Redo, cancels, Run all, the Live AR view and fps, and one screenshot per step (written to
+# build/screenshots; docs/ holds copies for the README).
 add_test(NAME gui_live COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>
-         LiveShowsTheOverlayRenderersPixels NoOverlayWhenUnsure)
-set_tests_properties(gui_live PROPERTIES LABELS gui TIMEOUT 600 FIXTURES_REQUIRED demo_case
-                     ENVIRONMENT RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo)
+         LiveShowsTheOverlayRenderersPixels NoOverlayWhenUnsure RegisterThroughTheGuiGivesTheCliRegistration
+         CancelDuringReconstructKeepsTheReconstruction RunAllOnTheDemoCase LiveFpsAgainstHeadless ScreenshotsOfEveryStep)
+set_tests_properties(gui_live PROPERTIES LABELS gui TIMEOUT 900 FIXTURES_REQUIRED demo_case
+                     ENVIRONMENT "RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo;RESECTAR_SCREENSHOT_DIR=${CMAKE_BINARY_DIR}/screenshots")
 
 add_subdirectory(bench)

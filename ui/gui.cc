@@ -4,6 +4,7 @@
 
 #include <QApplication>
 #include <QSurfaceFormat>
+#include <QThreadPool>
 #include <QTimer>
 #include <QVTKOpenGLNativeWidget.h>
 
@@ -18,6 +19,7 @@ namespace resectar::ui {
 void GuiOptions::Declare(base::OptionSet& set) {
   set.Positional("case", case_dir, "case folder to open", /*required=*/false);
   set.String("step", step, "open this step: case, prepare, reconstruct, annotate, register, live, replay");
+  set.String("view", view, "with --step: show this view of the step (its tab title, e.g. \"Check images\")");
   set.Int("frame", frame, "", "with --step live: track and show this live-video frame (-1: none)", {-1, 1e9});
   set.Path("screenshot", screenshot, "save a PNG of the window once it is drawn");
   set.Flag("quit", quit, "exit after the screenshot");
@@ -54,6 +56,10 @@ int RunGui(const GuiOptions& options) {
               << std::endl;
     if (!options.screenshot.empty()) return 1;
   }
+  if (!options.view.empty() && !window.ShowView(options.step, options.view)) {
+    std::cerr << "resectar gui: step '" << options.step << "' has no view '" << options.view << "'" << std::endl;
+    if (!options.screenshot.empty()) return 1;
+  }
   window.show();
   int code = 0;
   if (options.step == "live" && options.frame >= 0) {
@@ -67,6 +73,9 @@ int RunGui(const GuiOptions& options) {
   if (!options.screenshot.empty()) {
     // Once the window is drawn: the event loop has run and the window is exposed.
     QTimer::singleShot(300, &window, [&] {
+      // The views' background loads (thumbnails, check images) land first.
+      QThreadPool::globalInstance()->waitForDone(30000);
+      QCoreApplication::processEvents();
       if (!window.grab().save(QString::fromStdString(options.screenshot))) {  // format from the suffix
         std::cerr << "resectar gui: " << options.screenshot << ": cannot write the screenshot" << std::endl;
         code = 1;

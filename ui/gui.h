@@ -1,4 +1,4 @@
-// `resectar gui [CASE] [--step NAME] [--frame N] [--screenshot FILE] [--quit]`: the desktop workstation
+// `resectar gui [CASE] [--step NAME] [--view TAB] [--frame N] [--screenshot FILE] [--quit]`: the desktop workstation
 // (issue 9). --step opens that step; --screenshot saves a PNG of the whole window (1600×900)
 // once it is drawn; --quit exits after that (tests and the README's pictures use them).
 #pragma once
@@ -15,6 +15,7 @@ struct GuiOptions {
   std::string case_dir;    // open this case (positional)
   std::string step = "case";
   int frame = -1;          // with --step live: track and show this live-video frame
+  std::string view;        // with --step: show this view tab of the step ("Check images")
   std::string screenshot;  // image of the window (PNG, or JPEG by its suffix)
   bool quit = false;       // exit after the screenshot
   void Declare(base::OptionSet& set);

@@ -7,8 +7,14 @@
 #include <QLabel>
 #include <QPainter>
 #include <QPointer>
+#include <QCheckBox>
+#include <QComboBox>
+#include <QFileDialog>
+#include <QFileInfo>
 #include <QPushButton>
 #include <QVBoxLayout>
+
+#include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
 #include "core/io/case_manifest.h"
@@ -53,15 +59,23 @@ struct LivePage::Session {
   std::string live_video;    // case-relative
 };
 
+// Format_RGB32 is the raster backing store's own format: painting it needs no conversion on the
+// GUI thread (a Format_BGR888 image is converted on every paint).
 QImage ToQImage(const cv::Mat& bgr) {
-  return QImage(bgr.data, bgr.cols, bgr.rows, static_cast<int>(bgr.step), QImage::Format_BGR888).copy();
+  QImage img(bgr.cols, bgr.rows, QImage::Format_RGB32);
+  cv::Mat wrap(bgr.rows, bgr.cols, CV_8UC4, img.bits(), static_cast<std::size_t>(img.bytesPerLine()));
+  cv::cvtColor(bgr, wrap, cv::COLOR_BGR2BGRA);  // RGB32 is 0xffRRGGBB: B, G, R, A in memory
+  return img;
 }
 
 namespace {
 
+constexpr int kDisplayHz = 60;  // a monitor's rate: frames beyond it are not painted
+
 LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer, const cv::Mat& frame, int index) {
   const auto t0 = std::chrono::steady_clock::now();
   LiveFrame f;
+  f.captured = t0;
   f.index = index;
   f.tracked = tracker.Track(frame);
   f.composited = frame.clone();
@@ -72,7 +86,21 @@ LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer
   f.latency_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return f;
 }
+// The cameras present (/dev/video0..9).
+std::vector<int> VideoDevices() {
+  std::vector<int> devices;
+  for (int i = 0; i < 10; ++i) {
+    std::error_code ec;
+    if (fs::exists("/dev/video" + std::to_string(i), ec)) devices.push_back(i);
+  }
+  return devices;
+}
 }  // namespace
+
+std::string LiveSource::Describe() const {
+  if (device >= 0) return "camera /dev/video" + std::to_string(device);
+  return file.empty() ? "the case's live video" : file;
+}
 
 LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   setFocusPolicy(Qt::StrongFocus);
@@ -89,9 +117,29 @@ LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   play_->setObjectName("play");
   auto* pause = new QPushButton("Pause (Space)");
   auto* surgeon = new QPushButton("Surgeon mode (F11)");
+  // Recording the session for replay is issue 10's; the button is where it will be.
+  auto* record = new QPushButton("● Record");
+  record->setObjectName("record");
+  record->setEnabled(false);
+  record->setToolTip("Recording sessions for Replay comes with issue 10.");
+  source_box_ = new QComboBox;
+  source_box_->setObjectName("source");
+  source_box_->addItem("The case's live video", -1);
+  source_box_->addItem("Another video file…", -2);
+  for (int d : VideoDevices()) source_box_->addItem(QString("Camera /dev/video%1").arg(d), d);
+  connect(source_box_, qOverload<int>(&QComboBox::activated), this, [this](int i) { ChooseSource(i); });
+  buttons->addWidget(new QLabel("Source:"));
+  buttons->addWidget(source_box_);
   buttons->addWidget(play_);
   buttons->addWidget(pause);
   buttons->addWidget(surgeon);
+  auto* real_time = new QCheckBox("Real time");
+  real_time->setObjectName("real-time");
+  real_time->setChecked(true);
+  real_time->setToolTip("A video file plays at its own frame rate, as a camera delivers frames; off: as fast as it is tracked.");
+  connect(real_time, &QCheckBox::toggled, this, [this](bool on) { real_time_ = on; });
+  buttons->addWidget(real_time);
+  buttons->addWidget(record);
   buttons->addStretch(1);
   top->addLayout(buttons);
   layout->addWidget(chrome_);
@@ -116,6 +164,9 @@ LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   layout->addLayout(middle, 1);
   status_ = new QLabel("not started");
   status_->setObjectName("live-status");
+  // A fixed box: a new text each frame must not re-layout the window.
+  status_->setSizePolicy(QSizePolicy::Ignored, QSizePolicy::Fixed);
+  status_->setFixedHeight(40);
   layout->addWidget(status_);
   connect(play_, &QPushButton::clicked, this, [this] { Start(); });
   connect(pause, &QPushButton::clicked, this, [this] { TogglePause(); });
@@ -158,15 +209,60 @@ void LivePage::UpdateRenderer() {
   session_->overlay_version = version;
 }
 
+void LivePage::ChooseSource(int index) {
+  const int data = source_box_->itemData(index).toInt();
+  if (data == -2) {
+    const QString file = QFileDialog::getOpenFileName(this, "Live video", QString::fromStdString(case_dir_.string()),
+                                                      "Videos (*.mp4 *.avi *.mkv *.mov *.m4v *.webm *.mpg)");
+    if (file.isEmpty()) {
+      source_box_->setCurrentIndex(0);
+      source_ = {};
+      return;
+    }
+    source_ = {file.toStdString(), -1};
+    source_box_->setItemText(index, "File: " + QFileInfo(file).fileName());
+  } else {
+    source_ = {"", data};
+  }
+}
+
+LiveStats LivePage::stats() const {
+  std::lock_guard<std::mutex> lock(stats_mutex_);
+  return stats_;
+}
+
 void LivePage::Present(const LiveFrame& f, double fps) {
+  const auto t_present = std::chrono::steady_clock::now();
   view_->SetFrame(f.image.isNull() ? ToQImage(f.composited) : f.image);
+  // The frame's age once painted: read from the source → tracked → composited → on screen.
+  view_->repaint();
+  const double age = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - f.captured).count();
+  {
+    std::lock_guard<std::mutex> lock(stats_mutex_);
+    ++stats_.presented;
+    stats_.age_ms = age;
+    stats_.age_max_ms = std::max(stats_.age_max_ms, age);
+  }
   const bool confident = f.tracked.status == track::TrackStatus::kTracking;
-  QString text = QString("frame %1 · %2 · %3 ms").arg(f.index).arg(QString::fromStdString(track::StatusText(f.tracked))).arg(f.latency_ms, 0, 'f', 1);
+  QString text = QString("frame %1 · %2 · latency %3 ms · age %4 ms")
+                     .arg(f.index)
+                     .arg(QString::fromStdString(track::StatusText(f.tracked)))
+                     .arg(f.latency_ms, 0, 'f', 1)
+                     .arg(age, 0, 'f', 0);
   if (fps > 0) text += QString(" · %1 fps").arg(fps, 0, 'f', 1);
   if (!confident) text = "NO OVERLAY — " + text;
   status_->setText(text);
-  status_->setStyleSheet(confident ? "color: #1e8449; font-size: 15px;"
-                                   : "color: white; background: #c0392b; font-size: 22px; font-weight: bold;");
+  // A style sheet costs a re-polish of the label: set it when the state changes only.
+  if (status_confident_ != static_cast<int>(confident)) {
+    status_confident_ = confident;
+    status_->setStyleSheet(confident ? "color: #1e8449; font-size: 15px;"
+                                     : "color: white; background: #c0392b; font-size: 22px; font-weight: bold;");
+  }
+  status_->repaint();
+  const double spent = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_present).count();
+  std::lock_guard<std::mutex> lock(stats_mutex_);
+  stats_.present_ms_total += spent;
+  stats_.present_ms_max = std::max(stats_.present_ms_max, spent);
 }
 
 LiveFrame LivePage::ShowFrame(int index) {
@@ -183,7 +279,7 @@ LiveFrame LivePage::ShowFrame(int index) {
   return f;
 }
 
-bool LivePage::Start(const std::string& video) {
+bool LivePage::Start(const LiveSource& chosen) {
   if (running() || case_dir_.empty()) return false;
   try {
     EnsureSession();
@@ -193,47 +289,85 @@ bool LivePage::Start(const std::string& video) {
   }
   stop_ = false;
   paused_ = false;
-  worker_ = std::thread([this, video] { Loop(video); });
+  {
+    std::lock_guard<std::mutex> lock(stats_mutex_);
+    stats_ = LiveStats();
+  }
+  const LiveSource source = chosen.file.empty() && chosen.device < 0 ? source_ : chosen;
+  worker_ = std::thread([this, source] { Loop(source); });
   return true;
 }
 
-void LivePage::Loop(std::string video_path) {
+void LivePage::Loop(LiveSource source) {
   QPointer<LivePage> self(this);
   try {
-    io::VideoReader video = io::VideoReader::OpenFile(video_path.empty() ? case_dir_ / session_->live_video : fs::path(video_path));
+    io::VideoReader video = source.device >= 0 ? io::VideoReader::OpenDevice(source.device)
+                                               : io::VideoReader::OpenFile(source.file.empty() ? case_dir_ / session_->live_video
+                                                                                               : fs::path(source.file));
     session_->tracker->Reset();
+    const double file_fps = video.is_device() ? 0.0 : video.info().fps;
     cv::Mat frame;
     int index = 0;
-    auto t0 = std::chrono::steady_clock::now();
+    const auto t0 = std::chrono::steady_clock::now();
+    auto last_post = t0 - std::chrono::seconds(1);
+    // Paint no faster than the monitor, nor than the source delivers frames: a file tracked faster
+    // than real time still shows its frame rate.
+    const double display_hz = file_fps > 0 ? std::min<double>(kDisplayHz, file_fps) : kDisplayHz;
+    const auto display_period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(0.95 / display_hz));
+    // The newest frame only: a frame the GUI has not taken yet is replaced, not queued; and at
+    // most kDisplayHz a second, a monitor's rate (painting costs the tracker CPU on small machines).
+    auto post = [&](double fps) {
+      if (frame_pending_.exchange(true)) return;
+      last_post = std::chrono::steady_clock::now();
+      QMetaObject::invokeMethod(
+          this,
+          [self, fps] {
+            if (!self) return;
+            std::unique_ptr<LiveFrame> f;
+            {
+              std::lock_guard<std::mutex> lock(self->latest_mutex_);
+              f = std::move(self->latest_);
+            }
+            self->frame_pending_ = false;
+            if (f) self->Present(*f, fps);
+          },
+          Qt::QueuedConnection);
+    };
+    double fps = 0.0;
     while (!stop_ && video.Read(&frame)) {
       while (paused_ && !stop_) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      // A file plays at its own frame rate in real time (as a camera would deliver it).
+      if (real_time_ && file_fps > 0) std::this_thread::sleep_until(t0 + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(index / file_fps)));
       UpdateRenderer();
       auto f = std::make_unique<LiveFrame>(TrackAndDraw(*session_->tracker, *session_->renderer, frame, index++));
-      f->image = ToQImage(f->composited);  // here, not on the GUI thread
-      const double fps = index / std::max(1e-9, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      fps = index / std::max(1e-9, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      {
+        std::lock_guard<std::mutex> lock(stats_mutex_);
+        stats_.processed = index;
+        stats_.fps = fps;
+      }
+      const bool due = std::chrono::steady_clock::now() - last_post >= display_period;
+      if (due && !frame_pending_) f->image = ToQImage(f->composited);  // here, not on the GUI thread
       {
         std::lock_guard<std::mutex> lock(latest_mutex_);
         latest_ = std::move(f);
       }
-      // The newest frame only: a frame the GUI has not taken yet is replaced, not queued.
-      if (!frame_pending_.exchange(true)) {
-        QMetaObject::invokeMethod(
-            this,
-            [self, fps] {
-              if (!self) return;
-              std::unique_ptr<LiveFrame> f;
-              {
-                std::lock_guard<std::mutex> lock(self->latest_mutex_);
-                f = std::move(self->latest_);
-              }
-              self->frame_pending_ = false;
-              if (f) self->Present(*f, fps);
-            },
-            Qt::QueuedConnection);
-      }
+      if (due) post(fps);
     }
+    {
+      std::lock_guard<std::mutex> lock(latest_mutex_);
+      if (latest_ && latest_->image.isNull()) latest_->image = ToQImage(latest_->composited);
+    }
+    post(fps);  // the last frame
+    std::lock_guard<std::mutex> lock(stats_mutex_);
+    stats_.finished = true;
   } catch (const base::Error& e) {
-    const std::string message = e.what();
+    {
+      std::lock_guard<std::mutex> lock(stats_mutex_);
+      stats_.finished = true;
+    }
+    const std::string message = source.Describe() + ": " + e.what();
     QMetaObject::invokeMethod(
         this, [self, message] { if (self) self->status_->setText(QString::fromStdString("stopped: " + message)); },
         Qt::QueuedConnection);
@@ -265,6 +399,8 @@ void LivePage::keyPressEvent(QKeyEvent* event) {
     TogglePause();
   } else if (event->key() == Qt::Key_F11) {
     ToggleSurgeonMode();
+  } else if (event->key() == Qt::Key_Escape && window()->isFullScreen()) {
+    ToggleSurgeonMode();  // Esc leaves the surgeon mode
   } else {
     QWidget::keyPressEvent(event);
   }

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -22,6 +23,7 @@
 #include "core/guide/overlay.h"
 #include "core/track/tracker.h"
 
+class QComboBox;
 class QLabel;
 class QPushButton;
 
@@ -55,6 +57,26 @@ struct LiveFrame {
   QImage image;        // the same, ready to paint (made on the worker thread)
   track::TrackResult tracked;
   double latency_ms = 0.0;  // tracking + compositing
+  std::chrono::steady_clock::time_point captured;  // when the frame was read from the source
+};
+
+// Where the live frames come from.
+struct LiveSource {
+  std::string file;  // a video file; empty with device < 0: the case's live video
+  int device = -1;   // /dev/videoN
+  std::string Describe() const;
+};
+
+// What the loop measured since Start (for the status line and the fps figure of the note).
+struct LiveStats {
+  int processed = 0;     // frames tracked and composited
+  int presented = 0;     // frames painted (the newest only: fewer when the GUI is slower)
+  double fps = 0.0;      // processed per second
+  double age_ms = 0.0;   // the last presented frame's age: read → on screen
+  double age_max_ms = 0.0;
+  double present_ms_total = 0.0;  // GUI-thread time in Present (paint, status line)
+  double present_ms_max = 0.0;
+  bool finished = false;  // the source ended (files)
 };
 
 class LivePage : public QWidget {
@@ -64,8 +86,12 @@ class LivePage : public QWidget {
 
   void SetCase(const fs::path& case_dir);
   void SetMissing(const std::string& missing);
-  // Plays the case's live video (or `video`) from the start on the worker thread.
-  bool Start(const std::string& video = "");
+  // Plays the case's live video (or another file, or a camera) from the start on the worker
+  // thread.
+  bool Start(const LiveSource& source = {});
+  LiveStats stats() const;
+  // Files play at their frame rate (default) or as fast as they are tracked (measurements).
+  void SetRealTime(bool on) { real_time_ = on; }
   void Stop();
   void TogglePause();
   void ToggleSurgeonMode();
@@ -88,19 +114,25 @@ class LivePage : public QWidget {
   // Rebuilds the session's renderer when the layer controls changed (worker or GUI thread).
   void UpdateRenderer();
   void Present(const LiveFrame& f, double fps);
-  void Loop(std::string video);
+  void Loop(LiveSource source);
+  void ChooseSource(int index);
 
   fs::path case_dir_;
   std::unique_ptr<Session> session_;
   std::thread worker_;
-  std::atomic<bool> stop_{false}, paused_{false};
+  std::atomic<bool> stop_{false}, paused_{false}, real_time_{true};
   std::mutex latest_mutex_;
   std::unique_ptr<LiveFrame> latest_;
   std::atomic<bool> frame_pending_{false};
   FrameView* view_;
   QLabel* status_;
+  int status_confident_ = -1;  // the state the status line's style is for
   QLabel* missing_;
   QPushButton* play_;
+  QComboBox* source_box_;
+  LiveSource source_;
+  mutable std::mutex stats_mutex_;
+  LiveStats stats_;
   QWidget* chrome_;
   QWidget* controls_;
   // The layer controls: the form edits gui_overlay_ (GUI thread); each change is copied to

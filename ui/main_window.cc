@@ -13,6 +13,7 @@
 #include <QPushButton>
 #include <QSettings>
 #include <QStackedWidget>
+#include <QTabWidget>
 #include <QVBoxLayout>
 
 #include "core/base/error.h"
@@ -331,6 +332,18 @@ bool MainWindow::ShowStep(const std::string& name) {
   if (i < 0 || !missing_[i].empty()) return false;
   steps_->setCurrentRow(i);
   return true;
+}
+
+bool MainWindow::ShowView(const std::string& step, const std::string& title) {
+  StagePage* page = Page(step);
+  if (!page) return false;
+  for (int i = 0; i < page->views()->count(); ++i) {
+    if (page->views()->tabText(i).compare(QString::fromStdString(title), Qt::CaseInsensitive) == 0) {
+      page->views()->setCurrentIndex(i);
+      return true;
+    }
+  }
+  return false;
 }
 
 bool MainWindow::StepEnabled(const std::string& name) const {

@@ -43,6 +43,8 @@ class MainWindow : public QMainWindow {
   const fs::path& case_dir() const { return case_dir_; }
   // Shows a step by its --step name; false when unknown or not enabled.
   bool ShowStep(const std::string& name);
+  // Shows the view tab titled `title` (case-insensitive) of a stage step; false when it has none.
+  bool ShowView(const std::string& step, const std::string& title);
   // Whether a step is enabled, and what it says is missing ("" when enabled).
   bool StepEnabled(const std::string& name) const;
   std::string StepMissing(const std::string& name) const;

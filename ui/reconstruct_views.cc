@@ -18,6 +18,7 @@
 #include "core/io/video.h"
 #include "core/recon/keyframes.h"
 #include "core/recon/reconstruct.h"
+#include "ui/background.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
 #include "ui/step_views.h"
@@ -96,49 +97,83 @@ class VideoPreview : public QWidget {
   QLabel* label_;
 };
 
-// One thumbnail of the strip: the keyframe with its frame, score and whether SfM posed it.
-QIcon Thumbnail(const fs::path& image, bool posed) {
+// One thumbnail of the strip: the keyframe with a green (posed by SfM) or red (not) border.
+QImage Thumbnail(const fs::path& image, bool posed) {
   cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR);
   QImage img = bgr.empty() ? QImage(160, 90, QImage::Format_RGB32) : ToQImage(bgr).scaledToWidth(160, Qt::SmoothTransformation);
   if (bgr.empty()) img.fill(QColor(40, 40, 40));
   QPainter p(&img);
   p.setPen(QPen(posed ? QColor(46, 204, 113) : QColor(231, 76, 60), 6));
   p.drawRect(img.rect());
-  return QIcon(QPixmap::fromImage(img));
+  return img;
 }
 
-void LoadStrip(QListWidget* strip, QLabel* caption, const fs::path& case_dir) {
-  strip->clear();
-  const fs::path file = case_dir / "keyframes" / "keyframes.json";
-  json j;
-  try {
-    j = json::parse(base::ReadFileBytes(file));
-  } catch (const std::exception& e) {
-    caption->setText(QString("No keyframes yet: ") + e.what());
-    return;
+// The keyframe strip: frame, score, posed or not; the thumbnails are decoded on a worker.
+class KeyframeStrip : public QListWidget {
+ public:
+  KeyframeStrip() {
+    setObjectName("keyframe-strip");
+    setViewMode(QListView::IconMode);
+    setIconSize(QSize(160, 90));
+    setResizeMode(QListView::Adjust);
+    setMovement(QListView::Static);
+    setSpacing(6);
   }
-  std::vector<std::tuple<int, double, bool, std::string>> items;  // frame, score, posed, image
-  for (const auto& k : j.value("keyframes", json::array()))
-    items.emplace_back(k.value("frame", -1), k.value("score", 0.0), true, k.value("image", std::string()));
-  for (const auto& u : j.value("unposed", json::array())) {
-    const int frame = u.is_number() ? u.get<int>() : u.value("frame", -1);
-    items.emplace_back(frame, -1.0, false, "keyframes/images/" + recon::KeyframeImageName(frame));
+  void Load(QLabel* caption, const fs::path& case_dir) {
+    clear();
+    const fs::path file = case_dir / "keyframes" / "keyframes.json";
+    json j;
+    try {
+      j = json::parse(base::ReadFileBytes(file));
+    } catch (const std::exception& e) {
+      caption->setText(QString("No keyframes yet: ") + e.what());
+      loads_.Next();  // drops a load under way
+      return;
+    }
+    struct Item {
+      int frame;
+      double score;
+      bool posed;
+      std::string image;
+      bool operator<(const Item& o) const { return frame < o.frame; }
+    };
+    std::vector<Item> items;
+    for (const auto& k : j.value("keyframes", json::array()))
+      items.push_back({k.value("frame", -1), k.value("score", 0.0), true, k.value("image", std::string())});
+    for (const auto& u : j.value("unposed", json::array())) {
+      const int frame = u.is_number() ? u.get<int>() : u.value("frame", -1);
+      items.push_back({frame, -1.0, false, "keyframes/images/" + recon::KeyframeImageName(frame)});
+    }
+    std::sort(items.begin(), items.end());
+    int posed = 0;
+    for (const auto& it : items) {
+      posed += it.posed;
+      QString text = QString("frame %1").arg(it.frame);
+      text += it.score >= 0 ? QString("\nscore %1").arg(it.score, 0, 'f', 2) : QString("\n");
+      text += it.posed ? "\nposed" : "\nNOT posed";
+      auto* item = new QListWidgetItem(text, this);
+      item->setData(Qt::UserRole, it.frame);
+    }
+    caption->setText(QString("%1 keyframes, %2 posed by SfM (green), %3 not (red). Click one to show it in the video.")
+                         .arg(items.size())
+                         .arg(posed)
+                         .arg(static_cast<int>(items.size()) - posed));
+    InBackground<std::vector<QImage>>(
+        this, &loads_,
+        [case_dir, items] {
+          std::vector<QImage> thumbs;
+          for (const auto& it : items) thumbs.push_back(Thumbnail(case_dir / it.image, it.posed));
+          return thumbs;
+        },
+        [this](std::vector<QImage> thumbs, const std::string&) {
+          for (int i = 0; i < count() && i < static_cast<int>(thumbs.size()); ++i)
+            item(i)->setIcon(QIcon(QPixmap::fromImage(thumbs[i])));
+        });
   }
-  std::sort(items.begin(), items.end());
-  int posed = 0;
-  for (const auto& [frame, score, is_posed, image] : items) {
-    posed += is_posed;
-    QString text = QString("frame %1").arg(frame);
-    text += score >= 0 ? QString("\nscore %1").arg(score, 0, 'f', 2) : QString("\n");
-    text += is_posed ? "\nposed" : "\nNOT posed";
-    auto* item = new QListWidgetItem(Thumbnail(case_dir / image, is_posed), text, strip);
-    item->setData(Qt::UserRole, frame);
-  }
-  caption->setText(QString("%1 keyframes, %2 posed by SfM (green), %3 not (red). Click one to show it in the video.")
-                       .arg(items.size())
-                       .arg(posed)
-                       .arg(static_cast<int>(items.size()) - posed));
-}
+
+ private:
+  LoadGeneration loads_;
+};
 
 void ShowCloud(View3D* view, QLabel* caption, const fs::path& case_dir) {
   view->Clear();
@@ -207,20 +242,14 @@ void AddReconstructViews(StagePage* page) {
   auto* preview = new VideoPreview;
   page->AddView("Video", preview, [page, preview] { preview->Load(page->case_dir()); });
 
-  auto* strip = new QListWidget;
-  strip->setObjectName("keyframe-strip");
-  strip->setViewMode(QListView::IconMode);
-  strip->setIconSize(QSize(160, 90));
-  strip->setResizeMode(QListView::Adjust);
-  strip->setMovement(QListView::Static);
-  strip->setSpacing(6);
+  auto* strip = new KeyframeStrip;
   auto* strip_caption = new QLabel;
   QObject::connect(strip, &QListWidget::itemClicked, page, [page, preview](QListWidgetItem* item) {
     preview->Show(item->data(Qt::UserRole).toInt());
     page->views()->setCurrentWidget(preview);
   });
   page->AddView("Keyframes", Column(strip_caption, strip), [page, strip, strip_caption] {
-    LoadStrip(strip, strip_caption, page->case_dir());
+    strip->Load(strip_caption, page->case_dir());
   });
 
   auto* cloud = new View3D;
@@ -238,20 +267,28 @@ void AddAnnotateViews(StagePage* page) {
   list->setMaximumWidth(200);
   auto* image = new FrameView;
   auto* caption = new QLabel;
+  auto* loads = new LoadGeneration;
+  QObject::connect(image, &QObject::destroyed, [loads] { delete loads; });
   auto* body = new QWidget;
   auto* layout = new QHBoxLayout(body);
   layout->addWidget(list);
   layout->addWidget(image, 1);
-  auto show = [page, list, image, caption] {
+  auto show = [page, list, image, caption, loads] {
     if (!list->currentItem()) return;
     const int frame = list->currentItem()->data(Qt::UserRole).toInt();
-    try {
-      for (const auto& k : recon::ReadKeyframes(page->case_dir())) {
-        if (k.frame == frame) image->SetFrame(DrawAnnotations(page->case_dir(), k, io::CaseAnnotationContext(page->case_dir())));
-      }
-    } catch (const std::exception& e) {
-      caption->setText(QString("Cannot draw the annotations: ") + e.what());
-    }
+    const fs::path case_dir = page->case_dir();
+    InBackground<QImage>(
+        image, loads,
+        [case_dir, frame] {
+          for (const auto& k : recon::ReadKeyframes(case_dir)) {
+            if (k.frame == frame) return DrawAnnotations(case_dir, k, io::CaseAnnotationContext(case_dir));
+          }
+          return QImage();
+        },
+        [image, caption](QImage img, const std::string& error) {
+          if (!error.empty()) caption->setText(QString::fromStdString("Cannot draw the annotations: " + error));
+          image->SetFrame(std::move(img));
+        });
   };
   QObject::connect(list, &QListWidget::currentRowChanged, page, [show](int) { show(); });
   page->AddView("Annotations", Column(caption, body), [page, list, caption, show] {

@@ -13,8 +13,10 @@
 #include "core/base/error.h"
 #include "core/base/file_util.h"
 #include "core/pipeline/readiness.h"
+#include "core/recon/reconstruct.h"
 #include "core/reg/register_case.h"
 #include "ui/convergence_plot.h"
+#include "ui/background.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
 #include "ui/step_views.h"
@@ -76,24 +78,32 @@ class CheckView : public QWidget {
   }
   const reg::CheckLayers& layers() const { return layers_; }
   FrameView* image() const { return image_; }
+  int drawn() const { return drawn_; }  // check images shown so far
 
  private:
+  // Rasterising four meshes at the keyframe's size takes ~90 ms: on a worker.
   void Draw() {
     if (frames_->count() == 0) return;
-    try {
-      image_->SetFrame(ToQImage(reg::DrawCheckImage(case_dir_, frames_->currentData().toInt(), layers_)));
-      note_->setText("Green: the registered organ; blue: the rigid baseline; magenta: tumours; red: strokes; yellow: "
-                     "snapped contour fragments.");
-    } catch (const std::exception& e) {
-      image_->SetFrame(QImage());
-      note_->setText(QString("Cannot draw the check image: ") + e.what());
-    }
+    const fs::path case_dir = case_dir_;
+    const int frame = frames_->currentData().toInt();
+    const reg::CheckLayers layers = layers_;
+    InBackground<QImage>(
+        this, &loads_, [case_dir, frame, layers] { return ToQImage(reg::DrawCheckImage(case_dir, frame, layers)); },
+        [this](QImage img, const std::string& error) {
+          image_->SetFrame(std::move(img));
+          note_->setText(error.empty() ? "Green: the registered organ; blue: the rigid baseline; magenta: tumours; red: "
+                                         "strokes; yellow: snapped contour fragments."
+                                       : QString::fromStdString("Cannot draw the check image: " + error));
+          ++drawn_;
+        });
   }
   fs::path case_dir_;
   QComboBox* frames_;
   QLabel* note_;
   FrameView* image_;
   reg::CheckLayers layers_;
+  LoadGeneration loads_;
+  int drawn_ = 0;
 };
 
 // result.json's figures, per term, deformable against the rigid baseline.
@@ -135,6 +145,25 @@ QString Figures(const fs::path& case_dir) {
   return t;
 }
 
+// Through the initialisation keyframe's camera, in the reference frame (R, s·t): the side the
+// laparoscope saw, where the residuals are. The overview stays when there is no such keyframe.
+void LookFromInitKeyframe(View3D* view, const fs::path& case_dir) {
+  try {
+    const json j = json::parse(base::ReadFileBytes(case_dir / "registration" / "result.json"));
+    const int frame = j.at("initialisation").at("frame").get<int>();
+    const double scale = j.at("scale_mm_per_sfm_unit").get<double>();
+    const recon::KeyframeCamera kc = recon::ReadKeyframeCamera(case_dir, Eigen::Matrix3d::Identity());
+    for (const auto& k : recon::ReadKeyframes(case_dir)) {
+      if (k.frame != frame) continue;
+      Eigen::Isometry3d pose = k.camera_from_world;
+      pose.translation() *= scale;
+      view->LookFrom(pose, kc.K, static_cast<int>(std::lround(2 * kc.K(1, 2))));
+    }
+  } catch (const std::exception&) {
+    // the overview it has
+  }
+}
+
 void ShowResidual(View3D* view, QLabel* caption, const fs::path& case_dir) {
   view->Clear();
   try {
@@ -145,11 +174,13 @@ void ShowResidual(View3D* view, QLabel* caption, const fs::path& case_dir) {
       view->AddSurface(t, QColor(200, 40, 220), 1.0);
     }
     caption->setText("The registered organ coloured by the mean distance of the cloud points nearest each vertex "
-                     "(0–3 mm, grey: no point), tumours in magenta; reference frame, mm.");
+                     "(0–3 mm, grey: no point), tumours in magenta; reference frame, mm; seen from the initialisation "
+                     "keyframe (r: overview).");
   } catch (const std::exception& e) {
     caption->setText(QString("No registration to show: ") + e.what());
   }
   view->ResetCamera();
+  LookFromInitKeyframe(view, case_dir);
   view->Render();
 }
 

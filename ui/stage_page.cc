@@ -13,6 +13,7 @@
 #include <QShortcut>
 #include <QSplitter>
 #include <QTabWidget>
+#include <QElapsedTimer>
 #include <QTimer>
 #include <mutex>
 
@@ -85,6 +86,7 @@ StagePage::StagePage(const QString& title, std::shared_ptr<base::OptionSet> opti
   log_->setFont(QFont("Monospace", 9));
   views_->addTab(log_, "Log");
   splitter->addWidget(views_);
+  connect(views_, &QTabWidget::currentChanged, this, [this](int) { RefreshShownView(); });
   splitter->setStretchFactor(0, 0);
   splitter->setStretchFactor(1, 1);
   splitter->setSizes({460, 1000});
@@ -115,7 +117,7 @@ void StagePage::SetCase(const fs::path& case_dir) {
 void StagePage::AddView(const QString& title, QWidget* view, std::function<void()> refresh) {
   views_->insertTab(views_->count() - 1, view, title);
   views_->setCurrentIndex(0);
-  if (refresh) refreshers_.push_back(std::move(refresh));
+  if (refresh) view_refreshers_.push_back({view, std::move(refresh), true});
 }
 
 void StagePage::ToggleMaximised() {
@@ -126,15 +128,37 @@ void StagePage::ToggleMaximised() {
 
 void StagePage::AddControls(QWidget* controls) { controls_layout_->addWidget(controls); }
 
+void StagePage::Guarded(const std::function<void()>& refresh) {
+  try {
+    QElapsedTimer t;
+    t.start();
+    refresh();
+    if (qEnvironmentVariableIsSet("RESECTAR_GUI_TIMING")) qInfo("refresh %d ms", static_cast<int>(t.elapsed()));
+  } catch (const std::exception& e) {  // a view that cannot show the case must not take the window down
+    log_->appendPlainText(QString("error: a view cannot show the case: ") + e.what());
+  }
+}
+
 void StagePage::RefreshViews() {
   if (case_dir_.empty()) return;
-  for (const auto& r : refreshers_) {
-    try {
-      r();
-    } catch (const std::exception& e) {  // a view that cannot show the case must not take the window down
-      log_->appendPlainText(QString("error: a view cannot show the case: ") + e.what());
+  for (const auto& r : refreshers_) Guarded(r);
+  for (auto& v : view_refreshers_) v.dirty = true;
+  RefreshShownView();
+}
+
+void StagePage::RefreshShownView() {
+  if (case_dir_.empty() || !isVisible()) return;
+  for (auto& v : view_refreshers_) {
+    if (v.dirty && views_->currentWidget() == v.view) {
+      v.dirty = false;
+      Guarded(v.refresh);
     }
   }
+}
+
+void StagePage::showEvent(QShowEvent* event) {
+  QWidget::showEvent(event);
+  RefreshShownView();
 }
 
 void StagePage::FlushLog() {

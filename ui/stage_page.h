@@ -42,9 +42,11 @@ class StagePage : public QWidget {
 
   void SetCase(const fs::path& case_dir);
   const fs::path& case_dir() const { return case_dir_; }
-  // A view tab (before the Log tab); `refresh` is called when the case changes and after each
-  // run, on the GUI thread, and shows what the case has now.
+  // A view tab (before the Log tab); `refresh` shows what the case has now. It runs on the GUI
+  // thread when the case changes or a run ends — at once for the tab on screen, otherwise when
+  // the tab is next shown (reading and rendering hidden views would stall the event loop).
   void AddView(const QString& title, QWidget* view, std::function<void()> refresh = {});
+  // A refresher of the step's own controls, run at once whether shown or not (cheap).
   void AddRefresher(std::function<void()> refresh) { refreshers_.push_back(std::move(refresh)); }
   // A double-click on a view: the views fill the page (the controls hidden), and back.
   void ToggleMaximised();
@@ -68,6 +70,9 @@ class StagePage : public QWidget {
   std::function<void(const pipeline::StageResult&)> on_finished;
   // Called on the GUI thread with each progress report (the Case step's "Run all" mirrors it).
   std::function<void(double, const std::string&)> on_progress;
+
+ protected:
+  void showEvent(QShowEvent* event) override;
 
  private:
   void Finished(pipeline::StageResult r);
@@ -93,6 +98,14 @@ class StagePage : public QWidget {
   QPlainTextEdit* log_;
   QTimer* log_timer_;
   std::vector<std::function<void()>> refreshers_;
+  struct ViewRefresh {
+    QWidget* view;
+    std::function<void()> refresh;
+    bool dirty = true;
+  };
+  std::vector<ViewRefresh> view_refreshers_;
+  void RefreshShownView();
+  void Guarded(const std::function<void()>& refresh);
   // Log lines from the worker (any thread), flushed into the Log tab by log_timer_.
   std::shared_ptr<struct LogBuffer> log_buffer_;
   int log_sink_ = -1;

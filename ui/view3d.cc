@@ -332,6 +332,20 @@ void View3D::SetAxes(const std::string& space) {
 
 void View3D::ResetCamera() { impl_->renderer->ResetCamera(); }
 
+void View3D::LookFrom(const Eigen::Isometry3d& camera_from_world, const Eigen::Matrix3d& K, int height) {
+  const Eigen::Isometry3d world_from_camera = camera_from_world.inverse();
+  const Eigen::Vector3d centre = world_from_camera.translation();
+  const Eigen::Vector3d forward = world_from_camera.linear().col(2), down = world_from_camera.linear().col(1);
+  const double distance = std::max(1e-6, impl_->diagonal);
+  const Eigen::Vector3d focal = centre + forward * distance;
+  vtkCamera* camera = impl_->renderer->GetActiveCamera();
+  camera->SetPosition(centre.data());
+  camera->SetFocalPoint(focal.data());
+  camera->SetViewUp(-down.x(), -down.y(), -down.z());  // image y points down
+  camera->SetViewAngle(2.0 * std::atan(0.5 * height / K(1, 1)) * 180.0 / M_PI);
+  impl_->renderer->ResetCameraClippingRange();
+}
+
 void View3D::Render() { impl_->window->Render(); impl_->widget->update(); }
 
 int View3D::layers() const { return impl_->layers; }

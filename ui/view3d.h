@@ -43,6 +43,9 @@ class View3D : public QWidget {
   // "LPS", or anything else (x, y, z).
   void SetAxes(const std::string& space);
   void ResetCamera();
+  // Looks through a pinhole camera (K, height in pixels) at `camera_from_world`: what that keyframe
+  // saw, the scene's clipping range reset. `r` still resets to the overview.
+  void LookFrom(const Eigen::Isometry3d& camera_from_world, const Eigen::Matrix3d& K, int height);
   void Render();
   int layers() const;
   // The last file's bounds diagonal (world units), 0 before any layer: for frustum sizes.

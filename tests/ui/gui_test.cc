@@ -1,18 +1,36 @@
 // The workstation under Xvfb (CTest label `gui`, QtTest): step gating on a fresh case and what
 // each step says is missing, Prepare run through the GUI's page giving the CLI's model package
-// byte for byte, a cancelled run leaving the earlier model, and the window's screenshot checked
-// by a known colour at a known pixel.
+// byte for byte, a cancelled run leaving the earlier model, margins saved to case.json, Run all
+// stopping where an input is missing, and the window's screenshot checked by a known colour at a
+// known pixel. On a copy of the README demo's case (gui_live): Register through the GUI against
+// the CLI, the live convergence plot, Accept/Redo gating Live AR, cancels during Register and
+// Reconstruct keeping the earlier results, the Live AR pixels, and one screenshot per step with
+// colour checks (written to $RESECTAR_SCREENSHOT_DIR for docs/). Event-loop stalls while stages
+// run and the Live AR fps against headless tracking are measured and printed, not asserted.
 #include <filesystem>
+#include <fstream>
 
 #include <QApplication>
 #include <QImage>
 #include <QCheckBox>
+#include <QDoubleSpinBox>
 #include <QLabel>
+#include <QListWidget>
+#include <QPlainTextEdit>
+#include <QProgressBar>
+#include <QPushButton>
+#include <QTabWidget>
+#include <QThreadPool>
+#include <QTimer>
+#include <nlohmann/json.hpp>
 #include <QtTest/QtTest>
 
 #include "core/base/file_util.h"
 #include "core/base/sha256.h"
+#include "core/pipeline/readiness.h"
 #include "core/pipeline/stages.h"
+#include "core/track/tracker.h"
+#include "ui/convergence_plot.h"
 #include "ui/gui.h"
 #include "ui/main_window.h"
 #include "ui/live_page.h"
@@ -53,6 +71,63 @@ bool RunAndWait(StagePage* page, int timeout_ms = 120000) {
   while (page->running() && t.elapsed() < timeout_ms) QCoreApplication::processEvents(QEventLoop::AllEvents, 50);
   return !page->running();
 }
+
+// The README demo's case, or "" (the test skips) when the gui_live fixture did not set it.
+fs::path DemoCase() {
+  const QByteArray demo = qgetenv("RESECTAR_DEMO_CASE");
+  return demo.isEmpty() ? fs::path() : fs::path(demo.toStdString());
+}
+
+// A copy of a case without its bulky outputs (overlay frames, tracking), so a test can change it.
+fs::path CopyCase(const fs::path& from, const fs::path& to) {
+  fs::create_directories(to);
+  for (const auto& e : fs::directory_iterator(from)) {
+    const std::string name = e.path().filename().string();
+    if (name == "overlay" || name == "tracking" || name == "logs") continue;
+    fs::copy(e.path(), to / name, fs::copy_options::recursive);
+  }
+  return to;
+}
+
+std::string Hash(const fs::path& f) { return resectar::base::Sha256File(f); }
+
+// The longest gap between the event loop's turns while `busy` holds (a 5 ms timer): what a user
+// feels as a stall.
+class StallMeter {
+ public:
+  StallMeter() {
+    timer_.setInterval(5);
+    QObject::connect(&timer_, &QTimer::timeout, [this] {
+      const qint64 now = clock_.nsecsElapsed();
+      if (last_ > 0) max_ms_ = std::max(max_ms_, (now - last_) / 1e6);
+      last_ = now;
+    });
+    clock_.start();
+    timer_.start();
+  }
+  double max_ms() const { return max_ms_; }
+
+ private:
+  QTimer timer_;
+  QElapsedTimer clock_;
+  qint64 last_ = 0;
+  double max_ms_ = 0.0;
+};
+
+// The first pixel of `colour` in the rectangle, or (-1, -1).
+QPoint FindColour(const QImage& img, const QRect& r, const QColor& colour, int tolerance = 0) {
+  for (int y = std::max(0, r.top()); y <= std::min(img.height() - 1, r.bottom()); ++y)
+    for (int x = std::max(0, r.left()); x <= std::min(img.width() - 1, r.right()); ++x) {
+      const QColor c = img.pixelColor(x, y);
+      if (std::abs(c.red() - colour.red()) <= tolerance && std::abs(c.green() - colour.green()) <= tolerance &&
+          std::abs(c.blue() - colour.blue()) <= tolerance)
+        return {x, y};
+    }
+  return {-1, -1};
+}
+
+// A widget's rectangle in the window's coordinates.
+QRect InWindow(const QWidget* w) { return QRect(w->mapTo(w->window(), QPoint(0, 0)), w->size()); }
 
 }  // namespace
 
@@ -121,9 +196,12 @@ class GuiTest : public QObject {
   void LiveShowsTheOverlayRenderersPixels() {
     const QByteArray demo = qgetenv("RESECTAR_DEMO_CASE");
     if (demo.isEmpty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
-    const fs::path c = demo.toStdString();
+    QTemporaryDir tmp;
+    const fs::path c = CopyCase(demo.toStdString(), fs::path(tmp.path().toStdString()) / "case");
     MainWindow w;
     QVERIFY(w.OpenCase(c));
+    QVERIFY(!w.ShowStep("live"));  // not accepted yet
+    w.findChild<QPushButton*>("accept")->click();
     QVERIFY(w.ShowStep("live"));
     w.show();
     QVERIFY(QTest::qWaitForWindowExposed(&w));
@@ -160,8 +238,7 @@ class GuiTest : public QObject {
     QVERIFY(std::abs(on_screen.red() - source.red()) < 40 && std::abs(on_screen.green() - source.green()) < 40);
     // The display cost of a frame on the GUI thread (measured, not asserted): painting the
     // QImage scaled (the worker thread makes the QImage; its copy is timed apart).
-    const QImage ready = QImage(expected.data, expected.cols, expected.rows, static_cast<int>(expected.step),
-                                QImage::Format_BGR888).copy();
+    const QImage ready = resectar::ui::ToQImage(expected);
     QElapsedTimer t;
     t.start();
     for (int i = 0; i < 30; ++i) {
@@ -171,11 +248,10 @@ class GuiTest : public QObject {
     const double paint_ms = t.nsecsElapsed() / 1e6 / 30;
     t.restart();
     for (int i = 0; i < 30; ++i) {
-      const QImage copy = QImage(expected.data, expected.cols, expected.rows, static_cast<int>(expected.step),
-                                 QImage::Format_BGR888).copy();
+      const QImage copy = resectar::ui::ToQImage(expected);
       Q_UNUSED(copy);
     }
-    qInfo("display cost: %.2f ms per 1280x720 frame painted scaled to %dx%d on the GUI thread; the QImage copy "
+    qInfo("display cost: %.2f ms per 1280x720 frame painted scaled to %dx%d on the GUI thread; the QImage conversion "
           "on the worker %.2f ms", paint_ms, r.width(), r.height(), t.nsecsElapsed() / 1e6 / 30);
 
     // A layer toggle: without the organ's wireframe the view shows what a renderer without it draws.
@@ -223,6 +299,326 @@ class GuiTest : public QObject {
         const QColor q = img.pixelColor(x, y);
         QVERIFY(q.red() == e[2] && q.green() == e[1] && q.blue() == e[0]);
       }
+  }
+
+  void MarginsAreSavedToTheCase() {
+    QTemporaryDir tmp;
+    const fs::path c = MakeCase(tmp, "case");
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    const auto manifest = resectar::io::LoadCase(c);
+    QVERIFY(!manifest.tumours.empty());
+    auto* spin = w.findChild<QDoubleSpinBox*>(QString::fromStdString("margin-" + manifest.tumours[0].name));
+    QVERIFY(spin);
+    QCOMPARE(spin->value(), manifest.tumours[0].margin_mm);
+    spin->setValue(7.5);
+    auto* save = w.findChild<QPushButton*>("save-margins");
+    QVERIFY(save && save->isEnabled());
+    save->click();
+    const auto saved = resectar::io::LoadCase(c);
+    QCOMPARE(saved.tumours[0].margin_mm, 7.5);
+    for (std::size_t i = 1; i < saved.tumours.size(); ++i) QCOMPARE(saved.tumours[i].margin_mm, manifest.tumours[i].margin_mm);
+    // Prepare then builds that margin.
+    QVERIFY(RunAndWait(w.Page("prepare")));
+    const auto model = nlohmann::json::parse(resectar::base::ReadFileBytes(c / "model" / "model.json"));
+    QCOMPARE(model["tumours"][0]["margin_mm"].get<double>(), 7.5);
+  }
+
+  void RunAllStopsWhereAnInputIsMissing() {
+    QTemporaryDir tmp;
+    const fs::path c = MakeCase(tmp, "case");  // no videos: prepare runs, reconstruct cannot
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    QVERIFY(w.RunAll());
+    QElapsedTimer t;
+    t.start();
+    while (w.running_all() && t.elapsed() < 120000) QCoreApplication::processEvents(QEventLoop::AllEvents, 50);
+    QVERIFY(!w.running_all());
+    QVERIFY(fs::exists(c / "model" / "model.json"));
+    const QString status = w.run_all_status()->text();
+    QVERIFY2(status.startsWith("Stopped before reconstruct") && status.contains("no exploration video"), qPrintable(status));
+    auto* bar = w.findChild<QProgressBar*>("run-all-prepare");
+    QVERIFY(bar);
+    QCOMPARE(bar->value(), 1000);
+    QCOMPARE(w.findChild<QProgressBar*>("run-all-reconstruct")->value(), 0);
+  }
+
+  // Register through the GUI on one copy of the demo case and through the stage function the CLI
+  // calls on another: the same registration. The convergence plot fills while the solver runs;
+  // Accept opens Live AR; a Redo with other options needs a new Accept; a cancelled Redo keeps
+  // the accepted registration.
+  void RegisterThroughTheGuiGivesTheCliRegistration() {
+    const fs::path demo = DemoCase();
+    if (demo.empty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    QTemporaryDir tmp;
+    const fs::path gui_case = CopyCase(demo, fs::path(tmp.path().toStdString()) / "gui");
+    const fs::path cli_case = CopyCase(demo, fs::path(tmp.path().toStdString()) / "cli");
+    QVERIFY(resectar::pipeline::RunRegister(cli_case, {}).ok());
+    MainWindow w;
+    QVERIFY(w.OpenCase(gui_case));
+    QVERIFY(w.ShowStep("register"));
+    w.show();
+    StagePage* page = w.Page("register");
+    auto* plot = w.findChild<resectar::ui::ConvergencePlot*>("convergence");
+    QVERIFY(plot);
+    StallMeter stalls;
+    QVERIFY(page->Run());
+    int live_points = 0;
+    QElapsedTimer t;
+    t.start();
+    while (page->running() && t.elapsed() < 180000) {
+      QCoreApplication::processEvents(QEventLoop::AllEvents, 20);
+      if (page->running()) live_points = std::max(live_points, plot->points());
+    }
+    QVERIFY(page->last_result() && page->last_result()->ok());
+    QVERIFY2(live_points > 5, "the plot had no iterations while the solver ran");
+    qInfo("event-loop stall while register ran: max %.1f ms", stalls.max_ms());
+    // The same registration as the CLI: the same solver on the same inputs. Summation order may
+    // differ between runs with threads: 1e-6 mm / 1e-9 relative.
+    using nlohmann::json;
+    const json g = json::parse(resectar::base::ReadFileBytes(gui_case / "registration" / "result.json"));
+    const json l = json::parse(resectar::base::ReadFileBytes(cli_case / "registration" / "result.json"));
+    QVERIFY(std::abs(g["scale_mm_per_sfm_unit"].get<double>() - l["scale_mm_per_sfm_unit"].get<double>()) <
+            1e-9 * l["scale_mm_per_sfm_unit"].get<double>());
+    for (int r = 0; r < 3; ++r)
+      for (int col = 0; col < 4; ++col)
+        QVERIFY(std::abs(g["reference_from_model"][r][col].get<double>() - l["reference_from_model"][r][col].get<double>()) < 1e-6);
+    QVERIFY(std::abs(g["result"]["residuals"]["point_median_mm"].get<double>() -
+                     l["result"]["residuals"]["point_median_mm"].get<double>()) < 1e-6);
+    // The plot after the run is iterations.csv.
+    std::ifstream csv(gui_case / "registration" / "iterations.csv");
+    int rows = -1;
+    for (std::string line; std::getline(csv, line);) ++rows;
+    QCOMPARE(plot->points(), rows);
+
+    // Accept opens Live AR.
+    QVERIFY(!w.StepEnabled("live"));
+    QVERIFY(w.StepMissing("live").find("not accepted") != std::string::npos);
+    auto* accept = w.findChild<QPushButton*>("accept");
+    QVERIFY(accept && accept->isEnabled());
+    accept->click();
+    QVERIFY(w.StepEnabled("live"));
+    QVERIFY(!accept->isEnabled());
+    const std::string accepted_hash = Hash(gui_case / "registration" / "result.json");
+
+    // A cancelled Redo (mid-solve) keeps the accepted registration.
+    page->options().SetWord("levels", "4");
+    QVERIFY(page->Run());
+    t.restart();
+    while (page->running() && plot->points() < 3 && t.elapsed() < 60000) QCoreApplication::processEvents(QEventLoop::AllEvents, 10);
+    page->Cancel();
+    while (page->running() && t.elapsed() < 120000) QCoreApplication::processEvents(QEventLoop::AllEvents, 20);
+    QCOMPARE(page->last_result()->status, resectar::pipeline::StageStatus::kCancelled);
+    QCOMPARE(Hash(gui_case / "registration" / "result.json"), accepted_hash);
+    QVERIFY(w.StepEnabled("live"));
+
+    // A finished Redo with other options replaces the registration: Live AR waits for a new Accept.
+    QVERIFY(RunAndWait(page, 180000));
+    QVERIFY(page->last_result()->ok());
+    const json redo = json::parse(resectar::base::ReadFileBytes(gui_case / "registration" / "result.json"));
+    QCOMPARE(redo["levels"].get<int>(), 4);
+    QVERIFY(!w.StepEnabled("live"));
+    QVERIFY(accept->isEnabled());
+  }
+
+  void CancelDuringReconstructKeepsTheReconstruction() {
+    const fs::path demo = DemoCase();
+    if (demo.empty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    QTemporaryDir tmp;
+    const fs::path c = CopyCase(demo, fs::path(tmp.path().toStdString()) / "case");
+    const std::string keyframes = Hash(c / "keyframes" / "keyframes.json"), cloud = Hash(c / "cloud" / "dense.ply");
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    QVERIFY(w.ShowStep("reconstruct"));
+    w.show();
+    StagePage* page = w.Page("reconstruct");
+    StallMeter stalls;
+    QVERIFY(page->Run());
+    // Into COLMAP's work (its log lines reach the Log tab), then cancel.
+    QElapsedTimer t;
+    t.start();
+    while (page->running() && !page->log()->toPlainText().contains("colmap") && t.elapsed() < 120000)
+      QCoreApplication::processEvents(QEventLoop::AllEvents, 20);
+    QVERIFY2(page->log()->toPlainText().contains("colmap"), "COLMAP's log did not reach the Log tab");
+    page->Cancel();
+    while (page->running() && t.elapsed() < 180000) QCoreApplication::processEvents(QEventLoop::AllEvents, 20);
+    QCOMPARE(page->last_result()->status, resectar::pipeline::StageStatus::kCancelled);
+    QCOMPARE(Hash(c / "keyframes" / "keyframes.json"), keyframes);
+    QCOMPARE(Hash(c / "cloud" / "dense.ply"), cloud);
+    qInfo("event-loop stall while reconstruct ran (until cancelled after %.1f s): max %.1f ms", t.elapsed() / 1e3,
+          stalls.max_ms());
+  }
+
+  // Run all on a copy of the demo case: every stage again (its annotations kept), each bar full,
+  // and the event loop's longest stall over the whole run (printed).
+  void RunAllOnTheDemoCase() {
+    const fs::path demo = DemoCase();
+    if (demo.empty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    QTemporaryDir tmp;
+    const fs::path c = CopyCase(demo, fs::path(tmp.path().toStdString()) / "case");
+    const std::string init = Hash(c / "annotations" / "init.json");
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    w.show();
+    StallMeter stalls;
+    QElapsedTimer t;
+    t.start();
+    QVERIFY(w.RunAll());
+    {
+      QEventLoop loop;  // the application's own loop, as exec() runs it
+      QTimer poll;
+      QObject::connect(&poll, &QTimer::timeout, [&] {
+        if (!w.running_all() || t.elapsed() > 600000) loop.quit();
+      });
+      poll.start(50);
+      loop.exec();
+    }
+    QVERIFY(!w.running_all());
+    QVERIFY2(w.run_all_status()->text().startsWith("All stages done"), qPrintable(w.run_all_status()->text()));
+    for (const std::string& stage : MainWindow::RunAllStages())
+      QCOMPARE(w.findChild<QProgressBar*>(QString::fromStdString("run-all-" + stage))->value(), 1000);
+    QCOMPARE(Hash(c / "annotations" / "init.json"), init);  // the operator's annotations are kept
+    QVERIFY(w.StepEnabled("register") && !w.StepEnabled("live"));  // a new registration, not accepted yet
+    qInfo("Run all (prepare, reconstruct, register) took %.1f s; event-loop stall max %.1f ms", t.elapsed() / 1e3,
+          stalls.max_ms());
+  }
+
+  // Live AR played through the GUI against headless tracking of the same video (measured).
+  void LiveFpsAgainstHeadless() {
+    const fs::path demo = DemoCase();
+    if (demo.empty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    QTemporaryDir tmp;
+    const fs::path c = CopyCase(demo, fs::path(tmp.path().toStdString()) / "case");
+    resectar::pipeline::AcceptRegistration(c);
+    // Headless: the Tracker and the OverlayRenderer on every frame, as the GUI's loop does.
+    // Alternated with the GUI three times (this machine's load varies); medians compared.
+    const auto live = resectar::track::LoadLiveCase(c);
+    resectar::track::Tracker tracker(resectar::track::BuildCaseDatabase(c, live, {}), live.camera);
+    resectar::guide::OverlayRenderer renderer(live.scene, live.camera);
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    QVERIFY(w.ShowStep("live"));
+    w.show();
+    QVERIFY(QTest::qWaitForWindowExposed(&w));
+    w.Live()->SetRealTime(false);  // as fast as it tracks, like `track`
+    std::vector<double> headless, gui, age, stall;
+    int n = 0;
+    resectar::ui::LiveStats stats;
+    for (int rep = 0; rep < 3; ++rep) {
+      auto video = resectar::io::VideoReader::OpenFile(c / resectar::io::LoadCase(c).live_video);
+      tracker.Reset();
+      cv::Mat frame;
+      n = 0;
+      QElapsedTimer t;
+      t.start();
+      while (video.Read(&frame)) {
+        const auto r = tracker.Track(frame);
+        cv::Mat out = frame.clone();
+        renderer.Draw(&out, r.camera_from_reference, {r.status == resectar::track::TrackStatus::kTracking, ""});
+        ++n;
+      }
+      headless.push_back(n / (t.nsecsElapsed() / 1e9));
+      StallMeter stalls;
+      QVERIFY(w.Live()->Start());
+      t.restart();
+      // A real event loop, as the application's exec() (a processEvents spin would take a core,
+      // qWait sleeps between its turns and delays the frames).
+      {
+        QEventLoop loop;
+        QTimer poll;
+        QObject::connect(&poll, &QTimer::timeout, [&] {
+          if (w.Live()->stats().finished || t.elapsed() > 120000) loop.quit();
+        });
+        poll.start(50);
+        loop.exec();
+      }
+      QTest::qWait(50);
+      stats = w.Live()->stats();
+      w.Live()->Stop();
+      QCOMPARE(stats.processed, n);
+      QVERIFY(stats.presented > 0);
+      gui.push_back(stats.fps);
+      age.push_back(stats.age_max_ms);
+      stall.push_back(stalls.max_ms());
+    }
+    auto median = [](std::vector<double> v) {
+      std::sort(v.begin(), v.end());
+      return v[v.size() / 2];
+    };
+    qInfo("Live AR: %.1f fps in the GUI (median of 3; %d frames, %d painted in the last run) against %.1f fps headless "
+          "(track + composite); GUI/headless %.2f; frame age max %.0f ms; event-loop stall max %.1f ms; GUI thread per "
+          "painted frame %.2f ms mean, %.1f ms max",
+          median(gui), stats.processed, stats.presented, median(headless), median(gui) / median(headless), median(age),
+          median(stall), stats.present_ms_total / std::max(1, stats.presented), stats.present_ms_max);
+  }
+
+  // One screenshot per step of the demo case (1600×900), each checked by known colours at known
+  // places: the step bar, the selected step's highlight, and something of the step's own.
+  void ScreenshotsOfEveryStep() {
+    const fs::path demo = DemoCase();
+    if (demo.empty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    QTemporaryDir tmp;
+    const fs::path c = CopyCase(demo, fs::path(tmp.path().toStdString()) / "resectar-demo");
+    resectar::pipeline::AcceptRegistration(c);
+    const QByteArray out_env = qgetenv("RESECTAR_SCREENSHOT_DIR");
+    const fs::path out = out_env.isEmpty() ? fs::path(tmp.path().toStdString()) : fs::path(out_env.toStdString());
+    fs::create_directories(out);
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    w.show();
+    QVERIFY(QTest::qWaitForWindowExposed(&w));
+    auto* steps = w.findChild<QListWidget*>("steps");
+    QVERIFY(steps);
+    const struct {
+      const char* step;
+      const char* view;
+    } shots[] = {{"case", ""},           {"prepare", "Model"},     {"reconstruct", "Keyframes"},
+                 {"reconstruct", "Cloud and cameras"}, {"annotate", "Annotations"}, {"register", "Convergence"},
+                 {"register", "Check images"}, {"register", "Residuals in 3D"}, {"live", ""}};
+    for (const auto& s : shots) {
+      QVERIFY2(w.ShowStep(s.step), s.step);
+      if (*s.view) QVERIFY2(w.ShowView(s.step, s.view), s.view);
+      if (std::string(s.step) == "live") w.Live()->ShowFrame(30);
+      QTest::qWait(150);
+      QThreadPool::globalInstance()->waitForDone(30000);  // the views' background loads
+      QTest::qWait(50);
+      const QImage shot = w.grab().toImage();
+      const std::string name = std::string("gui_") + s.step + (*s.view ? std::string("_") + s.view : "") + ".png";
+      std::string file = name;
+      for (char& ch : file) ch = ch == ' ' ? '_' : static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+      QVERIFY(shot.save(QString::fromStdString((out / file).string())));
+      QCOMPARE(shot.size(), QSize(1600, 900));
+      if (std::string(s.step) != "live") QCOMPARE(shot.pixelColor(20, 880), QColor("#1f2a36"));
+      const QRect item = steps->visualItemRect(steps->currentItem()).translated(InWindow(steps).topLeft());
+      QCOMPARE(shot.pixelColor(item.left() + 4, item.center().y()), QColor("#2e86c1"));
+      const std::string step = s.step, view = s.view;
+      if (step == "prepare" || view == "Residuals in 3D" || view == "Cloud and cameras") {
+        // The 3D view centres the scene: its middle is not the background gradient.
+        const auto* v = w.Page(step)->views()->currentWidget();
+        const QRect r = InWindow(v);
+        const QColor centre = shot.pixelColor(r.center());
+        const QColor corner = shot.pixelColor(r.left() + 5, r.bottom() - 5);
+        QVERIFY2(centre != corner, qPrintable(QString::fromStdString(file) + ": the 3D view shows nothing"));
+        if (step == "prepare") QVERIFY2(centre.red() > centre.blue() + 20, qPrintable(centre.name()));  // the organ's skin
+      } else if (view == "Keyframes") {
+        // Every keyframe of the demo is posed: a green border, no red one.
+        const QRect r = InWindow(w.Page(step)->views()->currentWidget());
+        QVERIFY(FindColour(shot, r, QColor(46, 204, 113)).x() >= 0);
+        QVERIFY(FindColour(shot, r, QColor(231, 76, 60)).x() < 0);
+      } else if (view == "Convergence") {
+        const QRect r = InWindow(w.findChild<resectar::ui::ConvergencePlot*>("convergence"));
+        QCOMPARE(shot.pixelColor(r.left() + 3, r.top() + 3), QColor(28, 33, 40));
+        QVERIFY(FindColour(shot, r, QColor(231, 76, 60), 10).x() >= 0);  // the E_internal line
+      } else if (view == "Check images") {
+        const QRect r = InWindow(w.Page(step)->views()->currentWidget());
+        QVERIFY(FindColour(shot, r, QColor(60, 230, 60), 12).x() >= 0);  // the registered outline
+      } else if (step == "live") {
+        // Frame 30 is tracked: the status line is in the tracking green, without the NO OVERLAY red.
+        const QRect r = InWindow(w.Live()->status());
+        QVERIFY(FindColour(shot, r, QColor("#1e8449"), 20).x() >= 0);
+        QVERIFY(FindColour(shot, r, QColor("#c0392b")).x() < 0);
+      }
+    }
   }
 
   void ScreenshotHasTheStepBarColour() {
