@@ -116,6 +116,9 @@ class SliceView : public QWidget {
     slider_ = new QSlider(Qt::Horizontal);
     slider_->setObjectName("slice");
     layout->addWidget(slider_);
+    slice_label_ = new QLabel;
+    slice_label_->setObjectName("slice-label");
+    layout->addWidget(slice_label_);
     connect(slider_, &QSlider::valueChanged, this, [this](int k) { ShowSlice(k); });
   }
   void Load(const fs::path& case_dir) {
@@ -155,16 +158,34 @@ class SliceView : public QWidget {
     const int nx = volume_->size[0], ny = volume_->size[1];
     QImage img(nx, ny, QImage::Format_RGB32);
     img.fill(QColor(20, 20, 24));
+    std::map<std::int32_t, int> present;
     for (int j = 0; j < ny; ++j) {
       for (int i = 0; i < nx; ++i) {
         const std::int32_t l = volume_->at(i, j, k);
         if (l == 0) continue;
+        ++present[l];
         const bool edge = i == 0 || j == 0 || i == nx - 1 || j == ny - 1 || volume_->at(i - 1, j, k) != l ||
                           volume_->at(i + 1, j, k) != l || volume_->at(i, j - 1, k) != l || volume_->at(i, j + 1, k) != l;
         const QColor c = Colour(l);
         img.setPixel(i, j, edge ? c.rgb() : QColor(c.red() * 35 / 100, c.green() * 35 / 100, c.blue() * 35 / 100).rgb());
       }
     }
+    QString labels;
+    for (const auto& [l, n] : present) {
+      const auto it = labels_.find(l);
+      labels += QString(labels.isEmpty() ? "" : ", ") +
+                (it != labels_.end() ? QString::fromStdString(it->second.name) : QString("label %1").arg(l)) +
+                QString(" (%1 voxels)").arg(n);
+    }
+    const Eigen::Vector3d centre = volume_->WorldFromIndex(Eigen::Vector3d(nx / 2.0, ny / 2.0, k));
+    slice_label_->setText(QString("slice k = %1 of %2 (slice centre at %3, %4, %5 mm %6; i across, j down): %7")
+                              .arg(k)
+                              .arg(volume_->size[2])
+                              .arg(centre.x(), 0, 'f', 1)
+                              .arg(centre.y(), 0, 'f', 1)
+                              .arg(centre.z(), 0, 'f', 1)
+                              .arg(io::SpaceName(volume_->space))
+                              .arg(labels.isEmpty() ? "background only" : labels));
     // Anisotropic voxels: scale rows so that a millimetre is as long along i as along j.
     const double aspect = volume_->spacing[1] / volume_->spacing[0];
     image_->SetFrame(img.scaled(nx, std::max(1, static_cast<int>(std::lround(ny * aspect)))));
@@ -173,6 +194,7 @@ class SliceView : public QWidget {
   QLabel* note_;
   FrameView* image_;
   QSlider* slider_;
+  QLabel* slice_label_;
   std::unique_ptr<io::LabelVolume> volume_;
   std::map<int, io::LabelEntry> labels_;
 };

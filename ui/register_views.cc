@@ -175,7 +175,7 @@ void ShowResidual(View3D* view, QLabel* caption, const fs::path& case_dir) {
     }
     caption->setText("The registered organ coloured by the mean distance of the cloud points nearest each vertex "
                      "(0–3 mm, grey: no point), tumours in magenta; reference frame, mm; seen from the initialisation "
-                     "keyframe (r: overview).");
+                     "keyframe (r: back to it).");
   } catch (const std::exception& e) {
     caption->setText(QString("No registration to show: ") + e.what());
   }

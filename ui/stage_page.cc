@@ -10,7 +10,7 @@
 #include <QThread>
 #include <QVBoxLayout>
 
-#include <QShortcut>
+#include <QKeyEvent>
 #include <QSplitter>
 #include <QTabWidget>
 #include <QElapsedTimer>
@@ -93,9 +93,6 @@ StagePage::StagePage(const QString& title, std::shared_ptr<base::OptionSet> opti
   log_timer_ = new QTimer(this);
   log_timer_->setInterval(100);
   connect(log_timer_, &QTimer::timeout, this, [this] { FlushLog(); });
-  auto* esc = new QShortcut(QKeySequence(Qt::Key_Escape), this);
-  esc->setContext(Qt::WidgetWithChildrenShortcut);
-  connect(esc, &QShortcut::activated, this, [this] { Cancel(); });
   connect(run_button_, &QPushButton::clicked, this, [this] { Run(); });
   connect(cancel_button_, &QPushButton::clicked, this, [this] { Cancel(); });
 }
@@ -126,6 +123,8 @@ void StagePage::ToggleMaximised() {
   if (on_maximised) on_maximised(maximise);
 }
 
+bool StagePage::maximised() const { return left_->isHidden(); }
+
 void StagePage::AddControls(QWidget* controls) { controls_layout_->addWidget(controls); }
 
 void StagePage::Guarded(const std::function<void()>& refresh) {
@@ -154,6 +153,16 @@ void StagePage::RefreshShownView() {
       Guarded(v.refresh);
     }
   }
+}
+
+// Esc cancels a run (a key no child widget took: it reaches the page).
+void StagePage::keyPressEvent(QKeyEvent* event) {
+  if (event->key() == Qt::Key_Escape && running()) {
+    Cancel();
+    event->accept();
+    return;
+  }
+  QWidget::keyPressEvent(event);
 }
 
 void StagePage::showEvent(QShowEvent* event) {

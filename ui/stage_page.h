@@ -50,6 +50,7 @@ class StagePage : public QWidget {
   void AddRefresher(std::function<void()> refresh) { refreshers_.push_back(std::move(refresh)); }
   // A double-click on a view: the views fill the page (the controls hidden), and back.
   void ToggleMaximised();
+  bool maximised() const;
   std::function<void(bool)> on_maximised;  // the window hides its step bar meanwhile
   // Re-reads the case into every view.
   void RefreshViews();
@@ -73,6 +74,7 @@ class StagePage : public QWidget {
 
  protected:
   void showEvent(QShowEvent* event) override;
+  void keyPressEvent(QKeyEvent* event) override;
 
  private:
   void Finished(pipeline::StageResult r);

@@ -54,11 +54,12 @@ class SlicerStyle : public vtkInteractorStyleTrackballCamera {
   vtkTypeMacro(SlicerStyle, vtkInteractorStyleTrackballCamera);
   void OnChar() override {
     const char key = GetInteractor()->GetKeyCode();
-    if ((key == 'r' || key == 'R') && GetCurrentRenderer()) {
-      GetCurrentRenderer()->ResetCamera();
+    if ((key == 'r' || key == 'R') && reset) {
+      reset();
       GetInteractor()->Render();
     }
   }
+  std::function<void()> reset;  // back to the view the page set up (its home)
 };
 vtkStandardNewMacro(SlicerStyle);
 
@@ -117,6 +118,8 @@ struct View3D::Impl {
   vtkNew<vtkAxesActor> axes;
   vtkNew<vtkOrientationMarkerWidget> marker;
   vtkSmartPointer<vtkScalarBarActor> bar;
+  vtkNew<vtkCamera> home;  // the view set by ResetCamera/LookFrom, restored by `r`
+  void SaveHome() { home->DeepCopy(renderer->GetActiveCamera()); }
   int layers = 0;
   double diagonal = 0.0;
 
@@ -152,6 +155,10 @@ View3D::View3D(QWidget* parent) : QWidget(parent), impl_(std::make_unique<Impl>(
   impl_->renderer->SetBackground2(0.28, 0.32, 0.38);
   impl_->renderer->GradientBackgroundOn();
   vtkNew<SlicerStyle> style;
+  style->reset = [impl = impl_.get()] {
+    impl->renderer->GetActiveCamera()->DeepCopy(impl->home);
+    impl->renderer->ResetCameraClippingRange();
+  };
   impl_->window->GetInteractor()->SetInteractorStyle(style);
   impl_->marker->SetOrientationMarker(impl_->axes);
   impl_->marker->SetInteractor(impl_->window->GetInteractor());
@@ -330,7 +337,10 @@ void View3D::SetAxes(const std::string& space) {
   impl_->axes->SetZAxisLabelText(labels[2]);
 }
 
-void View3D::ResetCamera() { impl_->renderer->ResetCamera(); }
+void View3D::ResetCamera() {
+  impl_->renderer->ResetCamera();
+  impl_->SaveHome();
+}
 
 void View3D::LookFrom(const Eigen::Isometry3d& camera_from_world, const Eigen::Matrix3d& K, int height) {
   const Eigen::Isometry3d world_from_camera = camera_from_world.inverse();
@@ -344,11 +354,18 @@ void View3D::LookFrom(const Eigen::Isometry3d& camera_from_world, const Eigen::M
   camera->SetViewUp(-down.x(), -down.y(), -down.z());  // image y points down
   camera->SetViewAngle(2.0 * std::atan(0.5 * height / K(1, 1)) * 180.0 / M_PI);
   impl_->renderer->ResetCameraClippingRange();
+  impl_->SaveHome();
 }
 
 void View3D::Render() { impl_->window->Render(); impl_->widget->update(); }
 
 int View3D::layers() const { return impl_->layers; }
+
+Eigen::Vector3d View3D::CameraPosition() const {
+  double p[3];
+  impl_->renderer->GetActiveCamera()->GetPosition(p);
+  return {p[0], p[1], p[2]};
+}
 
 double View3D::SceneDiagonal() const { return impl_->diagonal; }
 

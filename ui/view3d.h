@@ -1,6 +1,6 @@
 // A 3D view of the workstation (issue 9): a QVTKOpenGLNativeWidget with 3D Slicer's mouse habits
 // (left-drag rotates, right-drag or the wheel zooms, middle-drag or Shift+left-drag pans, `r`
-// resets the view; a double-click asks the page to maximise the view), the case's surfaces, FEM
+// returns to the view the page set up; a double-click asks the page to maximise the view), the case's surfaces, FEM
 // meshes, point clouds and camera frusta as layers, and the scanner frame's RAS/LPS axes.
 // VTK stays behind this header (pimpl): pages include Qt only, which keeps the build fast.
 #pragma once
@@ -44,10 +44,12 @@ class View3D : public QWidget {
   void SetAxes(const std::string& space);
   void ResetCamera();
   // Looks through a pinhole camera (K, height in pixels) at `camera_from_world`: what that keyframe
-  // saw, the scene's clipping range reset. `r` still resets to the overview.
+  // saw, the scene's clipping range reset. Like ResetCamera, it sets the view `r` returns to.
   void LookFrom(const Eigen::Isometry3d& camera_from_world, const Eigen::Matrix3d& K, int height);
   void Render();
   int layers() const;
+  // The VTK camera's position (world units): for tests of the interaction.
+  Eigen::Vector3d CameraPosition() const;
   // The last file's bounds diagonal (world units), 0 before any layer: for frustum sizes.
   double SceneDiagonal() const;
 

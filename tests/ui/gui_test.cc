@@ -19,6 +19,7 @@
 #include <QPlainTextEdit>
 #include <QProgressBar>
 #include <QPushButton>
+#include <QSlider>
 #include <QTabWidget>
 #include <QThreadPool>
 #include <QTimer>
@@ -31,11 +32,13 @@
 #include "core/pipeline/stages.h"
 #include "core/track/tracker.h"
 #include "ui/convergence_plot.h"
+#include "ui/view3d.h"
 #include "ui/gui.h"
 #include "ui/main_window.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
 #include "core/io/case_manifest.h"
+#include "core/io/label_volume.h"
 #include "core/io/video.h"
 #include "core/track/live.h"
 
@@ -322,6 +325,86 @@ class GuiTest : public QObject {
     QVERIFY(RunAndWait(w.Page("prepare")));
     const auto model = nlohmann::json::parse(resectar::base::ReadFileBytes(c / "model" / "model.json"));
     QCOMPARE(model["tumours"][0]["margin_mm"].get<double>(), 7.5);
+  }
+
+  // A label-volume case: its slices with the labels named; then the 3D view's Slicer habits
+  // (a double-click maximises it, again restores) and Esc cancelling a run.
+  void LabelSlicesMaximiseAndEsc() {
+    QTemporaryDir tmp;
+    resectar::phantom::PhantomOptions o;
+    o.preop_only = true;
+    o.label_volume = true;
+    const fs::path c = fs::path(tmp.path().toStdString()) / "labels";
+    QVERIFY(resectar::pipeline::RunPhantom(c, o).ok());
+    const auto volume = resectar::io::ReadLabelVolume(c / resectar::io::LoadCase(c).label_volume);
+    int tumour_k = -1;  // a slice through T1 (label 2)
+    for (int k = 0; k < volume.size[2] && tumour_k < 0; ++k)
+      for (int j = 0; j < volume.size[1] && tumour_k < 0; ++j)
+        for (int i = 0; i < volume.size[0]; ++i)
+          if (volume.at(i, j, k) == 2) {
+            tumour_k = k;
+            break;
+          }
+    QVERIFY(tumour_k >= 0);
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    QVERIFY(w.ShowStep("prepare"));
+    QVERIFY(w.ShowView("prepare", "Label slices"));
+    w.show();
+    QVERIFY(QTest::qWaitForWindowExposed(&w));
+    auto* slider = w.findChild<QSlider*>("slice");
+    QVERIFY(slider && slider->isEnabled());
+    QCOMPARE(slider->maximum(), volume.size[2] - 1);
+    slider->setValue(tumour_k);
+    const QString text = w.findChild<QLabel*>("slice-label")->text();
+    QVERIFY2(text.contains("kidney") && text.contains("T1"), qPrintable(text));
+    const QImage shot = w.grab().toImage();
+    const QRect views = InWindow(w.Page("prepare")->views());
+    QVERIFY(FindColour(shot, views, QColor(205, 120, 100)).x() >= 0);  // the organ's outline
+    QVERIFY(FindColour(shot, views, QColor(200, 40, 220)).x() >= 0);   // the tumour's
+
+    // The model view: a left-drag rotates, `r` resets; a double-click maximises it (the controls
+    // and the step bar go), again restores.
+    StagePage* page = w.Page("prepare");
+    QVERIFY(RunAndWait(page));
+    QVERIFY(w.ShowView("prepare", "Model"));
+    QTest::qWait(100);
+    auto* view = w.findChild<resectar::ui::View3D*>("model-view");
+    QVERIFY(view);
+    auto* vtk = view->findChild<QWidget*>();
+    QVERIFY(vtk);
+    const Eigen::Vector3d home = view->CameraPosition();
+    {
+      const QPoint from = vtk->rect().center(), to = from + QPoint(150, 40);
+      QMouseEvent press(QEvent::MouseButtonPress, from, Qt::LeftButton, Qt::LeftButton, Qt::NoModifier);
+      QCoreApplication::sendEvent(vtk, &press);
+      for (int i = 1; i <= 10; ++i) {
+        QMouseEvent move(QEvent::MouseMove, from + (to - from) * i / 10, Qt::NoButton, Qt::LeftButton, Qt::NoModifier);
+        QCoreApplication::sendEvent(vtk, &move);
+      }
+      QMouseEvent release(QEvent::MouseButtonRelease, to, Qt::LeftButton, Qt::NoButton, Qt::NoModifier);
+      QCoreApplication::sendEvent(vtk, &release);
+    }
+    const Eigen::Vector3d rotated = view->CameraPosition();
+    QVERIFY2((rotated - home).norm() > 1e-3 * home.norm(), "a left-drag did not move the camera");
+    QTest::keyClick(vtk, 'r');
+    QVERIFY2((view->CameraPosition() - home).norm() < 1e-6 * home.norm(), "r did not reset the view");
+    QTest::mouseDClick(vtk, Qt::LeftButton, Qt::NoModifier, vtk->rect().center());
+    QVERIFY(page->maximised());
+    QVERIFY(w.findChild<QListWidget*>("steps")->isHidden());
+    QTest::mouseDClick(vtk, Qt::LeftButton, Qt::NoModifier, vtk->rect().center());
+    QVERIFY(!page->maximised());
+    QVERIFY(!w.findChild<QListWidget*>("steps")->isHidden());
+
+    // Esc cancels a run; the model stays.
+    const auto before = ModelHashes(c);
+    QVERIFY(page->Run());
+    QTest::keyClick(page, Qt::Key_Escape);
+    QElapsedTimer t;
+    t.start();
+    while (page->running() && t.elapsed() < 60000) QCoreApplication::processEvents(QEventLoop::AllEvents, 50);
+    QCOMPARE(page->last_result()->status, resectar::pipeline::StageStatus::kCancelled);
+    QVERIFY(ModelHashes(c) == before);
   }
 
   void RunAllStopsWhereAnInputIsMissing() {
