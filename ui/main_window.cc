@@ -13,7 +13,9 @@
 #include <QPushButton>
 #include <QSettings>
 #include <QStackedWidget>
+#include <QHeaderView>
 #include <QTabWidget>
+#include <QTableWidget>
 #include <QVBoxLayout>
 
 #include "core/base/error.h"
@@ -22,6 +24,7 @@
 #include "core/pipeline/readiness.h"
 #include "core/pipeline/stages.h"
 #include "core/reg/register.h"
+#include "ui/background.h"
 #include "ui/convergence_plot.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
@@ -158,6 +161,16 @@ QWidget* MainWindow::MakeCasePage() {
   recent_->setMaximumHeight(120);
   layout->addWidget(recent_);
   layout->addWidget(MakeRunAll());
+  layout->addWidget(new QLabel("Stages: the last result of each, its warnings, and the inputs changed since it ran (stale):"));
+  stages_ = new QTableWidget(0, 5);
+  stages_->setObjectName("stages");
+  stages_->setHorizontalHeaderLabels({"Stage", "Result", "Took", "Warnings", "Stale: inputs changed since"});
+  stages_->horizontalHeader()->setStretchLastSection(true);
+  stages_->verticalHeader()->setVisible(false);
+  stages_->setEditTriggers(QAbstractItemView::NoEditTriggers);
+  stages_->setSelectionMode(QAbstractItemView::NoSelection);
+  stages_->setMinimumHeight(250);
+  layout->addWidget(stages_, 1);
   layout->addWidget(new QLabel("Summary (as `resectar info` gives it):"));
   summary_ = new QPlainTextEdit;
   summary_->setObjectName("summary");
@@ -171,7 +184,9 @@ QWidget* MainWindow::MakeCasePage() {
   connect(recent_, &QListWidget::itemDoubleClicked, this,
           [this](QListWidgetItem* item) { OpenCase(item->text().toStdString()); });
   QSettings settings;  // the application organisation (tests use their own)
-  for (const QString& r : settings.value("recent_cases").toStringList()) recent_->addItem(r);
+  for (const QString& r : settings.value("recent_cases").toStringList()) {
+    if (io::IsCaseFolder(r.toStdString())) recent_->addItem(r);  // a case moved or deleted is not offered
+  }
   return w;
 }
 
@@ -277,7 +292,9 @@ void MainWindow::RememberRecent(const fs::path& dir) {
   while (list.size() > 10) list.removeLast();
   settings.setValue("recent_cases", list);
   recent_->clear();
-  for (const QString& r : list) recent_->addItem(r);
+  for (const QString& r : list) {
+    if (io::IsCaseFolder(r.toStdString())) recent_->addItem(r);
+  }
 }
 
 bool MainWindow::OpenCase(const fs::path& dir) {
@@ -303,6 +320,11 @@ void MainWindow::Refresh() {
   if (!case_dir_.empty()) {
     const io::Description d = io::Describe(case_dir_);
     summary_->setPlainText(QString::fromStdString(d.ToText()));
+    // The stages' states hash their inputs (the videos too): on a worker.
+    const fs::path c = case_dir_;
+    InBackground<std::vector<pipeline::StageState>>(
+        this, &stage_loads_, [c] { return pipeline::StageStates(c); },
+        [this](std::vector<pipeline::StageState> states, const std::string&) { ShowStageStates(states); });
   }
   for (std::size_t i = 0; i < Steps().size(); ++i) {
     const std::string name = Steps()[i].name;
@@ -325,6 +347,39 @@ void MainWindow::Refresh() {
     if (stage_pages_[i]) stage_pages_[i]->SetMissing(missing);
     if (name == "live") live_->SetMissing(missing);
   }
+}
+
+void MainWindow::ShowStageStates(const std::vector<pipeline::StageState>& states) {
+  stages_->setRowCount(static_cast<int>(states.size()));
+  for (int i = 0; i < static_cast<int>(states.size()); ++i) {
+    const auto& s = states[i];
+    auto cell = [&](int col, const QString& text, const QColor& colour = QColor()) {
+      auto* item = new QTableWidgetItem(text);
+      if (colour.isValid()) item->setForeground(colour);
+      stages_->setItem(i, col, item);
+    };
+    cell(0, QString::fromStdString(s.stage));
+    if (!s.error.empty()) {
+      cell(1, QString::fromStdString("unreadable report: " + s.error), QColor("#c0392b"));
+      continue;
+    }
+    if (!s.has_report) {
+      cell(1, "not run", QColor("#7f8c99"));
+      for (int col = 2; col < 5; ++col) cell(col, "");
+      continue;
+    }
+    const QColor colour = s.status == "failed" ? QColor("#c0392b") : s.status == "warning" ? QColor("#b9770e") : QColor("#1e8449");
+    cell(1, QString::fromStdString(s.status + ": " + s.message), colour);
+    cell(2, QString("%1 s").arg(s.elapsed_s, 0, 'f', 1));
+    QString warnings;
+    for (const auto& w : s.warnings) warnings += (warnings.isEmpty() ? "" : "; ") + QString::fromStdString(w);
+    cell(3, warnings.isEmpty() ? "none" : warnings, warnings.isEmpty() ? QColor() : QColor("#b9770e"));
+    QString changed;
+    for (const auto& f : s.changed_inputs) changed += (changed.isEmpty() ? "" : ", ") + QString::fromStdString(f);
+    cell(4, changed.isEmpty() ? "up to date" : "STALE: " + changed, changed.isEmpty() ? QColor() : QColor("#c0392b"));
+  }
+  stages_->resizeColumnsToContents();
+  stage_states_ = states;
 }
 
 bool MainWindow::ShowStep(const std::string& name) {

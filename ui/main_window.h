@@ -9,11 +9,14 @@
 
 #include <QMainWindow>
 
+#include "core/pipeline/readiness.h"
 #include "core/pipeline/stage.h"
+#include "ui/background.h"
 
 class QListWidget;
 class QPlainTextEdit;
 class QStackedWidget;
+class QTableWidget;
 class QLabel;
 class QProgressBar;
 class QPushButton;
@@ -60,10 +63,13 @@ class MainWindow : public QMainWindow {
   bool running_all() const { return run_all_next_ >= 0; }
   const QLabel* run_all_status() const { return run_all_status_; }
   static const std::vector<std::string>& RunAllStages();
+  // The stages' states as the Case step last showed them (filled off the GUI thread).
+  const std::vector<pipeline::StageState>& stage_states() const { return stage_states_; }
 
  private:
   QWidget* MakeCasePage();
   QWidget* MakeRunAll();
+  void ShowStageStates(const std::vector<pipeline::StageState>& states);
   void RunAllStart();
   void RunAllEnd();
   void RunAllProgress(const std::string& stage, double f, const std::string& message);
@@ -85,6 +91,9 @@ class MainWindow : public QMainWindow {
   std::vector<QProgressBar*> run_all_bars_;
   std::vector<QLabel*> run_all_phases_;
   int run_all_next_ = -1;  // the stage Run all is at, -1 when idle
+  QTableWidget* stages_ = nullptr;
+  std::vector<pipeline::StageState> stage_states_;
+  LoadGeneration stage_loads_;
 };
 
 }  // namespace resectar::ui

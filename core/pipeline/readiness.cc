@@ -4,6 +4,7 @@
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
+#include "core/base/report.h"
 #include "core/base/sha256.h"
 #include "core/io/case_manifest.h"
 #include "core/pipeline/stage.h"
@@ -51,6 +52,34 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
   if (stage == "overlay") return has("tracking/poses.csv") ? "" : "no tracked poses: run track";
   if (stage == "evaluate") return m.ground_truth.empty() ? "the case has no ground truth (phantoms only)" : "";
   return "unknown stage '" + stage + "'";
+}
+
+std::vector<StageState> StageStates(const fs::path& case_dir) {
+  std::vector<StageState> out;
+  for (const char* stage : {"prepare", "reconstruct", "annotate", "register", "track", "overlay", "evaluate"}) {
+    StageState s;
+    s.stage = stage;
+    std::error_code ec;
+    if (fs::exists(case_dir / "reports" / (std::string(stage) + ".json"), ec)) {
+      try {
+        const base::Report r = base::ReadReport(case_dir, stage);
+        s.has_report = true;
+        s.status = r.status;
+        s.message = r.message;
+        s.warnings = r.warnings;
+        s.elapsed_s = r.elapsed_s;
+        for (const auto& in : r.inputs) {
+          if (in.sha256.empty()) continue;  // not a file (camera:N)
+          const fs::path f = case_dir / in.path;
+          if (!fs::is_regular_file(f, ec) || base::Sha256File(f) != in.sha256) s.changed_inputs.push_back(in.path);
+        }
+      } catch (const std::exception& e) {
+        s.error = e.what();
+      }
+    }
+    out.push_back(std::move(s));
+  }
+  return out;
 }
 
 namespace {

@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <string>
+#include <vector>
 
 namespace resectar::pipeline {
 
@@ -20,5 +21,21 @@ std::string MissingInputs(const std::string& stage, const std::filesystem::path&
 // AcceptRegistration throws base::InputError when the case has no registration.
 void AcceptRegistration(const std::filesystem::path& case_dir);
 bool RegistrationAccepted(const std::filesystem::path& case_dir);
+
+// A stage's last result as its report tells it, and whether it is stale: the GUI's Case step.
+struct StageState {
+  std::string stage;                       // "prepare", ...
+  bool has_report = false;
+  std::string status;                      // the report's: ok, warning, failed
+  std::string message;
+  std::vector<std::string> warnings;
+  double elapsed_s = 0.0;
+  std::vector<std::string> changed_inputs;  // case-relative inputs changed or gone since it ran
+  std::string error;                        // an unreadable report, said
+};
+// Every stage that writes a report into a case (prepare, reconstruct, annotate, register, track,
+// overlay, evaluate), in that order. Hashes the recorded inputs (the videos too: seconds for
+// large ones — call it off the GUI thread). Never throws.
+std::vector<StageState> StageStates(const std::filesystem::path& case_dir);
 
 }  // namespace resectar::pipeline

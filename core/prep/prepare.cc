@@ -163,6 +163,9 @@ void ReadSegmentation(PrepareContext& c) {
     return entry ? entry->margin_mm : 5.0;
   };
   c.label_volumes = json::object();
+  // case.json gives the margins, the organ type (materials) and the space: an input too, so a
+  // margin edited there makes the model stale.
+  c.result.inputs.push_back("case.json");
   if (!c.manifest.organ.empty()) {
     c.organ.name = "organ";
     c.organ.source = c.manifest.organ;

@@ -314,6 +314,17 @@ class GuiTest : public QObject {
     auto* spin = w.findChild<QDoubleSpinBox*>(QString::fromStdString("margin-" + manifest.tumours[0].name));
     QVERIFY(spin);
     QCOMPARE(spin->value(), manifest.tumours[0].margin_mm);
+    QVERIFY(RunAndWait(w.Page("prepare")));
+    auto prepare_state = [&w] {
+      QThreadPool::globalInstance()->waitForDone(30000);  // the Case step's states are read off the GUI thread
+      QCoreApplication::processEvents();
+      for (const auto& st : w.stage_states())
+        if (st.stage == "prepare") return st;
+      return resectar::pipeline::StageState();
+    };
+    QVERIFY(prepare_state().has_report && prepare_state().changed_inputs.empty());
+    spin = w.findChild<QDoubleSpinBox*>(QString::fromStdString("margin-" + manifest.tumours[0].name));  // rebuilt after the run
+    QVERIFY(spin);
     spin->setValue(7.5);
     auto* save = w.findChild<QPushButton*>("save-margins");
     QVERIFY(save && save->isEnabled());
@@ -321,6 +332,8 @@ class GuiTest : public QObject {
     const auto saved = resectar::io::LoadCase(c);
     QCOMPARE(saved.tumours[0].margin_mm, 7.5);
     for (std::size_t i = 1; i < saved.tumours.size(); ++i) QCOMPARE(saved.tumours[i].margin_mm, manifest.tumours[i].margin_mm);
+    // The model is stale now (case.json is one of its inputs), and the Case step says so.
+    QCOMPARE(prepare_state().changed_inputs, std::vector<std::string>{"case.json"});
     // Prepare then builds that margin.
     QVERIFY(RunAndWait(w.Page("prepare")));
     const auto model = nlohmann::json::parse(resectar::base::ReadFileBytes(c / "model" / "model.json"));
