@@ -18,6 +18,7 @@
 
 #include "core/base/error.h"
 #include "core/io/case_manifest.h"
+#include "core/io/ports.h"
 #include "core/io/video.h"
 #include "core/track/live.h"
 #include "ui/options_form.h"
@@ -153,12 +154,13 @@ LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   controls_->setFixedWidth(330);
   auto* controls_layout = new QVBoxLayout(controls_);
   controls_layout->addWidget(new QLabel("<b>Layers</b>"));
-  controls_layout->addWidget(new OptionsForm(&overlay_set_, [this](const std::string& error) {
+  layers_form_ = new OptionsForm(&overlay_set_, [this](const std::string& error) {
     if (!error.empty()) return;
     std::lock_guard<std::mutex> lock(overlay_mutex_);
     shared_overlay_ = gui_overlay_;
     ++overlay_version_;
-  }));
+  });
+  controls_layout->addWidget(layers_form_);
   controls_layout->addStretch(1);
   middle->addWidget(controls_);
   layout->addLayout(middle, 1);
@@ -179,6 +181,16 @@ void LivePage::SetCase(const fs::path& case_dir) {
   Stop();
   case_dir_ = case_dir;
   session_.reset();
+  // The port: every port's rings, or one of the case's ports.
+  std::vector<std::pair<std::string, QString>> ports = {{"", "every port"}};
+  try {
+    const io::CaseManifest m = io::LoadCase(case_dir);
+    if (!m.ports.empty() && fs::exists(case_dir / m.ports))
+      for (const auto& p : io::ReadPorts(case_dir / m.ports).ports) ports.emplace_back(p.name, QString::fromStdString(p.name));
+  } catch (const std::exception&) {
+    // no ports to offer: the rings are every port's (the overlay says why it draws none)
+  }
+  layers_form_->SetChoices("port", ports);
 }
 
 void LivePage::SetMissing(const std::string& missing) {

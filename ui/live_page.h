@@ -31,6 +31,8 @@ namespace resectar::ui {
 
 namespace fs = std::filesystem;
 
+class OptionsForm;
+
 // A deep copy of a BGR image as a QImage.
 QImage ToQImage(const cv::Mat& bgr);
 
@@ -135,6 +137,7 @@ class LivePage : public QWidget {
   LiveStats stats_;
   QWidget* chrome_;
   QWidget* controls_;
+  OptionsForm* layers_form_;
   // The layer controls: the form edits gui_overlay_ (GUI thread); each change is copied to
   // shared_overlay_ under the mutex and bumps the version the renderer is rebuilt for.
   guide::OverlayOptions gui_overlay_, shared_overlay_;

@@ -7,6 +7,9 @@
 #include <QComboBox>
 #include <QDoubleSpinBox>
 #include <QFormLayout>
+#include <QHBoxLayout>
+#include <QSignalBlocker>
+#include <QSlider>
 #include <QLabel>
 #include <QLineEdit>
 #include <QSpinBox>
@@ -30,8 +33,8 @@ double Clamp(double v, double lo) { return std::isfinite(v) ? v : lo; }
 }  // namespace
 
 OptionsForm::OptionsForm(base::OptionSet* set, std::function<void(const std::string&)> on_error, QWidget* parent)
-    : QWidget(parent) {
-  auto* layout = new QFormLayout(this);
+    : QWidget(parent), set_(set), on_error_(on_error) {
+  auto* layout = layout_ = new QFormLayout(this);
   layout->setFieldGrowthPolicy(QFormLayout::AllNonFixedFieldsGrow);
   // Every edit goes through the declaration; a refused value is reported, an accepted one clears it.
   auto guarded = [on_error](const std::function<void()>& store) {
@@ -89,6 +92,27 @@ OptionsForm::OptionsForm(base::OptionSet* set, std::function<void(const std::str
         spin->setValue(value.get<double>());
         QObject::connect(spin, QOverload<double>::of(&QDoubleSpinBox::valueChanged), [apply, name](double v) { apply(name, v); });
         w = spin;
+        if (info.min == 0.0 && info.max == 1.0) {  // a fraction (an opacity): a slider beside its value
+          spin->setDecimals(2);
+          spin->setSingleStep(0.05);
+          auto* row = new QWidget;
+          auto* h = new QHBoxLayout(row);
+          h->setContentsMargins(0, 0, 0, 0);
+          auto* slider = new QSlider(Qt::Horizontal);
+          slider->setRange(0, 100);
+          slider->setValue(static_cast<int>(std::lround(100 * spin->value())));
+          slider->setObjectName(QString::fromStdString("slider-" + name));
+          QObject::connect(slider, &QSlider::valueChanged, spin, [spin](int v) { spin->setValue(v / 100.0); });
+          QObject::connect(spin, QOverload<double>::of(&QDoubleSpinBox::valueChanged), slider, [slider](double v) {
+            const QSignalBlocker block(slider);
+            slider->setValue(static_cast<int>(std::lround(100 * v)));
+          });
+          h->addWidget(slider, 1);
+          h->addWidget(spin);
+          spin->setObjectName(QString::fromStdString("option-" + name));
+          spin->setToolTip(QString::fromStdString(info.HelpText()));
+          w = row;
+        }
         break;
       }
       case base::OptionType::kEnum: {
@@ -119,11 +143,39 @@ OptionsForm::OptionsForm(base::OptionSet* set, std::function<void(const std::str
       }
     }
     w->setToolTip(QString::fromStdString(info.HelpText()));
-    w->setObjectName(QString::fromStdString("option-" + name));
+    if (w->objectName().isEmpty()) w->setObjectName(QString::fromStdString("option-" + name));
     auto* label = new QLabel(Label(info));
     label->setToolTip(QString::fromStdString(info.HelpText()));
     layout->addRow(label, w);
   }
+}
+
+bool OptionsForm::SetChoices(const std::string& name, const std::vector<std::pair<std::string, QString>>& choices) {
+  base::OptionField* f = set_->Find(name);
+  if (!f || f->info.type != base::OptionType::kString) return false;
+  auto* old = findChild<QWidget*>(QString::fromStdString("option-" + name));
+  if (!old) return false;
+  auto* combo = new QComboBox;
+  const nlohmann::json value = f->get();
+  const std::string current = value.is_string() ? value.get<std::string>() : "";
+  for (const auto& [v, label] : choices) combo->addItem(label, QString::fromStdString(v));
+  const int at = combo->findData(QString::fromStdString(current));
+  if (at >= 0) combo->setCurrentIndex(at);
+  combo->setObjectName(old->objectName());
+  combo->setToolTip(old->toolTip());
+  base::OptionSet* set = set_;
+  auto on_error = on_error_;
+  QObject::connect(combo, qOverload<int>(&QComboBox::currentIndexChanged), [set, on_error, combo, name](int) {
+    try {
+      set->SetJson(name, combo->currentData().toString().toStdString());
+      if (on_error) on_error("");
+    } catch (const base::Error& e) {
+      if (on_error) on_error(e.what());
+    }
+  });
+  delete layout_->replaceWidget(old, combo);
+  delete old;
+  return true;
 }
 
 }  // namespace resectar::ui

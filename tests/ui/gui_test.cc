@@ -13,6 +13,7 @@
 #include <QApplication>
 #include <QImage>
 #include <QCheckBox>
+#include <QComboBox>
 #include <QDoubleSpinBox>
 #include <QLabel>
 #include <QListWidget>
@@ -39,6 +40,7 @@
 #include "ui/stage_page.h"
 #include "core/io/case_manifest.h"
 #include "core/io/label_volume.h"
+#include "core/io/ports.h"
 #include "core/io/video.h"
 #include "core/track/live.h"
 
@@ -278,6 +280,30 @@ class GuiTest : public QObject {
       }
     QCOMPARE(differ_plain, 0);
     QVERIFY(differ_first > 100);  // the wireframe is gone
+
+    // The port choice offers the case's ports; one port's rings are what a renderer for that port draws.
+    auto* port = w.Live()->findChild<QComboBox*>("option-port");
+    QVERIFY(port);
+    QCOMPARE(port->count(), 1 + static_cast<int>(resectar::io::ReadPorts(c / "ports.json").ports.size()));
+    port->setCurrentIndex(port->findData(QString("left")));
+    QVERIFY(port->currentIndex() > 0);
+    const auto third = w.Live()->ShowFrame(30);
+    resectar::guide::OverlayOptions left = no_wire;
+    left.port = "left";
+    resectar::guide::OverlayRenderer left_renderer(live.scene, live.camera, left);
+    cv::Mat expected_left = frame.clone();
+    left_renderer.Draw(&expected_left, third.tracked.camera_from_reference, {true, resectar::track::StatusText(third.tracked)});
+    const QImage img3 = w.Live()->view()->frame();
+    int differ_left = 0, differ_all = 0;
+    for (int y = 0; y < expected.rows; y += 3)
+      for (int x = 0; x < expected.cols; x += 3) {
+        const cv::Vec3b e = expected_left.at<cv::Vec3b>(y, x);
+        const QColor q = img3.pixelColor(x, y);
+        differ_left += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
+        differ_all += img3.pixelColor(x, y) != img2.pixelColor(x, y);
+      }
+    QCOMPARE(differ_left, 0);
+    QVERIFY(differ_all > 50);  // the right port's rings are gone
   }
 
   // A frame without a confident pose (the lens-cleaning blackout) shows no model: the centre of
