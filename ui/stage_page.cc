@@ -118,7 +118,7 @@ void StagePage::AddView(const QString& title, QWidget* view, std::function<void(
 }
 
 void StagePage::ToggleMaximised() {
-  const bool maximise = left_->isVisible();
+  const bool maximise = !left_->isHidden();
   left_->setVisible(!maximise);
   if (on_maximised) on_maximised(maximise);
 }
