@@ -27,6 +27,7 @@ PACKAGES=(
   libceres-dev        # least squares: the registration's residual blocks (core/reg)
   libsuitesparse-dev  # CHOLMOD: the registration's sparse Cholesky (core/reg)
   tetgen              # conforming tet meshes, run as a program (AGPL-3: never linked)
+  calculix-ccx        # the phantoms' independent hyperelastic FEM (issue 11), run as a program; 2.20 (checked below)
   libcli11-dev        # command-line parsing
   libgtest-dev        # unit tests
   libgmock-dev
@@ -69,6 +70,12 @@ if [ ${#missing[@]} -gt 0 ]; then
     || { echo "setup: error: apt-get install failed for: ${missing[*]}" >&2; exit 1; }
 else
   echo "setup: all ${#PACKAGES[@]} packages present"
+fi
+
+# The phantoms' FEM truth is reproducible byte for byte with one CalculiX version: Debian 12's.
+ccx_version=$(ccx -v 2>/dev/null | sed -n 's/.*Version \([0-9.]*\).*/\1/p' | head -1)
+if [ "$ccx_version" != "2.20" ]; then
+  echo "setup: warning: ccx is version '${ccx_version:-none}', not 2.20: simulated phantoms may differ from the committed sample's" >&2
 fi
 
 jobs=$(nproc 2>/dev/null || echo 2)

@@ -1,8 +1,9 @@
 # core/phantom: synthetic cases with ground truth (textured scene, videos, deformation truth).
 add_library(resectar_phantom STATIC
   annotate_sim.cc annotate_sim.h
+  calculix.cc calculix.h
   noise.cc noise.h
   phantom.cc phantom.h
 )
-target_link_libraries(resectar_phantom PUBLIC resectar_base resectar_geometry resectar_io resectar_guide
+target_link_libraries(resectar_phantom PUBLIC resectar_base resectar_geometry resectar_io resectar_guide resectar_prep
   PRIVATE opencv_imgproc opencv_videoio)

@@ -1,6 +1,7 @@
 #include "core/prep/tetgen.h"
 
 #include <Eigen/Dense>
+#include <memory>
 #include <sstream>
 
 #include "core/base/error.h"
@@ -8,6 +9,7 @@
 #include "core/base/log.h"
 #include "core/base/options.h"
 #include "core/base/process.h"
+#include "core/geometry/surface_repair.h"
 
 namespace resectar::prep {
 
@@ -116,6 +118,168 @@ TetgenMesh RunTetgen(const geometry::TriMesh& surface, const std::string& name,
     if (D.determinant() < 0) std::swap(m.T(t, 1), m.T(t, 2));
   }
   progress.Report(1.0, "tetgen: " + std::to_string(m.T.rows()) + " tetrahedra");
+  return m;
+}
+
+}  // namespace resectar::prep
+
+namespace resectar::prep {
+
+const int kC3D10Edges[6][2] = {{0, 1}, {1, 2}, {2, 0}, {0, 3}, {1, 3}, {2, 3}};
+
+namespace {
+
+// A point well inside the solid bounded by `shell` and outside every surface of `exclude`:
+// the deepest of candidates just inside the faces (a phantom's tumours are blobs, an organ's
+// inside is everything minus its tumours, so a centroid alone would not do).
+bool InteriorPoint(const geometry::TriMesh& shell, const std::vector<const geometry::TriMesh*>& exclude,
+                   Eigen::Vector3d* point) {
+  const geometry::SurfaceQuery q(shell);
+  std::vector<std::unique_ptr<geometry::SurfaceQuery>> ex;
+  for (const auto* e : exclude) ex.push_back(std::make_unique<geometry::SurfaceQuery>(*e));
+  std::vector<Eigen::Vector3d> candidates = {shell.V.colwise().mean().transpose()};
+  const Eigen::Index step = std::max<Eigen::Index>(1, shell.F.rows() / 200);
+  for (Eigen::Index f = 0; f < shell.F.rows(); f += step) {
+    const Eigen::Vector3d a = shell.V.row(shell.F(f, 0)), b = shell.V.row(shell.F(f, 1)), c = shell.V.row(shell.F(f, 2));
+    const Eigen::Vector3d n = (b - a).cross(c - a).normalized(), centre = (a + b + c) / 3.0;
+    for (double d : {0.5, 1.0, 2.0, 4.0}) candidates.push_back(centre - d * n);
+  }
+  double best = 0.0;
+  bool found = false;
+  for (const auto& p : candidates) {
+    double depth = q.SignedDistance(p);  // negative inside
+    if (depth >= 0) continue;
+    bool excluded = false;
+    for (const auto& e : ex) {
+      const double d = e->SignedDistance(p);
+      excluded = excluded || d <= 0;
+      depth = std::max(depth, -d);  // distance to the excluded shells counts as well
+    }
+    if (excluded || depth >= best) continue;
+    best = depth;
+    *point = p;
+    found = true;
+  }
+  return found;
+}
+
+}  // namespace
+
+QuadraticTetMesh RunTetgenQuadratic(const geometry::TriMesh& outer, const std::vector<geometry::TriMesh>& inner,
+                                    const std::string& name, const TetgenOptions& options, bool keep_boundary,
+                                    const fs::path& work_dir, const base::Progress& progress) {
+  base::CheckOptions(options, "tetgen");
+  fs::create_directories(work_dir);
+  // One PLC: the outer surface and every inner shell as facets, a region seed with an attribute
+  // per solid (1: the outer solid minus the shells, k + 1: shell k).
+  std::vector<const geometry::TriMesh*> shells = {&outer};
+  for (const auto& t : inner) shells.push_back(&t);
+  std::vector<Eigen::Vector3d> seeds;
+  for (std::size_t s = 0; s < shells.size(); ++s) {
+    std::vector<const geometry::TriMesh*> exclude;
+    if (s == 0) exclude.assign(shells.begin() + 1, shells.end());
+    Eigen::Vector3d p;
+    if (!InteriorPoint(*shells[s], exclude, &p)) {
+      throw base::InputError(name + (s == 0 ? ": no point inside the organ outside its tumours"
+                                            : ": no interior point in tumour surface " + std::to_string(s)));
+    }
+    seeds.push_back(p);
+  }
+  std::ostringstream o;
+  o.precision(17);
+  Eigen::Index nv = 0, nf = 0;
+  for (const auto* m : shells) nv += m->V.rows(), nf += m->F.rows();
+  o << "# " << name << "\n" << nv << " 3 0 0\n";
+  Eigen::Index base_index = 0;
+  std::vector<Eigen::Index> offsets;
+  for (const auto* m : shells) {
+    offsets.push_back(base_index);
+    for (Eigen::Index i = 0; i < m->V.rows(); ++i)
+      o << base_index + i << ' ' << m->V(i, 0) << ' ' << m->V(i, 1) << ' ' << m->V(i, 2) << '\n';
+    base_index += m->V.rows();
+  }
+  o << nf << " 1\n";  // facets with a boundary marker: the shell's index + 1
+  for (std::size_t s = 0; s < shells.size(); ++s) {
+    const auto* m = shells[s];
+    for (Eigen::Index f = 0; f < m->F.rows(); ++f)
+      o << "3 " << offsets[s] + m->F(f, 0) << ' ' << offsets[s] + m->F(f, 1) << ' ' << offsets[s] + m->F(f, 2) << ' '
+        << s + 1 << '\n';
+  }
+  o << "0\n" << seeds.size() << "\n";
+  for (std::size_t s = 0; s < seeds.size(); ++s)
+    o << s + 1 << ' ' << seeds[s].x() << ' ' << seeds[s].y() << ' ' << seeds[s].z() << ' ' << s + 1 << " -1\n";
+  const fs::path smesh = work_dir / "solid.smesh";
+  base::WriteFileAtomic(smesh, o.str());
+  std::ostringstream switches;
+  switches << "-pzQAo2" << (keep_boundary ? "Y" : "") << "q" << options.radius_edge_ratio;
+  if (options.max_volume_mm3 > 0) switches << "a" << options.max_volume_mm3;
+  base::ProcessOptions p;
+  p.argv = {"tetgen", switches.str(), smesh.string()};
+  p.debian_package = "tetgen";
+  p.timeout_s = options.timeout_s;
+  p.cancel = progress.token();
+  std::vector<std::string> intersections;
+  p.on_line = [&](const std::string& line) {
+    base::LogDebug() << "tetgen: " << line;
+    if (line.find("ntersect") != std::string::npos) intersections.push_back(line);
+  };
+  progress.Report(0.0, "tetgen: meshing " + name + " (quadratic)");
+  const base::ProcessResult r = base::RunProcess(p);
+  if (r.cancelled) throw base::CancelledError();
+  if (r.timed_out)
+    throw base::ExternalProgramError("tetgen did not finish meshing " + name + " within " +
+                                     std::to_string(static_cast<int>(options.timeout_s)) + " s");
+  const fs::path node = work_dir / "solid.1.node", ele = work_dir / "solid.1.ele";
+  std::error_code ec;
+  if (!r.ok() || !fs::exists(ele, ec)) {
+    std::string why = intersections.empty() ? " (exit code " + std::to_string(r.exit_code) + ")" : ": " + intersections.front();
+    throw base::ExternalProgramError("tetgen refused the surfaces of " + name + why + "; its output is in the log");
+  }
+  int dims = 0, per = 0;
+  const auto nodes = ReadTable(node, &dims);
+  const auto tets = ReadTable(ele, &per);
+  if (dims != 3 || per != 10) throw base::FormatError(ele.string(), "not a quadratic (10-node) tetrahedral mesh");
+  QuadraticTetMesh m;
+  m.log = r.output;
+  m.V.resize(static_cast<Eigen::Index>(nodes.size()), 3);
+  for (std::size_t i = 0; i < nodes.size(); ++i) {
+    if (nodes[i].size() < 4 || static_cast<std::size_t>(nodes[i][0]) != i) throw base::FormatError(node.string(), "unexpected node numbering");
+    m.V.row(static_cast<Eigen::Index>(i)) << nodes[i][1], nodes[i][2], nodes[i][3];
+  }
+  m.T.resize(static_cast<Eigen::Index>(tets.size()), 10);
+  m.region.resize(static_cast<Eigen::Index>(tets.size()));
+  for (std::size_t t = 0; t < tets.size(); ++t) {
+    const auto& row = tets[t];
+    if (row.size() < 12) throw base::FormatError(ele.string(), "element " + std::to_string(t) + ": no region attribute");
+    int corner[4], mid[6];
+    for (int k = 0; k < 4; ++k) corner[k] = static_cast<int>(row[1 + k]);
+    for (int k = 0; k < 6; ++k) mid[k] = static_cast<int>(row[5 + k]);
+    for (int k = 0; k < 10; ++k) {
+      const int n = k < 4 ? corner[k] : mid[k - 4];
+      if (n < 0 || n >= m.V.rows()) throw base::FormatError(ele.string(), "element " + std::to_string(t) + " refers to a missing node");
+    }
+    Eigen::Matrix3d D;
+    for (int k = 0; k < 3; ++k) D.col(k) = (m.V.row(corner[k + 1]) - m.V.row(corner[0])).transpose();
+    if (D.determinant() < 0) std::swap(corner[1], corner[2]);
+    for (int k = 0; k < 4; ++k) m.T(t, k) = corner[k];
+    // Each midside node goes to the slot of the edge it halves (within 1e-6 of the edge's length).
+    bool filled[6] = {false, false, false, false, false, false};
+    for (int k = 0; k < 6; ++k) {
+      const Eigen::Vector3d x = m.V.row(mid[k]).transpose();
+      int slot = -1;
+      for (int e = 0; e < 6; ++e) {
+        const Eigen::Vector3d a = m.V.row(corner[kC3D10Edges[e][0]]).transpose(), b = m.V.row(corner[kC3D10Edges[e][1]]).transpose();
+        if ((x - 0.5 * (a + b)).norm() <= 1e-6 * std::max(1e-9, (a - b).norm())) slot = e;
+      }
+      if (slot < 0 || filled[slot])
+        throw base::FormatError(ele.string(), "element " + std::to_string(t) + ": node " + std::to_string(mid[k]) +
+                                                  " is not the midpoint of one of its edges");
+      filled[slot] = true;
+      m.T(t, 4 + slot) = mid[k];
+    }
+    m.region[static_cast<Eigen::Index>(t)] = static_cast<int>(row[11]) - 1;
+  }
+  progress.Report(1.0, "tetgen: " + std::to_string(m.T.rows()) + " quadratic tetrahedra");
   return m;
 }
 
