@@ -73,7 +73,8 @@ else
 fi
 
 # The phantoms' FEM truth is reproducible byte for byte with one CalculiX version: Debian 12's.
-ccx_version=$(ccx -v 2>/dev/null | sed -n 's/.*Version \([0-9.]*\).*/\1/p' | head -1)
+# (ccx -v exits non-zero: its status is not ours.)
+ccx_version=$( { ccx -v 2>/dev/null || true; } | sed -n 's/.*Version \([0-9.]*\).*/\1/p' | head -1)
 if [ "$ccx_version" != "2.20" ]; then
   echo "setup: warning: ccx is version '${ccx_version:-none}', not 2.20: simulated phantoms may differ from the committed sample's" >&2
 fi
