@@ -2,6 +2,7 @@
 add_library(resectar_phantom STATIC
   annotate_sim.cc annotate_sim.h
   calculix.cc calculix.h
+  fem_truth.cc fem_truth.h
   noise.cc noise.h
   phantom.cc phantom.h
 )

@@ -190,7 +190,21 @@ CcxResult RunCalculix(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& loa
   if (!finished || !converged_last || std::abs(time - 1.0) > 1e-9)
     throw base::ExternalProgramError("ccx did not converge to the end of the step (reached time " + std::to_string(time) +
                                      ")" + last_lines());
+  // The residual: ccx's own convergence log (job.cvg: the force residual of each iteration in %
+  // of the average force, in E format) is more precise than its console (fixed 6 decimals).
   result.relative_residual = std::isfinite(average) && average > 0 && std::isfinite(residual) ? std::abs(residual) / average : 0.0;
+  {
+    std::ifstream cvg(work_dir / "job.cvg");
+    std::string line;
+    double last = NAN;
+    while (std::getline(cvg, line)) {
+      std::istringstream ls(line);
+      int step, inc, att, iter, cont;
+      double resid;
+      if (ls >> step >> inc >> att >> iter >> cont >> resid) last = resid;
+    }
+    if (std::isfinite(last)) result.relative_residual = last / 100.0;
+  }
   ParseDat(work_dir / "job.dat", mesh.V.rows(), &result);
   progress.Report(1.0, "CalculiX: converged in " + std::to_string(result.increments) + " increments");
   return result;

@@ -7,13 +7,16 @@
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <random>
 
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
 #include "core/base/process.h"
+#include "core/geometry/shapes.h"
 #include "core/geometry/surface_repair.h"
 #include "core/phantom/calculix.h"
+#include "core/phantom/fem_truth.h"
 #include "core/prep/tetgen.h"
 
 namespace fs = std::filesystem;
@@ -171,4 +174,80 @@ TEST(Calculix, ColumnUnderItsOwnWeightMatchesTheSmallStrainLimit) {
   for (int i : NodesWhere(m, [&](const Eigen::Vector3d& x) { return std::abs(x.z() - H) < 1e-9; }))
     EXPECT_NEAR(r.displacement_mm(i, 2), expected, 0.005 * std::abs(expected));  // the nonlinear law at 5e-4 strain: 0.5 %
   EXPECT_LT(resectar::phantom::VolumeChange(m, r.displacement_mm).maxCoeff(), 1e-3);
+}
+
+// The quadratic shape functions reproduce any quadratic field: the interpolation of the truth
+// displacement at surface points is exact for it.
+TEST(Calculix, InterpolationIsExactForQuadraticFields) {
+  if (!HaveTools()) GTEST_SKIP() << "tetgen or ccx missing";
+  resectar::prep::TetgenOptions o;
+  o.max_volume_mm3 = 30.0;
+  const QuadraticTetMesh m = resectar::prep::RunTetgenQuadratic(Box({0, 0, 0}, {10, 12, 8}), {}, "box", o, false, WorkDir("interp"));
+  auto field = [](const Eigen::Vector3d& x) {
+    return Eigen::Vector3d(0.01 * x.x() * x.y() - 0.2 * x.z(), 0.003 * x.z() * x.z() + 0.1, -0.02 * x.x() * x.x() + 0.05 * x.y());
+  };
+  Eigen::MatrixX3d nodal(m.V.rows(), 3);
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i) nodal.row(i) = field(m.V.row(i).transpose()).transpose();
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> ux(0, 10), uy(0, 12), uz(0, 8);
+  Eigen::MatrixX3d points(200, 3);
+  for (int i = 0; i < 200; ++i) points.row(i) << ux(rng), uy(rng), uz(rng);
+  const Eigen::MatrixX3d u = resectar::phantom::InterpolateDisplacement(m, nodal, points);
+  for (int i = 0; i < 200; ++i) ASSERT_LT((u.row(i).transpose() - field(points.row(i).transpose())).norm(), 1e-9) << i;
+  for (int k = 0; k < 10; ++k) {  // partition of unity
+    Eigen::Vector4d L(0.1 * k, 0.05, 0.3, 0.0);
+    L[3] = 1.0 - L[0] - L[1] - L[2];
+    EXPECT_NEAR(resectar::phantom::QuadraticTetShape(L).sum(), 1.0, 1e-12);
+  }
+}
+
+// A coarse kidney-sized simulation (10 mm elements, seconds): it converges, keeps its volume
+// (|J − 1| p95 < 0.05, the evaluate bound), moves the pushed patch by the drawn depth, and the
+// push is local: the surface near the tool moves more than far from it. Without gravity here:
+// a soft kidney's sag under its own weight (mm) would hide the push's locality.
+TEST(Calculix, CoarseKidneyTruthIsPlausible) {
+  if (!HaveTools()) GTEST_SKIP() << "tetgen or ccx missing";
+  TriMesh organ = resectar::geometry::MakeKidneyBean({55, 35, 22.5}, 3);
+  organ.V.col(2).array() -= organ.V.col(2).minCoeff();
+  Eigen::MatrixX3d normals = Eigen::MatrixX3d::Zero(organ.V.rows(), 3);
+  for (Eigen::Index f = 0; f < organ.F.rows(); ++f) {
+    const Eigen::Vector3d a = organ.V.row(organ.F(f, 0)), b = organ.V.row(organ.F(f, 1)), c = organ.V.row(organ.F(f, 2));
+    const Eigen::Vector3d n = (b - a).cross(c - a);
+    for (int k = 0; k < 3; ++k) normals.row(organ.F(f, k)) += n.transpose();
+  }
+  normals.rowwise().normalize();
+  const std::vector<TriMesh> tumours = {resectar::geometry::MakeIcosphere(2, 5.0, {-15, 0, 30})};
+  resectar::phantom::FemTruthOptions o;
+  o.element_size_mm = 10.0;
+  o.gravity = false;
+  std::mt19937 rng(11);
+  const auto t = resectar::phantom::SimulateFemTruth(organ, normals, tumours, o, rng, WorkDir("kidney"));
+  std::printf("coarse kidney: %d C3D10, %d increments, %d iterations, mesh %.1f s, solve %.1f s; |J-1| p95 %.4f, "
+              "residual %.2e, surface max %.2f mm, tumour %.2f mm\n",
+              static_cast<int>(t.mesh.T.rows()), t.solve.increments, t.solve.iterations, t.seconds_mesh, t.seconds_solve,
+              t.checks["truth_volume_change"]["p95"].get<double>(), t.checks["truth_equilibrium_residual"].get<double>(),
+              t.checks["truth_surface_displacement_mm"]["max"].get<double>(),
+              t.checks["truth_tumour_displacement_mm"]["max"].get<double>());
+  EXPECT_LT(t.checks["truth_volume_change"]["p95"].get<double>(), 0.05);
+  EXPECT_LT(t.checks["truth_equilibrium_residual"].get<double>(), 0.01);
+  ASSERT_EQ(t.drawn["tools"].size(), 1u);
+  const auto& tool = t.drawn["tools"][0];
+  const double depth = tool["depth_mm"].get<double>();
+  const Eigen::Vector3d centre(tool["centre_mm"][0].get<double>(), tool["centre_mm"][1].get<double>(), tool["centre_mm"][2].get<double>());
+  double near = 0, far = 0;
+  int n_near = 0, n_far = 0;
+  for (Eigen::Index v = 0; v < organ.V.rows(); ++v) {
+    const double d = (organ.V.row(v).transpose() - centre).norm(), u = t.organ_displacement_mm.row(v).norm();
+    if (d < 8) near += u, ++n_near;
+    if (d > 50 && organ.V(v, 2) > 10) far += u, ++n_far;  // away from the tool and above the clamped base
+  }
+  ASSERT_GT(n_near, 0);
+  ASSERT_GT(n_far, 0);
+  near /= n_near;
+  far /= n_far;
+  // The surface under the tool went in with it (at 10 mm elements a 5–10 mm patch is one or two
+  // nodes: the surface points between them are interpolated, hence 0.4 and 0.8).
+  EXPECT_GT(near, 0.4 * depth);
+  EXPECT_GT(near, 2.0 * far);    // and the push is local
+  EXPECT_GT(t.checks["truth_surface_displacement_mm"]["max"].get<double>(), depth * 0.8);
 }
