@@ -530,6 +530,30 @@ void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
 
 }  // namespace
 
+namespace {
+
+// A CalculiX truth (issue 11) is plausible: |J − 1| p95 ≤ 0.05 (nearly incompressible tissue),
+// the solver's relative residual ≤ 1 %, the largest surface displacement within [3, 25] mm
+// (a push too small to matter, or more than tissue takes). Its figures become truth_* metrics.
+void CheckFemTruth(const json& truth, const fs::path& truth_path, EvaluateResult* r) {
+  if (!truth.is_object() || !truth.contains("deformation") || truth["deformation"].value("model", std::string()) != "fem") return;
+  InTruthFile(truth_path, [&] {
+    const json& checks = truth["deformation"].at("checks");
+    for (const char* key : {"truth_volume_change", "truth_equilibrium_residual", "truth_surface_displacement_mm",
+                            "truth_tumour_displacement_mm"})
+      r->metrics[key] = checks.at(key);
+    const double dj = checks.at("truth_volume_change").at("p95").get<double>();
+    const double residual = checks.at("truth_equilibrium_residual").get<double>();
+    const double moved = checks.at("truth_surface_displacement_mm").at("max").get<double>();
+    if (dj > 0.05) r->problems.push_back("the FEM truth changes volume: |J - 1| p95 " + std::to_string(dj) + " > 0.05");
+    if (residual > 0.01) r->problems.push_back("the FEM truth is not in equilibrium: relative residual " + std::to_string(residual));
+    if (moved < 3.0 || moved > 25.0)
+      r->problems.push_back("the FEM truth's largest surface displacement " + std::to_string(moved) + " mm is outside [3, 25] mm");
+  });
+}
+
+}  // namespace
+
 EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& options,
                            const base::Progress& progress) {
   base::CheckOptions(options, "evaluate");
@@ -584,6 +608,7 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     r.inputs.push_back(m.ground_truth + "/truth.json");
     metrics["truth_rigid_fit_tumour_error_mm"] = base::Distribution(errors);
   }
+  CheckFemTruth(truth_json, truth_path, &r);
 
   const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
   // Truth trajectories, each read once (the keyframe checks below reuse the exploration one).

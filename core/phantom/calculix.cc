@@ -171,7 +171,12 @@ CcxResult RunCalculix(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& loa
       converged_last = false;
     }
     if (trimmed.rfind("Job finished", 0) == 0) finished = true;
-    if (line.find("This is Version") != std::string::npos) result.version = line.substr(line.find("Version") + 8);
+    // "CalculiX Version 2.20, Copyright ..." (a run) or "This is Version 2.20" (ccx -v).
+    if (result.version.empty() && line.find("Version ") != std::string::npos) {
+      std::istringstream vs(line.substr(line.find("Version ") + 8));
+      vs >> result.version;
+      if (!result.version.empty() && result.version.back() == ',') result.version.pop_back();
+    }
   };
   progress.Report(0.0, "CalculiX: solving " + std::to_string(mesh.T.rows()) + " C3D10 elements");
   const base::ProcessResult r = base::RunProcess(p);

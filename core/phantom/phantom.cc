@@ -27,6 +27,7 @@
 #include "core/io/label_volume.h"
 #include "core/io/mesh_io.h"
 #include "core/io/pose_csv.h"
+#include "core/phantom/fem_truth.h"
 #include "core/phantom/noise.h"
 
 namespace resectar::phantom {
@@ -42,6 +43,15 @@ void PhantomOptions::Declare(base::OptionSet& set) {
   set.Flag("lobulated", lobulated, "bumpy tumours");
   set.Double("deformation", deformation, "",
              "intra-operative deformation magnitude (0 = rigid, 1 = default, 1.25 = strongest)", {0, 1.25});
+  set.Enum("deformation-model", deformation_model,
+           {{DeformationModel::kAnalytic, "analytic"}, {DeformationModel::kFem, "fem"}},
+           "the intra-operative state: an analytic field, or a neo-Hookean simulation by CalculiX (gravity, a clamped "
+           "base, tool pushes)");
+  set.Int("tools", tools, "", "fem: tool pushes on the upper surface", {0, 2});
+  set.Double("fem-element", fem_element_mm, "mm", "fem: element size of the simulation's C3D10 mesh", {2, 20});
+  set.Double("young-min", young_min_kpa, "kPa", "fem: the organ's Young's modulus is drawn from [young-min, young-max]",
+             {0.5, 1000});
+  set.Double("young-max", young_max_kpa, "kPa", "fem: see young-min", {0.5, 1000});
   set.Double("exploration-s", exploration_s, "s", "exploration video length", {2, 120});
   set.Double("live-s", live_s, "s", "live video length", {2, 120});
   set.Double("fps", fps, "1/s", "frame rate", {5, 60});
@@ -75,6 +85,9 @@ bool PhantomOptions::Check() const {
   RESECTAR_CHECK_OPTION(noise_sigma >= 0 && noise_sigma <= 30 && occlusion >= 0 && occlusion <= 1);
   RESECTAR_CHECK_OPTION(stereo_baseline_mm >= 1 && stereo_baseline_mm <= 20);
   RESECTAR_CHECK_OPTION(background_detail >= 0 && background_detail <= 1);
+  RESECTAR_CHECK_OPTION(tools >= 0 && tools <= 2);
+  RESECTAR_CHECK_OPTION(fem_element_mm >= 2 && fem_element_mm <= 20);
+  RESECTAR_CHECK_OPTION_MSG(young_min_kpa > 0 && young_min_kpa <= young_max_kpa, "--young-min must not exceed --young-max");
   return true;
 }
 
@@ -88,7 +101,11 @@ json PhantomOptions::ToJson() const {
             {"fps", fps}, {"width", width}, {"height", height}, {"fov_deg", fov_deg},
             {"noise_sigma", noise_sigma}, {"occlusion", occlusion}, {"label_volume", label_volume},
             {"stereo", stereo}, {"stereo_baseline_mm", stereo_baseline_mm},
-            {"background_detail", background_detail}};
+            {"background_detail", background_detail},
+            {"deformation_model", deformation_model == DeformationModel::kFem ? "fem" : "analytic"}};
+  if (deformation_model == DeformationModel::kFem) {
+    j["fem"] = {{"tools", tools}, {"element_mm", fem_element_mm}, {"young_kpa", {young_min_kpa, young_max_kpa}}};
+  }
   if (!builtin) j["organ_is_file"] = true;  // the file itself is not part of the case's options
   return j;
 }
@@ -125,6 +142,25 @@ PhantomOptions PhantomOptions::FromJson(const json& j, const std::string& source
   get_range("tumour_depth_mm", o.tumour_min_depth_mm, o.tumour_max_depth_mm);
   get("lobulated", o.lobulated);
   get("deformation", o.deformation);
+  if (j.contains("deformation_model")) {  // absent in phantoms written before issue 11: analytic
+    const json& m = j.at("deformation_model");
+    if (m == "fem") o.deformation_model = DeformationModel::kFem;
+    else if (m == "analytic") o.deformation_model = DeformationModel::kAnalytic;
+    else throw base::FormatError(source, "must be \"fem\" or \"analytic\"", "field 'deformation_model'");
+  }
+  if (j.contains("fem")) {
+    const json& f = j.at("fem");
+    try {
+      o.tools = f.value("tools", o.tools);
+      o.fem_element_mm = f.value("element_mm", o.fem_element_mm);
+      if (f.contains("young_kpa")) {
+        o.young_min_kpa = f.at("young_kpa").at(0).get<double>();
+        o.young_max_kpa = f.at("young_kpa").at(1).get<double>();
+      }
+    } catch (const json::exception&) {
+      throw base::FormatError(source, "has the wrong type", "field 'fem'");
+    }
+  }
   get("exploration_s", o.exploration_s);
   get("live_s", o.live_s);
   get("fps", o.fps);
@@ -520,18 +556,49 @@ struct IntraopTruth {
   double lift = 0.0;  // the shift along z that puts the organ on the tray [mm]
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
   double max_strain = 0.0;  // the largest stretch of organ edges
+  nlohmann::json fem;       // with the fem model: what was drawn and the checks
+  double fem_seconds = 0.0;  // meshing and solving
 };
 
-IntraopTruth DeformToScene(const PhantomOptions& o, const PreopModel& model, std::mt19937& rng) {
+// The CalculiX truth's files kept in ground_truth/fem/: the deck, the solver's printed results
+// and convergence logs. Dropped: the binary-ish .frd (its header has the date and time, which
+// would break "same options, same bytes"), SPOOLES' log and the mesh files the deck repeats.
+void TidyFemFolder(const fs::path& dir) {
+  std::error_code ec;
+  for (const char* name : {"job.frd", "job.12d", "spooles.out"}) fs::remove(dir / name, ec);
+  fs::remove_all(dir / "mesh", ec);
+}
+
+IntraopTruth DeformToScene(const PhantomOptions& o, const PreopModel& model, std::mt19937& rng, const fs::path& fem_dir,
+                           const base::Progress& progress) {
   const TriMesh& organ = model.organ;
   const Eigen::MatrixX3d& normals = model.normals;
   const std::vector<TriMesh>& tumours = model.tumours;
   IntraopTruth truth;
+  if (o.deformation_model == PhantomOptions::DeformationModel::kFem) {
+    FemTruthOptions fo;
+    fo.tools = o.tools;
+    fo.element_size_mm = o.fem_element_mm;
+    fo.young_min_kpa = o.young_min_kpa;
+    fo.young_max_kpa = o.young_max_kpa;
+    fo.solver.threads = 1;  // single-threaded: the same bytes on every machine (issue 11)
+    const FemTruth fem = SimulateFemTruth(organ, normals, tumours, fo, rng, fem_dir, progress);
+    TidyFemFolder(fem_dir);
+    truth.organ = organ;
+    truth.organ.V += fem.organ_displacement_mm;
+    for (std::size_t i = 0; i < tumours.size(); ++i) {
+      truth.tumours.push_back(tumours[i]);
+      truth.tumours.back().V += fem.tumour_displacements_mm[i];
+    }
+    truth.fem = {{"model", "fem"}, {"drawn", fem.drawn}, {"checks", fem.checks}};  // no times: same options, same bytes
+    truth.fem_seconds = fem.seconds_mesh + fem.seconds_solve;
+  } else {
+    truth.deformation.magnitude = o.deformation;
+  }
   Deformation& deformation = truth.deformation;
-  deformation.magnitude = o.deformation;
   // One indentation over each tumour: centred on the organ surface near the point above it
   // (a few mm off), pushing along the surface normal there.
-  for (std::size_t i = 0; i < tumours.size(); ++i) {
+  for (std::size_t i = 0; o.deformation_model == PhantomOptions::DeformationModel::kAnalytic && i < tumours.size(); ++i) {
     const Eigen::Vector3d c = tumours[i].V.colwise().mean().transpose();
     std::vector<std::pair<double, int>> nearest;
     for (Eigen::Index v = 0; v < organ.V.rows(); ++v) {
@@ -544,15 +611,15 @@ IntraopTruth DeformToScene(const PhantomOptions& o, const PreopModel& model, std
     deformation.dents.push_back({organ.V.row(v).transpose(), normals.row(v).transpose()});
   }
   TriMesh& organ_scene = truth.organ;
-  organ_scene = deformation.Apply(organ);
+  std::vector<TriMesh>& tumours_scene = truth.tumours;
+  if (truth.fem.is_null()) {
+    organ_scene = deformation.Apply(organ);
+    for (const auto& t : tumours) tumours_scene.push_back(deformation.Apply(t));
+  }
+  // On the tray: the rigid placement after the deformation (the fem's clamped base stays at rest).
   const double lift = truth.lift = -organ_scene.V.col(2).minCoeff();
   organ_scene.V.col(2).array() += lift;
-  std::vector<TriMesh>& tumours_scene = truth.tumours;
-  for (const auto& t : tumours) {
-    TriMesh s = deformation.Apply(t);
-    s.V.col(2).array() += lift;
-    tumours_scene.push_back(s);
-  }
+  for (auto& s : tumours_scene) s.V.col(2).array() += lift;
   truth.centre = organ_scene.V.colwise().mean();
   // Strain of the field: the largest stretch of organ edges.
   double& max_strain = truth.max_strain;
@@ -636,16 +703,21 @@ void WriteGroundTruth(const fs::path& gt, const PhantomOptions& o, const PreopMo
     lift_T.translation() = Eigen::Vector3d(0, 0, lift);
     return lift_T * preop_from_canonical.inverse();
   }();
+  json deformation_json = !intraop.fem.is_null()
+                              ? json(intraop.fem)
+                              : json{{"model", "analytic"}, {"magnitude", o.deformation},
+                                     {"bend_radius_mm", deformation.bend_radius / std::max(1e-9, o.deformation)},
+                                     {"compression", deformation.compression * o.deformation},
+                                     {"indentation_mm", deformation.dent_depth * o.deformation},
+                                     {"indentations", static_cast<int>(deformation.dents.size())},
+                                     {"indentation_sigma_mm", deformation.dent_sigma},
+                                     {"indentation_decay_mm", deformation.dent_decay}};
+  deformation_json["max_edge_strain"] = max_strain;
   json truth = {{"units", "mm"},
                 {"frame", "scene: tray plane z = -0.5, organ resting on it"},
                 {"tumours", tumours_json},
                 {"scene_from_preop_without_deformation", io::TransformJson(scene_from_preop_rigid)},
-                {"deformation", {{"magnitude", o.deformation}, {"bend_radius_mm", deformation.bend_radius / std::max(1e-9, o.deformation)},
-                                 {"compression", deformation.compression * o.deformation},
-                                 {"indentation_mm", deformation.dent_depth * o.deformation},
-                                 {"indentations", static_cast<int>(deformation.dents.size())},
-                                 {"indentation_sigma_mm", deformation.dent_sigma},
-                                 {"indentation_decay_mm", deformation.dent_decay}, {"max_edge_strain", max_strain}}},
+                {"deformation", deformation_json},
                 {"live_events_s", {{"out_of_view", {rec.events.out_of_view_start, rec.events.out_of_view_end}},
                                    {"blackout", {rec.events.blackout_start, rec.events.blackout_end}}}},
                 {"videos", {{"exploration", {{"frames", rec.exploration_frames}, {"fps", o.fps}}}, {"live", {{"frames", rec.live_frames}, {"fps", o.fps}}}}}};
@@ -978,7 +1050,7 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   io::CaseManifest manifest = WritePreopFiles(out, o, model);
 
   // ---- Intra-operative truth: deformed, resting on the tray (z = 0) in the scene frame.
-  const IntraopTruth intraop = DeformToScene(o, model, rng);
+  const IntraopTruth intraop = DeformToScene(o, model, rng, out / "ground_truth" / "fem", progress.Sub(0.0, 0.3));
   const TriMesh& organ_scene = intraop.organ;
   const Eigen::Vector3d centre = intraop.centre;
 
@@ -1079,6 +1151,11 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   result.metrics["live_frames"] = n_live;
   result.metrics["tumours"] = static_cast<int>(model.tumours.size());
   result.metrics["max_edge_strain"] = intraop.max_strain;
+  result.metrics["deformation_model"] = intraop.fem.is_null() ? "analytic" : "fem";
+  if (!intraop.fem.is_null()) {
+    result.metrics["fem_seconds"] = intraop.fem_seconds;
+    for (const auto& [k, v] : intraop.fem["checks"].items()) result.metrics[k] = v;
+  }
   progress.Report(1.0, "done");
   return result;
 }

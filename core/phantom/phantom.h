@@ -33,6 +33,14 @@ struct PhantomOptions {
   // Magnitude of the intra-operative deformation: 0 = rigid, 1 = default (≈ 13 % largest surface
   // strain, tumours 3-7 mm off any rigid fit), 1.25 = strongest (≈ 16 %).
   double deformation = 1.0;
+  // How the intra-operative state is made (issue 11): an analytic field (bending, compression, a
+  // dent over each tumour; `deformation` scales it) or a hyperelastic simulation by CalculiX
+  // (gravity, the tray's support, tool pushes; fem_truth.h).
+  enum class DeformationModel { kAnalytic, kFem };
+  DeformationModel deformation_model = DeformationModel::kAnalytic;
+  int tools = 1;                  // fem: tool pushes (0 .. 2)
+  double fem_element_mm = 5.0;    // fem: element size
+  double young_min_kpa = 5.0, young_max_kpa = 15.0;  // fem: the organ's Young's modulus range
   double exploration_s = 24.0;     // exploration video length [s]
   double live_s = 20.0;            // live video length [s]
   double fps = 15.0;               // frame rate of both videos

@@ -7,6 +7,7 @@
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
+#include "core/base/process.h"
 #include "core/geometry/surface_repair.h"
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
@@ -71,6 +72,37 @@ TEST(Phantom, SameOptionsSameBytes) {
   other.seed = 2;
   GeneratePhantom(c / "case", other);
   EXPECT_NE(base::ReadFileBytes(a / "case" / "preop" / "organ.stl"), base::ReadFileBytes(c / "case" / "preop" / "organ.stl"));
+}
+
+// The CalculiX truth (coarse, 10 mm elements: seconds) gives the same bytes twice too — ccx runs
+// single-threaded and its dated .frd is not kept — and records its model, draws and checks.
+TEST(Phantom, FemTruthSameOptionsSameBytes) {
+  if (base::FindProgram("ccx").empty() || base::FindProgram("tetgen").empty()) GTEST_SKIP() << "ccx or tetgen missing";
+  PhantomOptions o = Small();
+  o.deformation_model = PhantomOptions::DeformationModel::kFem;
+  o.fem_element_mm = 10.0;
+  TempDir a, b;
+  GeneratePhantom(a / "case", o);
+  GeneratePhantom(b / "case", o);
+  int compared = 0;
+  for (const auto& e : fs::recursive_directory_iterator(a / "case")) {
+    if (!e.is_regular_file()) continue;
+    const fs::path rel = fs::relative(e.path(), a / "case");
+    if (rel.begin()->string() == "reports" || rel.begin()->string() == "logs") continue;  // times
+    ASSERT_TRUE(fs::exists(b / "case" / rel)) << rel;
+    EXPECT_EQ(base::ReadFileBytes(e.path()), base::ReadFileBytes(b / "case" / rel)) << rel;
+    ++compared;
+  }
+  EXPECT_TRUE(fs::exists(a / "case" / "ground_truth" / "fem" / "job.inp"));
+  EXPECT_TRUE(fs::exists(a / "case" / "ground_truth" / "fem" / "job.dat"));
+  EXPECT_FALSE(fs::exists(a / "case" / "ground_truth" / "fem" / "job.frd"));
+  const auto truth = nlohmann::json::parse(base::ReadFileBytes(a / "case" / "ground_truth" / "truth.json"));
+  EXPECT_EQ(truth["deformation"]["model"], "fem");
+  EXPECT_LT(truth["deformation"]["checks"]["truth_volume_change"]["p95"].get<double>(), 0.05);
+  const auto phantom = nlohmann::json::parse(base::ReadFileBytes(a / "case" / "phantom.json"));
+  EXPECT_EQ(phantom["deformation_model"], "fem");
+  EXPECT_EQ(PhantomOptions::FromJson(phantom, "phantom.json").deformation_model, PhantomOptions::DeformationModel::kFem);
+  EXPECT_GT(compared, 12);
 }
 
 TEST(Phantom, CaseIsCompleteAndConsistent) {
