@@ -318,13 +318,16 @@ bool MainWindow::OpenCase(const fs::path& dir) {
 
 void MainWindow::Refresh() {
   if (!case_dir_.empty()) {
-    const io::Description d = io::Describe(case_dir_);
-    summary_->setPlainText(QString::fromStdString(d.ToText()));
-    // The stages' states hash their inputs (the videos too): on a worker.
+    // The summary (it opens the videos and meshes) and the stages' states (they hash their
+    // inputs, the videos too) are read on a worker: after each stage of Run all they would
+    // stall the event loop for tens of milliseconds.
     const fs::path c = case_dir_;
-    InBackground<std::vector<pipeline::StageState>>(
-        this, &stage_loads_, [c] { return pipeline::StageStates(c); },
-        [this](std::vector<pipeline::StageState> states, const std::string&) { ShowStageStates(states); });
+    InBackground<std::pair<std::string, std::vector<pipeline::StageState>>>(
+        this, &stage_loads_, [c] { return std::make_pair(io::Describe(c).ToText(), pipeline::StageStates(c)); },
+        [this](std::pair<std::string, std::vector<pipeline::StageState>> r, const std::string& error) {
+          summary_->setPlainText(QString::fromStdString(error.empty() ? r.first : "cannot describe the case: " + error));
+          ShowStageStates(r.second);
+        });
   }
   for (std::size_t i = 0; i < Steps().size(); ++i) {
     const std::string name = Steps()[i].name;
