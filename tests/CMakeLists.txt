@@ -97,7 +97,7 @@ add_test(NAME sample_case_reproducible
 add_executable(resectar_gui_tests ui/gui_test.cc)
 set_target_properties(resectar_gui_tests PROPERTIES AUTOMOC ON)
 target_include_directories(resectar_gui_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline resectar_track resectar_guide resectar_io Qt5::Widgets Qt5::Test opencv_core)
+target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline resectar_track resectar_guide resectar_io Qt5::Widgets Qt5::Test opencv_core opencv_imgcodecs)
 add_test(NAME gui COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>)
 set_tests_properties(gui PROPERTIES LABELS gui TIMEOUT 600)
 # On copies of the README demo's case (a fixture: after readme_demo_command): Register, Accept
@@ -105,7 +105,8 @@ set_tests_properties(gui PROPERTIES LABELS gui TIMEOUT 600)
 # build/screenshots; docs/ holds copies for the README).
 add_test(NAME gui_live COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>
          LiveShowsTheOverlayRenderersPixels NoOverlayWhenUnsure RegisterThroughTheGuiGivesTheCliRegistration
-         CancelDuringReconstructKeepsTheReconstruction RunAllOnTheDemoCase LiveFpsAgainstHeadless ScreenshotsOfEveryStep)
+         CancelDuringReconstructKeepsTheReconstruction RunAllOnTheDemoCase CheckImageLayersToggle LiveFpsAgainstHeadless
+         ScreenshotsOfEveryStep)
 set_tests_properties(gui_live PROPERTIES LABELS gui TIMEOUT 900 FIXTURES_REQUIRED demo_case
                      ENVIRONMENT "RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo;RESECTAR_SCREENSHOT_DIR=${CMAKE_BINARY_DIR}/screenshots")
 

@@ -60,6 +60,7 @@ class CheckView : public QWidget {
     note_->setWordWrap(true);
     layout->addWidget(note_);
     image_ = new FrameView;
+    image_->setObjectName("check-image");
     layout->addWidget(image_, 1);
     connect(frames_, qOverload<int>(&QComboBox::currentIndexChanged), this, [this](int) { Draw(); });
   }

@@ -79,10 +79,9 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
   cv::Mat out = keyframe.clone();
   geometry::RasterOptions ro;
   ro.cull_back_faces = true;
-  auto mask_of = [&](const geometry::TriMesh& m, const Eigen::Isometry3d& pose = Eigen::Isometry3d::Identity(),
-                     bool rigid = false) {
+  auto mask_of = [&](const geometry::TriMesh& m, const Eigen::Isometry3d& pose) {
     geometry::RenderBuffers b;
-    geometry::Rasterize(m, rigid ? pose : camera_from_reference, cam, &b, ro);
+    geometry::Rasterize(m, pose, cam, &b, ro);
     cv::Mat mask(cam.height, cam.width, CV_8U, cv::Scalar(0));
     for (int y = 0; y < cam.height; ++y)
       for (int x = 0; x < cam.width; ++x)
@@ -95,16 +94,17 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
     cv::drawContours(out, c, -1, colour, thickness, cv::LINE_AA);
   };
   if (layers.organ) {
-    const cv::Mat organ_mask = mask_of(organ);
+    const cv::Mat organ_mask = mask_of(organ, camera_from_reference);
     cv::Mat tint = out.clone();
     tint.setTo(cv::Scalar(60, 200, 60), organ_mask);
     cv::addWeighted(out, 0.7, tint, 0.3, 0.0, out);
     outline(organ_mask, cv::Scalar(60, 230, 60), 2);
   }
-  if (layers.rigid) outline(mask_of(rigid_organ, camera_from_rigid_reference, true), cv::Scalar(255, 140, 0), 1);
-  for (const auto& t : layers.tumours ? tumours : std::vector<geometry::TriMesh>{}) {
+  if (layers.rigid) outline(mask_of(rigid_organ, camera_from_rigid_reference), cv::Scalar(255, 140, 0), 1);
+  for (std::size_t i = 0; layers.tumours && i < tumours.size(); ++i) {
+    const geometry::TriMesh& t = tumours[i];
     // Tumours are inside the organ: rendered on their own, i.e. seen through it.
-    const cv::Mat mask = mask_of(t);
+    const cv::Mat mask = mask_of(t, camera_from_reference);
     cv::Mat t2 = out.clone();
     t2.setTo(cv::Scalar(200, 40, 220), mask);
     cv::addWeighted(out, 0.5, t2, 0.5, 0.0, out);

@@ -25,11 +25,14 @@
 #include <QThreadPool>
 #include <QTimer>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <QtTest/QtTest>
 
 #include "core/base/file_util.h"
 #include "core/base/sha256.h"
 #include "core/pipeline/readiness.h"
+#include "core/recon/keyframes.h"
+#include "core/reg/register_case.h"
 #include "core/pipeline/stages.h"
 #include "core/track/tracker.h"
 #include "ui/convergence_plot.h"
@@ -603,6 +606,54 @@ class GuiTest : public QObject {
     QVERIFY(w.StepEnabled("register") && !w.StepEnabled("live"));  // a new registration, not accepted yet
     qInfo("Run all (prepare, reconstruct, register) took %.1f s; event-loop stall max %.1f ms", t.elapsed() / 1e3,
           stalls.max_ms());
+  }
+
+  // The check images' layers: all off is the keyframe itself; the registered organ alone tints
+  // and outlines it; drawn off the GUI thread.
+  void CheckImageLayersToggle() {
+    const fs::path demo = DemoCase();
+    if (demo.empty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    MainWindow w;
+    QVERIFY(w.OpenCase(demo));
+    QVERIFY(w.ShowStep("register"));
+    QVERIFY(w.ShowView("register", "Check images"));
+    w.show();
+    QVERIFY(QTest::qWaitForWindowExposed(&w));
+    auto settle = [] {
+      QThreadPool::globalInstance()->waitForDone(30000);
+      QTest::qWait(30);
+    };
+    settle();
+    for (const char* layer : {"layer-registered-organ", "layer-rigid-baseline", "layer-tumours", "layer-strokes",
+                              "layer-fragments", "layer-legend"}) {
+      auto* box = w.findChild<QCheckBox*>(layer);
+      QVERIFY2(box, layer);
+      box->setChecked(false);
+    }
+    settle();
+    // FrameView has no Q_OBJECT: found by name, cast by RTTI.
+    auto* image = dynamic_cast<resectar::ui::FrameView*>(w.findChild<QWidget*>("check-image"));
+    QVERIFY(image);
+    const QImage none = image->frame();
+    const auto frames = resectar::reg::CheckFrames(demo);
+    QVERIFY(!frames.empty());
+    const cv::Mat keyframe = cv::imread((demo / "keyframes" / "images" / resectar::recon::KeyframeImageName(frames[0])).string());
+    QCOMPARE(none.width(), keyframe.cols);
+    int differing = 0;
+    for (int y = 0; y < keyframe.rows; y += 4)
+      for (int x = 0; x < keyframe.cols; x += 4) {
+        const cv::Vec3b e = keyframe.at<cv::Vec3b>(y, x);
+        const QColor q = none.pixelColor(x, y);
+        differing += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
+      }
+    QCOMPARE(differing, 0);
+    w.findChild<QCheckBox*>("layer-registered-organ")->setChecked(true);
+    settle();
+    const QImage organ = image->frame();
+    int changed = 0;
+    for (int y = 0; y < keyframe.rows; y += 4)
+      for (int x = 0; x < keyframe.cols; x += 4) changed += organ.pixelColor(x, y) != none.pixelColor(x, y);
+    QVERIFY2(changed > 1000, qPrintable(QString::number(changed)));
   }
 
   // Live AR played through the GUI against headless tracking of the same video (measured).
