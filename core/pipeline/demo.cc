@@ -57,6 +57,11 @@ void PrepareWorkingCopy(const fs::path& source, const fs::path& out, bool force)
     throw base::InputError("--out " + out.string() + " is inside sample_cases/, which the demo never writes to");
   }
   std::error_code ec;
+  if (fs::is_directory(out, ec)) {
+    // A demo killed while it regenerated the phantom leaves only its staging folder behind
+    // (`..phantom-regenerate.staging-<pid>-…`): swept first, so that the folder counts as empty.
+    for (const auto& line : base::RecoverInterruptedCommits(out)) base::LogInfo() << line;
+  }
   if (fs::exists(out, ec)) {
     const bool empty = fs::is_directory(out, ec) && fs::is_empty(out, ec);
     const bool previous_demo = fs::exists(out / "reports" / "demo.json", ec);
