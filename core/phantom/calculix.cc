@@ -53,6 +53,9 @@ std::string CalculixDeck(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& 
       << "\n";
   }
   if (!load.fixed_nodes.empty()) o << "*BOUNDARY\nN_FIXED, 1, 3\n";
+  // Results are printed at the end of the step only (a time point at 1.0): every increment's
+  // displacements made job.dat 7 MB for a 5 mm phantom.
+  o << "*TIME POINTS, NAME=T_END\n1.0\n";
   o << "*STEP, NLGEOM, INC=" << load.max_increments << "\n*STATIC\n"
     << load.initial_increment << ", 1.0, " << load.min_increment << ", " << load.initial_increment << "\n";
   if (!load.prescribed.empty()) {
@@ -64,8 +67,8 @@ std::string CalculixDeck(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& 
     const Eigen::Vector3d d = load.gravity_mm_s2 / g;
     o << "*DLOAD\nEALL, GRAV, " << g << ", " << d.x() << ", " << d.y() << ", " << d.z() << "\n";
   }
-  o << "*NODE PRINT, NSET=NALL\nU\n";
-  if (!load.reaction_nodes.empty()) o << "*NODE PRINT, NSET=N_REACTION, TOTALS=ONLY\nRF\n";
+  o << "*NODE PRINT, NSET=NALL, TIME POINTS=T_END\nU\n";
+  if (!load.reaction_nodes.empty()) o << "*NODE PRINT, NSET=N_REACTION, TOTALS=ONLY, TIME POINTS=T_END\nRF\n";
   o << "*END STEP\n";
   return o.str();
 }
