@@ -266,8 +266,9 @@ class MarginEditor : public QGroupBox {
   QLabel* status_;
 };
 
-// A 3D view with a caption line above it.
-QWidget* Captioned(QWidget* view, QLabel* caption, QWidget* extra = nullptr) {
+}  // namespace
+
+QWidget* CaptionedView(QLabel* caption, QWidget* view, QWidget* extra) {
   auto* w = new QWidget;
   auto* layout = new QVBoxLayout(w);
   layout->setContentsMargins(4, 4, 4, 4);
@@ -279,8 +280,6 @@ QWidget* Captioned(QWidget* view, QLabel* caption, QWidget* extra = nullptr) {
   layout->addWidget(view, 1);
   return w;
 }
-
-}  // namespace
 
 void AddPrepareViews(StagePage* page, std::function<void()> case_edited) {
   auto* view = new View3D;
@@ -294,7 +293,7 @@ void AddPrepareViews(StagePage* page, std::function<void()> case_edited) {
   };
   QObject::connect(display, qOverload<int>(&QComboBox::currentIndexChanged), page, [show](int) { show(); });
   view->on_double_click = [page] { page->ToggleMaximised(); };
-  page->AddView("Model", Captioned(view, caption, display), show);
+  page->AddView("Model", CaptionedView(caption, view, display), show);
 
   auto* report = new QPlainTextEdit;
   report->setObjectName("repair-report");

@@ -192,15 +192,6 @@ void ShowCloud(View3D* view, QLabel* caption, const fs::path& case_dir) {
   view->Render();
 }
 
-QWidget* Column(QLabel* caption, QWidget* body) {
-  auto* w = new QWidget;
-  auto* layout = new QVBoxLayout(w);
-  layout->setContentsMargins(4, 4, 4, 4);
-  caption->setWordWrap(true);
-  layout->addWidget(caption);
-  layout->addWidget(body, 1);
-  return w;
-}
 
 // The annotations of one keyframe drawn on it: init pairs' 2D points (cyan crosses), the crop
 // polygon (white), contour strokes (red) and fragments (yellow).
@@ -248,7 +239,7 @@ void AddReconstructViews(StagePage* page) {
     preview->Show(item->data(Qt::UserRole).toInt());
     page->views()->setCurrentWidget(preview);
   });
-  page->AddView("Keyframes", Column(strip_caption, strip), [page, strip, strip_caption] {
+  page->AddView("Keyframes", CaptionedView(strip_caption, strip), [page, strip, strip_caption] {
     strip->Load(strip_caption, page->case_dir());
   });
 
@@ -256,7 +247,7 @@ void AddReconstructViews(StagePage* page) {
   cloud->setObjectName("cloud-view");
   cloud->on_double_click = [page] { page->ToggleMaximised(); };
   auto* cloud_caption = new QLabel;
-  page->AddView("Cloud and cameras", Column(cloud_caption, cloud), [page, cloud, cloud_caption] {
+  page->AddView("Cloud and cameras", CaptionedView(cloud_caption, cloud), [page, cloud, cloud_caption] {
     ShowCloud(cloud, cloud_caption, page->case_dir());
   });
 }
@@ -291,7 +282,7 @@ void AddAnnotateViews(StagePage* page) {
         });
   };
   QObject::connect(list, &QListWidget::currentRowChanged, page, [show](int) { show(); });
-  page->AddView("Annotations", Column(caption, body), [page, list, caption, show] {
+  page->AddView("Annotations", CaptionedView(caption, body), [page, list, caption, show] {
     list->clear();
     try {
       const fs::path ann = page->case_dir() / "annotations";

@@ -185,15 +185,6 @@ void ShowResidual(View3D* view, QLabel* caption, const fs::path& case_dir) {
   view->Render();
 }
 
-QWidget* Column(QLabel* caption, QWidget* body) {
-  auto* w = new QWidget;
-  auto* layout = new QVBoxLayout(w);
-  layout->setContentsMargins(4, 4, 4, 4);
-  caption->setWordWrap(true);
-  layout->addWidget(caption);
-  layout->addWidget(body, 1);
-  return w;
-}
 
 }  // namespace
 
@@ -207,7 +198,7 @@ void AddRegisterViews(StagePage* page, ConvergencePlot* plot, std::function<void
   view->setObjectName("residual-view");
   view->on_double_click = [page] { page->ToggleMaximised(); };
   auto* caption = new QLabel;
-  page->AddView("Residuals in 3D", Column(caption, view), [page, view, caption] { ShowResidual(view, caption, page->case_dir()); });
+  page->AddView("Residuals in 3D", CaptionedView(caption, view), [page, view, caption] { ShowResidual(view, caption, page->case_dir()); });
   auto* figures = new QPlainTextEdit;
   figures->setObjectName("figures");
   figures->setReadOnly(true);

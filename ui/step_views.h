@@ -15,10 +15,16 @@
 
 #include <functional>
 
+class QLabel;
+class QWidget;
+
 namespace resectar::ui {
 
 class StagePage;
 class ConvergencePlot;
+
+// A view under its caption (word-wrapped), with an optional control at the caption's right.
+QWidget* CaptionedView(QLabel* caption, QWidget* view, QWidget* extra = nullptr);
 
 void AddPrepareViews(StagePage* page, std::function<void()> case_edited);
 void AddReconstructViews(StagePage* page);

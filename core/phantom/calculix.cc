@@ -151,7 +151,7 @@ CcxResult RunCalculix(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& loa
   p.environment = {{"OMP_NUM_THREADS", std::to_string(options.threads)},
                    {"CCX_NPROC_EQUATION_SOLVER", std::to_string(options.threads)}};
   p.keep_existing = false;  // the thread count is part of the result's reproducibility
-  double average = NAN, residual = NAN, time = 0.0;
+  double time = 0.0;
   std::vector<std::string> errors, tail;
   bool converged_last = false, finished = false;
   p.on_line = [&](const std::string& line) {
@@ -159,8 +159,6 @@ CcxResult RunCalculix(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& loa
     tail.push_back(line);
     if (tail.size() > 12) tail.erase(tail.begin());
     if (line.find("*ERROR") != std::string::npos) errors.push_back(line);
-    if (line.find("average force=") != std::string::npos) average = NumberAfter(line, "average force=");
-    if (line.find("largest residual force=") != std::string::npos) residual = NumberAfter(line, "largest residual force=");
     if (line.rfind(" iteration ", 0) == 0) ++result.iterations;
     if (line.find("actual total time=") != std::string::npos) time = NumberAfter(line, "actual total time=");
     const auto first = line.find_first_not_of(' ');
@@ -199,8 +197,7 @@ CcxResult RunCalculix(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& loa
     throw base::ExternalProgramError("ccx did not converge to the end of the step (reached time " + std::to_string(time) +
                                      ")" + last_lines());
   // The residual: ccx's own convergence log (job.cvg: the force residual of each iteration in %
-  // of the average force, in E format) is more precise than its console (fixed 6 decimals).
-  result.relative_residual = std::isfinite(average) && average > 0 && std::isfinite(residual) ? std::abs(residual) / average : 0.0;
+  // of the average force, in E format); its console prints fixed 6 decimals, too coarse.
   {
     std::ifstream cvg(work_dir / "job.cvg");
     std::string line;
@@ -211,7 +208,8 @@ CcxResult RunCalculix(const prep::QuadraticTetMesh& mesh, const CcxLoadCase& loa
       double resid;
       if (ls >> step >> inc >> att >> iter >> cont >> resid) last = resid;
     }
-    if (std::isfinite(last)) result.relative_residual = last / 100.0;
+    if (!std::isfinite(last)) throw base::FormatError((work_dir / "job.cvg").string(), "ccx wrote no convergence log");
+    result.relative_residual = last / 100.0;
   }
   ParseDat(work_dir / "job.dat", mesh.V.rows(), &result);
   progress.Report(1.0, "CalculiX: converged in " + std::to_string(result.increments) + " increments");

@@ -43,6 +43,43 @@ std::vector<std::vector<double>> ReadTable(const fs::path& path, int* columns) {
   return rows;
 }
 
+// Runs tetgen with `switches` on `smesh` (its output beside it); returns the .node and .ele
+// written. `what` names the input in messages ("the surface of the organ").
+std::pair<fs::path, fs::path> RunTetgenOn(const fs::path& smesh, const std::string& switches, const std::string& what,
+                                          const TetgenOptions& options, const base::Progress& progress,
+                                          std::string* log) {
+  base::ProcessOptions p;
+  p.argv = {"tetgen", switches, smesh.string()};
+  p.debian_package = "tetgen";
+  p.timeout_s = options.timeout_s;
+  p.cancel = progress.token();
+  std::vector<std::string> intersections;
+  p.on_line = [&](const std::string& line) {
+    base::LogDebug() << "tetgen: " << line;
+    if (line.find("ntersect") != std::string::npos) intersections.push_back(line);
+  };
+  progress.Report(0.0, "tetgen: meshing " + what);
+  const base::ProcessResult r = base::RunProcess(p);
+  if (r.cancelled) throw base::CancelledError();
+  if (r.timed_out) {
+    throw base::ExternalProgramError("tetgen did not finish meshing " + what + " within " +
+                                     std::to_string(static_cast<int>(options.timeout_s)) + " s");
+  }
+  const fs::path stem = smesh.parent_path() / smesh.stem();
+  const fs::path node = stem.string() + ".1.node", ele = stem.string() + ".1.ele";
+  std::error_code ec;
+  if (!r.ok() || !fs::exists(ele, ec)) {
+    std::string why = intersections.empty() ? "" : ": " + intersections.front();
+    if (intersections.size() > 1) why += " (and " + std::to_string(intersections.size() - 1) + " more)";
+    throw base::ExternalProgramError("tetgen refused " + what +
+                                     (intersections.empty() ? " (exit code " + std::to_string(r.exit_code) + ")"
+                                                            : why) +
+                                     "; its output is in the log");
+  }
+  *log = r.output;
+  return {node, ele};
+}
+
 }  // namespace
 
 TetgenMesh RunTetgen(const geometry::TriMesh& surface, const std::string& name,
@@ -66,39 +103,12 @@ TetgenMesh RunTetgen(const geometry::TriMesh& surface, const std::string& name,
   std::ostringstream switches;
   switches << "-pzQq" << options.radius_edge_ratio;
   if (options.max_volume_mm3 > 0) switches << "a" << options.max_volume_mm3;
-  base::ProcessOptions p;
-  p.argv = {"tetgen", switches.str(), smesh.string()};
-  p.debian_package = "tetgen";
-  p.timeout_s = options.timeout_s;
-  p.cancel = progress.token();
-  std::vector<std::string> intersections;
-  p.on_line = [&](const std::string& line) {
-    base::LogDebug() << "tetgen: " << line;
-    if (line.find("ntersect") != std::string::npos) intersections.push_back(line);
-  };
-  progress.Report(0.0, "tetgen: meshing " + name);
-  const base::ProcessResult r = base::RunProcess(p);
-  if (r.cancelled) throw base::CancelledError();
-  if (r.timed_out) {
-    throw base::ExternalProgramError("tetgen did not finish meshing " + name + " within " +
-                                     std::to_string(static_cast<int>(options.timeout_s)) + " s");
-  }
-  const fs::path node = work_dir / "surface.1.node", ele = work_dir / "surface.1.ele";
-  std::error_code ec;
-  if (!r.ok() || !fs::exists(ele, ec)) {
-    std::string why = intersections.empty() ? "" : ": " + intersections.front();
-    if (intersections.size() > 1) why += " (and " + std::to_string(intersections.size() - 1) + " more)";
-    throw base::ExternalProgramError("tetgen refused the surface of " + name +
-                                     (intersections.empty() ? " (exit code " + std::to_string(r.exit_code) + ")"
-                                                            : why) +
-                                     "; its output is in the log");
-  }
+  TetgenMesh m;
+  const auto [node, ele] = RunTetgenOn(smesh, switches.str(), "the surface of " + name, options, progress, &m.log);
   int dims = 0, per = 0;
   const auto nodes = ReadTable(node, &dims);
   const auto tets = ReadTable(ele, &per);
   if (dims != 3 || per != 4) throw base::FormatError(ele.string(), "not a linear tetrahedral mesh");
-  TetgenMesh m;
-  m.log = r.output;
   m.V.resize(static_cast<Eigen::Index>(nodes.size()), 3);
   for (std::size_t i = 0; i < nodes.size(); ++i) {
     if (nodes[i].size() < 4 || static_cast<std::size_t>(nodes[i][0]) != i) {
@@ -213,34 +223,13 @@ QuadraticTetMesh RunTetgenQuadratic(const geometry::TriMesh& outer, const std::v
   std::ostringstream switches;
   switches << "-pzQAo2" << (keep_boundary ? "Y" : "") << "q" << options.radius_edge_ratio;
   if (options.max_volume_mm3 > 0) switches << "a" << options.max_volume_mm3;
-  base::ProcessOptions p;
-  p.argv = {"tetgen", switches.str(), smesh.string()};
-  p.debian_package = "tetgen";
-  p.timeout_s = options.timeout_s;
-  p.cancel = progress.token();
-  std::vector<std::string> intersections;
-  p.on_line = [&](const std::string& line) {
-    base::LogDebug() << "tetgen: " << line;
-    if (line.find("ntersect") != std::string::npos) intersections.push_back(line);
-  };
-  progress.Report(0.0, "tetgen: meshing " + name + " (quadratic)");
-  const base::ProcessResult r = base::RunProcess(p);
-  if (r.cancelled) throw base::CancelledError();
-  if (r.timed_out)
-    throw base::ExternalProgramError("tetgen did not finish meshing " + name + " within " +
-                                     std::to_string(static_cast<int>(options.timeout_s)) + " s");
-  const fs::path node = work_dir / "solid.1.node", ele = work_dir / "solid.1.ele";
-  std::error_code ec;
-  if (!r.ok() || !fs::exists(ele, ec)) {
-    std::string why = intersections.empty() ? " (exit code " + std::to_string(r.exit_code) + ")" : ": " + intersections.front();
-    throw base::ExternalProgramError("tetgen refused the surfaces of " + name + why + "; its output is in the log");
-  }
+  QuadraticTetMesh m;
+  const auto [node, ele] = RunTetgenOn(smesh, switches.str(), "the surfaces of " + name + " (quadratic)", options,
+                                       progress, &m.log);
   int dims = 0, per = 0;
   const auto nodes = ReadTable(node, &dims);
   const auto tets = ReadTable(ele, &per);
   if (dims != 3 || per != 10) throw base::FormatError(ele.string(), "not a quadratic (10-node) tetrahedral mesh");
-  QuadraticTetMesh m;
-  m.log = r.output;
   m.V.resize(static_cast<Eigen::Index>(nodes.size()), 3);
   for (std::size_t i = 0; i < nodes.size(); ++i) {
     if (nodes[i].size() < 4 || static_cast<std::size_t>(nodes[i][0]) != i) throw base::FormatError(node.string(), "unexpected node numbering");

@@ -9,6 +9,7 @@
 // run and the Live AR fps against headless tracking are measured and printed, not asserted.
 #include <filesystem>
 #include <fstream>
+#include <functional>
 
 #include <QApplication>
 #include <QImage>
@@ -134,6 +135,39 @@ QPoint FindColour(const QImage& img, const QRect& r, const QColor& colour, int t
   return {-1, -1};
 }
 
+// Sentinel pixels (every `step`-th row and column) where a displayed image differs from the BGR
+// image it should show, or from another displayed image.
+int Differing(const QImage& shown, const cv::Mat& bgr, int step) {
+  int n = 0;
+  for (int y = 0; y < bgr.rows; y += step)
+    for (int x = 0; x < bgr.cols; x += step) {
+      const cv::Vec3b e = bgr.at<cv::Vec3b>(y, x);
+      const QColor q = shown.pixelColor(x, y);
+      n += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
+    }
+  return n;
+}
+int Differing(const QImage& a, const QImage& b, int step) {
+  int n = 0;
+  for (int y = 0; y < a.height(); y += step)
+    for (int x = 0; x < a.width(); x += step) n += a.pixelColor(x, y) != b.pixelColor(x, y);
+  return n;
+}
+
+// Runs the application's own event loop (as exec() does: a processEvents spin would take a core,
+// qWait sleeps between turns) until `done` or the timeout.
+void RunEventLoopUntil(const std::function<bool()>& done, qint64 timeout_ms) {
+  QElapsedTimer t;
+  t.start();
+  QEventLoop loop;
+  QTimer poll;
+  QObject::connect(&poll, &QTimer::timeout, [&] {
+    if (done() || t.elapsed() > timeout_ms) loop.quit();
+  });
+  poll.start(50);
+  loop.exec();
+}
+
 // A widget's rectangle in the window's coordinates.
 QRect InWindow(const QWidget* w) { return QRect(w->mapTo(w->window(), QPoint(0, 0)), w->size()); }
 
@@ -229,14 +263,7 @@ class GuiTest : public QObject {
     const QImage img = w.Live()->view()->frame();
     QCOMPARE(img.width(), expected.cols);
     QCOMPARE(img.height(), expected.rows);
-    int differing = 0;
-    for (int y = 0; y < expected.rows; y += 3)
-      for (int x = 0; x < expected.cols; x += 3) {
-        const cv::Vec3b e = expected.at<cv::Vec3b>(y, x);
-        const QColor q = img.pixelColor(x, y);
-        differing += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
-      }
-    QCOMPARE(differing, 0);
+    QCOMPARE(Differing(img, expected, 3), 0);
     // On screen, scaled to fit: the centre of the drawn image shows the frame's centre.
     const QRect r = w.Live()->view()->ImageRect();
     QVERIFY(r.width() > 0);
@@ -273,16 +300,8 @@ class GuiTest : public QObject {
     cv::Mat expected_plain = frame.clone();
     plain.Draw(&expected_plain, again.tracked.camera_from_reference, {true, resectar::track::StatusText(again.tracked)});
     const QImage img2 = w.Live()->view()->frame();
-    int differ_plain = 0, differ_first = 0;
-    for (int y = 0; y < expected.rows; y += 3)
-      for (int x = 0; x < expected.cols; x += 3) {
-        const cv::Vec3b e = expected_plain.at<cv::Vec3b>(y, x);
-        const QColor q = img2.pixelColor(x, y);
-        differ_plain += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
-        differ_first += img2.pixelColor(x, y) != img.pixelColor(x, y);
-      }
-    QCOMPARE(differ_plain, 0);
-    QVERIFY(differ_first > 100);  // the wireframe is gone
+    QCOMPARE(Differing(img2, expected_plain, 3), 0);
+    QVERIFY(Differing(img2, img, 3) > 100);  // the wireframe is gone
 
     // The port choice offers the case's ports; one port's rings are what a renderer for that port draws.
     auto* port = w.Live()->findChild<QComboBox*>("option-port");
@@ -297,16 +316,8 @@ class GuiTest : public QObject {
     cv::Mat expected_left = frame.clone();
     left_renderer.Draw(&expected_left, third.tracked.camera_from_reference, {true, resectar::track::StatusText(third.tracked)});
     const QImage img3 = w.Live()->view()->frame();
-    int differ_left = 0, differ_all = 0;
-    for (int y = 0; y < expected.rows; y += 3)
-      for (int x = 0; x < expected.cols; x += 3) {
-        const cv::Vec3b e = expected_left.at<cv::Vec3b>(y, x);
-        const QColor q = img3.pixelColor(x, y);
-        differ_left += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
-        differ_all += img3.pixelColor(x, y) != img2.pixelColor(x, y);
-      }
-    QCOMPARE(differ_left, 0);
-    QVERIFY(differ_all > 50);  // the right port's rings are gone
+    QCOMPARE(Differing(img3, expected_left, 3), 0);
+    QVERIFY(Differing(img3, img2, 3) > 50);  // the right port's rings are gone
   }
 
   // A frame without a confident pose (the lens-cleaning blackout) shows no model: the centre of
@@ -589,15 +600,7 @@ class GuiTest : public QObject {
     QElapsedTimer t;
     t.start();
     QVERIFY(w.RunAll());
-    {
-      QEventLoop loop;  // the application's own loop, as exec() runs it
-      QTimer poll;
-      QObject::connect(&poll, &QTimer::timeout, [&] {
-        if (!w.running_all() || t.elapsed() > 600000) loop.quit();
-      });
-      poll.start(50);
-      loop.exec();
-    }
+    RunEventLoopUntil([&] { return !w.running_all(); }, 600000);
     QVERIFY(!w.running_all());
     QVERIFY2(w.run_all_status()->text().startsWith("All stages done"), qPrintable(w.run_all_status()->text()));
     for (const std::string& stage : MainWindow::RunAllStages())
@@ -639,20 +642,11 @@ class GuiTest : public QObject {
     QVERIFY(!frames.empty());
     const cv::Mat keyframe = cv::imread((demo / "keyframes" / "images" / resectar::recon::KeyframeImageName(frames[0])).string());
     QCOMPARE(none.width(), keyframe.cols);
-    int differing = 0;
-    for (int y = 0; y < keyframe.rows; y += 4)
-      for (int x = 0; x < keyframe.cols; x += 4) {
-        const cv::Vec3b e = keyframe.at<cv::Vec3b>(y, x);
-        const QColor q = none.pixelColor(x, y);
-        differing += q.red() != e[2] || q.green() != e[1] || q.blue() != e[0];
-      }
-    QCOMPARE(differing, 0);
+    QCOMPARE(Differing(none, keyframe, 4), 0);
     w.findChild<QCheckBox*>("layer-registered-organ")->setChecked(true);
     settle();
     const QImage organ = image->frame();
-    int changed = 0;
-    for (int y = 0; y < keyframe.rows; y += 4)
-      for (int x = 0; x < keyframe.cols; x += 4) changed += organ.pixelColor(x, y) != none.pixelColor(x, y);
+    const int changed = Differing(organ, none, 4);
     QVERIFY2(changed > 1000, qPrintable(QString::number(changed)));
   }
 
@@ -693,18 +687,7 @@ class GuiTest : public QObject {
       headless.push_back(n / (t.nsecsElapsed() / 1e9));
       StallMeter stalls;
       QVERIFY(w.Live()->Start());
-      t.restart();
-      // A real event loop, as the application's exec() (a processEvents spin would take a core,
-      // qWait sleeps between its turns and delays the frames).
-      {
-        QEventLoop loop;
-        QTimer poll;
-        QObject::connect(&poll, &QTimer::timeout, [&] {
-          if (w.Live()->stats().finished || t.elapsed() > 120000) loop.quit();
-        });
-        poll.start(50);
-        loop.exec();
-      }
+      RunEventLoopUntil([&] { return w.Live()->stats().finished; }, 120000);
       QTest::qWait(50);
       stats = w.Live()->stats();
       w.Live()->Stop();
