@@ -65,6 +65,13 @@ add_test(NAME layering_catches_wrong_arrows
           -P ${CMAKE_CURRENT_SOURCE_DIR}/layering.cmake)
 set_tests_properties(layering_catches_wrong_arrows PROPERTIES WILL_FAIL TRUE)
 
+# A FEM phantom's truth deformation coloured by displacement magnitude, for looking at (not a test).
+add_executable(resectar_render_truth tools/render_truth.cc)
+target_include_directories(resectar_render_truth PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(resectar_render_truth PRIVATE resectar_base nlohmann_json::nlohmann_json VTK::IOXML VTK::FiltersCore
+  VTK::RenderingOpenGL2 VTK::RenderingAnnotation VTK::RenderingFreeType VTK::IOImage)
+vtk_module_autoinit(TARGETS resectar_render_truth MODULES VTK::RenderingOpenGL2 VTK::RenderingFreeType)
+
 # The executable: help, usage errors, info on every format, the bad-input corpus, demo.
 add_executable(resectar_make_test_files tools/make_test_files.cc)
 target_include_directories(resectar_make_test_files PRIVATE ${PROJECT_SOURCE_DIR})

@@ -160,6 +160,11 @@ TriMesh Coarsen(const TriMesh& m, double h, const std::string& name) {
 
 }  // namespace
 
+Eigen::MatrixX3d RoundDisplacement(Eigen::MatrixX3d u) {
+  for (Eigen::Index i = 0; i < u.size(); ++i) u.data()[i] = std::round(u.data()[i] * 1e4) / 1e4;
+  return u;
+}
+
 Eigen::MatrixX3d InterpolateDisplacement(const prep::QuadraticTetMesh& mesh, const Eigen::MatrixX3d& nodal,
                                          const Eigen::MatrixX3d& points) {
   const TetLocator locator(mesh);
@@ -214,7 +219,12 @@ FemTruth SimulateFemTruth(const TriMesh& organ, const Eigen::MatrixX3d& organ_no
   for (Eigen::Index i = 0; i < mesh.V.rows(); ++i)
     if (mesh.V(i, 2) < zmin + o.base_clamp_mm) load.fixed_nodes.push_back(static_cast<int>(i));
   if (o.gravity) load.gravity_mm_s2 = {0.0, 0.0, -9810.0};
-  // Tools: a patch around a random upper-surface point, pushed along its inward normal.
+  // Tools: a rounded instrument tip (a hemisphere of the patch's radius) pressed along the
+  // inward normal at a random upper-surface point; the tissue it touches sticks to it. A node at
+  // distance ρ from the tool's axis moves with the tip's surface, d − (a − √(a² − ρ²)), so the
+  // push fades to nothing at the contact's edge (ρ = √(2ad − d²)) when d < a, and leaves the
+  // rim at the shaft's wall when the tool goes deeper than its radius. A flat patch moved as a
+  // rigid disc gave a sharp-rimmed pit instead (issue 11's "must look like a tissue push").
   const std::vector<bool> boundary = BoundaryNodes(mesh);
   std::vector<int> upper;
   for (Eigen::Index v = 0; v < organ.V.rows(); ++v)
@@ -225,27 +235,36 @@ FemTruth SimulateFemTruth(const TriMesh& organ, const Eigen::MatrixX3d& organ_no
     const int v = upper[std::uniform_int_distribution<std::size_t>(0, upper.size() - 1)(rng)];
     const Eigen::Vector3d c = organ.V.row(v).transpose(), n = organ_normals.row(v).transpose().normalized();
     const double depth = Uniform(rng, o.push_min_mm, o.push_max_mm), diameter = Uniform(rng, o.patch_min_mm, o.patch_max_mm);
+    const double a = 0.5 * diameter;
     int nodes = 0;
+    auto push = [&](int i, double u) {
+      pushed.insert(i);
+      for (int d = 0; d < 3; ++d) load.prescribed.push_back({i, d, -u * n[d]});
+      ++nodes;
+    };
     for (Eigen::Index i = 0; i < mesh.V.rows(); ++i) {
       if (!boundary[i] || pushed.count(static_cast<int>(i))) continue;
-      if ((mesh.V.row(i).transpose() - c).norm() > 0.5 * diameter) continue;
-      pushed.insert(static_cast<int>(i));
-      for (int d = 0; d < 3; ++d) load.prescribed.push_back({static_cast<int>(i), d, -depth * n[d]});
-      ++nodes;
+      const Eigen::Vector3d r = mesh.V.row(i).transpose() - c;
+      if (r.norm() > a) continue;
+      const double rho = (r - r.dot(n) * n).norm();
+      const double u = depth - (a - std::sqrt(std::max(0.0, a * a - rho * rho)));
+      if (u > 0) push(static_cast<int>(i), u);
     }
-    if (nodes == 0) {  // a patch smaller than the elements: the nearest boundary node
+    if (nodes == 0) {  // a tip smaller than the elements: the nearest boundary node
       int best = -1;
       double bd = 1e300;
       for (Eigen::Index i = 0; i < mesh.V.rows(); ++i)
-        if (boundary[i] && (mesh.V.row(i).transpose() - c).norm() < bd) bd = (mesh.V.row(i).transpose() - c).norm(), best = static_cast<int>(i);
-      for (int d = 0; d < 3; ++d) load.prescribed.push_back({best, d, -depth * n[d]});
-      pushed.insert(best);
-      nodes = 1;
+        if (boundary[i] && !pushed.count(static_cast<int>(i)) && (mesh.V.row(i).transpose() - c).norm() < bd)
+          bd = (mesh.V.row(i).transpose() - c).norm(), best = static_cast<int>(i);
+      if (best >= 0) push(best, depth);
     }
     tools.push_back({{"centre_mm", {c.x(), c.y(), c.z()}}, {"direction", {-n.x(), -n.y(), -n.z()}}, {"depth_mm", depth},
-                     {"patch_diameter_mm", diameter}, {"nodes", nodes}});
+                     {"tip", "hemisphere"}, {"tip_diameter_mm", diameter}, {"nodes", nodes}});
   }
   drawn["tools"] = tools;
+  // Every supported node reports its reaction: with gravity, their sum must balance the weight.
+  load.reaction_nodes = load.fixed_nodes;
+  load.reaction_nodes.insert(load.reaction_nodes.end(), pushed.begin(), pushed.end());
   drawn["support"] = {{"model", "clamped base"}, {"clamp_height_mm", o.base_clamp_mm},
                       {"nodes", static_cast<int>(load.fixed_nodes.size())}};
   drawn["gravity_mm_s2"] = o.gravity ? 9810.0 : 0.0;
@@ -275,18 +294,44 @@ FemTruth SimulateFemTruth(const TriMesh& organ, const Eigen::MatrixX3d& organ_no
   truth.drawn = drawn;
 
   // The truth surfaces' displacements, at their own vertices.
-  truth.organ_displacement_mm = InterpolateDisplacement(mesh, truth.solve.displacement_mm, organ.V);
+  // Rounded to 0.1 µm: the phantom's cached solution (phantom_fem.json) holds these numbers
+  // exactly, so a case regenerated from it has the bytes of one solved afresh.
+  truth.organ_displacement_mm = RoundDisplacement(InterpolateDisplacement(mesh, truth.solve.displacement_mm, organ.V));
   std::vector<double> tumour_moves;
   for (const auto& t : tumours) {
-    truth.tumour_displacements_mm.push_back(InterpolateDisplacement(mesh, truth.solve.displacement_mm, t.V));
+    truth.tumour_displacements_mm.push_back(RoundDisplacement(InterpolateDisplacement(mesh, truth.solve.displacement_mm, t.V)));
     tumour_moves.push_back(truth.tumour_displacements_mm.back().colwise().mean().norm());
+  }
+  // The equilibrium residual: ccx's own (its largest residual force over the average force at
+  // the last iteration; it prints zero once below its tolerance) and, independently, the global
+  // balance: the supports' reactions against the weight ρ g V of the meshed volume. ccx's RF is
+  // the internal force at the constrained nodes, so the weight those nodes carry directly (the
+  // consistent C3D10 load: −V/20 at each corner, V/5 at each midside node) is taken out first.
+  double residual = truth.solve.relative_residual;
+  if (o.gravity) {
+    std::vector<char> constrained(mesh.V.rows(), 0);
+    for (int i : load.reaction_nodes) constrained[i] = 1;
+    double weight_n = 0.0, on_supports_n = 0.0;
+    for (Eigen::Index t = 0; t < mesh.T.rows(); ++t) {
+      const Eigen::Vector3d a = mesh.V.row(mesh.T(t, 0)), b = mesh.V.row(mesh.T(t, 1)), c = mesh.V.row(mesh.T(t, 2)),
+                            d = mesh.V.row(mesh.T(t, 3));
+      const double w = std::abs((b - a).cross(c - a).dot(d - a)) / 6.0 *
+                       load.materials[mesh.region[t]].density_kg_m3 * 1e-12 * 9810.0;
+      weight_n += w;
+      for (int k = 0; k < 10; ++k)
+        if (constrained[mesh.T(t, k)]) on_supports_n += w * (k < 4 ? -1.0 / 20.0 : 1.0 / 5.0);
+    }
+    const double imbalance = (truth.solve.reaction_n - Eigen::Vector3d(0, 0, weight_n - on_supports_n)).norm() / weight_n;
+    truth.drawn["weight_n"] = weight_n;
+    truth.drawn["reaction_imbalance"] = imbalance;
+    residual = std::max(residual, imbalance);
   }
   truth.volume_change = VolumeChange(mesh, truth.solve.displacement_mm);
   std::vector<double> dj(truth.volume_change.data(), truth.volume_change.data() + truth.volume_change.size());
   std::vector<double> moves;
   for (Eigen::Index i = 0; i < truth.organ_displacement_mm.rows(); ++i) moves.push_back(truth.organ_displacement_mm.row(i).norm());
   truth.checks = {{"truth_volume_change", base::Distribution(dj)},
-                  {"truth_equilibrium_residual", truth.solve.relative_residual},
+                  {"truth_equilibrium_residual", residual},
                   {"truth_surface_displacement_mm", base::Distribution(moves)},
                   {"truth_tumour_displacement_mm", base::Distribution(tumour_moves)}};
   progress.Report(1.0, "FEM truth: " + std::to_string(mesh.T.rows()) + " C3D10 elements solved");

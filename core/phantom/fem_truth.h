@@ -4,7 +4,7 @@
 // ranges), under gravity, supported by the tray (first version: every node within
 // `base_clamp_mm` of the lowest point clamped — a frictionless contact would let the soft organ
 // tip, and pins alone left it leaning by ~1.4 mm in the probe), and pushed by one or two tools
-// at random places on the upper surface (a 5–10 mm patch moved 3–8 mm into the organ). The
+// at random places on the upper surface (a rounded 5–10 mm tip pressed 3–8 mm into the organ). The
 // displacement is interpolated at the input surfaces' own vertices with the quadratic shape
 // functions, so every truth point keeps its pre-operative correspondence.
 //
@@ -34,7 +34,7 @@ struct FemTruthOptions {
   double base_clamp_mm = 6.0;
   int tools = 1;                                      // 0 .. 2
   double push_min_mm = 3.0, push_max_mm = 8.0;
-  double patch_min_mm = 5.0, patch_max_mm = 10.0;     // the pushed patch's diameter
+  double patch_min_mm = 5.0, patch_max_mm = 10.0;     // the tool tip's diameter (a hemisphere)
   CcxOptions solver;
   bool Check() const;
 };
@@ -56,6 +56,9 @@ FemTruth SimulateFemTruth(const geometry::TriMesh& organ, const Eigen::MatrixX3d
                           const std::vector<geometry::TriMesh>& tumours, const FemTruthOptions& options,
                           std::mt19937& rng, const std::filesystem::path& work_dir,
                           const base::Progress& progress = base::Progress());
+
+// Displacements rounded to 0.1 µm (what the phantom's cached solution stores exactly).
+Eigen::MatrixX3d RoundDisplacement(Eigen::MatrixX3d u);
 
 // The quadratic shape functions of a C3D10 element at barycentric coordinates L (corners 1–4).
 Eigen::Matrix<double, 10, 1> QuadraticTetShape(const Eigen::Vector4d& L);

@@ -27,6 +27,7 @@
 #include "core/io/label_volume.h"
 #include "core/io/mesh_io.h"
 #include "core/io/pose_csv.h"
+#include "core/base/log.h"
 #include "core/phantom/fem_truth.h"
 #include "core/phantom/noise.h"
 
@@ -67,8 +68,8 @@ void PhantomOptions::Declare(base::OptionSet& set) {
              "off the organ",
              {0, 1});
   set.Flag("preop-only", preop_only,
-           "write only case.json, preop/, calibration/, ports.json and phantom.json (no videos or ground truth), "
-           "as the bundled sample case is committed");
+           "write only case.json, preop/, calibration/, ports.json, phantom.json and, with the fem model, "
+           "phantom_fem.json (the solved truth; no videos or ground truth), as the bundled sample case is committed");
 }
 
 bool PhantomOptions::Check() const {
@@ -142,7 +143,8 @@ PhantomOptions PhantomOptions::FromJson(const json& j, const std::string& source
   get_range("tumour_depth_mm", o.tumour_min_depth_mm, o.tumour_max_depth_mm);
   get("lobulated", o.lobulated);
   get("deformation", o.deformation);
-  if (j.contains("deformation_model")) {  // absent in phantoms written before issue 11: analytic
+  o.deformation_model = DeformationModel::kAnalytic;  // absent in phantoms written before issue 11
+  if (j.contains("deformation_model")) {
     const json& m = j.at("deformation_model");
     if (m == "fem") o.deformation_model = DeformationModel::kFem;
     else if (m == "analytic") o.deformation_model = DeformationModel::kAnalytic;
@@ -549,6 +551,79 @@ io::CaseManifest WritePreopFiles(const fs::path& out, const PhantomOptions& o, c
 
 // The intra-operative truth: the organ and tumours deformed (an indentation over each tumour,
 // bending, compression), resting on the tray (z = 0) in the scene frame.
+// A solved FEM truth as phantom_fem.json keeps it: the displacements at the pre-operative
+// surfaces' own vertices (rounded to 0.1 µm by SimulateFemTruth, so stored exactly), what was
+// drawn and the checks.
+struct FemSolution {
+  Eigen::MatrixX3d organ;
+  std::vector<Eigen::MatrixX3d> tumours;
+  json drawn, checks;
+};
+
+constexpr const char* kFemSolutionFile = "phantom_fem.json";
+
+json FlatRows(const Eigen::MatrixX3d& u) {
+  json a = json::array();
+  for (Eigen::Index i = 0; i < u.rows(); ++i)
+    for (int d = 0; d < 3; ++d) a.push_back(u(i, d));
+  return a;
+}
+
+void WriteFemSolution(const fs::path& path, const PhantomOptions& o, const FemSolution& s) {
+  json tumours = json::array();
+  for (const auto& t : s.tumours) tumours.push_back(FlatRows(t));
+  json phantom = o.ToJson();
+  const json j = {{"schema_version", 1},
+                  {"what", "the phantom's CalculiX truth: displacements [mm] of the pre-operative organ's and tumours' "
+                           "vertices (x, y, z per vertex, in their files' order), solved for these phantom options"},
+                  {"phantom", phantom}, {"drawn", s.drawn}, {"checks", s.checks},
+                  {"organ_displacement_mm", FlatRows(s.organ)}, {"tumour_displacement_mm", tumours}};
+  base::WriteFileAtomic(path, j.dump() + "\n");
+}
+
+Eigen::MatrixX3d ReadRows(const json& a, Eigen::Index rows, const std::string& source, const std::string& field) {
+  if (!a.is_array() || a.size() != static_cast<std::size_t>(3 * rows)) {
+    throw base::FormatError(source, "must hold 3 numbers for each of the surface's " + std::to_string(rows) +
+                                        " vertices (the file was solved for another model)", "field '" + field + "'");
+  }
+  Eigen::MatrixX3d u(rows, 3);
+  for (Eigen::Index i = 0; i < rows; ++i)
+    for (int d = 0; d < 3; ++d) {
+      const json& v = a[static_cast<std::size_t>(3 * i + d)];
+      if (!v.is_number() || !std::isfinite(v.get<double>())) {
+        throw base::FormatError(source, "holds a value that is not a finite number at vertex " + std::to_string(i),
+                                "field '" + field + "'");
+      }
+      u(i, d) = v.get<double>();
+    }
+  return u;
+}
+
+FemSolution ReadFemSolution(const fs::path& path, const PhantomOptions& o, const PreopModel& model) {
+  const std::string source = path.string();
+  const json j = json::parse(base::ReadFileBytes(path), nullptr, false);
+  if (j.is_discarded() || !j.is_object()) throw base::FormatError(source, "is not a JSON object");
+  if (j.value("schema_version", 0) != 1) throw base::FormatError(source, "has an unknown schema_version (1 expected)");
+  if (!j.contains("phantom") || j.at("phantom") != o.ToJson()) {
+    throw base::InputError(source + " was solved for other phantom options than phantom.json's; delete it to solve "
+                           "the FEM truth again");
+  }
+  FemSolution s;
+  s.drawn = j.value("drawn", json());
+  s.checks = j.value("checks", json());
+  if (!s.drawn.is_object() || !s.checks.is_object()) throw base::FormatError(source, "lacks 'drawn' or 'checks'");
+  s.organ = ReadRows(j.value("organ_displacement_mm", json()), model.organ.V.rows(), source, "organ_displacement_mm");
+  const json t = j.value("tumour_displacement_mm", json());
+  if (!t.is_array() || t.size() != model.tumours.size()) {
+    throw base::FormatError(source, "must hold one array per tumour (" + std::to_string(model.tumours.size()) + ")",
+                            "field 'tumour_displacement_mm'");
+  }
+  for (std::size_t i = 0; i < model.tumours.size(); ++i) {
+    s.tumours.push_back(ReadRows(t[i], model.tumours[i].V.rows(), source, "tumour_displacement_mm[" + std::to_string(i) + "]"));
+  }
+  return s;
+}
+
 struct IntraopTruth {
   Deformation deformation;
   TriMesh organ;
@@ -557,7 +632,8 @@ struct IntraopTruth {
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
   double max_strain = 0.0;  // the largest stretch of organ edges
   nlohmann::json fem;       // with the fem model: what was drawn and the checks
-  double fem_seconds = 0.0;  // meshing and solving
+  FemSolution solution;      // with the fem model: the displacements (phantom_fem.json)
+  double fem_seconds = 0.0;  // meshing and solving (0 when cached)
 };
 
 // The CalculiX truth's files kept in ground_truth/fem/: the deck, the solver's printed results
@@ -576,22 +652,34 @@ IntraopTruth DeformToScene(const PhantomOptions& o, const PreopModel& model, std
   const std::vector<TriMesh>& tumours = model.tumours;
   IntraopTruth truth;
   if (o.deformation_model == PhantomOptions::DeformationModel::kFem) {
-    FemTruthOptions fo;
-    fo.tools = o.tools;
-    fo.element_size_mm = o.fem_element_mm;
-    fo.young_min_kpa = o.young_min_kpa;
-    fo.young_max_kpa = o.young_max_kpa;
-    fo.solver.threads = 1;  // single-threaded: the same bytes on every machine (issue 11)
-    const FemTruth fem = SimulateFemTruth(organ, normals, tumours, fo, rng, fem_dir, progress);
-    TidyFemFolder(fem_dir);
+    // The FEM's draws come from a stream of their own: what is drawn after them is the same
+    // whether the solve runs or comes from a cached solution.
+    std::mt19937 fem_rng(rng());
+    FemSolution solution;
+    if (!o.fem_solution.empty()) {
+      solution = ReadFemSolution(o.fem_solution, o, model);
+      base::LogInfo() << "FEM truth: the solved displacements of " << o.fem_solution.string()
+                      << " (not solved again; delete that file to re-solve)";
+    } else {
+      FemTruthOptions fo;
+      fo.tools = o.tools;
+      fo.element_size_mm = o.fem_element_mm;
+      fo.young_min_kpa = o.young_min_kpa;
+      fo.young_max_kpa = o.young_max_kpa;
+      fo.solver.threads = 1;  // single-threaded: the same bytes on every machine (issue 11)
+      const FemTruth fem = SimulateFemTruth(organ, normals, tumours, fo, fem_rng, fem_dir, progress);
+      TidyFemFolder(fem_dir);
+      solution = {fem.organ_displacement_mm, fem.tumour_displacements_mm, fem.drawn, fem.checks};
+      truth.fem_seconds = fem.seconds_mesh + fem.seconds_solve;
+    }
     truth.organ = organ;
-    truth.organ.V += fem.organ_displacement_mm;
+    truth.organ.V += solution.organ;
     for (std::size_t i = 0; i < tumours.size(); ++i) {
       truth.tumours.push_back(tumours[i]);
-      truth.tumours.back().V += fem.tumour_displacements_mm[i];
+      truth.tumours.back().V += solution.tumours[i];
     }
-    truth.fem = {{"model", "fem"}, {"drawn", fem.drawn}, {"checks", fem.checks}};  // no times: same options, same bytes
-    truth.fem_seconds = fem.seconds_mesh + fem.seconds_solve;
+    truth.fem = {{"model", "fem"}, {"drawn", solution.drawn}, {"checks", solution.checks}};  // no times: same bytes
+    truth.solution = std::move(solution);
   } else {
     truth.deformation.magnitude = o.deformation;
   }
@@ -1050,7 +1138,11 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   io::CaseManifest manifest = WritePreopFiles(out, o, model);
 
   // ---- Intra-operative truth: deformed, resting on the tray (z = 0) in the scene frame.
-  const IntraopTruth intraop = DeformToScene(o, model, rng, out / "ground_truth" / "fem", progress.Sub(0.0, 0.3));
+  // The solver's files go to ground_truth/fem/; a preop-only case has no ground truth.
+  const fs::path fem_dir = o.preop_only ? out / ".fem-solve" : out / "ground_truth" / "fem";
+  const IntraopTruth intraop = DeformToScene(o, model, rng, fem_dir, progress.Sub(0.0, 0.3));
+  if (o.preop_only) fs::remove_all(fem_dir, ec);
+  if (!intraop.fem.is_null()) WriteFemSolution(out / kFemSolutionFile, o, intraop.solution);
   const TriMesh& organ_scene = intraop.organ;
   const Eigen::Vector3d centre = intraop.centre;
 
@@ -1175,6 +1267,10 @@ std::vector<std::string> RestorePhantomCase(const fs::path& case_dir, const base
   if (j.is_discarded()) throw base::FormatError(options_path.string(), "is not valid JSON");
   PhantomOptions o = PhantomOptions::FromJson(j, options_path.string());
   o.preop_only = false;
+  // A FEM phantom's solved truth comes with the case (the sample commits it): not solved again.
+  if (o.deformation_model == PhantomOptions::DeformationModel::kFem && fs::exists(case_dir / kFemSolutionFile, ec)) {
+    o.fem_solution = case_dir / kFemSolutionFile;
+  }
   const fs::path tmp = case_dir / ".phantom-regenerate";
   fs::remove_all(tmp, ec);
   struct Cleanup {
@@ -1189,6 +1285,7 @@ std::vector<std::string> RestorePhantomCase(const fs::path& case_dir, const base
   for (const std::string& rel : generated.outputs) {
     if (rel.rfind("video/", 0) == 0 || rel.rfind("ground_truth/", 0) == 0) continue;
     const fs::path mine = case_dir / rel;
+    if (rel == kFemSolutionFile && !fs::exists(mine, ec)) continue;  // solved just now: added below
     if (!fs::exists(mine, ec) || base::ReadFileBytes(mine) != base::ReadFileBytes(tmp / rel)) {
       throw base::InputError(mine.string() + (fs::exists(mine, ec) ? " differs from" : " is missing from the case but in") +
                              " what " + options_path.string() +
@@ -1197,7 +1294,7 @@ std::vector<std::string> RestorePhantomCase(const fs::path& case_dir, const base
   }
   std::vector<std::string> added;
   for (const std::string& rel : generated.outputs) {
-    if (rel.rfind("video/", 0) != 0 && rel.rfind("ground_truth/", 0) != 0) continue;
+    if (rel.rfind("video/", 0) != 0 && rel.rfind("ground_truth/", 0) != 0 && rel != kFemSolutionFile) continue;
     const fs::path target = case_dir / rel;
     if (fs::exists(target, ec)) continue;  // never replace what the case has
     fs::create_directories(target.parent_path(), ec);

@@ -37,7 +37,7 @@ struct PhantomOptions {
   // dent over each tumour; `deformation` scales it) or a hyperelastic simulation by CalculiX
   // (gravity, the tray's support, tool pushes; fem_truth.h).
   enum class DeformationModel { kAnalytic, kFem };
-  DeformationModel deformation_model = DeformationModel::kAnalytic;
+  DeformationModel deformation_model = DeformationModel::kFem;
   int tools = 1;                  // fem: tool pushes (0 .. 2)
   double fem_element_mm = 5.0;    // fem: element size
   double young_min_kpa = 5.0, young_max_kpa = 15.0;  // fem: the organ's Young's modulus range
@@ -58,6 +58,9 @@ struct PhantomOptions {
   // videos and ground truth: how the bundled sample case is committed (`demo` regenerates the
   // rest from phantom.json).
   bool preop_only = false;
+  // Not an option (not in phantom.json): a solved FEM truth (a case's phantom_fem.json) to use
+  // instead of running CalculiX again. It must have been solved for these very options.
+  std::filesystem::path fem_solution;
   // The flags of `phantom`.
   void Declare(base::OptionSet& set);
   bool Check() const;
@@ -73,13 +76,17 @@ struct PhantomResult {
 };
 
 // Writes a complete case into `out` (created, or existing and empty). Same options, same
-// bytes: no absolute paths, times or host names in any file. Throws base::Error.
+// bytes: no absolute paths, times or host names in any file. A FEM phantom also gets
+// phantom_fem.json, its solved truth (the displacements at the pre-operative vertices), from
+// which the case can be regenerated without solving again. Throws base::Error.
 PhantomResult GeneratePhantom(const std::filesystem::path& out, const PhantomOptions& options,
                               const base::Progress& progress = base::Progress());
 
 // For a case written with `preop_only` (the bundled sample): regenerates its missing videos
 // and ground truth from its phantom.json, after checking that the case's own files are those
-// phantom.json gives (so that the regenerated truth belongs to them). Returns the case-relative
+// phantom.json gives (so that the regenerated truth belongs to them). A FEM phantom's truth comes
+// from the case's phantom_fem.json when it has one (checked against phantom.json; the sample's
+// is committed), and is solved otherwise (and added). Returns the case-relative
 // paths added; none when nothing is missing or the case has no phantom.json. Throws
 // base::InputError when the case's files differ from phantom.json's, base::Error otherwise.
 std::vector<std::string> RestorePhantomCase(const std::filesystem::path& case_dir,

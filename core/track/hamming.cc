@@ -32,7 +32,17 @@ __attribute__((target("popcnt"))) int HammingPopcnt(const std::uint8_t* a, const
          __builtin_popcountll(x[3] ^ y[3]);
 }
 
-inline void Keep(Knn2& k, int d, int j) {
+// Exact for the place-aware second as well: `second` stays the minimum over the rows of other
+// places than the best's. A new best from another place demotes the old best (no smaller row
+// of another place can have been seen); a row of the best's own place only replaces the best.
+inline void Keep(Knn2& k, int d, int j, const int* place) {
+  if (place && k.best >= 0 && place[j] == place[k.best]) {
+    if (d < k.best_distance) {
+      k.best_distance = d;
+      k.best = j;
+    }
+    return;
+  }
   if (d < k.best_distance) {
     k.second_distance = k.best_distance;
     k.best_distance = d;
@@ -44,7 +54,7 @@ inline void Keep(Knn2& k, int d, int j) {
 
 // Four queries against each database row: every row is loaded once per four queries.
 __attribute__((target("popcnt"))) void Knn2Popcnt(const std::uint8_t* q, int begin, int end, const std::uint8_t* db,
-                                                   int ndb, Knn2* out) {
+                                                   int ndb, Knn2* out, const int* place) {
   int i = begin;
   for (; i + 4 <= end; i += 4) {
     std::uint64_t a[4][4];
@@ -56,22 +66,22 @@ __attribute__((target("popcnt"))) void Knn2Popcnt(const std::uint8_t* q, int beg
       for (int k = 0; k < 4; ++k) {
         const int d = __builtin_popcountll(a[k][0] ^ y[0]) + __builtin_popcountll(a[k][1] ^ y[1]) +
                       __builtin_popcountll(a[k][2] ^ y[2]) + __builtin_popcountll(a[k][3] ^ y[3]);
-        Keep(r[k], d, j);
+        Keep(r[k], d, j, place);
       }
     }
     for (int k = 0; k < 4; ++k) out[i + k] = r[k];
   }
   for (; i < end; ++i) {
     Knn2 r;
-    for (int j = 0; j < ndb; ++j) Keep(r, HammingPopcnt(q + 32 * static_cast<std::size_t>(i), db + 32 * static_cast<std::size_t>(j)), j);
+    for (int j = 0; j < ndb; ++j) Keep(r, HammingPopcnt(q + 32 * static_cast<std::size_t>(i), db + 32 * static_cast<std::size_t>(j)), j, place);
     out[i] = r;
   }
 }
 
-void Knn2Table(const std::uint8_t* q, int begin, int end, const std::uint8_t* db, int ndb, Knn2* out) {
+void Knn2Table(const std::uint8_t* q, int begin, int end, const std::uint8_t* db, int ndb, Knn2* out, const int* place) {
   for (int i = begin; i < end; ++i) {
     Knn2 r;
-    for (int j = 0; j < ndb; ++j) Keep(r, HammingTable(q + 32 * static_cast<std::size_t>(i), db + 32 * static_cast<std::size_t>(j)), j);
+    for (int j = 0; j < ndb; ++j) Keep(r, HammingTable(q + 32 * static_cast<std::size_t>(i), db + 32 * static_cast<std::size_t>(j)), j, place);
     out[i] = r;
   }
 }
@@ -87,7 +97,7 @@ int Hamming256(const std::uint8_t* a, const std::uint8_t* b) {
   return HavePopcnt() ? HammingPopcnt(a, b) : HammingTable(a, b);
 }
 
-void HammingKnn2(const std::uint8_t* queries, int nq, const std::uint8_t* database, int ndb, Knn2* out) {
+void HammingKnn2(const std::uint8_t* queries, int nq, const std::uint8_t* database, int ndb, Knn2* out, const int* place) {
   if (nq <= 0) return;
   const bool popcnt = HavePopcnt();
   // Blocks of 64 queries, shared among the pool's threads.
@@ -97,9 +107,9 @@ void HammingKnn2(const std::uint8_t* queries, int nq, const std::uint8_t* databa
       const int b = static_cast<int>(block);
       const int begin = 64 * b, end = std::min(nq, begin + 64);
       if (popcnt) {
-        Knn2Popcnt(queries, begin, end, database, ndb, out);
+        Knn2Popcnt(queries, begin, end, database, ndb, out, place);
       } else {
-        Knn2Table(queries, begin, end, database, ndb, out);
+        Knn2Table(queries, begin, end, database, ndb, out, place);
       }
     }
   });

@@ -21,6 +21,11 @@ struct Knn2 {
 
 // For each of the nq query descriptors (rows of 32 bytes), the nearest and second-nearest of
 // the ndb database descriptors. Runs on the OpenCV thread pool.
-void HammingKnn2(const std::uint8_t* queries, int nq, const std::uint8_t* database, int ndb, Knn2* out);
+//
+// With `place` (ndb ids; rows of one id are views of one 3D place), the second-nearest is the
+// nearest row of another place than the best's: a place seen in several keyframes holds near-
+// identical descriptors, which would otherwise fail the ratio test against each other.
+void HammingKnn2(const std::uint8_t* queries, int nq, const std::uint8_t* database, int ndb, Knn2* out,
+                 const int* place = nullptr);
 
 }  // namespace resectar::track

@@ -29,6 +29,7 @@ bool DatabaseOptions::Check() const {
 bool TrackerOptions::Check() const {
   RESECTAR_CHECK_OPTION(global_queries >= 50);
   RESECTAR_CHECK_OPTION(features >= 50 && ratio > 0 && ratio < 1 && ransac_px > 0 && ransac_iterations >= 10);
+  RESECTAR_CHECK_OPTION(place_radius_mm >= 0 && place_radius_mm <= 20);
   RESECTAR_CHECK_OPTION(min_inliers >= 6 && min_inlier_ratio >= 0 && min_inlier_ratio <= 1);
   RESECTAR_CHECK_OPTION(max_reprojection_px > 0 && min_organ_inliers >= 0 && min_guided_inliers >= 0);
   RESECTAR_CHECK_OPTION(guided_max_hamming > 0 && guided_max_hamming <= 256);
@@ -264,12 +265,56 @@ cv::Point3f P3(const Eigen::Vector3d& X) {
 
 }  // namespace
 
+namespace {
+
+// Place ids by leader clustering: a point joins the nearest earlier leader within `radius`, or
+// leads a new place. Not connected components: chains of near points would merge a whole
+// densely featured surface into one place, and the ratio test would then compare nothing.
+std::vector<int> GroupPlaces(const std::vector<Eigen::Vector3d>& points, double radius) {
+  const int n = static_cast<int>(points.size());
+  std::vector<int> place(n);
+  for (int i = 0; i < n; ++i) place[i] = i;
+  if (radius <= 0) return place;
+  auto key = [](const Eigen::Vector3i& c) {
+    return (c.x() * 73856093LL) ^ (c.y() * 19349663LL) ^ (c.z() * 83492791LL);
+  };
+  std::unordered_map<long long, std::vector<int>> leaders;  // cell -> leaders in it
+  const double r2 = radius * radius;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3i c = (points[i] / radius).array().floor().cast<int>();
+    int best = -1;
+    double best_d2 = r2;
+    for (int dz = -1; dz <= 1; ++dz)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+          const auto it = leaders.find(key(c + Eigen::Vector3i(dx, dy, dz)));
+          if (it == leaders.end()) continue;
+          for (int j : it->second) {
+            const double d2 = (points[i] - points[j]).squaredNorm();
+            if (d2 <= best_d2) {
+              best_d2 = d2;
+              best = j;
+            }
+          }
+        }
+    if (best >= 0) {
+      place[i] = best;
+    } else {
+      leaders[key(c)].push_back(i);
+    }
+  }
+  return place;
+}
+
+}  // namespace
+
 Tracker::Tracker(FeatureDatabase database, const io::CameraIntrinsics& camera, const TrackerOptions& options)
     : db_(std::move(database)), camera_(camera), options_(options), impl_(std::make_unique<Impl>()) {
   base::CheckOptions(options_, "tracker");
   if (db_.size() == 0) throw base::InputError("the tracker's feature database is empty");
   db_.points_f.clear();
   for (const Eigen::Vector3d& p : db_.points) db_.points_f.push_back(p.cast<float>());
+  db_.place = GroupPlaces(db_.points, options_.place_radius_mm);
   if (db_.descriptors.cols != 32 || db_.descriptors.type() != CV_8U || !db_.descriptors.isContinuous()) {
     throw base::InputError("the tracker's feature database does not hold 256-bit ORB descriptors");
   }
@@ -500,7 +545,8 @@ TrackResult Tracker::Match(const FrameFeatures& fr) {
   cv::Mat queries(nq, 32, CV_8U);
   for (int q = 0; q < nq; ++q) fr.descriptors.row(order[q]).copyTo(queries.row(q));
   std::vector<Knn2> knn(nq);
-  HammingKnn2(queries.ptr<std::uint8_t>(0), nq, db_.descriptors.ptr<std::uint8_t>(0), db_.size(), knn.data());
+  HammingKnn2(queries.ptr<std::uint8_t>(0), nq, db_.descriptors.ptr<std::uint8_t>(0), db_.size(), knn.data(),
+              db_.place.data());
   // Ratio test, then one-to-one: a database feature keeps only its closest frame feature.
   std::unordered_map<int, std::pair<int, int>> best;  // db -> (distance, keypoint)
   for (std::size_t k = 0; k < knn.size(); ++k) {

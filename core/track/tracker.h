@@ -44,6 +44,7 @@ struct FeatureDatabase {
   std::vector<unsigned char> on_organ; // 1: organ surface, 0: surroundings
   std::vector<int> keyframe;           // the keyframe each came from
   std::vector<Eigen::Vector3f> points_f;  // `points` in single precision (filled by Tracker)
+  std::vector<int> place;  // features within TrackerOptions::place_radius_mm share an id (filled by Tracker)
   int size() const { return static_cast<int>(points.size()); }
 };
 
@@ -80,15 +81,21 @@ struct TrackerOptions {
   bool use_prior = true;
   double prior_radius_px = 20.0;    // search radius around the prior's projections [px, full resolution]
                                     // (the prior is the last pose moved on by the last frame-to-frame motion)
-  double ratio = 0.8;               // Lowe's ratio test
+  double ratio = 0.8;               // Lowe's ratio test, against the nearest feature of another place
+  double place_radius_mm = 2.0;     // database features this close are one place (seen from several keyframes)
   double ransac_px = 3.0;           // RANSAC inlier threshold [px]
   int ransac_iterations = 300;
   int global_queries = 1000;        // the global matching uses the strongest keypoints only
   int guided_max_hamming = 50;      // guided matching: descriptor distance limit [bits of 256]
   int prior_max_hamming = 40;       // stricter for the prior's wider search
   // Confidence: tracking needs all of these; low_confidence when a pose was found but one fails.
-  int min_inliers = 15;              // RANSAC inliers among the global matches
-  double min_inlier_ratio = 0.2;
+  // RANSAC among the global matches only proposes a pose; the guided inliers, organ inliers and
+  // RMS below verify it. On repetitive tissue texture few global matches survive the ratio
+  // test (8 of 86 at a pose that then gathered 129 guided inliers at 1.8 px): with 15 and
+  // 0.2 here a FEM phantom tracked 55 % of its visible frames, with 6 and 0.05 74 %, no
+  // confident pose off by more than 0.6° or 0.9 mm on either phantom measured.
+  int min_inliers = 6;               // RANSAC inliers among the global matches
+  double min_inlier_ratio = 0.05;
   int min_guided_inliers = 100;      // inliers after guided matching
   double max_reprojection_px = 2.0;  // RMS over the final inliers
   int min_organ_inliers = 20;        // of the final inliers, on the organ (a pose from the surroundings alone is not enough)

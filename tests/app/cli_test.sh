@@ -92,7 +92,7 @@ if [ ! -e "$work/broken/model" ] && grep -qF '"status": "failed"' "$work/broken/
   pass=$((pass + 1)); else echo "FAIL prepare wrote a model or no failed report"; fail=$((fail + 1)); fi
 
 # resectar phantom: a small case, then info and prepare on it; a non-empty --out is refused.
-check phantom 0 "$resectar" phantom --out "$work/phantom" --width 320 --height 180 --exploration-s 3 --live-s 3 --fps 5 \
+check phantom 0 "$resectar" phantom --out "$work/phantom" --deformation-model analytic --width 320 --height 180 --exploration-s 3 --live-s 3 --fps 5 \
   && contains phantom-out "exploration"
 check phantom-info 0 "$resectar" info "$work/phantom" && contains phantom-video "video.exploration"
 check phantom-again 1 "$resectar" phantom --out "$work/phantom"
@@ -160,7 +160,7 @@ if [ -f "$work/with space/my case/model/model.json" ] && [ -f "$work/with space/
   pass=$((pass + 1)); else echo "FAIL prepare with a relative case path: report or model"; fail=$((fail + 1)); fi
 check rel-annotate-none 1 "$resectar" annotate --case "../my case" && contains rel-annotate-none-msg "no annotations to check"
 cd "$work/with space"
-check rel-phantom 0 "$resectar" phantom --out "new phantom" --preop-only
+check rel-phantom 0 "$resectar" phantom --out "new phantom" --preop-only --deformation-model analytic
 if [ -f "$work/with space/new phantom/case.json" ] && [ -f "$work/with space/new phantom/reports/phantom.json" ]; then
   pass=$((pass + 1)); else echo "FAIL phantom with a relative --out"; fail=$((fail + 1)); fi
 cd "$work"

@@ -67,10 +67,10 @@ kill_stage reconstruct "keyframes sfm cloud" reconstruct --case CASE
 for point in before-commit mid-commit after-commit; do
   p="$work/kill-phantom-$point"
   rm -rf "$p"
-  RESECTAR_FAULT="phantom:$point" "$resectar" -q phantom --out "$p" --preop-only >/dev/null 2>&1
+  RESECTAR_FAULT="phantom:$point" "$resectar" -q phantom --out "$p" --preop-only --deformation-model analytic >/dev/null 2>&1
   if [ "$point" = before-commit ]; then
     [ ! -e "$p" ] && ok || bad "phantom $point: $p exists"
-    "$resectar" -q phantom --out "$p" --preop-only >/dev/null 2>&1 && ok || bad "phantom $point: a new run into the same folder failed"
+    "$resectar" -q phantom --out "$p" --preop-only --deformation-model analytic >/dev/null 2>&1 && ok || bad "phantom $point: a new run into the same folder failed"
   fi
   if "$resectar" info "$p" >/dev/null 2>&1; then ok; else bad "phantom $point: the case does not read"; fi
   "$resectar" -q prepare --case "$p" >/dev/null 2>&1 && ok || bad "phantom $point: prepare on it failed"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 8: `phantom --seed 5` (defaults) failed its own consistency check — a correct truth pose
+# Issue 8: `phantom --seed 5` (the analytic defaults of then) failed its own consistency check — a correct truth pose
 # whose frame's lit centre is not red enough (silhouette IoU 0.67). The check now compares the
 # organ's outline; it must pass this valid case, and still fail a real mismatch: a truth pose
 # rotated by 2° on one checked frame, named in the message.
@@ -10,7 +10,7 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 pass=0
 fail=0
-"$resectar" -q phantom --out "$work/seed5" --seed 5 >/dev/null 2>&1 || { echo "FAIL phantom --seed 5"; exit 1; }
+"$resectar" -q phantom --out "$work/seed5" --seed 5 --deformation-model analytic >/dev/null 2>&1 || { echo "FAIL phantom --seed 5"; exit 1; }
 if "$resectar" -q evaluate --case "$work/seed5" --frames 24 >"$work/log" 2>&1; then pass=$((pass + 1)); else
   echo "FAIL the seed-5 phantom fails its own check:"; tail -5 "$work/log"; fail=$((fail + 1)); fi
 python3 - "$work/seed5/reports/evaluate.json" <<'PY' && pass=$((pass + 1)) || fail=$((fail + 1))

@@ -57,6 +57,7 @@ namespace {
 // A pre-operative-only phantom (no videos): Prepare can run, Reconstruct cannot.
 fs::path MakeCase(const QTemporaryDir& tmp, const char* name) {
   resectar::phantom::PhantomOptions o;
+  o.deformation_model = resectar::phantom::PhantomOptions::DeformationModel::kAnalytic;  // some deformation, in seconds
   o.preop_only = true;
   const fs::path c = fs::path(tmp.path().toStdString()) / name;
   const auto r = resectar::pipeline::RunPhantom(c, o);
@@ -385,6 +386,7 @@ class GuiTest : public QObject {
   void LabelSlicesMaximiseAndEsc() {
     QTemporaryDir tmp;
     resectar::phantom::PhantomOptions o;
+    o.deformation_model = resectar::phantom::PhantomOptions::DeformationModel::kAnalytic;  // some deformation, in seconds
     o.preop_only = true;
     o.label_volume = true;
     const fs::path c = fs::path(tmp.path().toStdString()) / "labels";

@@ -29,6 +29,7 @@ namespace fs = std::filesystem;
 
 PhantomOptions Small() {
   PhantomOptions o;
+  o.deformation_model = resectar::phantom::PhantomOptions::DeformationModel::kAnalytic;  // some deformation, in seconds
   o.width = 320;
   o.height = 180;
   o.exploration_s = 4;
@@ -103,6 +104,39 @@ TEST(Phantom, FemTruthSameOptionsSameBytes) {
   EXPECT_EQ(phantom["deformation_model"], "fem");
   EXPECT_EQ(PhantomOptions::FromJson(phantom, "phantom.json").deformation_model, PhantomOptions::DeformationModel::kFem);
   EXPECT_GT(compared, 12);
+
+  // The preop-only files (as the sample is committed) hold the solved truth, phantom_fem.json;
+  // regenerating the videos and truth from it, without solving, gives the solved phantom's bytes.
+  PhantomOptions p = o;
+  p.preop_only = true;
+  TempDir c;
+  GeneratePhantom(c / "case", p);
+  EXPECT_FALSE(fs::exists(c / "case" / "ground_truth"));
+  EXPECT_FALSE(fs::exists(c / "case" / ".fem-solve"));
+  ASSERT_TRUE(fs::exists(c / "case" / "phantom_fem.json"));
+  EXPECT_EQ(base::ReadFileBytes(c / "case" / "phantom_fem.json"), base::ReadFileBytes(a / "case" / "phantom_fem.json"));
+  fs::copy(c / "case", c / "tampered", fs::copy_options::recursive);
+  const std::vector<std::string> added = RestorePhantomCase(c / "case");
+  EXPECT_FALSE(fs::exists(c / "case" / "ground_truth" / "fem" / "job.dat"));  // not solved again
+  int restored = 0;
+  for (const std::string& rel : added) {
+    if (rel.rfind("ground_truth/fem/", 0) == 0) continue;
+    ASSERT_TRUE(fs::exists(a / "case" / rel)) << rel;
+    EXPECT_EQ(base::ReadFileBytes(c / "case" / rel), base::ReadFileBytes(a / "case" / rel)) << rel;
+    ++restored;
+  }
+  EXPECT_GT(restored, 10);
+  // A solution for other options is refused, naming the file.
+  auto solution = nlohmann::json::parse(base::ReadFileBytes(c / "tampered" / "phantom_fem.json"));
+  solution["phantom"]["seed"] = 99;
+  base::WriteFileAtomic(c / "tampered" / "phantom_fem.json", solution.dump());
+  try {
+    RestorePhantomCase(c / "tampered");
+    ADD_FAILURE() << "a solution for other options was used";
+  } catch (const base::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("phantom_fem.json was solved for other phantom options"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(c / "tampered" / "ground_truth"));
 }
 
 TEST(Phantom, CaseIsCompleteAndConsistent) {

@@ -20,6 +20,7 @@ using test::TempDir;
 // A pre-operative-only phantom (small files, a second to make).
 fs::path SmallCase(const TempDir& dir) {
   phantom::PhantomOptions o;
+  o.deformation_model = resectar::phantom::PhantomOptions::DeformationModel::kAnalytic;  // some deformation, in seconds
   o.preop_only = true;
   const StageResult r = pipeline::RunPhantom(dir / "case", o);
   EXPECT_TRUE(r.ok()) << r.message;

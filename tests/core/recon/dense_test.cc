@@ -33,6 +33,7 @@ struct Fixture {
   fs::path video;
   Fixture() {
     phantom::PhantomOptions o;
+    o.deformation_model = resectar::phantom::PhantomOptions::DeformationModel::kAnalytic;  // some deformation, in seconds
     o.width = 640;
     o.height = 360;
     o.exploration_s = 12;

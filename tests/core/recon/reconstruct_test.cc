@@ -59,6 +59,7 @@ TEST(Reconstruct, SmallPhantomPosesTheKeyframesAndFitsTheTruth) {
   // At the default resolution (at 640×360 SIFT finds too little on the capsule), with a shorter
   // survey than the default case's.
   phantom::PhantomOptions o;
+  o.deformation_model = resectar::phantom::PhantomOptions::DeformationModel::kAnalytic;  // some deformation, in seconds
   o.exploration_s = 14;
   o.live_s = 2;
   phantom::GeneratePhantom(dir / "case", o);

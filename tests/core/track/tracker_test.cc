@@ -40,6 +40,7 @@ TEST(Tracker, FollowsTheOrganAndRecoversAfterTheBlackout) {
   const test::TempDir tmp;
   const fs::path dir = tmp / "case";
   phantom::PhantomOptions o;
+  o.deformation_model = resectar::phantom::PhantomOptions::DeformationModel::kAnalytic;  // some deformation, in seconds
   // The sample case's resolution: the tracker's confidence counts are set for it.
   o.width = 1280;
   o.height = 720;
