@@ -8,6 +8,7 @@ add_executable(resectar
   cmd_fem.cc
   cmd_gui.cc
   cmd_info.cc
+  cmd_new_case.cc
   cmd_phantom.cc
   cmd_prepare.cc
   cmd_reconstruct.cc

@@ -21,9 +21,10 @@ Command RegisterCommand();
 Command TrackCommand();
 Command OverlayCommand();
 Command GuiCommand();
+Command NewCaseCommand();
 
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(),     PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(),
+  return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(),
           RegisterCommand(), TrackCommand(),   OverlayCommand(), FemCommand(),         EvaluateCommand(),
           DemoCommand(),     GuiCommand()};
 }

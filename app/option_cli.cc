@@ -38,6 +38,22 @@ void BindOptions(CLI::App* sub, base::OptionSet& set) {
       opt->default_str("");
       continue;
     }
+    if (info.type == base::OptionType::kPathList) {  // repeated: every occurrence is one path
+      CLI::callback_t list = [s, name](const CLI::results_t& res) {
+        try {
+          s->SetJson(name, nlohmann::json(res));
+        } catch (const base::Error& e) {
+          throw CLI::ValidationError(e.what());
+        }
+        return true;
+      };
+      CLI::Option* opt = sub->add_option(info.Flag(), list, info.HelpText());
+      opt->expected(1);
+      opt->allow_extra_args(false);
+      opt->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
+      opt->type_name("PATH");
+      continue;
+    }
     CLI::callback_t fn = [s, name](const CLI::results_t& res) {
       try {
         s->SetWord(name, res.back());

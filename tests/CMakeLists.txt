@@ -33,6 +33,7 @@ add_executable(resectar_unit_tests
   core/io/case_manifest_test.cc
   core/phantom/calculix_test.cc
   core/phantom/phantom_test.cc
+  core/pipeline/new_case_test.cc
   core/pipeline/stage_test.cc
   core/prep/prepare_test.cc
   fem/getfem_test.cc

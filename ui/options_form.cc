@@ -124,6 +124,16 @@ OptionsForm::OptionsForm(base::OptionSet* set, std::function<void(const std::str
         w = combo;
         break;
       }
+      case base::OptionType::kPathList: {
+        std::string text;
+        for (const auto& v : value) text += (text.empty() ? "" : ";") + v.get<std::string>();
+        auto* edit = new QLineEdit(QString::fromStdString(text));
+        edit->setPlaceholderText("files, separated by ;");
+        QObject::connect(edit, &QLineEdit::editingFinished,
+                         [apply_word, name, edit] { apply_word(name, edit->text().toStdString()); });
+        w = edit;
+        break;
+      }
       case base::OptionType::kIntList: {
         std::string text;
         for (const auto& v : value) text += (text.empty() ? "" : ",") + v.dump();

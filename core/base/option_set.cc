@@ -76,6 +76,19 @@ json Coerce(const OptionInfo& info, const json& v, std::string& why) {
         why = "must be one of " + list + ", got " + v.dump();
       }
       return {};
+    case OptionType::kPathList:
+      if (v.is_string()) return json::array({v});
+      if (v.is_array()) {
+        for (const auto& e : v) {
+          if (!e.is_string()) {
+            why = "must be a list of paths (strings)";
+            return {};
+          }
+        }
+        return v;
+      }
+      why = "must be a list of paths (strings)";
+      return {};
     case OptionType::kIntList:
       if (v.is_array()) {
         for (const auto& e : v) {
@@ -133,6 +146,14 @@ json ParseWord(const OptionInfo& info, const std::string& word, std::string& why
     case OptionType::kPath:
     case OptionType::kEnum:
       return word;
+    case OptionType::kPathList: {
+      json a = json::array();
+      std::stringstream ss(word);
+      for (std::string t; std::getline(ss, t, ';');) {
+        if (!t.empty()) a.push_back(t);
+      }
+      return a;
+    }
     case OptionType::kIntList: {
       json a = json::array();
       std::stringstream ss(word);
@@ -288,6 +309,12 @@ OptionSet& OptionSet::Path(const char* name, std::string& field, const char* hel
                 [p](const json& v) { *p = v.get<std::string>(); });
   f.info.required = required;
   return Add(std::move(f));
+}
+
+OptionSet& OptionSet::PathList(const char* name, std::vector<std::string>& field, const char* help) {
+  auto* p = &field;
+  return Add(Field(name, help, "", OptionType::kPathList, [p] { return json(*p); },
+                   [p](const json& v) { *p = v.get<std::vector<std::string>>(); }));
 }
 
 OptionSet& OptionSet::IntList(const char* name, std::vector<int>& field, const char* help, Range range) {

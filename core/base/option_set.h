@@ -32,6 +32,8 @@ enum class OptionType {
   kPath,     // a file or folder (relative paths are taken from the working directory)
   kEnum,     // one of `choices`, stored as the struct's enum
   kIntList,  // comma-separated integers on the command line, a JSON array in files
+  kPathList, // files: the flag repeated on the command line (`--tumour A --tumour B`), a JSON
+             // array in files, ';'-separated in a single word (forms)
 };
 
 // What a form or a help text needs to know about one option.
@@ -98,6 +100,7 @@ class OptionSet {
   OptionSet& String(const char* name, std::string& field, const char* help);
   OptionSet& Path(const char* name, std::string& field, const char* help, bool required = false);
   OptionSet& IntList(const char* name, std::vector<int>& field, const char* help, Range range = {});
+  OptionSet& PathList(const char* name, std::vector<std::string>& field, const char* help);
   // An enum with its spellings: Enum("mesher", o.mesher, {{Mesher::kGrid, "grid"}, ...}, help).
   template <typename E>
   OptionSet& Enum(const char* name, E& field, std::initializer_list<std::pair<E, const char*>> choices,

@@ -5,6 +5,7 @@ add_library(resectar_pipeline STATIC
   annotate.cc
   demo.cc
   fem_inspect.cc
+  new_case.cc new_case.h
   readiness.cc readiness.h
   stage.cc stage.h
   stages.cc stages.h
