@@ -22,9 +22,10 @@ Command TrackCommand();
 Command OverlayCommand();
 Command GuiCommand();
 Command NewCaseCommand();
+Command PortsCommand();
 
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(),
+  return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
           RegisterCommand(), TrackCommand(),   OverlayCommand(), FemCommand(),         EvaluateCommand(),
           DemoCommand(),     GuiCommand()};
 }

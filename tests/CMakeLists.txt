@@ -29,6 +29,7 @@ add_executable(resectar_unit_tests
   core/track/hamming_test.cc
   core/track/live_test.cc
   core/track/tracker_test.cc
+  core/recon/port_estimate_test.cc
   core/recon/reconstruct_test.cc
   core/io/case_manifest_test.cc
   core/phantom/calculix_test.cc
@@ -108,6 +109,10 @@ target_include_directories(resectar_gui_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline resectar_track resectar_guide resectar_io Qt5::Widgets Qt5::Test opencv_core opencv_imgcodecs)
 add_test(NAME gui COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>)
 set_tests_properties(gui PROPERTIES LABELS gui TIMEOUT 600)
+# Ports from tool shafts on the registered demo case, against its true ports (issue 15).
+add_test(NAME ports_from_shafts
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/ports_test.sh $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/resectar-demo)
+set_tests_properties(ports_from_shafts PROPERTIES TIMEOUT 300 FIXTURES_REQUIRED demo_case)
 # On copies of the README demo's case (a fixture: after readme_demo_command): Register, Accept
 # and Redo, cancels, Run all, the Live AR view and fps, and one screenshot per step (written to
 # build/screenshots; docs/ holds copies for the README).

@@ -56,4 +56,36 @@ PortsFile ReadPorts(const std::filesystem::path& path) {
   return out;
 }
 
+void WritePorts(const std::filesystem::path& path, const PortsFile& ports, const std::vector<PortProvenance>& provenance) {
+  json list = json::array();
+  for (std::size_t i = 0; i < ports.ports.size(); ++i) {
+    const Port& p = ports.ports[i];
+    json pj = {{"name", p.name}, {"position_mm", {p.position.x(), p.position.y(), p.position.z()}}};
+    if (i < provenance.size()) {
+      pj["method"] = provenance[i].method;
+      if (provenance[i].sigma_mm.squaredNorm() > 0) {
+        pj["sigma_mm"] = {provenance[i].sigma_mm.x(), provenance[i].sigma_mm.y(), provenance[i].sigma_mm.z()};
+      }
+      if (provenance[i].views > 0) pj["views"] = provenance[i].views;
+    }
+    list.push_back(pj);
+  }
+  const json j = {{"frame", ports.frame}, {"units", "mm"},
+                  {"frame_of_reference", "laparoscope at exploration frame " + std::to_string(ports.frame)},
+                  {"ports", list}};
+  // Checked by the reader before it replaces anything.
+  std::filesystem::path check = path;
+  check += ".check";
+  base::WriteFileAtomic(check, j.dump(2) + "\n");
+  std::error_code ec;
+  try {
+    ReadPorts(check);
+  } catch (...) {
+    std::filesystem::remove(check, ec);
+    throw;
+  }
+  std::filesystem::rename(check, path, ec);
+  if (ec) throw base::IoError(path.string(), "cannot replace: " + ec.message());
+}
+
 }  // namespace resectar::io

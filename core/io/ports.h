@@ -27,4 +27,16 @@ struct PortsFile {
 // positions, a port at the camera centre.
 PortsFile ReadPorts(const std::filesystem::path& path);
 
+// How a written port was obtained, kept beside its position (ReadPorts ignores these).
+struct PortProvenance {
+  std::string method;                                  // "measured", "shafts"
+  Eigen::Vector3d sigma_mm = Eigen::Vector3d::Zero();  // 1-σ axes of an estimate (zero: none)
+  int views = 0;                                       // shaft views used
+};
+
+// Writes ports.json atomically (and reads it back, so that what is written is what ReadPorts
+// accepts). `provenance` is empty or one per port.
+void WritePorts(const std::filesystem::path& path, const PortsFile& ports,
+                const std::vector<PortProvenance>& provenance = {});
+
 }  // namespace resectar::io

@@ -6,6 +6,7 @@ add_library(resectar_pipeline STATIC
   demo.cc
   fem_inspect.cc
   new_case.cc new_case.h
+  ports_stage.cc ports_stage.h
   readiness.cc readiness.h
   stage.cc stage.h
   stages.cc stages.h

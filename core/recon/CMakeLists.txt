@@ -3,6 +3,7 @@ add_library(resectar_recon STATIC
   crop.cc crop.h
   dense.cc dense.h
   keyframes.cc keyframes.h
+  port_estimate.cc port_estimate.h
   reconstruct.cc reconstruct.h
   sfm.cc sfm.h
 )
