@@ -109,6 +109,15 @@ target_include_directories(resectar_gui_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(resectar_gui_tests PRIVATE resectar_ui resectar_pipeline resectar_track resectar_guide resectar_io Qt5::Widgets Qt5::Test opencv_core opencv_imgcodecs)
 add_test(NAME gui COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>)
 set_tests_properties(gui PROPERTIES LABELS gui TIMEOUT 600)
+# The Annotate step's drawing tools on the demo case's keyframes (issue 15).
+add_executable(resectar_annotate_gui_tests ui/annotate_gui_test.cc)
+set_target_properties(resectar_annotate_gui_tests PROPERTIES AUTOMOC ON)
+target_include_directories(resectar_annotate_gui_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(resectar_annotate_gui_tests PRIVATE resectar_ui resectar_io Qt5::Widgets Qt5::Test VTK::GUISupportQt)
+add_test(NAME gui_annotate COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_annotate_gui_tests>)
+set_tests_properties(gui_annotate PROPERTIES LABELS gui TIMEOUT 600 FIXTURES_REQUIRED demo_case
+                     ENVIRONMENT "RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo")
+
 # Ports from tool shafts on the registered demo case, against its true ports (issue 15).
 add_test(NAME ports_from_shafts
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/ports_test.sh $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/resectar-demo)

@@ -1,6 +1,7 @@
 # ui/: Qt 5 widgets and VTK views of the workstation (DESIGN.md §1). Calls core/pipeline on worker
 # threads; the only target besides app/ that links Qt and VTK's rendering.
 add_library(resectar_ui STATIC
+  annotate_editor.cc annotate_editor.h
   convergence_plot.cc convergence_plot.h
   gui.cc gui.h
   live_page.cc live_page.h

@@ -21,6 +21,7 @@
 #include "ui/background.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
+#include "ui/annotate_editor.h"
 #include "ui/step_views.h"
 #include "ui/view3d.h"
 
@@ -253,6 +254,21 @@ void AddReconstructViews(StagePage* page) {
 }
 
 void AddAnnotateViews(StagePage* page) {
+  // The drawing tools first: the operator's view of this step.
+  auto* editor = new AnnotateEditor;
+  editor->setObjectName("annotate-editor");
+  auto* draw_caption = new QLabel;
+  page->AddView("Draw", CaptionedView(draw_caption, editor), [page, editor, draw_caption] {
+    try {
+      editor->Load(page->case_dir());
+      draw_caption->setText("Strokes along the organ's outline (snapped on release), pairs (a click here, then the same point "
+                            "on the model), a lasso around the organ. Wheel or pinch: zoom; right or middle drag, two "
+                            "fingers: pan; Ctrl+Z / Ctrl+Shift+Z: undo / redo; Esc: drop what is being drawn.");
+    } catch (const std::exception& e) {
+      draw_caption->setText(QString("Nothing to draw on yet (run Reconstruct): ") + e.what());
+    }
+  });
+
   auto* list = new QListWidget;
   list->setObjectName("annotated-keyframes");
   list->setMaximumWidth(200);
@@ -288,7 +304,7 @@ void AddAnnotateViews(StagePage* page) {
       const fs::path ann = page->case_dir() / "annotations";
       const bool any = fs::exists(ann / "init.json") || fs::exists(ann / "contours.json");
       caption->setText(any ? "Read-only: init pairs (cyan crosses), crop polygon (white), contour strokes (red) and "
-                             "their snapped fragments (yellow). The drawing tools come with issue 15."
+                             "their snapped fragments (yellow); draw and edit them in the Draw tab."
                            : "No annotations yet: on a phantom, Run Annotate simulates them.");
       for (const auto& k : recon::ReadKeyframes(page->case_dir())) {
         auto* item = new QListWidgetItem(QString("frame %1").arg(k.frame), list);

@@ -5,8 +5,8 @@
 //                 margin widths (saved to case.json);
 //   Reconstruct — the exploration video with a scrubber, the keyframe strip (scores, posed or
 //                 not) and the dense cloud with the keyframe cameras' frusta;
-//   Annotate    — the case's annotations drawn on their keyframes (read-only; the drawing tools
-//                 are issue 15's);
+//   Annotate    — Draw: the operator's tools (annotate_editor.h); Annotations: the case's
+//                 annotations drawn on their keyframes, read-only;
 //   Register    — the live convergence plot, the check images as toggled layers, the registered
 //                 organ coloured by residual_mm, the per-term figures, and Accept.
 // Each view re-reads the case after a run and when the case changes; a view whose files are

@@ -9,7 +9,11 @@
 #include <QVTKOpenGLNativeWidget.h>
 #include <vtkActor.h>
 #include <vtkAxesActor.h>
+#include <vtkBillboardTextActor3D.h>
 #include <vtkCamera.h>
+#include <vtkCellPicker.h>
+#include <vtkCoordinate.h>
+#include <vtkSphereSource.h>
 #include <vtkCaptionActor2D.h>
 #include <vtkCellArray.h>
 #include <vtkCellData.h>
@@ -122,6 +126,8 @@ struct View3D::Impl {
   void SaveHome() { home->DeepCopy(renderer->GetActiveCamera()); }
   int layers = 0;
   double diagonal = 0.0;
+  std::vector<vtkSmartPointer<vtkProp>> markers;
+  QPoint pressed;
 
   void Added(vtkProp* prop, const double* bounds) {
     renderer->AddViewProp(prop);
@@ -180,10 +186,76 @@ bool View3D::eventFilter(QObject* watched, QEvent* event) {
     if (on_double_click) on_double_click();
     return true;
   }
+  if (watched == impl_->widget && (event->type() == QEvent::MouseButtonPress || event->type() == QEvent::MouseButtonRelease)) {
+    const auto* m = static_cast<QMouseEvent*>(event);
+    if (m->button() == Qt::LeftButton) {
+      if (event->type() == QEvent::MouseButtonPress) {
+        impl_->pressed = m->pos();
+      } else if ((m->pos() - impl_->pressed).manhattanLength() <= 3 && on_click) {
+        on_click(m->pos());  // not consumed: VTK's style ends its interaction as usual
+      }
+    }
+  }
   return QWidget::eventFilter(watched, event);
 }
 
+std::optional<Eigen::Vector3d> View3D::PickSurface(const QPoint& p) const {
+  // Qt's logical pixels, top-down; VTK's device pixels, bottom-up.
+  const double ratio = impl_->widget->devicePixelRatioF();
+  const int* size = impl_->window->GetSize();
+  vtkNew<vtkCellPicker> picker;
+  picker->SetTolerance(0.0005);
+  // Markers are not pickable (AddMarker): they do not hide the surface under them.
+  const int hit = picker->Pick(p.x() * ratio, size[1] - 1 - p.y() * ratio, 0.0, impl_->renderer);
+  if (!hit || picker->GetCellId() < 0) return std::nullopt;
+  const double* x = picker->GetPickPosition();
+  return Eigen::Vector3d(x[0], x[1], x[2]);
+}
+
+QPoint View3D::ProjectToWidget(const Eigen::Vector3d& w) const {
+  vtkNew<vtkCoordinate> c;
+  c->SetCoordinateSystemToWorld();
+  c->SetValue(w.x(), w.y(), w.z());
+  const double* d = c->GetComputedDoubleDisplayValue(impl_->renderer);
+  const double ratio = impl_->widget->devicePixelRatioF();
+  const int* size = impl_->window->GetSize();
+  return QPoint(static_cast<int>(std::lround(d[0] / ratio)), static_cast<int>(std::lround((size[1] - 1 - d[1]) / ratio)));
+}
+
+void View3D::AddMarker(const Eigen::Vector3d& position, double radius, const QColor& colour, const std::string& label) {
+  vtkNew<vtkSphereSource> sphere;
+  sphere->SetCenter(position.x(), position.y(), position.z());
+  sphere->SetRadius(radius);
+  sphere->SetThetaResolution(16);
+  sphere->SetPhiResolution(12);
+  vtkNew<vtkPolyDataMapper> mapper;
+  mapper->SetInputConnection(sphere->GetOutputPort());
+  auto actor = vtkSmartPointer<vtkActor>::New();
+  actor->SetMapper(mapper);
+  actor->GetProperty()->SetColor(colour.redF(), colour.greenF(), colour.blueF());
+  actor->PickableOff();
+  impl_->renderer->AddViewProp(actor);
+  impl_->markers.push_back(actor);
+  if (!label.empty()) {
+    auto text = vtkSmartPointer<vtkBillboardTextActor3D>::New();
+    text->SetInput(label.c_str());
+    text->SetPosition(position.x() + radius, position.y() + radius, position.z() + radius);
+    text->GetTextProperty()->SetFontSize(18);
+    text->GetTextProperty()->SetColor(colour.redF(), colour.greenF(), colour.blueF());
+    text->GetTextProperty()->BoldOn();
+    text->PickableOff();
+    impl_->renderer->AddViewProp(text);
+    impl_->markers.push_back(text);
+  }
+}
+
+void View3D::ClearMarkers() {
+  for (const auto& m : impl_->markers) impl_->renderer->RemoveViewProp(m);
+  impl_->markers.clear();
+}
+
 void View3D::Clear() {
+  impl_->markers.clear();
   impl_->renderer->RemoveAllViewProps();
   impl_->bar = nullptr;
   impl_->layers = 0;

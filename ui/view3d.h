@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <functional>
+#include <optional>
 #include <memory>
 #include <string>
 
@@ -55,6 +56,18 @@ class View3D : public QWidget {
 
   // Called on a double-click (the page maximises or restores the view).
   std::function<void()> on_double_click;
+  // Called on a left click that did not drag (≤ 3 px between press and release), with the
+  // widget position: e.g. to pick a surface point.
+  std::function<void(const QPoint&)> on_click;
+  // The surface point under a widget position (the nearest surface cell hit, world units), or
+  // none over the background.
+  std::optional<Eigen::Vector3d> PickSurface(const QPoint& widget_position) const;
+  // A numbered marker: a sphere of `radius` world units and its label beside it. Markers are
+  // kept apart from the layers: ClearMarkers removes them only.
+  void AddMarker(const Eigen::Vector3d& position, double radius, const QColor& colour, const std::string& label);
+  void ClearMarkers();
+  // The widget position a world point projects to (for tests).
+  QPoint ProjectToWidget(const Eigen::Vector3d& world) const;
 
  protected:
   bool eventFilter(QObject* watched, QEvent* event) override;

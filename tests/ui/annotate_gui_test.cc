@@ -1,0 +1,324 @@
+// The Annotate step's drawing tools (issue 15), on a copy of the README demo's keyframes (CTest
+// gui_annotate sets RESECTAR_DEMO_CASE; under xvfb-run). Strokes, lassos and pairs are drawn
+// with synthesised mouse and touch events at a known zoom and pan, saved through annotate's
+// import, and read back from annotations/ with the validated readers.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+
+#include <QApplication>
+#include <QLabel>
+#include <QToolButton>
+#include <QMouseEvent>
+#include <QVTKOpenGLNativeWidget.h>
+#include <QtTest/QtTest>
+
+#include "core/base/file_util.h"
+#include "core/io/annotations.h"
+#include "core/io/case_manifest.h"
+#include "core/io/mesh_io.h"
+#include "core/io/ports.h"
+#include "ui/annotate_editor.h"
+#include "ui/gui.h"
+#include "ui/view3d.h"
+
+namespace fs = std::filesystem;
+using resectar::ui::AnnotateEditor;
+using resectar::ui::AnnotationCanvas;
+
+namespace {
+
+// The demo case's keyframes and pre-operative model, without its annotations.
+fs::path FreshCase(const QTemporaryDir& tmp) {
+  const QByteArray demo = qgetenv("RESECTAR_DEMO_CASE");
+  const fs::path from = demo.toStdString(), to = fs::path(tmp.path().toStdString()) / "case";
+  fs::create_directories(to);
+  for (const char* part : {"case.json", "ports.json", "calibration", "keyframes", "preop"}) {
+    fs::copy(from / part, to / part, fs::copy_options::recursive);
+  }
+  return to;
+}
+
+void Send(QWidget* w, QEvent::Type type, const QPointF& at, Qt::MouseButton button, Qt::MouseButtons buttons) {
+  QMouseEvent e(type, at, w->mapToGlobal(at.toPoint()), button, buttons, Qt::NoModifier);
+  QApplication::sendEvent(w, &e);
+}
+
+// A drag through widget points at `step_ms` per point (a person's pace when step_ms ≈ 15–25).
+void Drag(QWidget* w, const std::vector<QPointF>& points, int step_ms = 0) {
+  Send(w, QEvent::MouseButtonPress, points.front(), Qt::LeftButton, Qt::LeftButton);
+  for (std::size_t i = 1; i < points.size(); ++i) {
+    if (step_ms > 0) QTest::qWait(step_ms);
+    Send(w, QEvent::MouseMove, points[i], Qt::NoButton, Qt::LeftButton);
+  }
+  Send(w, QEvent::MouseButtonRelease, points.back(), Qt::LeftButton, Qt::NoButton);
+}
+
+// Widget points of an image-space polyline under the canvas' view, computed here independently:
+// the letterbox fit s0 = min(W/w, H/h), scale s = zoom·s0, the view's centre image point at the
+// widget's centre (no y-flip in a Qt canvas).
+std::vector<QPointF> ToWidget(const AnnotationCanvas* c, int w, int h, double zoom, const Eigen::Vector2d& centre,
+                              const std::vector<Eigen::Vector2d>& image_points) {
+  const double s = zoom * std::min(static_cast<double>(c->width()) / w, static_cast<double>(c->height()) / h);
+  std::vector<QPointF> out;
+  for (const auto& p : image_points) {
+    out.emplace_back(c->width() / 2.0 + (p.x() - centre.x()) * s, c->height() / 2.0 + (p.y() - centre.y()) * s);
+  }
+  return out;
+}
+
+std::vector<Eigen::Vector2d> Line(const Eigen::Vector2d& a, const Eigen::Vector2d& b, int n) {
+  std::vector<Eigen::Vector2d> out;
+  for (int i = 0; i <= n; ++i) out.push_back(a + (b - a) * (static_cast<double>(i) / n));
+  return out;
+}
+
+double PointTriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
+  // Closest point by projecting onto the plane, else onto the edges.
+  const Eigen::Vector3d n = (b - a).cross(c - a).normalized();
+  const Eigen::Vector3d q = p - n.dot(p - a) * n;
+  const double d0 = (b - a).cross(q - a).dot(n), d1 = (c - b).cross(q - b).dot(n), d2 = (a - c).cross(q - c).dot(n);
+  if (d0 >= 0 && d1 >= 0 && d2 >= 0) return std::abs(n.dot(p - a));
+  auto seg = [&](const Eigen::Vector3d& u, const Eigen::Vector3d& v) {
+    const double t = std::clamp((p - u).dot(v - u) / (v - u).squaredNorm(), 0.0, 1.0);
+    return (u + t * (v - u) - p).norm();
+  };
+  return std::min({seg(a, b), seg(b, c), seg(c, a)});
+}
+
+}  // namespace
+
+class AnnotateGuiTest : public QObject {
+  Q_OBJECT
+
+  QTemporaryDir tmp_;
+  fs::path case_;
+  std::unique_ptr<AnnotateEditor> editor_;
+  int reference_ = 0;
+  int w_ = 0, h_ = 0;
+
+ private slots:
+  void init() {
+    if (qgetenv("RESECTAR_DEMO_CASE").isEmpty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_annotate test sets it)");
+    fs::remove_all(fs::path(tmp_.path().toStdString()) / "case");
+    case_ = FreshCase(tmp_);
+    editor_ = std::make_unique<AnnotateEditor>();
+    editor_->resize(1500, 800);
+    editor_->show();
+    QVERIFY(QTest::qWaitForWindowExposed(editor_.get()));
+    editor_->Load(case_);
+    reference_ = resectar::io::ReadPorts(case_ / "ports.json").frame;
+    QVERIFY(editor_->ShowKeyframe(reference_));
+    QCoreApplication::processEvents();
+    const auto ctx = resectar::io::CaseAnnotationContext(case_);
+    w_ = ctx.width;
+    h_ = ctx.height;
+  }
+  void cleanup() { editor_.reset(); }
+
+  void StrokeLandsWhereItWasDrawnMouseAndTouch() {
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre(600, 300);
+    c->SetView(2.0, centre);
+    const auto image = Line({560, 280}, {640, 330}, 40);
+    Drag(c, ToWidget(c, w_, h_, 2.0, centre, image));
+    // The same on another keyframe by touch, at another zoom and pan.
+    const auto frames = resectar::io::CaseAnnotationContext(case_).keyframes;
+    const int other = *std::next(frames.begin());
+    QVERIFY(other != reference_);
+    QVERIFY(editor_->ShowKeyframe(other));
+    const Eigen::Vector2d centre2(500, 420);
+    c->SetView(1.5, centre2);
+    const auto image2 = Line({450, 400}, {520, 470}, 30);
+    const auto touch = ToWidget(c, w_, h_, 1.5, centre2, image2);
+    QTouchDevice* device = QTest::createTouchDevice();
+    QTest::touchEvent(c, device).press(0, touch.front().toPoint(), static_cast<QWidget*>(c));
+    for (std::size_t i = 1; i < touch.size(); ++i) QTest::touchEvent(c, device).move(0, touch[i].toPoint(), static_cast<QWidget*>(c));
+    QTest::touchEvent(c, device).release(0, touch.back().toPoint(), static_cast<QWidget*>(c));
+    QCOMPARE(editor_->Save(), std::string());
+    const auto contours = resectar::io::ReadContours(case_ / "annotations" / "contours.json", resectar::io::CaseAnnotationContext(case_));
+    QCOMPARE(static_cast<int>(contours.keyframes.size()), 2);
+    for (const auto& k : contours.keyframes) {
+      const auto& expect = k.frame == reference_ ? image : image2;
+      QCOMPARE(static_cast<int>(k.strokes.size()), 1);
+      const auto& s = k.strokes[0];
+      // Within 1 px: the widget points were rounded to whole widget pixels (≤ 0.5 / scale).
+      QVERIFY2((s.front() - expect.front()).norm() < 1.0, qPrintable(QString("first %1,%2").arg(s.front().x()).arg(s.front().y())));
+      QVERIFY2((s.back() - expect.back()).norm() < 1.0, qPrintable(QString("last %1,%2").arg(s.back().x()).arg(s.back().y())));
+      QVERIFY(k.fragments.size() == 1 && k.fragments[0].size() >= 2);  // snapped on release
+    }
+    // Two fingers zoom: spreading them doubles the zoom.
+    const double before = c->zoom();
+    const QPoint mid(c->width() / 2, c->height() / 2);
+    QTest::touchEvent(c, device).press(0, mid - QPoint(40, 0), static_cast<QWidget*>(c)).press(1, mid + QPoint(40, 0), static_cast<QWidget*>(c));
+    QTest::touchEvent(c, device).move(0, mid - QPoint(80, 0), static_cast<QWidget*>(c)).move(1, mid + QPoint(80, 0), static_cast<QWidget*>(c));
+    QTest::touchEvent(c, device).release(0, mid - QPoint(80, 0), static_cast<QWidget*>(c)).release(1, mid + QPoint(80, 0), static_cast<QWidget*>(c));
+    QVERIFY2(std::abs(c->zoom() / before - 2.0) < 0.05, qPrintable(QString::number(c->zoom() / before)));
+  }
+
+  void LassoAndPairsLandInCropAndInit() {
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    c->SetView(1.0, centre);
+    // A lasso: a rough circle.
+    std::vector<Eigen::Vector2d> loop;
+    for (int i = 0; i < 36; ++i) loop.push_back(centre + Eigen::Vector2d(300 * std::cos(i * M_PI / 18), 250 * std::sin(i * M_PI / 18)));
+    editor_->findChild<QToolButton*>("tool-lasso")->click();
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, loop));
+    // Four pairs: a click on the keyframe, then one on the model.
+    editor_->findChild<QToolButton*>("tool-pair")->click();
+    resectar::ui::View3D* model = editor_->model_view();
+    auto* vtk = model->findChild<QVTKOpenGLNativeWidget*>();
+    QVERIFY(vtk);
+    const resectar::io::CaseManifest m = resectar::io::LoadCase(case_);
+    const auto organ = resectar::io::ReadMesh(case_ / m.organ).mesh;
+    const QPoint model_centre(vtk->width() / 2, vtk->height() / 2);
+    const QPoint offsets[4] = {{-25, -10}, {30, -15}, {20, 25}, {-30, 20}};
+    const Eigen::Vector2d pixels[4] = {{500, 300}, {760, 280}, {720, 460}, {520, 470}};
+    std::vector<Eigen::Vector3d> picked;
+    for (int i = 0; i < 4; ++i) {
+      const QPointF at = ToWidget(c, w_, h_, 1.0, centre, {pixels[i]})[0];
+      Send(c, QEvent::MouseButtonPress, at, Qt::LeftButton, Qt::LeftButton);
+      Send(c, QEvent::MouseButtonRelease, at, Qt::LeftButton, Qt::NoButton);
+      QVERIFY(c->doc().pending.has_value());
+      const QPoint click = model_centre + offsets[i];
+      QTest::mouseClick(vtk, Qt::LeftButton, Qt::NoModifier, click);
+      QCoreApplication::processEvents();
+      QVERIFY2(!c->doc().pending.has_value(), "the pick on the model did not complete the pair");
+      const Eigen::Vector3d X = c->doc().pairs.back().model_mm;
+      picked.push_back(X);
+      // The pick is the surface point under the cursor: on the surface and projecting there.
+      double d = 1e9;
+      for (Eigen::Index f = 0; f < organ.F.rows(); ++f) {
+        d = std::min(d, PointTriangleDistance(X, organ.V.row(organ.F(f, 0)), organ.V.row(organ.F(f, 1)), organ.V.row(organ.F(f, 2))));
+      }
+      QVERIFY2(d < 0.5, qPrintable(QString("pick %1 is %2 mm off the surface").arg(i).arg(d)));
+      QVERIFY((model->ProjectToWidget(X) - click).manhattanLength() <= 2);
+    }
+    QCOMPARE(static_cast<int>(editor_->residuals().size()), 4);  // PnP residuals shown from 4 pairs
+    QCOMPARE(editor_->Save(), std::string());
+    const auto ctx = resectar::io::CaseAnnotationContext(case_);
+    const auto crop = resectar::io::ReadCrop(case_ / "annotations" / "crop.json", ctx);
+    QCOMPARE(static_cast<int>(crop.lassos.size()), 1);
+    QCOMPARE(crop.lassos[0].frame, reference_);
+    QVERIFY((crop.lassos[0].polygon.front() - loop.front()).norm() < 1.0);
+    const auto init = resectar::io::ReadInit(case_ / "annotations" / "init.json", ctx);
+    QCOMPARE(init.frame, reference_);
+    QCOMPARE(static_cast<int>(init.pairs.size()), 4);
+    for (int i = 0; i < 4; ++i) {
+      QVERIFY((init.pairs[i].pixel - pixels[i]).norm() < 1.0);
+      QVERIFY((init.pairs[i].model_mm - picked[i]).norm() < 1e-3);  // init.json keeps 1 µm
+    }
+  }
+
+  void UndoRedoRoundTrip() {
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    c->SetView(1.0, centre);
+    const resectar::ui::AnnotationDoc empty = c->doc();
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, Line({400, 300}, {500, 360}, 20)));
+    const resectar::ui::AnnotationDoc one = c->doc();
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, Line({700, 300}, {760, 420}, 20)));
+    const resectar::ui::AnnotationDoc two = c->doc();
+    QVERIFY(!(one == two));
+    c->setFocus();
+    QTest::keyClick(c, Qt::Key_Z, Qt::ControlModifier);
+    QVERIFY(c->doc() == one);
+    QTest::keyClick(c, Qt::Key_Z, Qt::ControlModifier);
+    QVERIFY(c->doc() == empty);
+    QTest::keyClick(c, Qt::Key_Z, Qt::ControlModifier | Qt::ShiftModifier);
+    QTest::keyClick(c, Qt::Key_Z, Qt::ControlModifier | Qt::ShiftModifier);
+    QVERIFY(c->doc() == two);
+    // The eraser removes the stroke under it, and that too is undone.
+    editor_->findChild<QToolButton*>("tool-erase")->click();
+    const QPointF on = ToWidget(c, w_, h_, 1.0, centre, {Eigen::Vector2d(450, 330)})[0];
+    Send(c, QEvent::MouseButtonPress, on, Qt::LeftButton, Qt::LeftButton);
+    Send(c, QEvent::MouseButtonRelease, on, Qt::LeftButton, Qt::NoButton);
+    QCOMPARE(static_cast<int>(c->doc().strokes.at(reference_).size()), 1);
+    c->Undo();
+    QVERIFY(c->doc() == two);
+    // Esc drops a stroke being drawn.
+    editor_->findChild<QToolButton*>("tool-stroke")->click();
+    const auto pts = ToWidget(c, w_, h_, 1.0, centre, Line({300, 200}, {360, 260}, 10));
+    Send(c, QEvent::MouseButtonPress, pts[0], Qt::LeftButton, Qt::LeftButton);
+    for (const auto& p : pts) Send(c, QEvent::MouseMove, p, Qt::NoButton, Qt::LeftButton);
+    QTest::keyClick(c, Qt::Key_Escape);
+    Send(c, QEvent::MouseButtonRelease, pts.back(), Qt::LeftButton, Qt::NoButton);
+    QVERIFY(c->doc() == two);
+  }
+
+  void ACrossingLassoIsFlaggedAndNotSaved() {
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    c->SetView(1.0, centre);
+    editor_->findChild<QToolButton*>("tool-lasso")->click();
+    // A figure eight.
+    std::vector<Eigen::Vector2d> eight;
+    for (int i = 0; i < 40; ++i) {
+      const double t = (i + 0.5) * 2 * M_PI / 40;  // the crossing falls inside two segments
+      eight.push_back(centre + Eigen::Vector2d(250 * std::sin(t), 150 * std::sin(t) * std::cos(t)));
+    }
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, eight));
+    QVERIFY(AnnotationCanvas::LassoIsBad(c->doc().lassos.at(reference_)));
+    const std::string why = editor_->Save();
+    QVERIFY2(why.find("crosses itself") != std::string::npos, why.c_str());
+    QVERIFY(!fs::exists(case_ / "annotations" / "crop.json"));
+    QVERIFY(editor_->findChild<QLabel*>("annotate-status")->text().contains("crosses itself"));
+  }
+
+  // The sample's workload at a person's pace — 4 keyframes of 3 strokes (25 points, 20 ms apart,
+  // 0.5 s between strokes), 6 pairs (1 s to find each point in each view) and a lasso — timed.
+  // Reported, not asserted (a wall clock): the issue asks for under 2 minutes.
+  void TheSampleWorkloadAtAHumanPace() {
+    AnnotationCanvas* c = editor_->canvas();
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto ctx = resectar::io::CaseAnnotationContext(case_);
+    std::vector<int> frames(ctx.keyframes.begin(), ctx.keyframes.end());
+    frames.resize(std::min<std::size_t>(4, frames.size()));
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    for (int f : frames) {
+      QVERIFY(editor_->ShowKeyframe(f));
+      c->SetView(1.0, centre);
+      for (int s = 0; s < 3; ++s) {
+        const Eigen::Vector2d a(300 + 200 * s, 200 + 40 * s), b(380 + 200 * s, 480 - 30 * s);
+        Drag(c, ToWidget(c, w_, h_, 1.0, centre, Line(a, b, 25)), 20);
+        QTest::qWait(500);
+      }
+    }
+    QVERIFY(editor_->ShowKeyframe(reference_));
+    editor_->findChild<QToolButton*>("tool-pair")->click();
+    auto* vtk = editor_->model_view()->findChild<QVTKOpenGLNativeWidget*>();
+    for (int i = 0; i < 6; ++i) {
+      QTest::qWait(1000);
+      const QPointF at = ToWidget(c, w_, h_, 1.0, centre, {Eigen::Vector2d(450 + 60 * i, 300 + 25 * (i % 3))})[0];
+      Send(c, QEvent::MouseButtonPress, at, Qt::LeftButton, Qt::LeftButton);
+      Send(c, QEvent::MouseButtonRelease, at, Qt::LeftButton, Qt::NoButton);
+      QTest::qWait(1000);
+      QTest::mouseClick(vtk, Qt::LeftButton, Qt::NoModifier, QPoint(vtk->width() / 2 - 40 + 16 * i, vtk->height() / 2 - 10 + 8 * (i % 3)));
+    }
+    editor_->findChild<QToolButton*>("tool-lasso")->click();
+    std::vector<Eigen::Vector2d> loop;
+    for (int i = 0; i < 30; ++i) loop.push_back(centre + Eigen::Vector2d(320 * std::cos(i * M_PI / 15), 260 * std::sin(i * M_PI / 15)));
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, loop), 20);
+    QCOMPARE(editor_->Save(), std::string());
+    const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::vector<double> per;
+    for (const auto& [f, s] : c->stroke_seconds()) per.push_back(s);
+    std::sort(per.begin(), per.end());
+    QCOMPARE(static_cast<int>(per.size()), static_cast<int>(frames.size()));
+    std::printf("annotate workload: strokes %.1f s per keyframe (median of %zu, snapping included), the whole sample "
+                "workload (12 strokes, 6 pairs, a lasso, saved) %.1f s\n",
+                per[per.size() / 2], per.size(), total);
+    QCOMPARE(static_cast<int>(resectar::io::ReadInit(case_ / "annotations" / "init.json", resectar::io::CaseAnnotationContext(case_)).pairs.size()), 6);
+  }
+};
+
+int main(int argc, char** argv) {
+  resectar::ui::SetDefaultSurfaceFormat();
+  QApplication app(argc, argv);
+  AnnotateGuiTest test;
+  return QTest::qExec(&test, argc, argv);
+}
+
+#include "annotate_gui_test.moc"
