@@ -6,6 +6,7 @@ add_library(resectar_ui STATIC
   gui.cc gui.h
   live_page.cc live_page.h
   main_window.cc main_window.h
+  new_case_dialog.cc new_case_dialog.h
   options_form.cc options_form.h
   prepare_views.cc
   reconstruct_views.cc

@@ -1,4 +1,5 @@
 #include "ui/main_window.h"
+#include "ui/new_case_dialog.h"
 
 #include <QFileDialog>
 #include <QHBoxLayout>
@@ -153,6 +154,9 @@ QWidget* MainWindow::MakeCasePage() {
   auto* open = new QPushButton("Open case…");
   open->setObjectName("open-case");
   buttons->addWidget(open);
+  auto* create = new QPushButton("New case from files…");
+  create->setObjectName("new-case");
+  buttons->addWidget(create);
   buttons->addStretch(1);
   layout->addLayout(buttons);
   layout->addWidget(new QLabel("Recent cases (double-click to open):"));
@@ -180,6 +184,11 @@ QWidget* MainWindow::MakeCasePage() {
   connect(open, &QPushButton::clicked, this, [this] {
     const QString dir = QFileDialog::getExistingDirectory(this, "Open a case folder");
     if (!dir.isEmpty()) OpenCase(dir.toStdString());
+  });
+  connect(create, &QPushButton::clicked, this, [this] {
+    auto* dialog = new NewCaseDialog([this](const fs::path& dir) { OpenCase(dir); }, this);
+    dialog->setAttribute(Qt::WA_DeleteOnClose);
+    dialog->show();
   });
   connect(recent_, &QListWidget::itemDoubleClicked, this,
           [this](QListWidgetItem* item) { OpenCase(item->text().toStdString()); });

@@ -9,6 +9,8 @@
 
 #include <QApplication>
 #include <QLabel>
+#include <QLineEdit>
+#include <QPushButton>
 #include <QToolButton>
 #include <QMouseEvent>
 #include <QVTKOpenGLNativeWidget.h>
@@ -20,6 +22,7 @@
 #include "core/io/mesh_io.h"
 #include "core/io/ports.h"
 #include "ui/annotate_editor.h"
+#include "ui/new_case_dialog.h"
 #include "ui/gui.h"
 #include "ui/view3d.h"
 
@@ -311,6 +314,47 @@ class AnnotateGuiTest : public QObject {
                 "workload (12 strokes, 6 pairs, a lasso, saved) %.1f s\n",
                 per[per.size() / 2], per.size(), total);
     QCOMPARE(static_cast<int>(resectar::io::ReadInit(case_ / "annotations" / "init.json", resectar::io::CaseAnnotationContext(case_)).pairs.size()), 6);
+  }
+  // The Case step's wizard: the same checks as `new-case`; a bad calibration is refused in the
+  // dialog, the fixed one creates the case and hands its folder on.
+  void NewCaseWizardMakesACaseFromFiles() {
+    const fs::path demo = qgetenv("RESECTAR_DEMO_CASE").toStdString();
+    const resectar::io::CaseManifest m = resectar::io::LoadCase(demo);
+    fs::path created;
+    resectar::ui::NewCaseDialog dialog([&](const fs::path& d) { created = d; });
+    dialog.show();
+    QVERIFY(QTest::qWaitForWindowExposed(&dialog));
+    const fs::path out = fs::path(tmp_.path().toStdString()) / "from files";
+    std::string cal = resectar::base::ReadFileBytes(demo / m.calibration);
+    const auto at = cal.find("image_width: 1280");
+    QVERIFY(at != std::string::npos);
+    cal.replace(at, 17, "image_width: 1920");
+    const fs::path wrong = fs::path(tmp_.path().toStdString()) / "wrong.yml";
+    resectar::base::WriteFileAtomic(wrong, cal);
+    auto fill = [&](const char* name, const std::string& value) {
+      auto* edit = dialog.findChild<QLineEdit*>(QString("option-") + name);
+      QVERIFY2(edit, name);
+      edit->setText(QString::fromStdString(value));
+      emit edit->editingFinished();
+    };
+    fill("out", out.string());
+    fill("organ", (demo / m.organ).string());
+    fill("tumour", (demo / m.tumours[0].surface).string() + ";" + (demo / m.tumours[1].surface).string());
+    fill("calibration", wrong.string());
+    fill("exploration", (demo / m.exploration_video).string());
+    fill("live", (demo / m.live_video).string());
+    auto* create = dialog.findChild<QPushButton*>("create-case");
+    create->click();
+    QTRY_VERIFY_WITH_TIMEOUT(dialog.message().startsWith("Not created"), 30000);
+    QVERIFY2(dialog.message().contains("wrong.yml is for 1920"), qPrintable(dialog.message()));
+    QVERIFY(!fs::exists(out));
+    fill("calibration", (demo / m.calibration).string());
+    create->click();
+    QTRY_VERIFY_WITH_TIMEOUT(!created.empty(), 60000);
+    QCOMPARE(QString::fromStdString(created.string()), QString::fromStdString(out.string()));
+    const resectar::io::CaseManifest made = resectar::io::LoadCase(out);
+    QCOMPARE(static_cast<int>(made.tumours.size()), 2);
+    QVERIFY(fs::exists(out / made.live_video));
   }
 };
 
