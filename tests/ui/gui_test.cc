@@ -759,10 +759,12 @@ class GuiTest : public QObject {
         QVERIFY2(centre != corner, qPrintable(QString::fromStdString(file) + ": the 3D view shows nothing"));
         if (step == "prepare") QVERIFY2(centre.red() > centre.blue() + 20, qPrintable(centre.name()));  // the organ's skin
       } else if (view == "Keyframes") {
-        // Every keyframe of the demo is posed: a green border, no red one.
+        // Posed keyframes have a green border; when reconstruct posed them all, none is red (on the
+        // FEM sample COLMAP poses 10 of 13: the unposed ones' red borders may be out of view).
         const QRect r = InWindow(w.Page(step)->views()->currentWidget());
         QVERIFY(FindColour(shot, r, QColor(46, 204, 113)).x() >= 0);
-        QVERIFY(FindColour(shot, r, QColor(231, 76, 60)).x() < 0);
+        const auto rec = nlohmann::json::parse(resectar::base::ReadFileBytes(demo / "reports" / "reconstruct.json"))["metrics"];
+        if (rec["keyframes_posed"] == rec["keyframes_chosen"]) QVERIFY(FindColour(shot, r, QColor(231, 76, 60)).x() < 0);
       } else if (view == "Convergence") {
         const QRect r = InWindow(w.findChild<resectar::ui::ConvergencePlot*>("convergence"));
         QCOMPARE(shot.pixelColor(r.left() + 3, r.top() + 3), QColor(28, 33, 40));
