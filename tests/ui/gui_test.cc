@@ -268,10 +268,27 @@ class GuiTest : public QObject {
     // On screen, scaled to fit: the centre of the drawn image shows the frame's centre.
     const QRect r = w.Live()->view()->ImageRect();
     QVERIFY(r.width() > 0);
+    // Mean colours of the same small region (a single pixel may fall on a thin wireframe line in
+    // one and between lines in the other after the smooth scaling: a fluke seen once in CI).
     const QImage screen = w.Live()->view()->grab().toImage();
-    const QColor on_screen = screen.pixelColor(r.center());
-    const QColor source = img.pixelColor(img.width() / 2, img.height() / 2);
-    QVERIFY(std::abs(on_screen.red() - source.red()) < 40 && std::abs(on_screen.green() - source.green()) < 40);
+    auto mean = [](const QImage& im, const QPoint& c, int half) {
+      double red = 0, green = 0;
+      int n = 0;
+      for (int y = c.y() - half; y <= c.y() + half; ++y)
+        for (int x = c.x() - half; x <= c.x() + half; ++x) {
+          const QColor q = im.pixelColor(x, y);
+          red += q.red();
+          green += q.green();
+          ++n;
+        }
+      return std::make_pair(red / n, green / n);
+    };
+    const int half = 8;
+    const auto on_screen = mean(screen, r.center(), half);
+    const auto source = mean(img, QPoint(img.width() / 2, img.height() / 2),
+                             static_cast<int>(std::lround(half * static_cast<double>(img.width()) / r.width())));
+    QVERIFY2(std::abs(on_screen.first - source.first) < 40 && std::abs(on_screen.second - source.second) < 40,
+             qPrintable(QString("screen %1,%2 source %3,%4").arg(on_screen.first).arg(on_screen.second).arg(source.first).arg(source.second)));
     // The display cost of a frame on the GUI thread (measured, not asserted): painting the
     // QImage scaled (the worker thread makes the QImage; its copy is timed apart).
     const QImage ready = resectar::ui::ToQImage(expected);
