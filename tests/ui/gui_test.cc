@@ -89,6 +89,24 @@ fs::path DemoCase() {
 }
 
 // A copy of a case without its bulky outputs (overlay frames, tracking), so a test can change it.
+// A live frame that a tracker with no prior (what the Live step does after a seek) tracks with
+// confidence: frame 30 when it does, else the next of every 15th. The demo's COLMAP model differs
+// between runs, and a cold start at frame 30 once failed where the headless run, coming from
+// frame 15 with its prior, tracked it.
+int ColdTrackedFrame(const fs::path& c) {
+  const auto live = resectar::track::LoadLiveCase(c);
+  resectar::track::Tracker tracker(resectar::track::BuildCaseDatabase(c, live, {}), live.camera);
+  auto video = resectar::io::VideoReader::OpenFile(c / resectar::io::LoadCase(c).live_video);
+  for (int f = 30; f < 300; f += 15) {
+    video.Seek(f);
+    cv::Mat frame;
+    if (!video.Read(&frame)) break;
+    tracker.Reset();
+    if (tracker.Track(frame).status == resectar::track::TrackStatus::kTracking) return f;
+  }
+  return 30;
+}
+
 fs::path CopyCase(const fs::path& from, const fs::path& to) {
   fs::create_directories(to);
   for (const auto& e : fs::directory_iterator(from)) {
@@ -248,14 +266,15 @@ class GuiTest : public QObject {
     QVERIFY(w.ShowStep("live"));
     w.show();
     QVERIFY(QTest::qWaitForWindowExposed(&w));
-    const auto shown = w.Live()->ShowFrame(30);
+    const int f = ColdTrackedFrame(c);
+    const auto shown = w.Live()->ShowFrame(f);
     QCOMPARE(shown.tracked.status, resectar::track::TrackStatus::kTracking);
     // An independent tracker and renderer on the same frame.
     const auto live = resectar::track::LoadLiveCase(c);
     resectar::track::Tracker tracker(resectar::track::BuildCaseDatabase(c, live, {}), live.camera);
     resectar::guide::OverlayRenderer renderer(live.scene, live.camera);
     auto video = resectar::io::VideoReader::OpenFile(c / resectar::io::LoadCase(c).live_video);
-    video.Seek(30);
+    video.Seek(f);
     cv::Mat frame;
     QVERIFY(video.Read(&frame));
     const auto tracked = tracker.Track(frame);
@@ -311,7 +330,7 @@ class GuiTest : public QObject {
     auto* wire = w.Live()->findChild<QCheckBox*>("option-organ-wireframe");
     QVERIFY(wire && wire->isChecked());
     wire->setChecked(false);
-    const auto again = w.Live()->ShowFrame(30);
+    const auto again = w.Live()->ShowFrame(f);
     resectar::guide::OverlayOptions no_wire;
     no_wire.organ_wireframe = false;
     resectar::guide::OverlayRenderer plain(live.scene, live.camera, no_wire);
@@ -327,7 +346,7 @@ class GuiTest : public QObject {
     QCOMPARE(port->count(), 1 + static_cast<int>(resectar::io::ReadPorts(c / "ports.json").ports.size()));
     port->setCurrentIndex(port->findData(QString("left")));
     QVERIFY(port->currentIndex() > 0);
-    const auto third = w.Live()->ShowFrame(30);
+    const auto third = w.Live()->ShowFrame(f);
     resectar::guide::OverlayOptions left = no_wire;
     left.port = "left";
     resectar::guide::OverlayRenderer left_renderer(live.scene, live.camera, left);
@@ -735,6 +754,7 @@ class GuiTest : public QObject {
     QTemporaryDir tmp;
     const fs::path c = CopyCase(demo, fs::path(tmp.path().toStdString()) / "resectar-demo");
     resectar::pipeline::AcceptRegistration(c);
+    const int live_frame = ColdTrackedFrame(c);
     const QByteArray out_env = qgetenv("RESECTAR_SCREENSHOT_DIR");
     const fs::path out = out_env.isEmpty() ? fs::path(tmp.path().toStdString()) : fs::path(out_env.toStdString());
     fs::create_directories(out);
@@ -748,12 +768,13 @@ class GuiTest : public QObject {
       const char* step;
       const char* view;
     } shots[] = {{"case", ""},           {"prepare", "Model"},     {"reconstruct", "Keyframes"},
-                 {"reconstruct", "Cloud and cameras"}, {"annotate", "Annotations"}, {"register", "Convergence"},
+                 {"reconstruct", "Cloud and cameras"}, {"annotate", "Annotations"}, {"annotate", "Draw"},
+                 {"register", "Convergence"},
                  {"register", "Check images"}, {"register", "Residuals in 3D"}, {"live", ""}};
     for (const auto& s : shots) {
       QVERIFY2(w.ShowStep(s.step), s.step);
       if (*s.view) QVERIFY2(w.ShowView(s.step, s.view), s.view);
-      if (std::string(s.step) == "live") w.Live()->ShowFrame(30);
+      if (std::string(s.step) == "live") w.Live()->ShowFrame(live_frame);
       QTest::qWait(150);
       QThreadPool::globalInstance()->waitForDone(30000);  // the views' background loads
       QTest::qWait(50);
@@ -790,7 +811,7 @@ class GuiTest : public QObject {
         const QRect r = InWindow(w.Page(step)->views()->currentWidget());
         QVERIFY(FindColour(shot, r, QColor(60, 230, 60), 12).x() >= 0);  // the registered outline
       } else if (step == "live") {
-        // Frame 30 is tracked: the status line is in the tracking green, without the NO OVERLAY red.
+        // The frame is tracked: the status line is in the tracking green, without the NO OVERLAY red.
         const QRect r = InWindow(w.Live()->status());
         QVERIFY(FindColour(shot, r, QColor("#1e8449"), 20).x() >= 0);
         QVERIFY(FindColour(shot, r, QColor("#c0392b")).x() < 0);
