@@ -139,7 +139,7 @@ class AnnotateGuiTest : public QObject {
     QTest::touchEvent(c, device).press(0, touch.front().toPoint(), static_cast<QWidget*>(c));
     for (std::size_t i = 1; i < touch.size(); ++i) QTest::touchEvent(c, device).move(0, touch[i].toPoint(), static_cast<QWidget*>(c));
     QTest::touchEvent(c, device).release(0, touch.back().toPoint(), static_cast<QWidget*>(c));
-    QCOMPARE(editor_->Save(), std::string());
+    { const std::string why = editor_->Save(); QVERIFY2(why.empty(), why.c_str()); }
     const auto contours = resectar::io::ReadContours(case_ / "annotations" / "contours.json", resectar::io::CaseAnnotationContext(case_));
     QCOMPARE(static_cast<int>(contours.keyframes.size()), 2);
     for (const auto& k : contours.keyframes) {
@@ -200,7 +200,7 @@ class AnnotateGuiTest : public QObject {
       QVERIFY((model->ProjectToWidget(X) - click).manhattanLength() <= 2);
     }
     QCOMPARE(static_cast<int>(editor_->residuals().size()), 4);  // PnP residuals shown from 4 pairs
-    QCOMPARE(editor_->Save(), std::string());
+    { const std::string why = editor_->Save(); QVERIFY2(why.empty(), why.c_str()); }
     const auto ctx = resectar::io::CaseAnnotationContext(case_);
     const auto crop = resectar::io::ReadCrop(case_ / "annotations" / "crop.json", ctx);
     QCOMPARE(static_cast<int>(crop.lassos.size()), 1);
@@ -298,13 +298,17 @@ class AnnotateGuiTest : public QObject {
       Send(c, QEvent::MouseButtonPress, at, Qt::LeftButton, Qt::LeftButton);
       Send(c, QEvent::MouseButtonRelease, at, Qt::LeftButton, Qt::NoButton);
       QTest::qWait(1000);
-      QTest::mouseClick(vtk, Qt::LeftButton, Qt::NoModifier, QPoint(vtk->width() / 2 - 40 + 16 * i, vtk->height() / 2 - 10 + 8 * (i % 3)));
+      // Near the model's centre, where the organ fills the view (the pairs test's offsets).
+      const QPoint offsets[6] = {{-30, -10}, {-15, 12}, {0, -12}, {15, 12}, {30, -8}, {5, 22}};
+      QTest::mouseClick(vtk, Qt::LeftButton, Qt::NoModifier, QPoint(vtk->width() / 2, vtk->height() / 2) + offsets[i]);
+      QCoreApplication::processEvents();
+      QVERIFY2(!c->doc().pending.has_value(), qPrintable(QString("pick %1 missed the model").arg(i)));
     }
     editor_->findChild<QToolButton*>("tool-lasso")->click();
     std::vector<Eigen::Vector2d> loop;
     for (int i = 0; i < 30; ++i) loop.push_back(centre + Eigen::Vector2d(320 * std::cos(i * M_PI / 15), 260 * std::sin(i * M_PI / 15)));
     Drag(c, ToWidget(c, w_, h_, 1.0, centre, loop), 20);
-    QCOMPARE(editor_->Save(), std::string());
+    { const std::string why = editor_->Save(); QVERIFY2(why.empty(), why.c_str()); }
     const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::vector<double> per;
     for (const auto& [f, s] : c->stroke_seconds()) per.push_back(s);
