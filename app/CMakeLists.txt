@@ -10,6 +10,7 @@ add_executable(resectar
   cmd_info.cc
   cmd_new_case.cc
   cmd_ports.cc
+  cmd_study.cc
   cmd_phantom.cc
   cmd_prepare.cc
   cmd_reconstruct.cc

@@ -23,10 +23,11 @@ Command OverlayCommand();
 Command GuiCommand();
 Command NewCaseCommand();
 Command PortsCommand();
+Command StudyCommand();
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
-          RegisterCommand(), TrackCommand(),   OverlayCommand(), FemCommand(),         EvaluateCommand(),
+          RegisterCommand(), TrackCommand(),   OverlayCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(),
           DemoCommand(),     GuiCommand()};
 }
 

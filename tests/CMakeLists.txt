@@ -17,6 +17,7 @@ add_executable(resectar_unit_tests
   core/io/label_volume_test.cc
   core/io/other_io_test.cc
   core/eval/metrics_test.cc
+  core/eval/study_test.cc
   core/guide/overlay_test.cc
   core/guide/rings_test.cc
   core/io/annotations_test.cc
@@ -116,7 +117,12 @@ target_include_directories(resectar_annotate_gui_tests PRIVATE ${PROJECT_SOURCE_
 target_link_libraries(resectar_annotate_gui_tests PRIVATE resectar_ui resectar_io Qt5::Widgets Qt5::Test VTK::GUISupportQt)
 add_test(NAME gui_annotate COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_annotate_gui_tests>)
 set_tests_properties(gui_annotate PROPERTIES LABELS gui TIMEOUT 600 FIXTURES_REQUIRED demo_case
-                     ENVIRONMENT "RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo")
+                     ENVIRONMENT "RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo;RESECTAR_SHAFTS_SCRIPT=${CMAKE_CURRENT_SOURCE_DIR}/app/make_shafts.py")
+
+# The study's statistics from a study file (issue 10).
+add_test(NAME study
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/study_test.sh $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)
+set_tests_properties(study PROPERTIES TIMEOUT 120)
 
 # Ports from tool shafts on the registered demo case, against its true ports (issue 15).
 add_test(NAME ports_from_shafts

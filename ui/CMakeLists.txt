@@ -8,6 +8,7 @@ add_library(resectar_ui STATIC
   main_window.cc main_window.h
   new_case_dialog.cc new_case_dialog.h
   options_form.cc options_form.h
+  ports_views.cc
   prepare_views.cc
   reconstruct_views.cc
   register_views.cc

@@ -4,6 +4,9 @@
 #include <cmath>
 
 #include <QButtonGroup>
+#include <QComboBox>
+#include <QRegularExpression>
+#include <QTabWidget>
 #include <QDoubleSpinBox>
 #include <QHBoxLayout>
 #include <QHeaderView>
@@ -28,7 +31,10 @@
 #include "core/base/error.h"
 #include "core/io/case_manifest.h"
 #include "core/io/ports.h"
+#include "core/io/point_cloud.h"
+#include "core/pipeline/ports_stage.h"
 #include "core/pipeline/stages.h"
+#include "core/recon/crop.h"
 #include "core/recon/reconstruct.h"
 #include "core/reg/contours.h"
 #include "ui/view3d.h"
@@ -43,8 +49,11 @@ bool AnnotationDoc::operator==(const AnnotationDoc& o) const {
     return true;
   };
   if (init_frame != o.init_frame || pairs.size() != o.pairs.size() || strokes.size() != o.strokes.size() ||
-      lassos.size() != o.lassos.size() || pending.has_value() != o.pending.has_value()) {
+      lassos.size() != o.lassos.size() || pending.has_value() != o.pending.has_value() || shafts.size() != o.shafts.size()) {
     return false;
+  }
+  for (std::size_t i = 0; i < shafts.size(); ++i) {
+    if (shafts[i].port != o.shafts[i].port || shafts[i].frame != o.shafts[i].frame || shafts[i].edges != o.shafts[i].edges) return false;
   }
   for (std::size_t i = 0; i < pairs.size(); ++i)
     if (pairs[i].pixel != o.pairs[i].pixel || pairs[i].model_mm != o.pairs[i].model_mm) return false;
@@ -193,6 +202,15 @@ void AnnotationCanvas::paintEvent(QPaintEvent*) {
       p.drawText(w + QPointF(8, -8), QString::number(i + 1));
     }
   }
+  for (const auto& shaft : doc_.shafts) {
+    if (shaft.frame != frame_) continue;
+    const bool done = shaft.edges.size() == 2;
+    p.setPen(QPen(QColor(255, 140, 0), 2, done ? Qt::SolidLine : Qt::DashLine));
+    for (const auto& e : shaft.edges) p.drawLine(WidgetFromImage(e[0]), WidgetFromImage(e[1]));
+    const auto& e0 = shaft.edges.front();
+    p.drawText(WidgetFromImage((e0[0] + e0[1]) / 2) + QPointF(8, -8),
+               QString::fromStdString("shaft → " + shaft.port + (done ? "" : ": draw its other edge")));
+  }
   if (doc_.pending && doc_.init_frame == frame_) {
     const QPointF w = WidgetFromImage(*doc_.pending);
     p.setPen(QPen(QColor(255, 160, 40), 2));
@@ -200,7 +218,7 @@ void AnnotationCanvas::paintEvent(QPaintEvent*) {
     p.drawText(w + QPointF(9, -9), QString::number(doc_.pairs.size() + 1) + ": pick it on the model");
   }
   if (is_drawing_ && !drawing_.empty()) {
-    p.setPen(QPen(tool_ == Tool::kLasso ? QColor(240, 240, 240) : QColor(230, 60, 60), 2));
+    p.setPen(QPen(tool_ == Tool::kLasso ? QColor(240, 240, 240) : tool_ == Tool::kShaft ? QColor(255, 140, 0) : QColor(230, 60, 60), 2));
     p.drawPath(path(drawing_, false));
   }
 }
@@ -225,6 +243,7 @@ void AnnotationCanvas::Begin(const QPointF& w) {
     return;
   }
   drawing_ = {x};
+  if (tool_ == Tool::kShaft) drawing_.push_back(x);  // a straight edge: its two ends
   is_drawing_ = true;
   if (tool_ == Tool::kStroke && !stroke_seconds_.count(frame_)) stroke_seconds_[frame_] = 0.0;
   stroke_start_ = std::chrono::steady_clock::now();
@@ -233,6 +252,11 @@ void AnnotationCanvas::Begin(const QPointF& w) {
 void AnnotationCanvas::Extend(const QPointF& w) {
   if (!is_drawing_) return;
   const Eigen::Vector2d x = ImageFromWidget(w);
+  if (tool_ == Tool::kShaft) {
+    drawing_.back() = x;
+    update();
+    return;
+  }
   if ((x - drawing_.back()).norm() * Scale() < 1.0) return;  // less than a screen pixel
   drawing_.push_back(x);
   update();
@@ -258,6 +282,18 @@ void AnnotationCanvas::Finish() {
     if (line.size() >= 3) {
       Checkpoint();
       doc_.lassos[frame_] = line;
+    }
+  } else if (tool_ == Tool::kShaft) {
+    if (line.size() == 2 && (line[1] - line[0]).norm() * Scale() >= 8.0) {  // not a click
+      Checkpoint();
+      auto open = std::find_if(doc_.shafts.begin(), doc_.shafts.end(), [&](const AnnotationDoc::Shaft& s) {
+        return s.frame == frame_ && s.port == shaft_port_ && s.edges.size() == 1;
+      });
+      if (open == doc_.shafts.end()) {
+        doc_.shafts.push_back({shaft_port_, frame_, {}});
+        open = doc_.shafts.end() - 1;
+      }
+      open->edges.push_back({line[0], line[1]});
     }
   }
   Changed();
@@ -297,6 +333,17 @@ void AnnotationCanvas::EraseAt(const Eigen::Vector2d& x) {
         Checkpoint();
         it->second.erase(it->second.begin() + static_cast<long>(i));
         if (it->second.empty()) doc_.strokes.erase(it);
+        Changed();
+        return;
+      }
+    }
+  }
+  for (std::size_t i = 0; i < doc_.shafts.size(); ++i) {
+    if (doc_.shafts[i].frame != frame_) continue;
+    for (const auto& e : doc_.shafts[i].edges) {
+      if (near_line({e[0], e[1]})) {
+        Checkpoint();
+        doc_.shafts.erase(doc_.shafts.begin() + static_cast<long>(i));
         Changed();
         return;
       }
@@ -422,6 +469,7 @@ AnnotateEditor::AnnotateEditor(QWidget* parent) : QWidget(parent) {
   const std::pair<const char*, AnnotationCanvas::Tool> kinds[] = {{"Stroke", AnnotationCanvas::Tool::kStroke},
                                                                    {"Lasso", AnnotationCanvas::Tool::kLasso},
                                                                    {"Pair", AnnotationCanvas::Tool::kPair},
+                                                                   {"Shaft", AnnotationCanvas::Tool::kShaft},
                                                                    {"Erase", AnnotationCanvas::Tool::kErase}};
   auto* tool_row = new QHBoxLayout;
   canvas_ = new AnnotationCanvas;
@@ -449,6 +497,21 @@ AnnotateEditor::AnnotateEditor(QWidget* parent) : QWidget(parent) {
   band_row->addWidget(band_);
   left->addLayout(band_row);
   connect(band_, QOverload<double>::of(&QDoubleSpinBox::valueChanged), this, [this](double v) { canvas_->SetBand(v); });
+  auto* port_row = new QHBoxLayout;
+  port_row->addWidget(new QLabel("Shafts of port"));
+  shaft_port_ = new QComboBox;
+  shaft_port_->setObjectName("shaft-port");
+  shaft_port_->setEditable(true);  // a new port is typed in
+  shaft_port_->setToolTip("The port the Shaft tool marks: each shaft view is its two edges in one keyframe; a port needs "
+                          "three or more views of two or more tool positions");
+  port_row->addWidget(shaft_port_, 1);
+  left->addLayout(port_row);
+  connect(shaft_port_, &QComboBox::currentTextChanged, this,
+          [this](const QString& t) { canvas_->SetShaftPort(t.trimmed().isEmpty() ? "port" : t.trimmed().toStdString()); });
+  auto* estimate = new QPushButton("Estimate ports from shafts");
+  estimate->setObjectName("estimate-ports");
+  left->addWidget(estimate);
+  connect(estimate, &QPushButton::clicked, this, [this] { EstimatePorts(); });
   auto* undo = new QPushButton("Undo");
   auto* redo = new QPushButton("Redo");
   auto* save = new QPushButton("Save annotations");
@@ -467,6 +530,13 @@ AnnotateEditor::AnnotateEditor(QWidget* parent) : QWidget(parent) {
   pairs_->setColumnWidth(1, 96);
   pairs_->setMaximumWidth(190);
   left->addWidget(pairs_, 1);
+  pairs_error_ = new QLabel;
+  pairs_error_->setObjectName("pairs-error");
+  pairs_error_->setWordWrap(true);
+  pairs_error_->setMaximumWidth(190);
+  pairs_error_->setStyleSheet("color: #e74c3c;");
+  pairs_error_->hide();
+  left->addWidget(pairs_error_);
   status_ = new QLabel;
   status_->setObjectName("annotate-status");
   status_->setWordWrap(true);
@@ -477,11 +547,18 @@ AnnotateEditor::AnnotateEditor(QWidget* parent) : QWidget(parent) {
   split->addWidget(canvas_);
   model_ = new View3D;
   model_->setObjectName("pick-model");
-  split->addWidget(model_);
+  cloud_view_ = new View3D;
+  cloud_view_->setObjectName("crop-preview");
+  right_ = new QTabWidget;
+  right_->setObjectName("draw-3d");
+  right_->addTab(model_, "Model");
+  right_->setTabToolTip(0, "The pre-operative organ: click the point of the pending pair");
+  right_->addTab(cloud_view_, "Crop");
+  split->addWidget(right_);
   split->setStretchFactor(0, 3);
   split->setStretchFactor(1, 2);
   split->setSizes({600, 400});
-  model_->setMinimumWidth(200);
+  right_->setMinimumWidth(200);
   layout->addWidget(split, 1);
 
   connect(undo, &QPushButton::clicked, this, [this] { canvas_->Undo(); });
@@ -507,11 +584,20 @@ void AnnotateEditor::Load(const fs::path& case_dir) {
   list_->clear();
   status_->clear();
   AnnotationDoc doc;
+  item_errors_.clear();
+  pairs_error_->hide();
+  previewed_lassos_.clear();
+  cropped_points_ = -1;
+  preview_valid_ = false;
+  dense_.reset();
+  cloud_view_->Clear();
   const io::CaseManifest m = io::LoadCase(case_dir);
   const std::vector<recon::KeyframeRecord> keyframes = recon::ReadKeyframes(case_dir);
   K_ = recon::ReadKeyframeCamera(case_dir, Eigen::Matrix3d::Identity()).K;
   for (const auto& k : keyframes) images_[k.frame] = case_dir / k.image;
   const io::AnnotationContext ctx = io::CaseAnnotationContext(case_dir);
+  width_ = ctx.width;
+  height_ = ctx.height;
   const fs::path ann = case_dir / "annotations";
   try {
     if (fs::exists(ann / "contours.json")) {
@@ -528,6 +614,11 @@ void AnnotateEditor::Load(const fs::path& case_dir) {
     }
     if (fs::exists(ann / "crop.json")) {
       for (const auto& l : io::ReadCrop(ann / "crop.json", ctx).lassos) doc.lassos[l.frame] = l.polygon;
+    }
+    if (fs::exists(ann / "shafts.json")) {
+      for (const auto& mp : pipeline::ReadShafts(ann / "shafts.json", ctx.width, ctx.height)) {
+        for (const auto& mark : mp.marks) doc.shafts.push_back({mp.name, mark.frame, {mark.edge_a, mark.edge_b}});
+      }
     }
   } catch (const base::Error& e) {
     status_->setText(QString("The case's annotations do not read (starting empty): ") + e.what());
@@ -550,10 +641,21 @@ void AnnotateEditor::Load(const fs::path& case_dir) {
   Refresh();
   // The reference keyframe first (ports.json's frame: where the pairs and the lasso belong).
   int first = keyframes.empty() ? -1 : keyframes.front().frame;
+  QStringList port_names;
   try {
-    if (!m.ports.empty() && fs::exists(case_dir / m.ports)) first = io::ReadPorts(case_dir / m.ports).frame;
+    if (!m.ports.empty() && fs::exists(case_dir / m.ports)) {
+      const io::PortsFile ports = io::ReadPorts(case_dir / m.ports);
+      first = ports.frame;
+      for (const auto& p : ports.ports) port_names << QString::fromStdString(p.name);
+    }
   } catch (const base::Error&) {
   }
+  for (const auto& s : doc.shafts) {
+    if (!port_names.contains(QString::fromStdString(s.port))) port_names << QString::fromStdString(s.port);
+  }
+  if (port_names.isEmpty()) port_names << "left" << "right";
+  shaft_port_->clear();
+  shaft_port_->addItems(port_names);
   ShowKeyframe(first);
 }
 
@@ -634,12 +736,155 @@ void AnnotateEditor::Refresh() {
     if (s != d.strokes.end()) what << QString("%1 stroke%2").arg(s->second.size()).arg(s->second.size() == 1 ? "" : "s");
     if (d.init_frame == f && !d.pairs.empty()) what << QString("%1 pairs").arg(d.pairs.size());
     if (d.lassos.count(f)) what << "lasso";
+    const auto shafts = std::count_if(d.shafts.begin(), d.shafts.end(), [f](const AnnotationDoc::Shaft& s) { return s.frame == f; });
+    if (shafts > 0) what << QString("%1 shaft%2").arg(shafts).arg(shafts == 1 ? "" : "s");
+    const auto error = item_errors_.find("keyframe " + std::to_string(f));
+    list_->item(r)->setForeground(error != item_errors_.end() ? QColor(231, 76, 60) : palette().color(QPalette::Text));
+    list_->item(r)->setToolTip(error != item_errors_.end() ? error->second : QString());
     list_->item(r)->setText(QString("%1frame %2%3").arg(what.isEmpty() ? "" : "✎ ").arg(f).arg(what.isEmpty() ? "" : "\n  " + what.join(", ")));
   }
   if (canvas_->tool() == AnnotationCanvas::Tool::kPair && d.init_frame >= 0 && d.init_frame != canvas_->frame() && !d.pairs.empty()) {
     status_->setText(QString("The pairs belong to keyframe %1: draw them there (or erase them first).").arg(d.init_frame));
   }
   UpdatePairs();
+  UpdateCropPreview();
+}
+
+void AnnotateEditor::UpdateCropPreview() {
+  const AnnotationDoc& d = canvas_->doc();
+  if (preview_valid_ && d.lassos == previewed_lassos_) return;  // unchanged
+  previewed_lassos_ = d.lassos;
+  preview_valid_ = true;
+  // The tab's title stays short (the splitter is narrow); the figures are its tooltip.
+  auto crop_tab = [this](const QString& text) {
+    right_->setTabToolTip(1, text);
+    right_->setTabText(1, cropped_points_ >= 0 ? QString("Crop (%1)").arg(cropped_points_) : QString("Crop"));
+  };
+  cropped_points_ = -1;
+  cloud_view_->Clear();
+  const fs::path dense = case_dir_ / "cloud" / "dense.ply";
+  if (case_dir_.empty() || !fs::exists(dense)) {
+    crop_tab("Cropped cloud: no dense cloud yet (run Reconstruct)");
+    cloud_view_->Render();
+    return;
+  }
+  try {
+    // The lassos that can be applied: closed, not crossing themselves, on posed keyframes.
+    std::map<int, Eigen::Isometry3d> poses;
+    for (const auto& k : recon::ReadKeyframes(case_dir_)) poses[k.frame] = k.camera_from_world;
+    io::CropAnnotations crop;
+    std::vector<recon::CropView> views;
+    for (const auto& [f, l] : d.lassos) {
+      if (AnnotationCanvas::LassoIsBad(l) || !poses.count(f)) continue;
+      crop.lassos.push_back({f, l});
+      views.push_back({f, K_, width_, height_, poses.at(f)});
+    }
+    if (!dense_) dense_ = std::make_shared<const io::PointCloud>(io::ReadPointCloud(dense));
+    const io::PointCloud& all = *dense_;
+    if (crop.lassos.empty()) {
+      cloud_view_->AddPointCloud(all, QColor(150, 150, 150), 1.5);
+      crop_tab(QString(d.lassos.empty() ? "Cropped cloud: no lasso, all %1 points"
+                                        : "Cropped cloud: no lasso that can be applied, all %1 points").arg(all.size()));
+    } else {
+      const io::PointCloud kept = recon::CropCloud(all, crop, views);
+      cropped_points_ = kept.size();
+      // The discarded points dim and small, the kept ones in their colours.
+      std::vector<Eigen::Vector3d> grey;
+      grey.reserve(static_cast<std::size_t>(all.size()));
+      for (int i = 0; i < all.size(); ++i) grey.emplace_back(all.points.row(i).transpose());
+      cloud_view_->AddPoints(grey, QColor(70, 70, 78), 1.0);
+      if (kept.size() > 0) cloud_view_->AddPointCloud(kept, QColor(240, 200, 60), 3.0);
+      crop_tab(QString("Cropped cloud: %1 of %2 points kept").arg(kept.size()).arg(all.size()));
+    }
+    cloud_view_->ResetCamera();
+    // An overview of the whole cloud (kept and dropped), not the keyframe's view: through the
+    // keyframe's camera a narrow panel shows only a magnified middle of the crop.
+  } catch (const base::Error& e) {
+    crop_tab(QString("Cropped cloud: cannot preview: ") + e.what());
+  }
+  cloud_view_->Render();
+}
+
+QString AnnotateEditor::ItemError(const std::string& item) const {
+  const auto it = item_errors_.find(item);
+  return it == item_errors_.end() ? QString() : it->second;
+}
+
+// A failed save's message, put beside the item it names: the annotation file tells which kind,
+// "frame N" / "keyframe N" which keyframe.
+void AnnotateEditor::ShowItemErrors(const std::string& message) {
+  item_errors_.clear();
+  const QString text = QString::fromStdString(message);
+  if (!message.empty()) {
+    if (message.find("init.json") != std::string::npos) item_errors_["pairs"] = text;
+    if (message.find("crop.json") != std::string::npos) item_errors_["lasso"] = text;
+    const QRegularExpression frame_re("\\b(?:key)?frame (\\d+)");
+    for (auto m = frame_re.globalMatch(text); m.hasNext();) item_errors_["keyframe " + m.next().captured(1).toStdString()] = text;
+    if (item_errors_.empty()) item_errors_["contours"] = text;
+  }
+  pairs_error_->setText(ItemError("pairs"));
+  pairs_error_->setVisible(!ItemError("pairs").isEmpty());
+  Refresh();
+}
+
+void AnnotateEditor::SaveShafts() {
+  const AnnotationDoc& d = canvas_->doc();
+  std::vector<pipeline::MarkedPort> ports;
+  for (const auto& s : d.shafts) {
+    if (s.edges.size() != 2) continue;
+    auto it = std::find_if(ports.begin(), ports.end(), [&](const pipeline::MarkedPort& p) { return p.name == s.port; });
+    if (it == ports.end()) {
+      ports.push_back({s.port, {}});
+      it = ports.end() - 1;
+    }
+    it->marks.push_back({s.frame, s.edges[0], s.edges[1]});
+  }
+  const fs::path file = case_dir_ / "annotations" / "shafts.json";
+  if (ports.empty()) {
+    std::error_code ec;
+    fs::remove(file, ec);  // every shaft erased
+    return;
+  }
+  fs::create_directories(file.parent_path());
+  pipeline::WriteShafts(file, ports);
+}
+
+std::string AnnotateEditor::EstimatePorts() {
+  const AnnotationDoc& d = canvas_->doc();
+  std::string why;
+  std::vector<std::string> notes;
+  for (const auto& s : d.shafts) {
+    if (s.edges.size() != 2) notes.push_back("the shaft of \"" + s.port + "\" on keyframe " + std::to_string(s.frame) + " has one edge: not used");
+  }
+  try {
+    SaveShafts();
+  } catch (const base::Error& e) {
+    why = e.what();
+  }
+  if (why.empty() && !fs::exists(case_dir_ / "annotations" / "shafts.json")) why = "no complete shaft: draw both edges of each";
+  if (why.empty()) {
+    pipeline::PortsOptions o;
+    o.shafts = (case_dir_ / "annotations" / "shafts.json").string();
+    o.force = true;
+    // The ports stay in the reference keyframe's frame when the case has one.
+    try {
+      const io::CaseManifest m = io::LoadCase(case_dir_);
+      if (!m.ports.empty() && fs::exists(case_dir_ / m.ports)) o.frame = io::ReadPorts(case_dir_ / m.ports).frame;
+    } catch (const base::Error&) {
+    }
+    const pipeline::StageResult r = pipeline::RunPorts(case_dir_, o);
+    if (!r.ok()) {
+      why = r.message;
+    } else {
+      QString text = "Ports estimated and written to ports.json (the old one kept as ports.previous.json):";
+      for (const auto& line : r.summary) text += "\n" + QString::fromStdString(line);
+      for (const auto& n : notes) text += "\n" + QString::fromStdString(n);
+      status_->setText(text);
+      return "";
+    }
+  }
+  status_->setText(QString::fromStdString("Ports not estimated: " + why));
+  return why;
 }
 
 std::string AnnotateEditor::Save() {
@@ -686,12 +931,18 @@ std::string AnnotateEditor::Save() {
     io::WriteAnnotation(dir / "crop.json", io::ToJson(crop));
     o.crop = (dir / "crop.json").string();
   }
+  try {
+    SaveShafts();
+  } catch (const base::Error& e) {
+    skipped.push_back(std::string("the shafts were not saved: ") + e.what());
+  }
   if (o.contours.empty() && o.init.empty() && o.crop.empty()) {
-    const std::string why = skipped.empty() ? "nothing to save" : skipped.front();
-    status_->setText(QString::fromStdString(why));
+    const std::string why = skipped.empty() ? (d.shafts.empty() ? "nothing to save" : "") : skipped.front();
+    status_->setText(QString::fromStdString(why.empty() ? "Shafts saved to annotations/shafts.json." : why));
     return why;
   }
   const pipeline::StageResult r = pipeline::RunAnnotate(case_dir_, o);
+  ShowItemErrors(r.ok() ? "" : r.message);
   std::string why = r.ok() ? "" : r.message;
   if (why.empty() && !skipped.empty()) why = skipped.front();
   QString text = r.ok() ? "Saved to annotations/." : QString::fromStdString("Not saved: " + r.message);

@@ -9,22 +9,29 @@
 //   Lasso  — a closed polygon; one that crosses itself is flagged (red, dashed) and not saved;
 //   Pair   — a click places a correspondence's image point; the matching point is then picked
 //            on the model in the 3D view beside it (AnnotateEditor); pairs are numbered in both;
-//   Erase  — a click removes the nearest stroke, lasso or pair within 12 px.
+//   Shaft  — a drag draws one straight edge of a tool shaft; two edges on one keyframe make one
+//            shaft view of the port chosen beside the canvas (issue 15's ports from shafts);
+//   Erase  — a click removes the nearest stroke, lasso, pair or shaft within 12 px.
 // Ctrl+Z / Ctrl+Shift+Z undo and redo every change (a bad snap is one Ctrl+Z), Esc drops what
 // is being drawn. Coordinates are the annotations': pixels of the undistorted keyframe in the
 // OpenCV convention ((0, 0) = the centre of the top-left pixel).
 //
 // AnnotateEditor is the step's "Draw" view: the keyframe list (which ones carry annotations),
 // the tools, the canvas, the 3D model for picking, the pairs with their live PnP residuals once
-// there are four, and Save — which writes the annotations through `annotate`'s own import
-// (pipeline::RunAnnotate: validated, then copied), the validation error shown beside the item
-// it names. The time spent drawing strokes on each keyframe is measured.
+// there are four, the cloud the lasso keeps (a second 3D tab, recomputed with recon::CropCloud
+// as the lasso changes), and Save — which writes the annotations through `annotate`'s own
+// import (pipeline::RunAnnotate: validated, then copied), the validation error shown beside the
+// item it names (the keyframe in the list, the pairs' table or the lasso). Shafts are saved to
+// annotations/shafts.json and "Estimate ports" runs `ports --shafts` on them. The time spent
+// drawing strokes on each keyframe is measured.
 #pragma once
 
 #include <chrono>
 #include <filesystem>
 #include <functional>
+#include <array>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -41,6 +48,12 @@ class QListWidget;
 class QTableWidget;
 class QDoubleSpinBox;
 class QButtonGroup;
+class QComboBox;
+class QTabWidget;
+
+namespace resectar::io {
+struct PointCloud;
+}
 
 namespace resectar::ui {
 
@@ -57,12 +70,19 @@ struct AnnotationDoc {
   std::vector<io::InitPair> pairs;             // complete pairs
   std::optional<Eigen::Vector2d> pending;      // a pair's image point waiting for its model point
   std::map<int, io::Polyline2d> lassos;        // per keyframe
+  // A tool shaft seen in one keyframe: its edges (each two points), complete with two.
+  struct Shaft {
+    std::string port;
+    int frame = -1;
+    std::vector<std::array<Eigen::Vector2d, 2>> edges;
+  };
+  std::vector<Shaft> shafts;
   bool operator==(const AnnotationDoc& o) const;
 };
 
 class AnnotationCanvas : public QWidget {
  public:
-  enum class Tool { kStroke, kLasso, kPair, kErase };
+  enum class Tool { kStroke, kLasso, kPair, kShaft, kErase };
   explicit AnnotationCanvas(QWidget* parent = nullptr);
 
   // The keyframe shown: its frame, the undistorted image (BGR, for the snapping).
@@ -72,6 +92,8 @@ class AnnotationCanvas : public QWidget {
   Tool tool() const { return tool_; }
   void SetBand(double px) { band_px_ = px; }
   double band() const { return band_px_; }
+  // The port the Shaft tool marks shafts of.
+  void SetShaftPort(const std::string& port) { shaft_port_ = port; }
 
   AnnotationDoc& doc() { return doc_; }
   const AnnotationDoc& doc() const { return doc_; }
@@ -121,6 +143,7 @@ class AnnotationCanvas : public QWidget {
   QImage image_;
   Tool tool_ = Tool::kStroke;
   double band_px_ = 8.0;
+  std::string shaft_port_ = "left";
   AnnotationDoc doc_;
   std::vector<AnnotationDoc> undo_, redo_;
   io::Polyline2d drawing_;
@@ -155,10 +178,21 @@ class AnnotateEditor : public QWidget {
   bool ShowKeyframe(int frame);
   // Completes the pending pair with a model point (what a pick in the 3D view does).
   void PickModelPoint(const Eigen::Vector3d& model_mm);
+  // The points the lasso(s) keep of the dense cloud (what the "Cropped cloud" tab shows), or -1
+  // without a dense cloud or a lasso that can be applied.
+  int cropped_points() const { return cropped_points_; }
+  // Saves the shafts (annotations/shafts.json) and estimates the ports from them (`ports
+  // --shafts --force`, in the reference keyframe's frame); returns "" or the error (also shown).
+  std::string EstimatePorts();
+  // The text beside an item after a failed save ("" when none): "pairs", "lasso", or a keyframe.
+  QString ItemError(const std::string& item) const;
 
  private:
   void Refresh();
   void UpdatePairs();
+  void UpdateCropPreview();
+  void ShowItemErrors(const std::string& message);
+  void SaveShafts();
 
   fs::path case_dir_;
   std::map<int, fs::path> images_;  // keyframe -> image
@@ -169,7 +203,17 @@ class AnnotateEditor : public QWidget {
   QTableWidget* pairs_ = nullptr;
   QDoubleSpinBox* band_ = nullptr;
   QLabel* status_ = nullptr;
+  QLabel* pairs_error_ = nullptr;
+  QComboBox* shaft_port_ = nullptr;
+  QTabWidget* right_ = nullptr;
+  View3D* cloud_view_ = nullptr;
   std::vector<double> residuals_;
+  int cropped_points_ = -1;
+  bool preview_valid_ = false;
+  std::map<int, io::Polyline2d> previewed_lassos_;
+  std::shared_ptr<const io::PointCloud> dense_;  // read once per case, on the first preview
+  std::map<std::string, QString> item_errors_;
+  int width_ = 0, height_ = 0;
 };
 
 }  // namespace resectar::ui

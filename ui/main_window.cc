@@ -22,6 +22,7 @@
 #include "core/base/error.h"
 #include "core/io/case_manifest.h"
 #include "core/io/describe.h"
+#include "core/pipeline/ports_stage.h"
 #include "core/pipeline/readiness.h"
 #include "core/pipeline/stages.h"
 #include "core/reg/register.h"
@@ -36,7 +37,7 @@ namespace resectar::ui {
 const std::vector<StepInfo>& Steps() {
   static const std::vector<StepInfo> steps = {{"case", "Case"},         {"prepare", "Prepare"},
                                               {"reconstruct", "Reconstruct"}, {"annotate", "Annotate"},
-                                              {"register", "Register"}, {"live", "Live AR"},
+                                              {"ports", "Ports"},             {"register", "Register"}, {"live", "Live AR"},
                                               {"replay", "Replay"}};
   return steps;
 }
@@ -106,6 +107,9 @@ MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
     } else if (name == "annotate") {
       sp = MakeStagePage<pipeline::AnnotateOptions>("Annotate", pipeline::RunAnnotate);
       AddAnnotateViews(sp);
+    } else if (name == "ports") {
+      sp = MakeStagePage<pipeline::PortsOptions>("Ports", pipeline::RunPorts);
+      AddPortsViews(sp);
     } else if (name == "register") {
       // The convergence plot is fed live: each iteration is posted to the GUI thread.
       plot_ = new ConvergencePlot;

@@ -262,8 +262,9 @@ void AddAnnotateViews(StagePage* page) {
     try {
       editor->Load(page->case_dir());
       draw_caption->setText("Strokes along the organ's outline (snapped on release), pairs (a click here, then the same point "
-                            "on the model), a lasso around the organ. Wheel or pinch: zoom; right or middle drag, two "
-                            "fingers: pan; Ctrl+Z / Ctrl+Shift+Z: undo / redo; Esc: drop what is being drawn.");
+                            "on the model), a lasso around the organ (its cloud in the Crop tab), and a tool shaft's two edges "
+                            "for the ports. Wheel or pinch: zoom; right or middle drag, two fingers: pan; Ctrl+Z / "
+                            "Ctrl+Shift+Z: undo / redo; Esc: drop what is being drawn.");
     } catch (const std::exception& e) {
       draw_caption->setText(QString("Nothing to draw on yet (run Reconstruct): ") + e.what());
     }

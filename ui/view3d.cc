@@ -332,7 +332,17 @@ void View3D::AddTetMesh(const fs::path& file, const std::string& cell_array, dou
 }
 
 void View3D::AddPointCloud(const fs::path& file, const QColor& colour, double point_size) {
-  const io::PointCloud cloud = io::ReadPointCloud(file);  // our reader: its errors name the file
+  AddPointCloud(io::ReadPointCloud(file), colour, point_size);  // our reader: its errors name the file
+}
+
+void View3D::AddPoints(const std::vector<Eigen::Vector3d>& xyz, const QColor& colour, double point_size) {
+  io::PointCloud cloud;
+  cloud.points.resize(static_cast<Eigen::Index>(xyz.size()), 3);
+  for (std::size_t i = 0; i < xyz.size(); ++i) cloud.points.row(static_cast<Eigen::Index>(i)) = xyz[i].transpose();
+  AddPointCloud(cloud, colour, point_size);
+}
+
+void View3D::AddPointCloud(const io::PointCloud& cloud, const QColor& colour, double point_size) {
   vtkNew<vtkPoints> points;
   vtkNew<vtkCellArray> verts;
   points->SetNumberOfPoints(cloud.size());

@@ -10,10 +10,15 @@
 #include <optional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include <Eigen/Geometry>
 #include <QColor>
 #include <QWidget>
+
+namespace resectar::io {
+struct PointCloud;
+}
 
 namespace resectar::ui {
 
@@ -36,6 +41,8 @@ class View3D : public QWidget {
   void AddTetMesh(const fs::path& file, const std::string& cell_array, double lo, double hi, const std::string& title);
   // A point cloud (.ply), in its colours when it has them, else `colour`.
   void AddPointCloud(const fs::path& file, const QColor& colour, double point_size = 2.0);
+  void AddPointCloud(const io::PointCloud& cloud, const QColor& colour, double point_size = 2.0);
+  void AddPoints(const std::vector<Eigen::Vector3d>& points, const QColor& colour, double point_size = 2.0);
   // A camera frustum: the pinhole camera K (width × height) at `camera_from_world`, drawn to
   // `depth` world units.
   void AddFrustum(const Eigen::Isometry3d& camera_from_world, const Eigen::Matrix3d& K, int width, int height,

@@ -10,6 +10,7 @@ add_library(resectar_pipeline STATIC
   readiness.cc readiness.h
   stage.cc stage.h
   stages.cc stages.h
+  study_stage.cc study_stage.h
 )
 target_link_libraries(resectar_pipeline
   PUBLIC resectar_base resectar_io resectar_prep resectar_recon resectar_reg resectar_track resectar_phantom resectar_eval

@@ -1,5 +1,6 @@
 #include "core/pipeline/ports_stage.h"
 
+#include <cmath>
 #include <map>
 #include <sstream>
 
@@ -79,10 +80,7 @@ Eigen::Vector2d Pixel(const json& j, const std::string& source, const std::strin
   return p;
 }
 
-struct MarkedPort {
-  std::string name;
-  std::vector<recon::ShaftMark> marks;
-};
+}  // namespace
 
 std::vector<MarkedPort> ReadShafts(const fs::path& path, int width, int height) {
   const std::string source = path.string();
@@ -130,7 +128,19 @@ std::vector<MarkedPort> ReadShafts(const fs::path& path, int width, int height) 
   return out;
 }
 
-}  // namespace
+void WriteShafts(const fs::path& path, const std::vector<MarkedPort>& ports) {
+  json j = {{"schema_version", 1}, {"ports", json::array()}};
+  auto px = [](const Eigen::Vector2d& p) { return json::array({std::round(p.x() * 100) / 100, std::round(p.y() * 100) / 100}); };
+  for (const MarkedPort& mp : ports) {
+    json shafts = json::array();
+    for (const recon::ShaftMark& m : mp.marks) {
+      shafts.push_back({{"frame", m.frame},
+                        {"edges", {{px(m.edge_a[0]), px(m.edge_a[1])}, {px(m.edge_b[0]), px(m.edge_b[1])}}}});
+    }
+    j["ports"].push_back({{"name", mp.name}, {"shafts", shafts}});
+  }
+  base::WriteFileAtomic(path, j.dump(1) + "\n");
+}
 
 StageResult RunPorts(const fs::path& case_dir, const PortsOptions& options, const base::ProgressCallback& progress,
                      const base::CancellationToken& cancel) {

@@ -12,9 +12,11 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "core/base/option_set.h"
 #include "core/pipeline/stage.h"
+#include "core/recon/port_estimate.h"
 
 namespace resectar::pipeline {
 
@@ -28,6 +30,15 @@ struct PortsOptions {
   void Declare(base::OptionSet& set);
   bool Check() const;
 };
+
+// shafts.json, read and checked (every pixel inside the width × height image; a FormatError names
+// the field), and written (pixels to 0.01 px, atomically).
+struct MarkedPort {
+  std::string name;
+  std::vector<recon::ShaftMark> marks;
+};
+std::vector<MarkedPort> ReadShafts(const fs::path& path, int width, int height);
+void WriteShafts(const fs::path& path, const std::vector<MarkedPort>& ports);
 
 StageResult RunPorts(const fs::path& case_dir, const PortsOptions& options, const base::ProgressCallback& progress = {},
                      const base::CancellationToken& cancel = {});

@@ -36,6 +36,7 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
     return "";
   }
   if (stage == "annotate") return keyframes ? "" : "no keyframes: run Reconstruct";
+  if (stage == "ports") return "";  // measured ports need nothing; shafts say what they lack
   if (stage == "register") {
     if (!model) return "no model: run Prepare";
     if (!keyframes || !cloud) return "no reconstruction: run Reconstruct";
@@ -56,7 +57,7 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
 
 std::vector<StageState> StageStates(const fs::path& case_dir) {
   std::vector<StageState> out;
-  for (const char* stage : {"prepare", "reconstruct", "annotate", "register", "track", "overlay", "evaluate"}) {
+  for (const char* stage : {"prepare", "reconstruct", "annotate", "ports", "register", "track", "overlay", "evaluate"}) {
     StageState s;
     s.stage = stage;
     std::error_code ec;

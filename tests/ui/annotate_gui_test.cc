@@ -15,12 +15,20 @@
 #include <QMouseEvent>
 #include <QVTKOpenGLNativeWidget.h>
 #include <QtTest/QtTest>
+#include <nlohmann/json.hpp>
 
 #include "core/base/file_util.h"
 #include "core/io/annotations.h"
 #include "core/io/case_manifest.h"
 #include "core/io/mesh_io.h"
+#include "core/io/point_cloud.h"
 #include "core/io/ports.h"
+#include "core/eval/evaluate.h"
+#include "core/pipeline/ports_stage.h"
+#include "core/pipeline/stages.h"
+#include "core/reg/register_case.h"
+#include <QComboBox>
+#include <QTabWidget>
 #include "ui/annotate_editor.h"
 #include "ui/new_case_dialog.h"
 #include "ui/gui.h"
@@ -32,12 +40,12 @@ using resectar::ui::AnnotationCanvas;
 
 namespace {
 
-// The demo case's keyframes and pre-operative model, without its annotations.
+// The demo case's keyframes, dense cloud and pre-operative model, without its annotations.
 fs::path FreshCase(const QTemporaryDir& tmp) {
   const QByteArray demo = qgetenv("RESECTAR_DEMO_CASE");
   const fs::path from = demo.toStdString(), to = fs::path(tmp.path().toStdString()) / "case";
-  fs::create_directories(to);
-  for (const char* part : {"case.json", "ports.json", "calibration", "keyframes", "preop"}) {
+  fs::create_directories(to / "cloud");
+  for (const char* part : {"case.json", "ports.json", "calibration", "keyframes", "preop", "cloud/dense.ply"}) {
     fs::copy(from / part, to / part, fs::copy_options::recursive);
   }
   return to;
@@ -319,6 +327,170 @@ class AnnotateGuiTest : public QObject {
                 per[per.size() / 2], per.size(), total);
     QCOMPARE(static_cast<int>(resectar::io::ReadInit(case_ / "annotations" / "init.json", resectar::io::CaseAnnotationContext(case_)).pairs.size()), 6);
   }
+  // Ports from shafts drawn with the Shaft tool (issue 15): make_shafts.py projects a tool pivoting
+  // about each TRUE port into the keyframes with their true poses (1 px click noise); each edge
+  // is dragged on the canvas at a zoom and pan, Estimate runs `ports --shafts` through the SfM
+  // poses and the registration's scale. The same tolerance as the CLI test: within 10 mm of the
+  // true port and 4σ + 3 mm of its stated uncertainty; the edges land in shafts.json within 1 px.
+  void ShaftsDrawnInKeyframesEstimateThePorts() {
+    const fs::path demo = qgetenv("RESECTAR_DEMO_CASE").toStdString();
+    const QByteArray script = qgetenv("RESECTAR_SHAFTS_SCRIPT");
+    if (script.isEmpty()) QSKIP("RESECTAR_SHAFTS_SCRIPT is not set (the gui_annotate test sets it)");
+    fs::create_directories(case_ / "registration");
+    fs::create_directories(case_ / "ground_truth");
+    fs::copy(demo / "registration" / "result.json", case_ / "registration" / "result.json");
+    fs::copy(demo / "ground_truth" / "exploration_camera_from_scene.csv", case_ / "ground_truth" / "exploration_camera_from_scene.csv");
+    const fs::path marks_file = fs::path(tmp_.path().toStdString()) / "shafts_truth.json";
+    const std::string cmd = "python3 '" + script.toStdString() + "' '" + case_.string() + "' '" + marks_file.string() + "'";
+    QCOMPARE(std::system(cmd.c_str()), 0);
+    const auto truth = resectar::io::ReadPorts(case_ / "ports.json");
+    const auto marked = resectar::pipeline::ReadShafts(marks_file, w_, h_);
+    editor_->Load(case_);
+    AnnotationCanvas* c = editor_->canvas();
+    auto* port = editor_->findChild<QComboBox*>("shaft-port");
+    QVERIFY(port);
+    editor_->findChild<QToolButton*>("tool-shaft")->click();
+    int views = 0;
+    for (const auto& mp : marked) {
+      port->setCurrentText(QString::fromStdString(mp.name));
+      for (const auto& mark : mp.marks) {
+        QVERIFY(editor_->ShowKeyframe(mark.frame));
+        const Eigen::Vector2d mid = (mark.edge_a[0] + mark.edge_b[1]) / 2;
+        c->SetView(1.5, mid);  // zoomed on the shaft
+        for (const auto& edge : {mark.edge_a, mark.edge_b}) Drag(c, ToWidget(c, w_, h_, 1.5, mid, Line(edge[0], edge[1], 8)));
+        ++views;
+      }
+    }
+    QCOMPARE(static_cast<int>(c->doc().shafts.size()), views);
+    if (!qgetenv("RESECTAR_SCREENSHOT_DIR").isEmpty()) editor_->grab().save(qgetenv("RESECTAR_SCREENSHOT_DIR") + "/draw_shafts.png");
+    editor_->findChild<QPushButton*>("estimate-ports")->click();
+    const QString status = editor_->findChild<QLabel*>("annotate-status")->text();
+    QVERIFY2(status.startsWith("Ports estimated"), qPrintable(status));
+    const auto saved = resectar::pipeline::ReadShafts(case_ / "annotations" / "shafts.json", w_, h_);
+    QCOMPARE(saved.size(), marked.size());
+    for (std::size_t i = 0; i < saved.size(); ++i) {
+      QCOMPARE(saved[i].marks.size(), marked[i].marks.size());
+      for (std::size_t k = 0; k < saved[i].marks.size(); ++k) {
+        QVERIFY((saved[i].marks[k].edge_a[0] - marked[i].marks[k].edge_a[0]).norm() < 1.0);
+        QVERIFY((saved[i].marks[k].edge_b[1] - marked[i].marks[k].edge_b[1]).norm() < 1.0);
+      }
+    }
+    const auto est = resectar::io::ReadPorts(case_ / "ports.json");
+    QCOMPARE(est.frame, truth.frame);
+    const auto j = nlohmann::json::parse(resectar::base::ReadFileBytes(case_ / "ports.json"));
+    for (std::size_t i = 0; i < est.ports.size(); ++i) {
+      const auto t = std::find_if(truth.ports.begin(), truth.ports.end(), [&](const auto& p) { return p.name == est.ports[i].name; });
+      QVERIFY(t != truth.ports.end());
+      const double d = (t->position - est.ports[i].position).norm();
+      const double sigma = j["ports"][i]["sigma_mm"][0].get<double>();
+      std::printf("GUI shafts: port %s %.2f mm from the true port (stated 1-sigma %.2f mm)\n", est.ports[i].name.c_str(), d, sigma);
+      QVERIFY2(d < 10.0 && d < 4 * sigma + 3.0, qPrintable(QString("port %1: %2 mm off").arg(est.ports[i].name.c_str()).arg(d)));
+    }
+    // The shafts are back after a reload (from annotations/shafts.json).
+    editor_->Load(case_);
+    QCOMPARE(static_cast<int>(editor_->canvas()->doc().shafts.size()), views);
+  }
+
+  // The lasso's cropped cloud is previewed (the Cropped cloud tab): a lasso keeps part of the
+  // dense cloud, a smaller one keeps fewer, a crossing one is not applied.
+  void LassoPreviewsTheCroppedCloud() {
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    c->SetView(1.0, centre);
+    editor_->findChild<QToolButton*>("tool-lasso")->click();
+    auto loop = [&](double rx, double ry) {
+      std::vector<Eigen::Vector2d> l;
+      for (int i = 0; i < 36; ++i) l.push_back(centre + Eigen::Vector2d(rx * std::cos(i * M_PI / 18), ry * std::sin(i * M_PI / 18)));
+      return l;
+    };
+    QCOMPARE(editor_->cropped_points(), -1);  // no lasso yet
+    const int all = resectar::io::ReadPointCloud(case_ / "cloud" / "dense.ply").size();
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, loop(330, 260)));
+    const int big = editor_->cropped_points();
+    if (!qgetenv("RESECTAR_SCREENSHOT_DIR").isEmpty()) {  // for a person to look at
+      editor_->findChild<QTabWidget*>("draw-3d")->setCurrentIndex(1);
+      QTest::qWait(200);
+      editor_->grab().save(qgetenv("RESECTAR_SCREENSHOT_DIR") + "/draw_crop_preview.png");
+      editor_->findChild<QTabWidget*>("draw-3d")->setCurrentIndex(0);
+    }
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, loop(120, 90)));
+    const int small = editor_->cropped_points();
+    std::printf("lasso preview: %d of %d points kept by the large lasso, %d by the small one\n", big, all, small);
+    QVERIFY2(big > 0 && big < all, qPrintable(QString("%1 of %2").arg(big).arg(all)));
+    QVERIFY2(small > 0 && small < big, qPrintable(QString("%1, %2").arg(small).arg(big)));
+    QVERIFY(editor_->findChild<QTabWidget*>("draw-3d")->tabToolTip(1).contains(QString("%1 of %2").arg(small).arg(all)));
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, {centre + Eigen::Vector2d(-200, -200), centre + Eigen::Vector2d(200, 200),
+                                              centre + Eigen::Vector2d(200, -200), centre + Eigen::Vector2d(-200, 200)}));
+    QCOMPARE(editor_->cropped_points(), -1);  // the crossing lasso is not applied
+  }
+
+  // Done-when of issue 15: on the sample, the simulated annotations are replaced with drawn ones
+  // and the case registers. The demo's simulated rough strokes, pairs and lasso are redrawn on
+  // the canvas with mouse events (strokes snapped by the canvas on release, not copied); each
+  // pair's model point is given as PickModelPoint (what a click in the 3D view completes —
+  // LassoAndPairsLandInCropAndInit tests the clicking). Register then runs with its defaults and
+  // evaluate measures the tumours against the truth: the drawn annotations must do as well as
+  // the simulated ones within 1 mm (median tumour error), and under 5 mm.
+  void DrawnAnnotationsReplaceTheSimulatedAndRegister() {
+    const fs::path demo = qgetenv("RESECTAR_DEMO_CASE").toStdString();
+    const fs::path full = fs::path(tmp_.path().toStdString()) / "full";
+    fs::remove_all(full);
+    fs::create_directories(full);
+    for (const auto& e : fs::directory_iterator(demo)) {
+      const std::string n = e.path().filename().string();
+      if (n == "annotations" || n == "registration" || n == "tracking" || n == "overlay" || n == "reports" || n == "logs") continue;
+      fs::copy(e.path(), full / n, fs::copy_options::recursive);
+    }
+    fs::remove(full / "cloud" / "organ.ply");
+    const auto ctx = resectar::io::CaseAnnotationContext(demo);
+    const auto contours = resectar::io::ReadContours(demo / "annotations" / "contours.json", ctx);
+    const auto init = resectar::io::ReadInit(demo / "annotations" / "init.json", ctx);
+    const auto crop = resectar::io::ReadCrop(demo / "annotations" / "crop.json", ctx);
+    editor_->Load(full);
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    int strokes = 0;
+    editor_->findChild<QToolButton*>("tool-stroke")->click();
+    for (const auto& k : contours.keyframes) {
+      QVERIFY(editor_->ShowKeyframe(k.frame));
+      c->SetView(1.0, centre);
+      for (const auto& stroke : k.strokes) {
+        Drag(c, ToWidget(c, w_, h_, 1.0, centre, stroke));
+        ++strokes;
+      }
+    }
+    QVERIFY(editor_->ShowKeyframe(init.frame));
+    c->SetView(1.0, centre);
+    editor_->findChild<QToolButton*>("tool-pair")->click();
+    for (const auto& pair : init.pairs) {
+      const QPointF at = ToWidget(c, w_, h_, 1.0, centre, {pair.pixel})[0];
+      Send(c, QEvent::MouseButtonPress, at, Qt::LeftButton, Qt::LeftButton);
+      Send(c, QEvent::MouseButtonRelease, at, Qt::LeftButton, Qt::NoButton);
+      QVERIFY(c->doc().pending.has_value());
+      editor_->PickModelPoint(pair.model_mm);
+    }
+    editor_->findChild<QToolButton*>("tool-lasso")->click();
+    for (const auto& l : crop.lassos) {
+      QVERIFY(editor_->ShowKeyframe(l.frame));
+      c->SetView(1.0, centre);
+      Drag(c, ToWidget(c, w_, h_, 1.0, centre, l.polygon));
+    }
+    QVERIFY(editor_->cropped_points() > 0);
+    { const std::string why = editor_->Save(); QVERIFY2(why.empty(), why.c_str()); }
+    QCOMPARE(static_cast<int>(resectar::io::ReadContours(full / "annotations" / "contours.json", ctx).keyframes.size()),
+             static_cast<int>(contours.keyframes.size()));
+    const resectar::pipeline::StageResult reg = resectar::pipeline::RunRegister(full, resectar::reg::CaseRegisterOptions{});
+    QVERIFY2(reg.ok(), reg.message.c_str());
+    const resectar::eval::EvaluateResult drawn = resectar::eval::RunEvaluate(full, resectar::eval::EvaluateOptions{});
+    const auto simulated = nlohmann::json::parse(resectar::base::ReadFileBytes(demo / "reports" / "evaluate.json"));
+    QVERIFY2(drawn.metrics.contains("tumour_tre_mm"), drawn.metrics.dump().c_str());
+    const double d = drawn.metrics["tumour_tre_mm"]["median"].get<double>();
+    const double s = simulated["metrics"]["tumour_tre_mm"]["median"].get<double>();
+    std::printf("drawn annotations (%d strokes, %zu pairs, %zu lasso): register %s, tumour error median %.2f mm "
+                "(the simulated annotations' %.2f mm)\n", strokes, init.pairs.size(), crop.lassos.size(), reg.message.c_str(), d, s);
+    QVERIFY2(d < s + 1.0 && d < 5.0, qPrintable(QString("drawn %1 mm vs simulated %2 mm").arg(d).arg(s)));
+  }
+
   // The Case step's wizard: the same checks as `new-case`; a bad calibration is refused in the
   // dialog, the fixed one creates the case and hands its folder on.
   void NewCaseWizardMakesACaseFromFiles() {

@@ -27,6 +27,7 @@
 #include <QTimer>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <QTableWidget>
 #include <QtTest/QtTest>
 
 #include "core/base/file_util.h"
@@ -769,7 +770,7 @@ class GuiTest : public QObject {
       const char* view;
     } shots[] = {{"case", ""},           {"prepare", "Model"},     {"reconstruct", "Keyframes"},
                  {"reconstruct", "Cloud and cameras"}, {"annotate", "Annotations"}, {"annotate", "Draw"},
-                 {"register", "Convergence"},
+                 {"ports", "Ports"},           {"register", "Convergence"},
                  {"register", "Check images"}, {"register", "Residuals in 3D"}, {"live", ""}};
     for (const auto& s : shots) {
       QVERIFY2(w.ShowStep(s.step), s.step);
@@ -796,6 +797,12 @@ class GuiTest : public QObject {
         const QColor corner = shot.pixelColor(r.left() + 5, r.bottom() - 5);
         QVERIFY2(centre != corner, qPrintable(QString::fromStdString(file) + ": the 3D view shows nothing"));
         if (step == "prepare") QVERIFY2(centre.red() > centre.blue() + 20, qPrintable(centre.name()));  // the organ's skin
+      } else if (view == "Ports") {
+        // The case's ports, one row each, with how they were obtained.
+        auto* table = w.findChild<QTableWidget*>("ports-table");
+        QVERIFY(table);
+        QCOMPARE(table->rowCount(), static_cast<int>(resectar::io::ReadPorts(c / "ports.json").ports.size()));
+        QVERIFY(!table->item(0, 1)->text().isEmpty());
       } else if (view == "Keyframes") {
         // Posed keyframes have a green border; when reconstruct posed them all, none is red (on the
         // FEM sample COLMAP poses 10 of 13: the unposed ones' red borders may be out of view).
