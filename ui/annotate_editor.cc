@@ -820,6 +820,16 @@ void AnnotateEditor::ShowItemErrors(const std::string& message) {
     if (message.find("crop.json") != std::string::npos) item_errors_["lasso"] = text;
     const QRegularExpression frame_re("\\b(?:key)?frame (\\d+)");
     for (auto m = frame_re.globalMatch(text); m.hasNext();) item_errors_["keyframe " + m.next().captured(1).toStdString()] = text;
+    // contours.json's fields name the entry (keyframes[i]): the i-th keyframe saved.
+    if (message.find("contours.json") != std::string::npos) {
+      const QRegularExpression entry_re("keyframes\\[(\\d+)\\]");
+      for (auto m = entry_re.globalMatch(text); m.hasNext();) {
+        const int i = m.next().captured(1).toInt();
+        if (i >= 0 && i < static_cast<int>(saved_contour_frames_.size())) {
+          item_errors_["keyframe " + std::to_string(saved_contour_frames_[static_cast<std::size_t>(i)])] = text;
+        }
+      }
+    }
     if (item_errors_.empty()) item_errors_["contours"] = text;
   }
   pairs_error_->setText(ItemError("pairs"));
@@ -898,11 +908,13 @@ std::string AnnotateEditor::Save() {
   pipeline::AnnotateOptions o;
   o.force = true;
   std::vector<std::string> skipped;
+  saved_contour_frames_.clear();
   if (!d.strokes.empty()) {
     io::ContourAnnotations c;
     for (const auto& [f, list] : d.strokes) {
       io::ContourKeyframe k;
       k.frame = f;
+      saved_contour_frames_.push_back(f);
       for (const auto& s : list) {
         k.strokes.push_back(s.rough);
         k.fragments.push_back(s.snapped);

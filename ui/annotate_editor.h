@@ -213,6 +213,7 @@ class AnnotateEditor : public QWidget {
   std::map<int, io::Polyline2d> previewed_lassos_;
   std::shared_ptr<const io::PointCloud> dense_;  // read once per case, on the first preview
   std::map<std::string, QString> item_errors_;
+  std::vector<int> saved_contour_frames_;  // contours.json's keyframes[i] → frame, of the last save
   int width_ = 0, height_ = 0;
 };
 

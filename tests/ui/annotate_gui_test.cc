@@ -327,6 +327,33 @@ class AnnotateGuiTest : public QObject {
                 per[per.size() / 2], per.size(), total);
     QCOMPARE(static_cast<int>(resectar::io::ReadInit(case_ / "annotations" / "init.json", resectar::io::CaseAnnotationContext(case_)).pairs.size()), 6);
   }
+  // A validation error is shown beside the item it concerns: three pairs are refused by
+  // init.json's reader, the message under the pairs' table; four pairs clear it.
+  void ASaveErrorIsShownBesideItsItem() {
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    c->SetView(1.0, centre);
+    editor_->findChild<QToolButton*>("tool-pair")->click();
+    const Eigen::Vector2d pixels[4] = {{500, 300}, {760, 280}, {720, 460}, {520, 470}};
+    const Eigen::Vector3d models[4] = {{0, 0, 0}, {30, 0, 0}, {30, 20, 5}, {0, 20, 10}};
+    auto pair = [&](int i) {
+      const QPointF at = ToWidget(c, w_, h_, 1.0, centre, {pixels[i]})[0];
+      Send(c, QEvent::MouseButtonPress, at, Qt::LeftButton, Qt::LeftButton);
+      Send(c, QEvent::MouseButtonRelease, at, Qt::LeftButton, Qt::NoButton);
+      editor_->PickModelPoint(models[i]);
+    };
+    for (int i = 0; i < 3; ++i) pair(i);
+    const std::string why = editor_->Save();
+    QVERIFY2(why.find("at least 4") != std::string::npos, why.c_str());
+    auto* beside = editor_->findChild<QLabel*>("pairs-error");
+    QVERIFY(beside && beside->isVisibleTo(editor_.get()));
+    QVERIFY2(beside->text().contains("at least 4"), qPrintable(beside->text()));
+    QVERIFY(!fs::exists(case_ / "annotations" / "init.json"));
+    pair(3);
+    { const std::string ok = editor_->Save(); QVERIFY2(ok.empty(), ok.c_str()); }
+    QVERIFY(!beside->isVisibleTo(editor_.get()));
+  }
+
   // Ports from shafts drawn with the Shaft tool (issue 15): make_shafts.py projects a tool pivoting
   // about each TRUE port into the keyframes with their true poses (1 px click noise); each edge
   // is dragged on the canvas at a zoom and pan, Estimate runs `ports --shafts` through the SfM
