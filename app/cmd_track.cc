@@ -1,6 +1,7 @@
 // `resectar track --case DIR [--video FILE | --camera N] [--realtime]`: the live AR loop (core
 // paper §2.4–2.5), headless, with its speed measured. `resectar overlay --case DIR`: the overlay
-// video and PNG frames of the tracked video.
+// video and PNG frames of the tracked video. `resectar replay --session DIR`: a recorded session
+// re-rendered (track/session.h).
 #include "app/commands.h"
 
 namespace resectar::app {
@@ -15,6 +16,20 @@ Command OverlayCommand() {
   return CaseCommand<track::OverlayCaseOptions>(
       "overlay", "AR overlay video and PNG frames of the tracked video, with Tool Access Visualisation rings",
       "case folder (registered and tracked)", pipeline::RunOverlay);
+}
+
+Command ReplayCommand() {
+  Command c;
+  c.name = "replay";
+  c.summary = "re-render a recorded session's overlay (as shown, TB only or none) and check it against what was shown";
+  c.setup = [](base::OptionSet& set) -> std::function<int(CommandContext&)> {
+    auto options = std::make_shared<track::ReplayOptions>();
+    options->Declare(set);
+    return [options](CommandContext& context) {
+      return context.Finish(pipeline::RunReplay(*options, context.progress(), context.cancel()));
+    };
+  };
+  return c;
 }
 
 }  // namespace resectar::app

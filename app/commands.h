@@ -24,10 +24,11 @@ Command GuiCommand();
 Command NewCaseCommand();
 Command PortsCommand();
 Command StudyCommand();
+Command ReplayCommand();
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
-          RegisterCommand(), TrackCommand(),   OverlayCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(),
+          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(),
           DemoCommand(),     GuiCommand()};
 }
 

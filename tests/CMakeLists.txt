@@ -119,6 +119,11 @@ add_test(NAME gui_annotate COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TAR
 set_tests_properties(gui_annotate PROPERTIES LABELS gui TIMEOUT 600 FIXTURES_REQUIRED demo_case
                      ENVIRONMENT "RESECTAR_DEMO_CASE=${PROJECT_SOURCE_DIR}/resectar-demo;RESECTAR_SHAFTS_SCRIPT=${CMAKE_CURRENT_SOURCE_DIR}/app/make_shafts.py")
 
+# Session recording, a killed recording, and replay against what was shown (issue 10).
+add_test(NAME session_replay
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/session_test.sh $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/resectar-demo)
+set_tests_properties(session_replay PROPERTIES TIMEOUT 600 FIXTURES_REQUIRED demo_case)
+
 # The study's statistics from a study file (issue 10).
 add_test(NAME study
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/study_test.sh $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)

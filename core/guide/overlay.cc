@@ -368,7 +368,7 @@ void OverlayRenderer::Draw(cv::Mat* frame, const Eigen::Isometry3d& camera_from_
     // Tumours solid, flat-shaded by the angle to the view, far faces first, blended.
     if (wire_roi.area() > 0) (*frame)(wire_roi).copyTo(im.layer(wire_roi));
     cv::Rect tumour_roi;
-    for (std::size_t t = 0; t < scene_.tumours.size(); ++t) {
+    for (std::size_t t = 0; options_.tumours && t < scene_.tumours.size(); ++t) {
       const geometry::TriMesh& m = scene_.tumours[t].tumour;
       if (m.F.rows() == 0) continue;
       im.Project(m.V, camera_from_reference, rvec, tvec);
@@ -398,7 +398,7 @@ void OverlayRenderer::Draw(cv::Mat* frame, const Eigen::Isometry3d& camera_from_
     // Rings, opaque and bold over everything: visible parts solid with a dark outline, hidden
     // parts dashed.
     std::vector<std::pair<cv::Point2f, const OverlayRing*>> labels;
-    for (const ProjectedLoop& pl : ProjectRings(camera_from_reference)) {
+    for (const ProjectedLoop& pl : options_.rings ? ProjectRings(camera_from_reference) : std::vector<ProjectedLoop>{}) {
       const cv::Scalar colour = TumourColour(scene_.rings[pl.ring].tumour);
       const int n = static_cast<int>(pl.px.size());
       // The port's name at the ring's topmost visible point, when rings of several ports show.
@@ -467,7 +467,7 @@ OverlayRenderer::Legend OverlayRenderer::RenderLegend(const cv::Size& size) cons
     char margin[32];
     std::snprintf(margin, sizeof(margin), "%.0f", tu.margin_mm);
     std::string s = tu.name + "  margin " + margin + " mm";
-    for (const OverlayRing& r : scene_.rings) {
+    for (const OverlayRing& r : options_.rings ? scene_.rings : std::vector<OverlayRing>{}) {
       if (r.tumour != static_cast<int>(t) || (!options_.port.empty() && r.port != options_.port)) continue;
       if (r.ring.status == RingStatus::kOk) {
         s += "  | ring from " + r.port;
@@ -479,7 +479,9 @@ OverlayRenderer::Legend OverlayRenderer::RenderLegend(const cv::Size& size) cons
     }
     lines.emplace_back(s, TumourColour(static_cast<int>(t)));
   }
-  lines.emplace_back("solid ring: cut line   dashed: behind the organ", cv::Scalar(230, 230, 230));
+  // The last line explains the rings (or says they are off: tumour blending only); it has no swatch.
+  lines.emplace_back(options_.rings ? "solid ring: cut line   dashed: behind the organ" : "tumour blending only (no rings)",
+                     cv::Scalar(230, 230, 230));
   int width = 0;
   for (const auto& [s, c] : lines) {
     int base = 0;

@@ -72,6 +72,8 @@ struct OverlayOptions {
   bool organ_wireframe = true;
   bool margin_wireframe = true;
   bool legend = true;
+  bool tumours = true;              // the blended tumours (TB)
+  bool rings = true;                // the guidance rings (TAV)
   std::string port;                // draw this port's rings; empty: every port's
   bool Check() const;
 };

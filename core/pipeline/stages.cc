@@ -117,6 +117,27 @@ StageResult RunOverlay(const fs::path& case_dir, const track::OverlayCaseOptions
   });
 }
 
+fs::path SessionCase(const fs::path& session) {
+  fs::path p = fs::absolute(session).lexically_normal();
+  if (p.filename().empty()) p = p.parent_path();
+  return p.parent_path().parent_path();
+}
+
+StageResult RunReplay(const track::ReplayOptions& options, const ProgressCallback& progress, const CancellationToken& cancel) {
+  // The session is read before the case: a wrong --session is named as such, and nothing is
+  // written (the report goes into the case only once the replay succeeded).
+  StageSpec spec{"replay", {}, {}};
+  spec.needs_case = false;
+  return RunDeclaredStage(spec, options, SessionCase(options.session), progress, cancel,
+                          [&](const OpenedCase& c, const base::Progress& p) {
+                            StageOutcome out = FromResult(track::RunReplay(options, p));
+                            const fs::path out_dir = options.out.empty() ? fs::absolute(options.session) / "replay" : fs::absolute(options.out);
+                            out.summary = {"replay in " + out_dir.lexically_normal().string()};
+                            (void)c;
+                            return out;
+                          });
+}
+
 StageResult RunEvaluate(const fs::path& case_dir, const eval::EvaluateOptions& options,
                         const ProgressCallback& progress, const CancellationToken& cancel) {
   return RunDeclaredStage({"evaluate", {}, {}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {

@@ -15,6 +15,7 @@
 #include "core/phantom/annotate_sim.h"
 #include "core/phantom/phantom.h"
 #include "core/pipeline/stage.h"
+#include "core/track/session.h"
 #include "core/prep/prepare.h"
 #include "core/recon/reconstruct.h"
 #include "core/reg/register_case.h"
@@ -50,6 +51,12 @@ StageResult RunTrack(const fs::path& case_dir, const track::TrackCaseOptions& op
                      const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 StageResult RunOverlay(const fs::path& case_dir, const track::OverlayCaseOptions& options,
                        const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
+// Replays a recorded session (track/session.h) of the case that holds it (SESSION/../..); the
+// report is that case's reports/replay.json.
+StageResult RunReplay(const track::ReplayOptions& options, const ProgressCallback& progress = {},
+                      const CancellationToken& cancel = {});
+// The case folder of a session folder (CASE/sessions/<UTC>).
+fs::path SessionCase(const fs::path& session);
 // A failed evaluation (the phantom's truth inconsistent) is status kFailed with the problems
 // as warnings; its metrics are still in the report.
 StageResult RunEvaluate(const fs::path& case_dir, const eval::EvaluateOptions& options,

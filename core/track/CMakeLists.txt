@@ -4,6 +4,8 @@ add_library(resectar_track STATIC
   hamming.cc hamming.h
   tracker.cc tracker.h
   live.cc live.h
+  replay.cc
+  session.cc session.h
 )
 target_link_libraries(resectar_track PUBLIC resectar_base resectar_geometry resectar_io resectar_guide opencv_core
   PRIVATE resectar_reg resectar_recon opencv_imgproc opencv_imgcodecs opencv_videoio opencv_features2d

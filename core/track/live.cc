@@ -31,7 +31,9 @@
 #include "core/io/parse_util.h"
 #include "core/io/point_cloud.h"
 #include "core/io/video.h"
+#include "core/base/sha256.h"
 #include "core/recon/reconstruct.h"
+#include "core/track/session.h"
 #include "core/reg/register_case.h"
 
 namespace resectar::track {
@@ -47,6 +49,8 @@ void DeclareOverlayOptions(base::OptionSet& set, guide::OverlayOptions& o) {
   set.NoFlag("organ-wireframe", o.organ_wireframe, "do not draw the organ's wireframe");
   set.NoFlag("margin-wireframe", o.margin_wireframe, "do not draw the margins' wireframes");
   set.NoFlag("legend", o.legend, "do not draw the legend");
+  set.NoFlag("tumours", o.tumours, "do not draw the blended tumours");
+  set.NoFlag("rings", o.rings, "do not draw the guidance rings (tumour blending only)");
 }
 
 void TrackCaseOptions::Declare(base::OptionSet& set) {
@@ -57,6 +61,8 @@ void TrackCaseOptions::Declare(base::OptionSet& set) {
              {0, 1000});
   set.Int("max-frames", max_frames, "", "stop after this many frames (0 = all)", base::AtLeast(0));
   set.NoFlag("composite", composite, "track only, without compositing the overlay");
+  set.Flag("record", record, "record the session (source, poses, settings, the frames shown) into sessions/<UTC>/");
+  set.String("note", note, "with --record: a note stored with the session");
   set.NoFlag("background", database.background, "no features of the surroundings (organ moves relative to them)");
   set.Int("db-features", database.features_per_keyframe, "", "ORB features per keyframe in the database",
           base::AtLeast(50));
@@ -90,6 +96,7 @@ void OverlayCaseOptions::Declare(base::OptionSet& set) {
 bool TrackCaseOptions::Check() const {
   RESECTAR_CHECK_OPTION(max_frames >= 0 && camera >= -1 && realtime_fps >= 0);
   RESECTAR_CHECK_OPTION_MSG(video.empty() || camera < 0, "--video and --camera exclude each other");
+  RESECTAR_CHECK_OPTION_MSG(note.empty() || record, "--note needs --record");
   return tracker.Check() && database.Check() && overlay.Check();
 }
 
@@ -414,6 +421,24 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
   mt["database_seconds"] = db_seconds;
   Tracker tracker(std::move(db), live.camera, options.tracker);
   guide::OverlayRenderer renderer(live.scene, live.camera, options.overlay);
+  std::unique_ptr<SessionRecorder> recorder;
+  if (options.record) {
+    SessionHeader h = NewSessionHeader(case_dir, options.overlay);
+    h.fps = info.fps > 0 ? info.fps : 25.0;
+    h.width = info.width;
+    h.height = info.height;
+    if (video.is_device()) {
+      h.source_kind = "camera";
+      h.camera = options.camera;
+    } else {
+      const fs::path p = options.video.empty() ? case_dir / m.live_video : fs::path(options.video);
+      h.video = Relative(fs::absolute(p).lexically_normal(), case_dir);
+      h.video_sha256 = base::Sha256File(p);
+    }
+    recorder = std::make_unique<SessionRecorder>(case_dir, h);
+    if (!options.note.empty()) recorder->AddEvent({recorder->Elapsed(), 0, "note", {{"text", options.note}}});
+    base::LogInfo() << "track: recording the session into " << recorder->dir().string();
+  }
 
   // ---- The loop: decoder thread → tracking + compositing.
   const double fps = info.fps > 0 ? info.fps : 25.0;
@@ -471,6 +496,7 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
       const auto start = Clock::now();
       const TrackResult tr = tracker.Match(item.features);
       const auto tracked = Clock::now();
+      if (recorder && video.is_device()) recorder->AddSourceFrame(item.image);  // the raw frame, before compositing
       if (options.composite) {
         guide::OverlayStatus st;
         st.confident = tr.status == TrackStatus::kTracking;
@@ -502,6 +528,22 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
       row.reprojection_px = tr.reprojection_px;
       row.latency_ms = latency.back();
       rows.push_back(row);
+      if (recorder) {
+        SessionFrame f;
+        f.frame = row.frame;
+        f.time_s = row.time_s;
+        f.wall_s = recorder->Elapsed();
+        f.status = tr.status;
+        f.camera_from_reference = tr.camera_from_reference;
+        f.inliers = tr.inliers;
+        f.ransac_inliers = tr.ransac_inliers;
+        f.organ_inliers = tr.organ_inliers;
+        f.matches = tr.matches;
+        f.reprojection_px = tr.reprojection_px;
+        f.latency_ms = row.latency_ms;
+        f.shown = options.composite ? ImageFingerprint(item.image) : 0;
+        recorder->AddFrame(f);
+      }
       ++counts[static_cast<int>(tr.status)];
       if (tr.status != previous || rows.size() == 1) {
         base::LogInfo() << "track: frame " << item.frame << " (" << item.time_s << " s): " << ToString(tr.status) << " — "
@@ -535,6 +577,13 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
   // A camera stream has no end: Ctrl-C (cancellation) stops it and keeps what was tracked. A
   // file cancelled half-way writes nothing.
   const bool stopped = progress.IsCancelled();
+  if (recorder) {
+    // A session is kept whatever happens next: it is the record of what was shown.
+    recorder->Finish();
+    result.metrics["session"] = Relative(recorder->dir(), case_dir);
+    result.metrics["session_frames"] = recorder->frames();
+    for (const char* f : {"session.json", "frames.csv", "events.jsonl"}) result.outputs.push_back(Relative(recorder->dir() / f, case_dir));
+  }
   if (!video.is_device()) progress.ThrowIfCancelled();
   if (rows.empty()) {
     result.message = source_name + ": no frame could be read";
@@ -550,7 +599,7 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
                               {"fps", fps},
                               {"width", info.width},
                               {"height", info.height}}).dump(2) + "\n");
-  result.outputs = {"tracking/poses.csv", "tracking/source.json"};
+  result.outputs.insert(result.outputs.begin(), {"tracking/poses.csv", "tracking/source.json"});
   const int processed = static_cast<int>(rows.size());
   mt["frames"] = rows.back().frame + 1;
   mt["frames_processed"] = processed;

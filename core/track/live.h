@@ -55,6 +55,8 @@ struct TrackCaseOptions {
   double realtime_fps = 0;  // with realtime: offer the frames at this rate instead [1/s] (0: the file's)
   int max_frames = 0;       // stop after this many frames (0: all)
   bool composite = true;    // composite the overlay of every frame (the AR loop)
+  bool record = false;      // record the session into CASE/sessions/<UTC>/ (session.h)
+  std::string note;         // with record: a note stored as the session's first event
   TrackerOptions tracker;
   DatabaseOptions database;
   guide::OverlayOptions overlay;
@@ -70,7 +72,8 @@ struct LiveResult {
   std::vector<std::string> inputs, outputs, warnings;  // case-relative where inside the case
 };
 
-// Writes tracking/poses.csv and tracking/source.json (the video tracked, frame count, fps).
+// Writes tracking/poses.csv and tracking/source.json (the video tracked, frame count, fps), and
+// with `record` a session folder (session.h; kept, to its last frame, when the run is cut short).
 // Throws base::Error for unusable input (no registration, a video that will not open).
 LiveResult RunTrack(const std::filesystem::path& case_dir, const TrackCaseOptions& options,
                     const base::Progress& progress = base::Progress());
