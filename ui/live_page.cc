@@ -3,6 +3,9 @@
 #include <chrono>
 
 #include <QHBoxLayout>
+#include <QInputDialog>
+#include <QLineEdit>
+#include <QMouseEvent>
 #include <QKeyEvent>
 #include <QLabel>
 #include <QPainter>
@@ -17,6 +20,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/sha256.h"
 #include "core/io/case_manifest.h"
 #include "core/io/ports.h"
 #include "core/io/video.h"
@@ -41,6 +46,19 @@ QRect FrameView::ImageRect() const {
   return QRect(QPoint((width() - s.width()) / 2, (height() - s.height()) / 2), s);
 }
 
+Eigen::Vector2d FrameView::ImagePixel(const QPoint& at) const {
+  const QRect r = ImageRect();
+  if (r.isEmpty()) return Eigen::Vector2d(-1, -1);
+  const double sx = static_cast<double>(image_.width()) / r.width(), sy = static_cast<double>(image_.height()) / r.height();
+  // The widget pixel's centre, in image pixels whose centres are integers.
+  return Eigen::Vector2d((at.x() - r.left() + 0.5) * sx - 0.5, (at.y() - r.top() + 0.5) * sy - 0.5);
+}
+
+void FrameView::mousePressEvent(QMouseEvent* event) {
+  if (event->button() == Qt::LeftButton && on_click && ImageRect().contains(event->pos())) on_click(ImagePixel(event->pos()));
+  QWidget::mousePressEvent(event);
+}
+
 void FrameView::paintEvent(QPaintEvent*) {
   QPainter p(this);
   p.fillRect(rect(), Qt::black);
@@ -58,6 +76,8 @@ struct LivePage::Session {
   std::unique_ptr<guide::OverlayRenderer> renderer;
   int overlay_version = -1;  // of the options the renderer was built with
   std::string live_video;    // case-relative
+  guide::OverlayOptions overlay;  // the renderer's
+  double fps = 0.0;               // the source's (0: unknown)
 };
 
 // Format_RGB32 is the raster backing store's own format: painting it needs no conversion on the
@@ -73,7 +93,8 @@ namespace {
 
 constexpr int kDisplayHz = 60;  // a monitor's rate: frames beyond it are not painted
 
-LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer, const cv::Mat& frame, int index) {
+LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer, const io::CameraIntrinsics& camera,
+                       const cv::Mat& frame, int index, const std::vector<track::SessionMarker>& markers) {
   const auto t0 = std::chrono::steady_clock::now();
   LiveFrame f;
   f.captured = t0;
@@ -84,6 +105,8 @@ LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer
   st.confident = f.tracked.status == track::TrackStatus::kTracking;
   st.text = track::StatusText(f.tracked);
   renderer.Draw(&f.composited, f.tracked.camera_from_reference, st);
+  // The surgeon's marker dots, as `replay` draws them (track/session.h).
+  if (st.confident) track::DrawSessionMarkers(&f.composited, camera, f.tracked.camera_from_reference, markers, index);
   f.latency_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return f;
 }
@@ -118,11 +141,20 @@ LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   play_->setObjectName("play");
   auto* pause = new QPushButton("Pause (Space)");
   auto* surgeon = new QPushButton("Surgeon mode (F11)");
-  // Recording the session for replay is issue 10's; the button is where it will be.
   auto* record = new QPushButton("● Record");
   record->setObjectName("record");
-  record->setEnabled(false);
-  record->setToolTip("Recording sessions for Replay comes with issue 10.");
+  record->setCheckable(true);
+  record->setToolTip("Record the session (poses, what is shown, layer changes, notes, marker dots) into sessions/<UTC>/ "
+                     "for Replay; while recording, a click on the video places a marker dot on the organ");
+  record_ = record;
+  connect(record, &QPushButton::toggled, this, [this](bool on) { SetRecording(on); });
+  auto* note = new QPushButton("Note…");
+  note->setObjectName("note");
+  connect(note, &QPushButton::clicked, this, [this] {
+    bool ok = false;
+    const QString text = QInputDialog::getText(this, "Session note", "Note:", QLineEdit::Normal, QString(), &ok);
+    if (ok && !text.trimmed().isEmpty() && !AddNote(text.trimmed().toStdString())) status_->setText("Not recording: the note was not kept");
+  });
   source_box_ = new QComboBox;
   source_box_->setObjectName("source");
   source_box_->addItem("The case's live video", -1);
@@ -141,6 +173,7 @@ LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   connect(real_time, &QCheckBox::toggled, this, [this](bool on) { real_time_ = on; });
   buttons->addWidget(real_time);
   buttons->addWidget(record);
+  buttons->addWidget(note);
   buttons->addStretch(1);
   top->addLayout(buttons);
   layout->addWidget(chrome_);
@@ -171,6 +204,10 @@ LivePage::LivePage(QWidget* parent) : QWidget(parent) {
   status_->setFixedHeight(40);
   layout->addWidget(status_);
   connect(play_, &QPushButton::clicked, this, [this] { Start(); });
+  view_->on_click = [this](const Eigen::Vector2d& px) {
+    const std::string why = PlaceMarker(px);
+    if (!why.empty()) status_->setText(QString::fromStdString("No marker: " + why));
+  };
   connect(pause, &QPushButton::clicked, this, [this] { TogglePause(); });
   connect(surgeon, &QPushButton::clicked, this, [this] { ToggleSurgeonMode(); });
 }
@@ -209,9 +246,9 @@ void LivePage::EnsureSession() {
   UpdateRenderer();
 }
 
-void LivePage::UpdateRenderer() {
+bool LivePage::UpdateRenderer() {
   const int version = overlay_version_;
-  if (session_->renderer && session_->overlay_version == version) return;
+  if (session_->renderer && session_->overlay_version == version) return false;
   guide::OverlayOptions options;
   {
     std::lock_guard<std::mutex> lock(overlay_mutex_);
@@ -219,6 +256,89 @@ void LivePage::UpdateRenderer() {
   }
   session_->renderer = std::make_unique<guide::OverlayRenderer>(session_->live.scene, session_->live.camera, options);
   session_->overlay_version = version;
+  session_->overlay = options;
+  return true;
+}
+
+void LivePage::SetRecording(bool on) {
+  if (record_->isChecked() != on) {
+    const QSignalBlocker block(record_);
+    record_->setChecked(on);
+  }
+  record_wanted_ = on;
+  if (on && !running()) Start();
+}
+
+fs::path LivePage::session_dir() const {
+  std::lock_guard<std::mutex> lock(recording_mutex_);
+  return session_dir_;
+}
+
+bool LivePage::AddNote(const std::string& text) {
+  std::lock_guard<std::mutex> lock(recording_mutex_);
+  if (!recorder_) return false;
+  recorder_->AddEvent({recorder_->Elapsed(), recorder_->frames(), "note", {{"text", text}}});
+  return true;
+}
+
+std::string LivePage::PlaceMarker(const Eigen::Vector2d& pixel) {
+  if (!session_) return "nothing is being tracked";
+  {
+    std::lock_guard<std::mutex> lock(recording_mutex_);
+    if (!recorder_) return "markers are placed while recording (press Record)";
+  }
+  if (!shown_confident_) return "the frame on screen has no confident pose";
+  guide::OverlayOptions overlay;
+  {
+    std::lock_guard<std::mutex> lock(overlay_mutex_);
+    overlay = shared_overlay_;
+  }
+  const auto m = track::MarkerAt(session_->live.scene, session_->live.camera, shown_pose_, pixel, overlay, shown_index_);
+  if (!m) return "the click is not on the organ";
+  std::lock_guard<std::mutex> lock(recording_mutex_);
+  pending_markers_.push_back(*m);
+  return "";
+}
+
+void LivePage::RecordingStep(int index, const LiveSource& source, bool renderer_changed) {
+  std::lock_guard<std::mutex> lock(recording_mutex_);
+  if (record_wanted_ && !recorder_) {
+    track::SessionHeader h = track::NewSessionHeader(case_dir_, session_->overlay);
+    h.fps = session_->fps > 0 ? session_->fps : 25.0;
+    h.width = session_->live.camera.width;
+    h.height = session_->live.camera.height;
+    if (source.device >= 0) {
+      h.source_kind = "camera";
+      h.camera = source.device;
+    } else {
+      const fs::path p = fs::absolute(source.file.empty() ? case_dir_ / session_->live_video : fs::path(source.file)).lexically_normal();
+      std::error_code ec;
+      h.video = base::IsInside(p, case_dir_) ? fs::relative(p, case_dir_, ec).generic_string() : p.string();
+      h.video_sha256 = base::Sha256File(p);
+    }
+    recorder_ = std::make_shared<track::SessionRecorder>(case_dir_, h);
+    session_dir_ = recorder_->dir();
+    markers_.clear();
+    pending_markers_.clear();
+  } else if (!record_wanted_ && recorder_) {
+    recorder_->Finish();
+    recorder_.reset();
+    markers_.clear();
+    pending_markers_.clear();
+  }
+  if (!recorder_) return;
+  if (renderer_changed && index > 0) {
+    recorder_->AddEvent({recorder_->Elapsed(), index, "settings", {{"overlay", track::OverlaySettingsJson(session_->overlay)}, {"change", "layers"}}});
+  }
+  for (track::SessionMarker m : pending_markers_) {
+    const int clicked_on = m.frame;
+    m.frame = index;  // drawn from this frame on
+    markers_.push_back(m);
+    recorder_->AddEvent({recorder_->Elapsed(), index, "marker",
+                         {{"pixel", {m.pixel.x(), m.pixel.y()}}, {"point_mm", {m.point_mm.x(), m.point_mm.y(), m.point_mm.z()}},
+                          {"ring_distance_mm", m.ring_distance_mm}, {"tumour", m.tumour}, {"clicked_on_frame", clicked_on}}});
+  }
+  pending_markers_.clear();
 }
 
 void LivePage::ChooseSource(int index) {
@@ -256,6 +376,9 @@ void LivePage::Present(const LiveFrame& f, double fps) {
     stats_.age_max_ms = std::max(stats_.age_max_ms, age);
   }
   const bool confident = f.tracked.status == track::TrackStatus::kTracking;
+  shown_index_ = f.index;
+  shown_confident_ = confident;
+  shown_pose_ = f.tracked.camera_from_reference;
   QString text = QString("frame %1 · %2 · latency %3 ms · age %4 ms")
                      .arg(f.index)
                      .arg(QString::fromStdString(track::StatusText(f.tracked)))
@@ -286,7 +409,7 @@ LiveFrame LivePage::ShowFrame(int index) {
   if (!video.Read(&frame)) throw base::InputError("frame " + std::to_string(index) + " is past the end of the live video");
   session_->tracker->Reset();
   UpdateRenderer();
-  LiveFrame f = TrackAndDraw(*session_->tracker, *session_->renderer, frame, index);
+  LiveFrame f = TrackAndDraw(*session_->tracker, *session_->renderer, session_->live.camera, frame, index, {});
   Present(f, 0.0);
   return f;
 }
@@ -318,6 +441,7 @@ void LivePage::Loop(LiveSource source) {
                                                                                                : fs::path(source.file));
     session_->tracker->Reset();
     const double file_fps = video.is_device() ? 0.0 : video.info().fps;
+    session_->fps = video.info().fps;
     cv::Mat frame;
     int index = 0;
     const auto t0 = std::chrono::steady_clock::now();
@@ -351,8 +475,35 @@ void LivePage::Loop(LiveSource source) {
       while (paused_ && !stop_) std::this_thread::sleep_for(std::chrono::milliseconds(20));
       // A file plays at its own frame rate in real time (as a camera would deliver it).
       if (real_time_ && file_fps > 0) std::this_thread::sleep_until(t0 + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(index / file_fps)));
-      UpdateRenderer();
-      auto f = std::make_unique<LiveFrame>(TrackAndDraw(*session_->tracker, *session_->renderer, frame, index++));
+      const bool changed = UpdateRenderer();
+      RecordingStep(index, source, changed);
+      std::shared_ptr<track::SessionRecorder> recorder;
+      std::vector<track::SessionMarker> markers;
+      {
+        std::lock_guard<std::mutex> lock(recording_mutex_);
+        recorder = recorder_;
+        markers = markers_;
+      }
+      auto f = std::make_unique<LiveFrame>(
+          TrackAndDraw(*session_->tracker, *session_->renderer, session_->live.camera, frame, index, markers));
+      if (recorder) {
+        if (source.device >= 0) recorder->AddSourceFrame(frame);  // the raw frame (TrackAndDraw drew on a copy)
+        track::SessionFrame sf;
+        sf.frame = index;
+        sf.time_s = file_fps > 0 ? index / file_fps : recorder->Elapsed();
+        sf.wall_s = recorder->Elapsed();
+        sf.status = f->tracked.status;
+        sf.camera_from_reference = f->tracked.camera_from_reference;
+        sf.inliers = f->tracked.inliers;
+        sf.ransac_inliers = f->tracked.ransac_inliers;
+        sf.organ_inliers = f->tracked.organ_inliers;
+        sf.matches = f->tracked.matches;
+        sf.reprojection_px = f->tracked.reprojection_px;
+        sf.latency_ms = f->latency_ms;
+        sf.shown = track::ImageFingerprint(f->composited);
+        recorder->AddFrame(sf);
+      }
+      ++index;
       fps = index / std::max(1e-9, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       {
         std::lock_guard<std::mutex> lock(stats_mutex_);
@@ -372,9 +523,24 @@ void LivePage::Loop(LiveSource source) {
       if (latest_ && latest_->image.isNull()) latest_->image = ToQImage(latest_->composited);
     }
     post(fps);  // the last frame
+    {
+      // The source ended (or Stop): a recording ends with it.
+      std::lock_guard<std::mutex> lock(recording_mutex_);
+      if (recorder_) {
+        recorder_->Finish();
+        recorder_.reset();
+      }
+    }
+    record_wanted_ = false;
+    QMetaObject::invokeMethod(this, [self] { if (self) self->SetRecording(false); }, Qt::QueuedConnection);
     std::lock_guard<std::mutex> lock(stats_mutex_);
     stats_.finished = true;
   } catch (const base::Error& e) {
+    {
+      std::lock_guard<std::mutex> lock(recording_mutex_);
+      recorder_.reset();  // cut short: kept to its last frame
+    }
+    record_wanted_ = false;
     {
       std::lock_guard<std::mutex> lock(stats_mutex_);
       stats_.finished = true;

@@ -5,6 +5,10 @@
 // llvmpipe, a raster paint ~1.4 ms), with a status line and a big red NO OVERLAY when the pose
 // is not confident. The loop runs on a worker thread; the GUI shows the newest frame only.
 // Space pauses, F11 toggles the surgeon mode (full screen, the video and a minimal status only).
+// Record (issue 10) writes the session into CASE/sessions/<UTC>/ (core/track/session.h) from the
+// next frame on: each frame's pose and the fingerprint of what was painted, every layer change
+// as it takes effect, notes, and marker dots — a click on the video while recording places one
+// on the organ surface under it, drawn from the next frame on, with its distance to the ring.
 #pragma once
 
 #include <atomic>
@@ -21,6 +25,7 @@
 
 #include "core/base/option_set.h"
 #include "core/guide/overlay.h"
+#include "core/track/session.h"
 #include "core/track/tracker.h"
 
 class QComboBox;
@@ -41,12 +46,16 @@ class FrameView : public QWidget {
  public:
   explicit FrameView(QWidget* parent = nullptr);
   void SetFrame(QImage image);
+  // A left click on the image: the image pixel under it (OpenCV convention).
+  std::function<void(const Eigen::Vector2d&)> on_click;
+  Eigen::Vector2d ImagePixel(const QPoint& widget_position) const;
   const QImage& frame() const { return image_; }
   // Where the image is drawn in the widget (letterboxed).
   QRect ImageRect() const;
 
  protected:
   void paintEvent(QPaintEvent* event) override;
+  void mousePressEvent(QMouseEvent* event) override;
 
  private:
   QImage image_;
@@ -103,6 +112,16 @@ class LivePage : public QWidget {
   LiveFrame ShowFrame(int index);
   FrameView* view() const { return view_; }
   const QLabel* status() const { return status_; }
+  // Recording: on from the next frame (Start()s the video when stopped), off at the next frame.
+  void SetRecording(bool on);
+  bool recording() const { return record_wanted_; }
+  // The folder of the session being (or last) recorded; empty before any.
+  fs::path session_dir() const;
+  // A marker at an image pixel of the frame on screen (what a click on the video does while
+  // recording); "" or why none was placed.
+  std::string PlaceMarker(const Eigen::Vector2d& pixel);
+  // A free-text note in the session being recorded.
+  bool AddNote(const std::string& text);
   // Called with true when the surgeon mode starts, false when it ends (the window hides its
   // step bar meanwhile).
   std::function<void(bool)> on_surgeon_mode;
@@ -113,8 +132,12 @@ class LivePage : public QWidget {
  private:
   struct Session;  // the case's tracker and renderer
   void EnsureSession();
-  // Rebuilds the session's renderer when the layer controls changed (worker or GUI thread).
-  void UpdateRenderer();
+  // Rebuilds the session's renderer when the layer controls changed (worker or GUI thread);
+  // true when it did.
+  bool UpdateRenderer();
+  // The worker's recording step at frame `index`: starts or finishes the recorder as asked,
+  // takes the markers placed since the last frame (they show from this frame on).
+  void RecordingStep(int index, const LiveSource& source, bool renderer_changed);
   void Present(const LiveFrame& f, double fps);
   void Loop(LiveSource source);
   void ChooseSource(int index);
@@ -144,6 +167,18 @@ class LivePage : public QWidget {
   base::OptionSet overlay_set_{"overlay"};
   std::mutex overlay_mutex_;
   std::atomic<int> overlay_version_{0};
+  // Recording: the recorder and the markers belong to the worker; the GUI thread asks for them
+  // through record_wanted_ and pending_markers_ (under recording_mutex_).
+  std::atomic<bool> record_wanted_{false};
+  mutable std::mutex recording_mutex_;
+  std::shared_ptr<track::SessionRecorder> recorder_;
+  fs::path session_dir_;
+  std::vector<track::SessionMarker> markers_, pending_markers_;
+  // The frame on screen (for a marker's click).
+  int shown_index_ = -1;
+  bool shown_confident_ = false;
+  Eigen::Isometry3d shown_pose_ = Eigen::Isometry3d::Identity();
+  QPushButton* record_ = nullptr;
 };
 
 }  // namespace resectar::ui

@@ -15,6 +15,7 @@
 #include "core/base/options.h"
 #include "core/base/sha256.h"
 #include "core/base/staged_dir.h"
+#include "core/geometry/rasterizer.h"
 #include "core/base/report.h"
 #include "core/base/stats.h"
 #include "core/io/video.h"
@@ -54,6 +55,52 @@ void DrawSessionMarkers(cv::Mat* frame, const io::CameraIntrinsics& camera, cons
   }
 }
 
+std::optional<SessionMarker> MarkerAt(const guide::OverlayScene& scene, const io::CameraIntrinsics& camera,
+                                      const Eigen::Isometry3d& camera_from_reference, const Eigen::Vector2d& pixel,
+                                      const guide::OverlayOptions& overlay, int frame) {
+  if (scene.organ.F.rows() == 0) return std::nullopt;
+  // The pixel's ray: undistorted to the normalised image plane, then into the reference frame.
+  cv::Mat K(3, 3, CV_64F), D(1, static_cast<int>(camera.distortion.size()), CV_64F);
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) K.at<double>(a, b) = camera.K(a, b);
+  for (int i = 0; i < camera.distortion.size(); ++i) D.at<double>(0, i) = camera.distortion[i];
+  std::vector<cv::Point2d> in = {{pixel.x(), pixel.y()}}, out;
+  cv::undistortPoints(in, out, K, camera.distortion.size() > 0 ? D : cv::Mat());
+  const Eigen::Isometry3d reference_from_camera = camera_from_reference.inverse();
+  const Eigen::Vector3d eye = reference_from_camera.translation();
+  const Eigen::Vector3d target = reference_from_camera * Eigen::Vector3d(out[0].x, out[0].y, 1.0);
+  // The first surface on the ray: a one-pixel render along it (the rasteriser is the project's
+  // visibility test; an AABB tree for one ray per click is not worth building).
+  geometry::PinholeCamera cam;
+  cam.width = cam.height = 1;
+  cam.fx = cam.fy = 1e4;
+  cam.cx = cam.cy = 0;
+  const Eigen::Isometry3d look = geometry::CameraLookingAt(eye, target);
+  geometry::RenderBuffers b;
+  geometry::Rasterize(scene.organ, look, cam, &b);
+  if (!b.covered(0, 0)) return std::nullopt;
+  const Eigen::Vector3d d = (target - eye).normalized();
+  SessionMarker m;
+  m.frame = frame;
+  m.pixel = pixel;
+  m.point_mm = eye + d * (b.depth[0] / d.dot(look.linear().row(2).transpose()));
+  for (const guide::OverlayRing& r : scene.rings) {
+    if (!overlay.port.empty() && r.port != overlay.port) continue;
+    for (const guide::RingLoop& loop : r.ring.loops) {
+      for (std::size_t i = 0; i < loop.size(); ++i) {
+        const Eigen::Vector3d a = loop[i], e = loop[(i + 1) % loop.size()] - a;
+        const double t = e.squaredNorm() > 0 ? std::clamp((m.point_mm - a).dot(e) / e.squaredNorm(), 0.0, 1.0) : 0.0;
+        const double dist = (a + t * e - m.point_mm).norm();
+        if (m.ring_distance_mm < 0 || dist < m.ring_distance_mm) {
+          m.ring_distance_mm = dist;
+          m.tumour = r.tumour < static_cast<int>(scene.tumours.size()) ? scene.tumours[r.tumour].name : "";
+        }
+      }
+    }
+  }
+  return m;
+}
+
 void ReplayOptions::Declare(base::OptionSet& set) {
   set.Path("session", session, "recorded session folder (CASE/sessions/<UTC>)", true);
   set.Path("out", out, "output folder (default: SESSION/replay)");
@@ -79,59 +126,110 @@ std::string Rel(const fs::path& p, const fs::path& base) {
   return p.string();
 }
 
-guide::OverlayOptions ForVisualisation(guide::OverlayOptions o, ReplayVisualisation v) {
-  if (v == ReplayVisualisation::kBlendingOnly) {
-    o.rings = false;
-    o.margin_wireframe = false;
+}  // namespace
+
+struct SessionPlayer::Impl {
+  RecordedSession s;
+  std::vector<std::string> warnings;
+  LiveCase live;
+  fs::path video_path;
+  std::unique_ptr<io::VideoReader> video;
+  std::unique_ptr<guide::OverlayRenderer> renderer;
+  json renderer_settings;
+  bool camera = false;
+};
+
+SessionPlayer::SessionPlayer(const fs::path& session_dir) : impl_(std::make_unique<Impl>()) {
+  Impl& im = *impl_;
+  im.s = ReadSession(session_dir);
+  im.warnings = im.s.warnings;
+  if (im.s.frames.empty()) throw base::InputError(im.s.dir.string() + ": the session recorded no complete frame");
+  const fs::path& case_dir = im.s.case_dir;
+  // The case as it was: every recorded hash still holds (else the overlay would not be the one
+  // shown; the replay goes on and says so).
+  for (const auto& [file, sha] : im.s.header.hashes.items()) {
+    const fs::path p = case_dir / file;
+    if (!fs::exists(p) || base::Sha256File(p) != sha.get<std::string>()) {
+      im.warnings.push_back(file + " changed since the session was recorded: the replay draws the case's current one, not what was shown");
+    }
   }
-  return o;
+  im.live = LoadLiveCase(case_dir);
+  // The source: the case's (or another) video, checked against its recorded hash, or the
+  // camera's frames recorded into the session.
+  im.camera = im.s.header.source_kind == "camera";
+  if (im.camera) {
+    im.video_path = im.s.dir / im.s.header.video;
+  } else {
+    im.video_path = fs::path(im.s.header.video).is_absolute() ? fs::path(im.s.header.video) : case_dir / im.s.header.video;
+    if (!fs::exists(im.video_path)) throw base::IoError(im.video_path.string(), "the session's video is missing");
+    if (!im.s.header.video_sha256.empty() && base::Sha256File(im.video_path) != im.s.header.video_sha256) {
+      throw base::InputError(im.video_path.string() + ": the video is not the one recorded (its SHA-256 differs from session.json's)");
+    }
+  }
+  im.video = std::make_unique<io::VideoReader>(io::VideoReader::OpenFile(im.video_path));
+  const io::VideoInfo& info = im.video->info();
+  if (info.width != im.live.camera.width || info.height != im.live.camera.height) {
+    throw base::InputError(im.video_path.string() + " is " + std::to_string(info.width) + "×" + std::to_string(info.height) +
+                           " but the calibration is for " + std::to_string(im.live.camera.width) + "×" +
+                           std::to_string(im.live.camera.height));
+  }
 }
 
-}  // namespace
+SessionPlayer::~SessionPlayer() = default;
+const RecordedSession& SessionPlayer::session() const { return impl_->s; }
+const std::vector<std::string>& SessionPlayer::warnings() const { return impl_->warnings; }
+const fs::path& SessionPlayer::video_path() const { return impl_->video_path; }
+
+cv::Mat SessionPlayer::Render(std::size_t row, ReplayVisualisation v, const ReplayLayers& layers) {
+  Impl& im = *impl_;
+  if (row >= im.s.frames.size()) throw base::InputError("replay: row " + std::to_string(row) + " is past the session's end");
+  const SessionFrame& f = im.s.frames[row];
+  // File sources are indexed by video frame, camera sources by recorded row.
+  const std::int64_t source_index = im.camera ? static_cast<std::int64_t>(row) : f.frame;
+  const std::int64_t at = im.video->position();
+  if (source_index < at || source_index > at + 30) {
+    im.video->Seek(source_index);
+  }
+  cv::Mat frame;
+  while (im.video->position() <= source_index) {
+    if (!im.video->Read(&frame)) return cv::Mat();
+  }
+  if (v == ReplayVisualisation::kNone) return frame;
+  guide::OverlayOptions settings = im.s.SettingsAt(f.frame);
+  if (v == ReplayVisualisation::kBlendingOnly) {
+    settings.rings = false;
+    settings.margin_wireframe = false;
+  }
+  settings.organ_wireframe = settings.organ_wireframe && layers.organ_wireframe;
+  settings.margin_wireframe = settings.margin_wireframe && layers.margin_wireframe;
+  settings.tumours = settings.tumours && layers.tumours;
+  settings.rings = settings.rings && layers.rings;
+  settings.legend = settings.legend && layers.legend;
+  const json wanted = OverlaySettingsJson(settings);
+  if (!im.renderer || wanted != im.renderer_settings) {
+    im.renderer = std::make_unique<guide::OverlayRenderer>(im.live.scene, im.live.camera, settings);
+    im.renderer_settings = wanted;
+  }
+  guide::OverlayStatus st;
+  st.confident = f.status == TrackStatus::kTracking;
+  st.text = StatusText(f.AsTrackResult());
+  im.renderer->Draw(&frame, f.camera_from_reference, st);
+  if (st.confident && layers.markers) DrawSessionMarkers(&frame, im.live.camera, f.camera_from_reference, im.s.markers, f.frame);
+  return frame;
+}
 
 ReplayResult RunReplay(const ReplayOptions& options, const base::Progress& progress) {
   base::CheckOptions(options, "replay");
   ReplayResult result;
   progress.Report(0.0, "reading the session");
-  const RecordedSession s = ReadSession(options.session);
-  result.warnings = s.warnings;
-  if (s.frames.empty()) throw base::InputError(s.dir.string() + ": the session recorded no complete frame");
+  SessionPlayer player(options.session);
+  const RecordedSession& s = player.session();
+  result.warnings = player.warnings();
   const fs::path& case_dir = s.case_dir;
   for (const char* f : {"session.json", "frames.csv", "events.jsonl"}) {
     if (fs::exists(s.dir / f)) result.inputs.push_back(Rel(s.dir / f, case_dir));
   }
-  // The case as it was: every recorded hash still holds (else the overlay would not be the
-  // one shown; the replay goes on and says so).
-  std::vector<std::string> changed;
-  for (const auto& [file, sha] : s.header.hashes.items()) {
-    const fs::path p = case_dir / file;
-    if (!fs::exists(p) || base::Sha256File(p) != sha.get<std::string>()) changed.push_back(file);
-  }
-  for (const auto& f : changed) {
-    result.warnings.push_back(f + " changed since the session was recorded: the replay draws the case's current one, not what was shown");
-  }
-  LiveCase live = LoadLiveCase(case_dir);
-  // The source: the case's (or another) video, checked against its recorded hash, or the
-  // camera's frames recorded into the session.
-  fs::path video_path;
-  if (s.header.source_kind == "camera") {
-    video_path = s.dir / s.header.video;
-  } else {
-    video_path = fs::path(s.header.video).is_absolute() ? fs::path(s.header.video) : case_dir / s.header.video;
-    if (!fs::exists(video_path)) throw base::IoError(video_path.string(), "the session's video is missing");
-    if (!s.header.video_sha256.empty() && base::Sha256File(video_path) != s.header.video_sha256) {
-      throw base::InputError(video_path.string() + ": the video is not the one recorded (its SHA-256 differs from session.json's)");
-    }
-  }
-  io::VideoReader video = io::VideoReader::OpenFile(video_path);
-  result.inputs.push_back(Rel(video_path, case_dir));
-  const io::VideoInfo info = video.info();
-  if (info.width != live.camera.width || info.height != live.camera.height) {
-    throw base::InputError(video_path.string() + " is " + std::to_string(info.width) + "×" + std::to_string(info.height) +
-                           " but the calibration is for " + std::to_string(live.camera.width) + "×" +
-                           std::to_string(live.camera.height));
-  }
-  const bool camera = s.header.source_kind == "camera";
+  result.inputs.push_back(Rel(player.video_path(), case_dir));
   const int last_frame = s.frames.back().frame;
   for (int f : options.frames) {
     if (f > last_frame) {
@@ -139,85 +237,65 @@ ReplayResult RunReplay(const ReplayOptions& options, const base::Progress& progr
                              std::to_string(last_frame) + ")");
     }
   }
-  std::map<int, const SessionFrame*> by_frame;
-  for (const SessionFrame& f : s.frames) by_frame[f.frame] = &f;
-
   const fs::path out_dir = options.out.empty() ? s.dir / "replay" : fs::absolute(options.out);
   base::ResultTransaction tx("replay");
   const fs::path stage = tx.Stage(out_dir);
   cv::VideoWriter writer;
   if (options.write_video) {
     writer.open((stage / "replay.avi").string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'),
-                s.header.fps > 0 ? s.header.fps : 25.0, cv::Size(info.width, info.height));
+                s.header.fps > 0 ? s.header.fps : 25.0, cv::Size(s.header.width, s.header.height));
     if (!writer.isOpened()) throw base::IoError((stage / "replay.avi").string(), "cannot open a Motion JPEG writer");
   }
   const std::set<int> pngs(options.frames.begin(), options.frames.end());
-  std::unique_ptr<guide::OverlayRenderer> renderer;
-  json renderer_settings;
-  cv::Mat frame, shown;
+  auto want_png = [&](int frame) { return pngs.count(frame) || (options.every > 0 && frame % options.every == 0); };
+  auto write_png = [&](int frame, const cv::Mat& image) {
+    char name[48];
+    std::snprintf(name, sizeof(name), "frame_%06d.png", frame);
+    if (!cv::imwrite((stage / name).string(), image)) throw base::IoError((stage / name).string(), "cannot write the PNG");
+  };
   int identical = 0, differing = 0, compared = 0, replayed = 0, repeated = 0, written_png = 0, drawn = 0;
   std::vector<int> first_differing;
-  int index = 0;          // the source frame (file: the video frame; camera: the recorded row)
-  std::size_t row = 0;    // camera sources: the next recorded row
-  while (true) {
-    const SessionFrame* f = nullptr;
-    if (camera) {
-      if (row >= s.frames.size()) break;
-      f = &s.frames[row];
-    } else {
-      if (index > last_frame) break;
-      const auto it = by_frame.find(index);
-      if (it != by_frame.end()) f = it->second;
+  const bool camera = s.header.source_kind == "camera";
+  cv::Mat shown;
+  for (std::size_t row = 0; row < s.frames.size(); ++row) {
+    const SessionFrame& f = s.frames[row];
+    // Frames dropped live (a gap in a file's indices): the screen kept the last frame shown.
+    if (!camera && row > 0 && !shown.empty()) {
+      for (int gap = s.frames[row - 1].frame + 1; gap < f.frame; ++gap) {
+        if (writer.isOpened()) writer.write(shown);
+        if (want_png(gap)) {
+          write_png(gap, shown);
+          ++written_png;
+        }
+        ++repeated;
+      }
     }
-    if (!video.Read(&frame)) {
-      result.warnings.push_back(video_path.string() + " ended at frame " + std::to_string(index) + ", before the session's last frame");
+    cv::Mat frame = player.Render(row, options.visualisation);
+    if (frame.empty()) {
+      result.warnings.push_back(player.video_path().string() + " ended before the session's frame " + std::to_string(f.frame));
       break;
     }
-    const int video_frame = camera ? f->frame : index;
-    if (f) {
-      guide::OverlayOptions settings = s.SettingsAt(f->frame);
-      if (options.visualisation != ReplayVisualisation::kNone) {
-        settings = ForVisualisation(settings, options.visualisation);
-        const json wanted = OverlaySettingsJson(settings);
-        if (!renderer || wanted != renderer_settings) {
-          renderer = std::make_unique<guide::OverlayRenderer>(live.scene, live.camera, settings);
-          renderer_settings = wanted;
-        }
-        guide::OverlayStatus st;
-        st.confident = f->status == TrackStatus::kTracking;
-        st.text = StatusText(f->AsTrackResult());
-        renderer->Draw(&frame, f->camera_from_reference, st);
-        if (st.confident) DrawSessionMarkers(&frame, live.camera, f->camera_from_reference, s.markers, f->frame);
-        drawn += st.confident;
+    drawn += options.visualisation != ReplayVisualisation::kNone && f.status == TrackStatus::kTracking;
+    if (options.visualisation == ReplayVisualisation::kRecorded && f.shown != 0) {
+      ++compared;
+      if (ImageFingerprint(frame) == f.shown) {
+        ++identical;
+      } else {
+        ++differing;
+        if (first_differing.size() < 10) first_differing.push_back(f.frame);
       }
-      if (options.visualisation == ReplayVisualisation::kRecorded && f->shown != 0) {
-        ++compared;
-        if (ImageFingerprint(frame) == f->shown) {
-          ++identical;
-        } else {
-          ++differing;
-          if (first_differing.size() < 10) first_differing.push_back(f->frame);
-        }
-      }
-      frame.copyTo(shown);  // what the screen held until the next frame (Read may reuse `frame`)
-      ++replayed;
-      ++row;
-    } else {
-      ++repeated;  // dropped live: the screen kept the last frame
     }
-    const cv::Mat& out = f || shown.empty() ? frame : shown;
-    if (writer.isOpened()) writer.write(out);
-    if (pngs.count(video_frame) || (options.every > 0 && video_frame % options.every == 0)) {
-      char name[48];
-      std::snprintf(name, sizeof(name), "frame_%06d.png", video_frame);
-      if (!cv::imwrite((stage / name).string(), out)) throw base::IoError((stage / name).string(), "cannot write the PNG");
+    if (writer.isOpened()) writer.write(frame);
+    if (want_png(f.frame)) {
+      write_png(f.frame, frame);
       ++written_png;
     }
-    ++index;
-    if (index % 10 == 0) {
+    shown = frame;
+    ++replayed;
+    if (row % 10 == 0) {
       progress.ThrowIfCancelled();
-      progress.Report(0.05 + 0.9 * std::min(1.0, static_cast<double>(video_frame + 1) / (last_frame + 1)),
-                      "frame " + std::to_string(video_frame + 1) + " of " + std::to_string(last_frame + 1));
+      progress.Report(0.05 + 0.9 * static_cast<double>(row + 1) / s.frames.size(),
+                      "frame " + std::to_string(f.frame + 1) + " of " + std::to_string(last_frame + 1));
     }
   }
   writer.release();
@@ -225,7 +303,7 @@ ReplayResult RunReplay(const ReplayOptions& options, const base::Progress& progr
   std::vector<double> ring_distance;
   json markers = json::array();
   for (const SessionMarker& m : s.markers) {
-    markers.push_back({{"frame", m.frame}, {"point_mm", {m.point_mm.x(), m.point_mm.y(), m.point_mm.z()}},
+    markers.push_back({{"frame", m.frame}, {"pixel", {m.pixel.x(), m.pixel.y()}}, {"point_mm", {m.point_mm.x(), m.point_mm.y(), m.point_mm.z()}},
                        {"ring_distance_mm", m.ring_distance_mm}, {"tumour", m.tumour}});
     if (m.ring_distance_mm >= 0) ring_distance.push_back(m.ring_distance_mm);
   }

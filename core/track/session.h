@@ -20,6 +20,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -145,7 +146,43 @@ namespace resectar::track {
 void DrawSessionMarkers(cv::Mat* frame, const io::CameraIntrinsics& camera, const Eigen::Isometry3d& camera_from_reference,
                         const std::vector<SessionMarker>& markers, int up_to_frame);
 
+// The marker a click at `pixel` (distorted live-video pixel) places under the pose: the first
+// point of `scene.organ` on the pixel's ray (reference frame), and its distance to the nearest
+// ring drawn under `overlay` (its port; a ring's loops as polylines) with that ring's tumour.
+// None when the ray misses the organ.
+std::optional<SessionMarker> MarkerAt(const guide::OverlayScene& scene, const io::CameraIntrinsics& camera,
+                                      const Eigen::Isometry3d& camera_from_reference, const Eigen::Vector2d& pixel,
+                                      const guide::OverlayOptions& overlay, int frame);
+
 enum class ReplayVisualisation { kRecorded, kBlendingOnly, kNone };
+
+// Layers a replay may turn off beyond the visualisation (each on = as recorded).
+struct ReplayLayers {
+  bool organ_wireframe = true, margin_wireframe = true, tumours = true, rings = true, legend = true, markers = true;
+  bool all() const { return organ_wireframe && margin_wireframe && tumours && rings && legend && markers; }
+};
+
+// A recorded session's frames rendered on demand, in any order (the GUI's Replay step; `replay`
+// renders through it too): the source frame decoded (read on for a short step forward, a seek
+// otherwise), composited with the settings in force at that frame under the recorded pose and
+// status, with the marker dots placed so far. Throws base::Error as RunReplay does.
+class SessionPlayer {
+ public:
+  explicit SessionPlayer(const std::filesystem::path& session_dir);
+  ~SessionPlayer();
+  SessionPlayer(const SessionPlayer&) = delete;
+  SessionPlayer& operator=(const SessionPlayer&) = delete;
+  const RecordedSession& session() const;
+  const std::vector<std::string>& warnings() const;  // the session's and a changed case's
+  const std::filesystem::path& video_path() const;
+  // Recorded row `row` (index into session().frames) as it is shown with `v` and `layers`; an
+  // empty Mat when the source ends early.
+  cv::Mat Render(std::size_t row, ReplayVisualisation v = ReplayVisualisation::kRecorded, const ReplayLayers& layers = {});
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 struct ReplayOptions {
   std::string session;  // CASE/sessions/<UTC>
