@@ -12,6 +12,7 @@ add_library(resectar_ui STATIC
   prepare_views.cc
   reconstruct_views.cc
   register_views.cc
+  replay_page.cc replay_page.h
   stage_page.cc stage_page.h
   step_views.h
   view3d.cc view3d.h

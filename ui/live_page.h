@@ -120,6 +120,12 @@ class LivePage : public QWidget {
   // A marker at an image pixel of the frame on screen (what a click on the video does while
   // recording); "" or why none was placed.
   std::string PlaceMarker(const Eigen::Vector2d& pixel);
+  // The frame on screen: its index and pose; true when the pose is confident.
+  bool ShownFrame(int* index, Eigen::Isometry3d* camera_from_reference) const {
+    *index = shown_index_;
+    *camera_from_reference = shown_pose_;
+    return shown_confident_;
+  }
   // A free-text note in the session being recorded.
   bool AddNote(const std::string& text);
   // Called with true when the surgeon mode starts, false when it ends (the window hides its

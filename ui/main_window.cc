@@ -29,6 +29,7 @@
 #include "ui/background.h"
 #include "ui/convergence_plot.h"
 #include "ui/live_page.h"
+#include "ui/replay_page.h"
 #include "ui/stage_page.h"
 #include "ui/step_views.h"
 
@@ -49,20 +50,6 @@ int StepIndex(const std::string& name) {
     if (name == Steps()[i].name) return static_cast<int>(i);
   }
   return -1;
-}
-
-// The Replay step waits for recorded sessions (issue 10); it says so instead of pretending.
-QWidget* MakeReplayPage() {
-  auto* w = new QWidget;
-  auto* layout = new QVBoxLayout(w);
-  layout->addWidget(new QLabel("<h2>Replay</h2>"));
-  auto* text = new QLabel(
-      "Replaying recorded sessions and the study statistics are not built yet: this step is a placeholder "
-      "until session recording (issue 10) lands.");
-  text->setWordWrap(true);
-  layout->addWidget(text);
-  layout->addStretch(1);
-  return w;
 }
 
 }  // namespace
@@ -127,7 +114,8 @@ MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
       live_->on_surgeon_mode = [this](bool on) { steps_->setVisible(!on); };
       page = live_;
     } else {
-      page = MakeReplayPage();
+      replay_ = new ReplayPage;
+      page = replay_;
     }
     if (sp) {
       sp->on_finished = [this, name](const pipeline::StageResult& r) {
@@ -324,6 +312,7 @@ bool MainWindow::OpenCase(const fs::path& dir) {
     if (p) p->SetCase(abs);
   }
   live_->SetCase(abs);
+  replay_->SetCase(abs);
   RememberRecent(abs);
   Refresh();
   return true;
@@ -350,7 +339,7 @@ void MainWindow::Refresh() {
     } else if (case_dir_.empty()) {
       missing = "open a case first";
     } else if (name == "replay") {
-      missing = "no recorded sessions yet (issue 10)";
+      missing = "";  // the page says when the case has no session yet; a study file opens anyway
     } else {
       missing = pipeline::MissingInputs(name, case_dir_);
     }

@@ -27,6 +27,7 @@ namespace fs = std::filesystem;
 
 class ConvergencePlot;
 class LivePage;
+class ReplayPage;
 class StagePage;
 
 // The steps, in order, with their --step names.
@@ -54,6 +55,7 @@ class MainWindow : public QMainWindow {
   // The page of a stage step (prepare, reconstruct, annotate, register, live), else nullptr.
   StagePage* Page(const std::string& name) const;
   LivePage* Live() const { return live_; }
+  ReplayPage* Replay() const { return replay_; }
   // Re-reads the case: the summary and every step's readiness.
   void Refresh();
   // The Case step's "Run all": prepare, reconstruct, annotate (when the case has no
@@ -85,6 +87,7 @@ class MainWindow : public QMainWindow {
   std::vector<std::string> missing_;   // per step
   std::vector<StagePage*> stage_pages_;  // per step (nullptr for case, live and replay)
   LivePage* live_ = nullptr;
+  ReplayPage* replay_ = nullptr;
   ConvergencePlot* plot_ = nullptr;
   QPushButton* run_all_ = nullptr;
   QLabel* run_all_status_ = nullptr;

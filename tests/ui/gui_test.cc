@@ -42,6 +42,7 @@
 #include "ui/gui.h"
 #include "ui/main_window.h"
 #include "ui/live_page.h"
+#include "ui/replay_page.h"
 #include "ui/stage_page.h"
 #include "core/io/case_manifest.h"
 #include "core/io/label_volume.h"
@@ -210,7 +211,7 @@ class GuiTest : public QObject {
     QVERIFY(!w.StepEnabled("register"));
     QCOMPARE(QString::fromStdString(w.StepMissing("register")), QString("no model: run Prepare"));
     QVERIFY(!w.StepEnabled("live"));
-    QVERIFY(!w.StepEnabled("replay"));
+    QVERIFY(w.StepEnabled("replay"));  // it says when the case has no session yet
     QVERIFY(!w.ShowStep("register"));
     QVERIFY(w.ShowStep("prepare"));
     QVERIFY(!w.OpenCase(c / "preop"));  // not a case: refused, the open case stays
@@ -747,6 +748,111 @@ class GuiTest : public QObject {
           median(stall), stats.present_ms_total / std::max(1, stats.presented), stats.present_ms_max);
   }
 
+  // Issue 10: a session recorded in Live AR — a marker dot clicked on the organ, a layer turned
+  // off mid-run, a note — replays frame for frame identical to what was painted (the recorded
+  // fingerprints), and the Replay step shows it: the replayed frames, the events on the timeline,
+  // jump to an event, play at a speed, other visualisations; a study file's table.
+  void RecordInLiveAndReplay() {
+    const fs::path demo = DemoCase();
+    if (demo.empty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    QTemporaryDir tmp;
+    const fs::path c = CopyCase(demo, fs::path(tmp.path().toStdString()) / "case");
+    resectar::pipeline::AcceptRegistration(c);
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    QVERIFY(w.ShowStep("live"));
+    w.show();
+    QVERIFY(QTest::qWaitForWindowExposed(&w));
+    resectar::ui::LivePage* live = w.Live();
+    live->SetRealTime(false);
+    w.findChild<QPushButton*>("record")->click();  // starts the video, recording
+    QVERIFY(live->recording());
+    // Pause on a confidently tracked frame, click the organ under its registered centroid.
+    int index = -1;
+    Eigen::Isometry3d pose;
+    RunEventLoopUntil([&] {
+      const bool confident = live->ShownFrame(&index, &pose);
+      if (confident && index >= 20 && !live->stats().finished) live->TogglePause();
+      return (confident && index >= 20) || live->stats().finished;
+    }, 60000);
+    QTest::qWait(200);
+    QCoreApplication::processEvents();
+    QVERIFY2(live->ShownFrame(&index, &pose), "no confident frame to mark");
+    const auto scene = resectar::track::LoadLiveCase(c);
+    const Eigen::Vector3d centre = scene.scene.tumours[0].tumour.V.colwise().mean().transpose();
+    const Eigen::Vector3d x = pose * centre;
+    const Eigen::Vector2d px(scene.camera.fx() * x.x() / x.z() + scene.camera.cx(), scene.camera.fy() * x.y() / x.z() + scene.camera.cy());
+    const QRect r = live->view()->ImageRect();
+    const QPoint at(r.left() + static_cast<int>((px.x() + 0.5) * r.width() / scene.camera.width),
+                    r.top() + static_cast<int>((px.y() + 0.5) * r.height() / scene.camera.height));
+    QTest::mouseClick(live->view(), Qt::LeftButton, Qt::NoModifier, at);
+    QVERIFY(live->AddNote("marked T1"));
+    auto* legend = w.findChild<QCheckBox*>("option-legend");
+    QVERIFY(legend);
+    legend->click();  // a layer change while recording
+    live->TogglePause();
+    RunEventLoopUntil([&] { return live->stats().finished; }, 120000);
+    QTest::qWait(100);
+    QCoreApplication::processEvents();
+    QVERIFY(!live->recording());
+    const fs::path session = live->session_dir();
+    QVERIFY(!session.empty());
+    const auto recorded = resectar::track::ReadSession(session);
+    QVERIFY(!recorded.cut_short);
+    QCOMPARE(static_cast<int>(recorded.frames.size()), live->stats().processed);
+    QCOMPARE(static_cast<int>(recorded.markers.size()), 1);
+    QVERIFY2(recorded.markers[0].ring_distance_mm >= 0, "the marker has no distance to a ring");
+    QVERIFY(recorded.markers[0].frame > index);  // drawn from the next frame on
+    int settings = 0, notes = 0;
+    for (const auto& e : recorded.events) {
+      settings += e.type == "settings";
+      notes += e.type == "note";
+    }
+    QCOMPARE(settings, 2);  // the start and the legend turned off
+    QCOMPARE(notes, 1);
+    std::printf("GUI session: %zu frames, marker on T1 %.1f mm from the ring (%s)\n", recorded.frames.size(),
+                recorded.markers[0].ring_distance_mm, recorded.markers[0].tumour.c_str());
+    // Replayed as recorded: every frame identical to what the Live step painted.
+    resectar::track::ReplayOptions ro;
+    ro.session = session.string();
+    ro.frames = {recorded.markers[0].frame + 1};
+    const auto replay = resectar::pipeline::RunReplay(ro);
+    QVERIFY2(replay.ok(), replay.message.c_str());
+    QCOMPARE(replay.metrics["frames_identical"].get<int>(), static_cast<int>(recorded.frames.size()));
+    // The Replay step.
+    QVERIFY(w.ShowStep("replay"));
+    resectar::ui::ReplayPage* page = w.Replay();
+    page->SetCase(c);
+    QCOMPARE(page->rows(), static_cast<int>(recorded.frames.size()));
+    int marker_event = -1;
+    for (int i = 0; i < static_cast<int>(recorded.events.size()); ++i) {
+      if (recorded.events[i].type == "marker") marker_event = i;
+    }
+    QVERIFY(page->JumpToEvent(marker_event));
+    QCOMPARE(page->player()->session().frames[page->row()].frame, recorded.markers[0].frame);
+    page->ShowRow(page->row() + 1);
+    char png[64];
+    std::snprintf(png, sizeof png, "frame_%06d.png", recorded.markers[0].frame + 1);
+    const QImage expected = resectar::ui::ToQImage(cv::imread((session / "replay" / png).string()));
+    QVERIFY(page->view()->frame() == expected);
+    page->SetVisualisation(resectar::track::ReplayVisualisation::kNone);
+    QVERIFY(!(page->view()->frame() == expected));
+    page->SetSpeed(4.0);
+    const int from = page->row();
+    page->Play();
+    QTest::qWait(400);
+    page->Pause();
+    QVERIFY2(page->row() > from, qPrintable(QString("%1 -> %2").arg(from).arg(page->row())));
+    // A study file of two cases.
+    const fs::path study = fs::path(tmp.path().toStdString()) / "study.json";
+    resectar::base::WriteFileAtomic(study, R"({"schema_version": 1, "tumours": [
+      {"case": "case", "tumour": "T1", "group": "AR", "outcome": "negative"},
+      {"case": "case", "tumour": "T2", "group": "non-AR", "outcome": "contact"}]})");
+    QCOMPARE(QString::fromStdString(page->OpenStudy(study)), QString());
+    QCOMPARE(w.findChild<QTableWidget*>("study-table")->rowCount(), 2);
+    QVERIFY(w.findChild<QLabel*>("study-info")->text().contains("Fisher's exact p = 1.0000"));
+  }
+
   // One screenshot per step of the demo case (1600×900), each checked by known colours at known
   // places: the step bar, the selected step's highlight, and something of the step's own.
   void ScreenshotsOfEveryStep() {
@@ -756,6 +862,12 @@ class GuiTest : public QObject {
     const fs::path c = CopyCase(demo, fs::path(tmp.path().toStdString()) / "resectar-demo");
     resectar::pipeline::AcceptRegistration(c);
     const int live_frame = ColdTrackedFrame(c);
+    {  // A recorded session of 60 frames for the Replay step.
+      resectar::track::TrackCaseOptions record;
+      record.record = true;
+      record.max_frames = 60;
+      QVERIFY(resectar::pipeline::RunTrack(c, record).ok());
+    }
     const QByteArray out_env = qgetenv("RESECTAR_SCREENSHOT_DIR");
     const fs::path out = out_env.isEmpty() ? fs::path(tmp.path().toStdString()) : fs::path(out_env.toStdString());
     fs::create_directories(out);
@@ -771,11 +883,16 @@ class GuiTest : public QObject {
     } shots[] = {{"case", ""},           {"prepare", "Model"},     {"reconstruct", "Keyframes"},
                  {"reconstruct", "Cloud and cameras"}, {"annotate", "Annotations"}, {"annotate", "Draw"},
                  {"ports", "Ports"},           {"register", "Convergence"},
+                 {"replay", ""},
                  {"register", "Check images"}, {"register", "Residuals in 3D"}, {"live", ""}};
     for (const auto& s : shots) {
       QVERIFY2(w.ShowStep(s.step), s.step);
       if (*s.view) QVERIFY2(w.ShowView(s.step, s.view), s.view);
       if (std::string(s.step) == "live") w.Live()->ShowFrame(live_frame);
+      if (std::string(s.step) == "replay") {
+        w.Replay()->SetCase(c);
+        w.Replay()->ShowRow(45);
+      }
       QTest::qWait(150);
       QThreadPool::globalInstance()->waitForDone(30000);  // the views' background loads
       QTest::qWait(50);
