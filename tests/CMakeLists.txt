@@ -18,6 +18,7 @@ add_executable(resectar_unit_tests
   core/io/other_io_test.cc
   core/eval/metrics_test.cc
   core/eval/study_test.cc
+  core/eval/surgeon_test.cc
   core/guide/overlay_test.cc
   core/guide/rings_test.cc
   core/io/annotations_test.cc

@@ -68,7 +68,14 @@ Study ReadStudy(const fs::path& file, bool check_cases) {
   }
   if (!j.contains("tumours") || !j["tumours"].is_array()) throw base::FormatError(source, "needs a \"tumours\" array");
   if (j["tumours"].empty()) throw base::FormatError(source, "lists no tumours");
-  std::map<std::pair<std::string, std::string>, int> seen;
+  if (j.contains("design")) {
+    if (!j["design"].is_string() || (j["design"] != "independent" && j["design"] != "paired")) {
+      throw base::FormatError(source, "\"design\" must be \"independent\" or \"paired\"");
+    }
+    study.design = j["design"].get<std::string>();
+  }
+  const bool paired = study.design == "paired";
+  std::map<std::vector<std::string>, int> seen;
   std::map<std::string, std::vector<std::string>> case_tumours;  // checked once per case
   static const std::set<std::string> known = {"case", "tumour", "group", "outcome", "exclusion_reason",
                                               "participant", "session", "duration_s", "notes", "specimen"};
@@ -107,10 +114,12 @@ Study ReadStudy(const fs::path& file, bool check_cases) {
       }
       s.duration_s = e["duration_s"].get<double>();
     }
-    const auto key = std::make_pair(s.case_dir, s.tumour);
+    const std::vector<std::string> key =
+        paired ? std::vector<std::string>{s.case_dir, s.tumour, s.group, s.participant} : std::vector<std::string>{s.case_dir, s.tumour};
     if (const auto it = seen.find(key); it != seen.end()) {
-      throw base::FormatError(source, "repeats case \"" + s.case_dir + "\" tumour " + s.tumour + " of tumours[" +
-                                          std::to_string(it->second) + "]", field);
+      throw base::FormatError(source, "repeats case \"" + s.case_dir + "\" tumour " + s.tumour +
+                                          (paired ? " in group " + s.group + (s.participant.empty() ? "" : " by " + s.participant) : "") +
+                                          " of tumours[" + std::to_string(it->second) + "]", field);
     }
     seen[key] = static_cast<int>(i);
     if (check_cases) {
@@ -152,7 +161,9 @@ void WriteStudy(const fs::path& file, const Study& study) {
     if (!s.notes.empty()) e["notes"] = s.notes;
     tumours.push_back(e);
   }
-  base::WriteFileAtomic(file, json({{"schema_version", 1}, {"tumours", tumours}}).dump(1) + "\n");
+  json j = {{"schema_version", 1}, {"tumours", tumours}};
+  if (study.design != "independent") j["design"] = study.design;
+  base::WriteFileAtomic(file, j.dump(1) + "\n");
 }
 
 double FisherExactTwoTailed(int a, int b, int c, int d) {
@@ -169,6 +180,16 @@ double FisherExactTwoTailed(int a, int b, int c, int d) {
     if (lx <= observed + 1e-7 * std::abs(observed) + 1e-12) p += std::exp(lx);
   }
   return std::min(1.0, p);
+}
+
+double McNemarExact(int b, int c) {
+  if (b < 0 || c < 0) throw base::InputError("McNemar's test: a negative count");
+  const int n = b + c;
+  if (n == 0) return 1.0;
+  const int k = std::min(b, c);
+  double tail = 0.0;  // P(X ≤ k), X ~ Binomial(n, 1/2)
+  for (int i = 0; i <= k; ++i) tail += std::exp(LogChoose(n, i) - n * std::log(2.0));
+  return std::min(1.0, 2.0 * tail);
 }
 
 Interval WilsonInterval(int k, int n, double z) {
@@ -194,11 +215,27 @@ StudyStatistics ComputeStatistics(const Study& study) {
     if (!e.participant.empty()) add(s.participants[e.participant][e.group], e.outcome);
     if (e.outcome == Outcome::kExcluded) s.excluded.push_back(&e);
   }
+  // Paired designs: each (case, tumour, participant)'s outcome per group.
+  std::map<std::vector<std::string>, std::map<std::string, Outcome>> pairs;
+  if (study.design == "paired") {
+    for (const auto& e : study.entries) pairs[{e.case_dir, e.tumour, e.participant}][e.group] = e.outcome;
+  }
   for (auto a = s.groups.begin(); a != s.groups.end(); ++a) {
     for (auto b = std::next(a); b != s.groups.end(); ++b) {
       const GroupCounts &A = a->second, &B = b->second;
-      s.comparisons.push_back({a->first, b->first,
-                               FisherExactTwoTailed(A.negative, A.analysed() - A.negative, B.negative, B.analysed() - B.negative)});
+      StudyStatistics::Comparison c{a->first, b->first,
+                                    FisherExactTwoTailed(A.negative, A.analysed() - A.negative, B.negative, B.analysed() - B.negative)};
+      if (study.design == "paired") {
+        for (const auto& [key, by_group] : pairs) {
+          const auto oa = by_group.find(a->first), ob = by_group.find(b->first);
+          if (oa == by_group.end() || ob == by_group.end() || oa->second == Outcome::kExcluded || ob->second == Outcome::kExcluded) continue;
+          const bool na = oa->second == Outcome::kNegative, nb = ob->second == Outcome::kNegative;
+          c.discordant_a += na && !nb;
+          c.discordant_b += nb && !na;
+        }
+        c.mcnemar_p = McNemarExact(c.discordant_a, c.discordant_b);
+      }
+      s.comparisons.push_back(c);
     }
   }
   return s;
@@ -229,8 +266,14 @@ json StatisticsJson(const StudyStatistics& s) {
   m["groups"] = groups;
   json comparisons = json::array();
   for (const auto& c : s.comparisons) {
-    comparisons.push_back({{"a", c.a}, {"b", c.b}, {"fisher_p", c.fisher_p}, {"test", "two-tailed Fisher's exact, negative vs not"}});
+    json cj = {{"a", c.a}, {"b", c.b}, {"fisher_p", c.fisher_p}, {"test", "two-tailed Fisher's exact, negative vs not"}};
     m["fisher_p_" + c.a + "_vs_" + c.b] = c.fisher_p;
+    if (c.mcnemar_p) {
+      cj["mcnemar_p"] = *c.mcnemar_p;
+      cj["discordant"] = {c.discordant_a, c.discordant_b};
+      m["mcnemar_p_" + c.a + "_vs_" + c.b] = *c.mcnemar_p;
+    }
+    comparisons.push_back(cj);
   }
   m["comparisons"] = comparisons;
   json participants = json::object();

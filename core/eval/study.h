@@ -11,7 +11,10 @@
 //      "exclusion_reason": "conic section did not cut through"}, ...]}
 // `case` is a case folder relative to the study file; `tumour` one of its tumours (T1, …);
 // `group` a free label; `outcome` negative | contact | miss | excluded (excluded needs its
-// exclusion_reason). A (case, tumour) pair appears once. The paper's own counts do not add up
+// exclusion_reason). A (case, tumour) pair appears once — unless the study says
+// "design": "paired" (each tumour resected in every group, as `simulate-study` does), where a
+// (case, tumour, group, participant) entry appears once and each pair of groups is also compared
+// by McNemar's exact test on the tumours both resected. The paper's own counts do not add up
 // (59 tumours in the abstract, 62 in §3.2, 61 in the outcomes), so a study is checked against
 // its entries only, never against a stated total.
 //
@@ -46,6 +49,7 @@ struct StudyEntry {
 
 struct Study {
   std::filesystem::path file;  // absolute
+  std::string design = "independent";  // or "paired"
   std::vector<StudyEntry> entries;
 };
 
@@ -59,6 +63,8 @@ void WriteStudy(const std::filesystem::path& file, const Study& study);
 // fixed margins, of every table no more likely than the observed one (the usual definition, as
 // R's fisher.test; a relative tolerance of 1e-7 counts ties).
 double FisherExactTwoTailed(int a, int b, int c, int d);
+// McNemar's exact test: two-tailed binomial p of b discordant pairs one way and c the other.
+double McNemarExact(int b, int c);
 
 // The 95 % Wilson score interval of k successes in n (z = 1.959964); [0, 1] when n = 0.
 struct Interval {
@@ -79,6 +85,8 @@ struct StudyStatistics {
   struct Comparison {
     std::string a, b;
     double fisher_p = 1.0;
+    std::optional<double> mcnemar_p;  // paired designs: exact, on the discordant pairs
+    int discordant_a = 0, discordant_b = 0;  // pairs negative in a only, in b only
   };
   std::vector<Comparison> comparisons;  // every pair of groups, in name order
   std::vector<const StudyEntry*> excluded;

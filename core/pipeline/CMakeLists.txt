@@ -8,6 +8,7 @@ add_library(resectar_pipeline STATIC
   new_case.cc new_case.h
   ports_stage.cc ports_stage.h
   readiness.cc readiness.h
+  simulate_study.cc simulate_study.h
   stage.cc stage.h
   stages.cc stages.h
   study_stage.cc study_stage.h

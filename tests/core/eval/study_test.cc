@@ -174,6 +174,39 @@ TEST(Study, BadFilesNameTheEntry) {
   EXPECT_EQ(Expect(f, head + R"({"case": "k1", "tumour": "T2", "group": "AR", "outcome": "miss"}]})", true), "");
 }
 
+TEST(Study, PairedDesignAndMcNemar) {
+  // Tabulated exact McNemar p: 2·P(X ≤ min(b, c)), X ~ Binomial(b + c, ½).
+  EXPECT_NEAR(McNemarExact(1, 6), 2.0 * 8.0 / 128.0, 1e-12);
+  EXPECT_NEAR(McNemarExact(0, 5), 2.0 / 32.0, 1e-12);
+  EXPECT_DOUBLE_EQ(McNemarExact(3, 3), 1.0);
+  EXPECT_DOUBLE_EQ(McNemarExact(0, 0), 1.0);
+  // Each tumour in both groups: allowed only in a paired design, where the pairs are compared.
+  test::TempDir tmp;
+  const std::string entries = R"([
+    {"case": "k1", "tumour": "T1", "group": "tav", "outcome": "negative", "participant": "S1"},
+    {"case": "k1", "tumour": "T1", "group": "tb", "outcome": "miss", "participant": "S1"},
+    {"case": "k1", "tumour": "T2", "group": "tav", "outcome": "negative", "participant": "S1"},
+    {"case": "k1", "tumour": "T2", "group": "tb", "outcome": "negative", "participant": "S1"},
+    {"case": "k2", "tumour": "T1", "group": "tav", "outcome": "negative", "participant": "S1"},
+    {"case": "k2", "tumour": "T1", "group": "tb", "outcome": "excluded", "exclusion_reason": "no overlay", "participant": "S1"}])";
+  std::string why = Expect(tmp.path() / "a.json", R"({"schema_version": 1, "tumours": )" + entries + "}");
+  EXPECT_NE(why.find("repeats case \"k1\" tumour T1 of tumours[0]"), std::string::npos) << why;
+  base::WriteFileAtomic(tmp.path() / "b.json", R"({"schema_version": 1, "design": "paired", "tumours": )" + entries + "}");
+  const Study study = ReadStudy(tmp.path() / "b.json", false);
+  EXPECT_EQ(study.design, "paired");
+  const StudyStatistics s = ComputeStatistics(study);
+  ASSERT_EQ(s.comparisons.size(), 1u);
+  ASSERT_TRUE(s.comparisons[0].mcnemar_p.has_value());
+  EXPECT_EQ(s.comparisons[0].discordant_a, 1);  // k1 T1: negative with tav only (k2 T1 is excluded in tb)
+  EXPECT_EQ(s.comparisons[0].discordant_b, 0);
+  EXPECT_DOUBLE_EQ(*s.comparisons[0].mcnemar_p, 1.0);
+  // The same group twice for one tumour and participant is still a duplicate.
+  why = Expect(tmp.path() / "c.json", R"({"schema_version": 1, "design": "paired", "tumours": [
+    {"case": "k1", "tumour": "T1", "group": "tav", "outcome": "negative", "participant": "S1"},
+    {"case": "k1", "tumour": "T1", "group": "tav", "outcome": "miss", "participant": "S1"}]})");
+  EXPECT_NE(why.find("repeats case \"k1\" tumour T1 in group tav by S1 of tumours[0]"), std::string::npos) << why;
+}
+
 TEST(Study, WriteReadRoundTrip) {
   test::TempDir tmp;
   base::WriteFileAtomic(tmp.path() / "a.json", PaperStudy());
