@@ -130,6 +130,11 @@ add_test(NAME study
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/study_test.sh $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)
 set_tests_properties(study PROPERTIES TIMEOUT 120)
 
+# The simulated study on one kidney, end to end (issue 10).
+add_test(NAME simulate_study
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/simulate_study_test.sh $<TARGET_FILE:resectar>)
+set_tests_properties(simulate_study PROPERTIES TIMEOUT 900)
+
 # Ports from tool shafts on the registered demo case, against its true ports (issue 15).
 add_test(NAME ports_from_shafts
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/ports_test.sh $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/resectar-demo)
