@@ -30,6 +30,7 @@ add_executable(resectar_unit_tests
   core/reg/register_test.cc
   core/track/hamming_test.cc
   core/track/live_test.cc
+  core/track/session_test.cc
   core/track/tracker_test.cc
   core/recon/port_estimate_test.cc
   core/recon/reconstruct_test.cc
