@@ -415,6 +415,7 @@ LiveFrame LivePage::ShowFrame(int index) {
 }
 
 bool LivePage::Start(const LiveSource& chosen) {
+  if (worker_.joinable() && stats().finished) worker_.join();  // the last video ended: play again
   if (running() || case_dir_.empty()) return false;
   try {
     EnsureSession();
