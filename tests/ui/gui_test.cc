@@ -777,6 +777,13 @@ class GuiTest : public QObject {
     }, 60000);
     QTest::qWait(200);
     QCoreApplication::processEvents();
+    // The frame on screen once paused may be one past the confident one: step on until it is.
+    for (int k = 0; k < 60 && !live->ShownFrame(&index, &pose) && !live->stats().finished; ++k) {
+      live->TogglePause();
+      QTest::qWait(15);
+      live->TogglePause();
+      QTest::qWait(150);
+    }
     QVERIFY2(live->ShownFrame(&index, &pose), "no confident frame to mark");
     const auto scene = resectar::track::LoadLiveCase(c);
     const Eigen::Vector3d centre = scene.scene.tumours[0].tumour.V.colwise().mean().transpose();
