@@ -294,14 +294,14 @@ void WritePosesCsv(const fs::path& path, const std::vector<TrackedFrame>& rows) 
     const Eigen::Matrix3d& R = r.camera_from_reference.linear();
     for (int a = 0; a < 3; ++a)
       for (int b = 0; b < 3; ++b) {
-        std::snprintf(buf, sizeof(buf), ",%.9f", R(a, b));
+        std::snprintf(buf, sizeof(buf), ",%.17g", R(a, b));  // exact: `overlay` redraws bit for bit what was shown
         o << buf;
       }
     for (int a = 0; a < 3; ++a) {
-      std::snprintf(buf, sizeof(buf), ",%.6f", r.camera_from_reference.translation()[a]);
+      std::snprintf(buf, sizeof(buf), ",%.17g", r.camera_from_reference.translation()[a]);
       o << buf;
     }
-    std::snprintf(buf, sizeof(buf), ",%d,%.4f,%d,%d,%d,%.3f\n", r.inliers, r.reprojection_px, r.ransac_inliers,
+    std::snprintf(buf, sizeof(buf), ",%d,%.17g,%d,%d,%d,%.3f\n", r.inliers, r.reprojection_px, r.ransac_inliers,
                   r.organ_inliers, r.matches, r.latency_ms);
     o << buf;
   }

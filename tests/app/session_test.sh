@@ -35,7 +35,7 @@ if "$resectar" -q replay --session "$s" --frames 9,45 >"$work/log" 2>&1; then ok
 [ -s "$s/replay/replay.avi" ] && [ -f "$s/replay/frame_000009.png" ] && [ -f "$s/replay/frame_000045.png" ] && ok || bad "no replay outputs"
 # The same pixels as `overlay` composites from the same poses (PNG bytes compared).
 "$resectar" -q overlay --case "$c" --frames 9,45 --no-video >/dev/null 2>&1
-cmp -s "$c/overlay/frame_000045.png" "$s/replay/frame_000045.png" && ok || bad "replay frame 45 differs from overlay's"
+for f in 000009 000045; do cmp -s "$c/overlay/frame_$f.png" "$s/replay/frame_$f.png" && ok || bad "replay frame $f differs from overlay's"; done
 # Other visualisations: the blended tumours only, nothing.
 if "$resectar" -q replay --session "$s" --visualisation tb --out "$work/tb" --frames 45 --no-video >"$work/log" 2>&1; then ok; else bad "replay tb: $(cat "$work/log")"; fi
 cmp -s "$work/tb/frame_000045.png" "$s/replay/frame_000045.png" && bad "tb replay is the recorded one" || ok
