@@ -36,8 +36,8 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
     return "";
   }
   if (stage == "annotate") return keyframes ? "" : "no keyframes: run Reconstruct";
-  if (stage == "ports") return "";
-  if (stage == "replay") return "";  // the page says when there is no session yet  // measured ports need nothing; shafts say what they lack
+  if (stage == "ports") return "";   // measured ports need nothing; shafts say what they lack
+  if (stage == "replay") return "";  // the page says when there is no session yet
   if (stage == "register") {
     if (!model) return "no model: run Prepare";
     if (!keyframes || !cloud) return "no reconstruction: run Reconstruct";
