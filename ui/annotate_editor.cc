@@ -584,6 +584,7 @@ void AnnotateEditor::Load(const fs::path& case_dir) {
   list_->clear();
   status_->clear();
   AnnotationDoc doc;
+  shafts_read_ = false;
   item_errors_.clear();
   pairs_error_->hide();
   previewed_lassos_.clear();
@@ -615,14 +616,21 @@ void AnnotateEditor::Load(const fs::path& case_dir) {
     if (fs::exists(ann / "crop.json")) {
       for (const auto& l : io::ReadCrop(ann / "crop.json", ctx).lassos) doc.lassos[l.frame] = l.polygon;
     }
+  } catch (const base::Error& e) {
+    status_->setText(QString("The case's annotations do not read (starting empty): ") + e.what());
+    doc = AnnotationDoc();
+  }
+  try {
     if (fs::exists(ann / "shafts.json")) {
       for (const auto& mp : pipeline::ReadShafts(ann / "shafts.json", ctx.width, ctx.height)) {
         for (const auto& mark : mp.marks) doc.shafts.push_back({mp.name, mark.frame, {mark.edge_a, mark.edge_b}});
       }
     }
+    shafts_read_ = true;
   } catch (const base::Error& e) {
-    status_->setText(QString("The case's annotations do not read (starting empty): ") + e.what());
-    doc = AnnotationDoc();
+    doc.shafts.clear();
+    status_->setText(status_->text() + (status_->text().isEmpty() ? "" : "\n") +
+                     QString("The shafts do not read (kept as shafts.unreadable.json on the next save): ") + e.what());
   }
   canvas_->SetDoc(doc);
   // The model to pick on: the pre-operative organ surface (its frame is the pairs' model frame).
@@ -850,9 +858,15 @@ void AnnotateEditor::SaveShafts() {
     it->marks.push_back({s.frame, s.edges[0], s.edges[1]});
   }
   const fs::path file = case_dir_ / "annotations" / "shafts.json";
+  std::error_code ec;
+  if (!shafts_read_ && fs::exists(file, ec)) {
+    // The case's shafts.json did not read when the case was loaded: kept aside, never lost.
+    fs::rename(file, case_dir_ / "annotations" / "shafts.unreadable.json", ec);
+    if (ec) throw base::IoError(file.string(), "did not read and cannot be kept aside: " + ec.message());
+    shafts_read_ = true;
+  }
   if (ports.empty()) {
-    std::error_code ec;
-    fs::remove(file, ec);  // every shaft erased
+    fs::remove(file, ec);  // every shaft erased (the file read, so they were the operator's to erase)
     return;
   }
   fs::create_directories(file.parent_path());

@@ -214,6 +214,7 @@ class AnnotateEditor : public QWidget {
   std::shared_ptr<const io::PointCloud> dense_;  // read once per case, on the first preview
   std::map<std::string, QString> item_errors_;
   std::vector<int> saved_contour_frames_;  // contours.json's keyframes[i] → frame, of the last save
+  bool shafts_read_ = false;  // annotations/shafts.json read (or absent) at Load: ours to rewrite
   int width_ = 0, height_ = 0;
 };
 

@@ -418,6 +418,25 @@ class AnnotateGuiTest : public QObject {
     QCOMPARE(static_cast<int>(editor_->canvas()->doc().shafts.size()), views);
   }
 
+  // A shafts.json that does not read is never lost: the next save keeps it aside, byte for byte.
+  void AnUnreadableShaftsFileIsKeptAside() {
+    fs::create_directories(case_ / "annotations");
+    const std::string bad = R"({"schema_version": 1, "ports": [{"name": "left", "shafts": [{"frame": 0}]}]})";
+    resectar::base::WriteFileAtomic(case_ / "annotations" / "shafts.json", bad);
+    editor_->Load(case_);
+    QVERIFY(editor_->findChild<QLabel*>("annotate-status")->text().contains("shafts do not read"));
+    AnnotationCanvas* c = editor_->canvas();
+    const Eigen::Vector2d centre((w_ - 1) / 2.0, (h_ - 1) / 2.0);
+    c->SetView(1.0, centre);
+    editor_->findChild<QToolButton*>("tool-shaft")->click();
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, Line({400, 200}, {600, 400}, 4)));
+    Drag(c, ToWidget(c, w_, h_, 1.0, centre, Line({430, 180}, {630, 380}, 4)));
+    QCOMPARE(static_cast<int>(c->doc().shafts.size()), 1);
+    editor_->Save();
+    QCOMPARE(QString::fromStdString(resectar::base::ReadFileBytes(case_ / "annotations" / "shafts.unreadable.json")), QString::fromStdString(bad));
+    QCOMPARE(static_cast<int>(resectar::pipeline::ReadShafts(case_ / "annotations" / "shafts.json", w_, h_).size()), 1);
+  }
+
   // The lasso's cropped cloud is previewed (the Cropped cloud tab): a lasso keeps part of the
   // dense cloud, a smaller one keeps fewer, a crossing one is not applied.
   void LassoPreviewsTheCroppedCloud() {
