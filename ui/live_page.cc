@@ -489,20 +489,9 @@ void LivePage::Loop(LiveSource source) {
           TrackAndDraw(*session_->tracker, *session_->renderer, session_->live.camera, frame, index, markers));
       if (recorder) {
         if (source.device >= 0) recorder->AddSourceFrame(frame);  // the raw frame (TrackAndDraw drew on a copy)
-        track::SessionFrame sf;
-        sf.frame = index;
-        sf.time_s = file_fps > 0 ? index / file_fps : recorder->Elapsed();
-        sf.wall_s = recorder->Elapsed();
-        sf.status = f->tracked.status;
-        sf.camera_from_reference = f->tracked.camera_from_reference;
-        sf.inliers = f->tracked.inliers;
-        sf.ransac_inliers = f->tracked.ransac_inliers;
-        sf.organ_inliers = f->tracked.organ_inliers;
-        sf.matches = f->tracked.matches;
-        sf.reprojection_px = f->tracked.reprojection_px;
-        sf.latency_ms = f->latency_ms;
-        sf.shown = track::ImageFingerprint(f->composited);
-        recorder->AddFrame(sf);
+        const double wall = recorder->Elapsed();
+        recorder->AddFrame(track::SessionFrame::Of(index, file_fps > 0 ? index / file_fps : wall, wall, f->tracked, f->latency_ms,
+                                                   track::ImageFingerprint(f->composited)));
       }
       ++index;
       fps = index / std::max(1e-9, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());

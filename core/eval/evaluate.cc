@@ -114,7 +114,7 @@ struct TruthRing {
 };
 
 using metrics::DistanceToLine;
-using metrics::FirstHit;
+using geometry::FirstHit;
 using metrics::SymmetricMean;
 
 // The registration as the registration metrics read it, kept for the tracking metrics.

@@ -38,21 +38,6 @@ double DistanceToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& a, const 
   return ((q - a) - (q - a).dot(u) * u).norm();
 }
 
-bool FirstHit(const geometry::TriMesh& mesh, const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
-              Eigen::Vector3d* hit) {
-  geometry::PinholeCamera cam;
-  cam.width = cam.height = 1;
-  cam.fx = cam.fy = 1e4;
-  cam.cx = cam.cy = 0;
-  const Eigen::Isometry3d camera_from_world = geometry::CameraLookingAt(eye, target);
-  geometry::RenderBuffers b;
-  geometry::Rasterize(mesh, camera_from_world, cam, &b);
-  if (!b.covered(0, 0)) return false;
-  const Eigen::Vector3d d = (target - eye).normalized();
-  *hit = eye + d * (b.depth[0] / d.dot(camera_from_world.linear().row(2).transpose()));
-  return true;
-}
-
 Eigen::Matrix4d Similarity::Matrix() const {
   Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
   m.topLeftCorner<3, 3>() = scale * R;

@@ -20,11 +20,6 @@ double SymmetricMean(const std::vector<Eigen::Vector2d>& a, const std::vector<Ei
 // Distance of q from the infinite line through a and b.
 double DistanceToLine(const Eigen::Vector3d& q, const Eigen::Vector3d& a, const Eigen::Vector3d& b);
 
-// Where the ray from `eye` through `target` first meets `mesh` (a one-pixel render along it);
-// false when it misses.
-bool FirstHit(const geometry::TriMesh& mesh, const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
-              Eigen::Vector3d* hit);
-
 // The similarity b ≈ s·R·a + t that best fits corresponding columns in least squares (Umeyama):
 // how SfM's scale-free centres are compared with true ones. Needs ≥ 3 non-collinear points.
 struct Similarity {

@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "core/eval/metrics.h"
+#include "core/geometry/rasterizer.h"
 #include "core/recon/crop.h"
 
 namespace resectar::eval {
@@ -96,7 +97,7 @@ ResectionOutcome JudgeResection(const CutCone& cut, const geometry::TriMesh& tum
 std::optional<Eigen::Vector3d> FirstSurfaceHit(const geometry::TriMesh& surface, const Eigen::Vector3d& eye,
                                                const Eigen::Vector3d& direction) {
   Eigen::Vector3d hit;
-  if (direction.squaredNorm() == 0 || !metrics::FirstHit(surface, eye, eye + direction.normalized() * 100.0, &hit)) return std::nullopt;
+  if (direction.squaredNorm() == 0 || !geometry::FirstHit(surface, eye, eye + direction.normalized() * 100.0, &hit)) return std::nullopt;
   return hit;
 }
 

@@ -168,4 +168,18 @@ Eigen::Isometry3d CameraLookingAt(const Eigen::Vector3d& eye, const Eigen::Vecto
   return T;
 }
 
+bool FirstHit(const TriMesh& mesh, const Eigen::Vector3d& eye, const Eigen::Vector3d& target, Eigen::Vector3d* hit) {
+  PinholeCamera cam;
+  cam.width = cam.height = 1;
+  cam.fx = cam.fy = 1e4;
+  cam.cx = cam.cy = 0;
+  const Eigen::Isometry3d camera_from_world = CameraLookingAt(eye, target);
+  RenderBuffers b;
+  Rasterize(mesh, camera_from_world, cam, &b);
+  if (!b.covered(0, 0)) return false;
+  const Eigen::Vector3d d = (target - eye).normalized();
+  *hit = eye + d * (b.depth[0] / d.dot(camera_from_world.linear().row(2).transpose()));
+  return true;
+}
+
 }  // namespace resectar::geometry

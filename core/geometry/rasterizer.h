@@ -73,6 +73,11 @@ struct RasterOptions {
 void Rasterize(const TriMesh& mesh, const Eigen::Isometry3d& camera_from_model,
                const PinholeCamera& camera, RenderBuffers* out, const RasterOptions& options = {});
 
+// Where the ray from `eye` through `target` first meets `mesh`: a one-pixel render along it (the
+// visibility test the rasteriser gives; an AABB tree per query is not worth building for a few
+// rays). False when it misses.
+bool FirstHit(const TriMesh& mesh, const Eigen::Vector3d& eye, const Eigen::Vector3d& target, Eigen::Vector3d* hit);
+
 // The covered pixels that have an uncovered 4-neighbour (or lie on the image border), as (x, y).
 std::vector<Eigen::Vector2i> SilhouetteBoundary(const RenderBuffers& buffers);
 

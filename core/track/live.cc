@@ -529,20 +529,8 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
       row.latency_ms = latency.back();
       rows.push_back(row);
       if (recorder) {
-        SessionFrame f;
-        f.frame = row.frame;
-        f.time_s = row.time_s;
-        f.wall_s = recorder->Elapsed();
-        f.status = tr.status;
-        f.camera_from_reference = tr.camera_from_reference;
-        f.inliers = tr.inliers;
-        f.ransac_inliers = tr.ransac_inliers;
-        f.organ_inliers = tr.organ_inliers;
-        f.matches = tr.matches;
-        f.reprojection_px = tr.reprojection_px;
-        f.latency_ms = row.latency_ms;
-        f.shown = options.composite ? ImageFingerprint(item.image) : 0;
-        recorder->AddFrame(f);
+        recorder->AddFrame(SessionFrame::Of(row.frame, row.time_s, recorder->Elapsed(), tr, row.latency_ms,
+                                            options.composite ? ImageFingerprint(item.image) : 0));
       }
       ++counts[static_cast<int>(tr.status)];
       if (tr.status != previous || rows.size() == 1) {

@@ -4,7 +4,9 @@
 #include <map>
 #include <set>
 
+#include <Eigen/Core>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
@@ -27,6 +29,17 @@ namespace resectar::track {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+namespace {
+
+// The calibration as OpenCV's K and distortion row (empty: none).
+void CvCamera(const io::CameraIntrinsics& camera, cv::Mat* K, cv::Mat* D) {
+  cv::eigen2cv(camera.K, *K);
+  if (camera.distortion.size() > 0) cv::eigen2cv(Eigen::RowVectorXd(camera.distortion.transpose()), *D);
+  else *D = cv::Mat();
+}
+
+}  // namespace
+
 void DrawSessionMarkers(cv::Mat* frame, const io::CameraIntrinsics& camera, const Eigen::Isometry3d& camera_from_reference,
                         const std::vector<SessionMarker>& markers, int up_to_frame) {
   std::vector<cv::Point3d> object;
@@ -40,12 +53,10 @@ void DrawSessionMarkers(cv::Mat* frame, const io::CameraIntrinsics& camera, cons
   const Eigen::AngleAxisd aa(camera_from_reference.linear());
   const Eigen::Vector3d r = aa.angle() * aa.axis(), t = camera_from_reference.translation();
   cv::Mat rvec = (cv::Mat_<double>(3, 1) << r.x(), r.y(), r.z()), tvec = (cv::Mat_<double>(3, 1) << t.x(), t.y(), t.z());
-  cv::Mat K(3, 3, CV_64F), D(1, static_cast<int>(camera.distortion.size()), CV_64F);
-  for (int a = 0; a < 3; ++a)
-    for (int b = 0; b < 3; ++b) K.at<double>(a, b) = camera.K(a, b);
-  for (int i = 0; i < camera.distortion.size(); ++i) D.at<double>(0, i) = camera.distortion[i];
+  cv::Mat K, D;
+  CvCamera(camera, &K, &D);
   std::vector<cv::Point2d> px;
-  cv::projectPoints(object, rvec, tvec, K, camera.distortion.size() > 0 ? D : cv::Mat(), px);
+  cv::projectPoints(object, rvec, tvec, K, D, px);
   const int radius = std::max(4, frame->rows / 120);
   for (const cv::Point2d& p : px) {
     if (p.x < -radius || p.y < -radius || p.x > frame->cols + radius || p.y > frame->rows + radius) continue;
@@ -60,30 +71,17 @@ std::optional<SessionMarker> MarkerAt(const guide::OverlayScene& scene, const io
                                       const guide::OverlayOptions& overlay, int frame) {
   if (scene.organ.F.rows() == 0) return std::nullopt;
   // The pixel's ray: undistorted to the normalised image plane, then into the reference frame.
-  cv::Mat K(3, 3, CV_64F), D(1, static_cast<int>(camera.distortion.size()), CV_64F);
-  for (int a = 0; a < 3; ++a)
-    for (int b = 0; b < 3; ++b) K.at<double>(a, b) = camera.K(a, b);
-  for (int i = 0; i < camera.distortion.size(); ++i) D.at<double>(0, i) = camera.distortion[i];
+  cv::Mat K, D;
+  CvCamera(camera, &K, &D);
   std::vector<cv::Point2d> in = {{pixel.x(), pixel.y()}}, out;
-  cv::undistortPoints(in, out, K, camera.distortion.size() > 0 ? D : cv::Mat());
+  cv::undistortPoints(in, out, K, D);
   const Eigen::Isometry3d reference_from_camera = camera_from_reference.inverse();
   const Eigen::Vector3d eye = reference_from_camera.translation();
   const Eigen::Vector3d target = reference_from_camera * Eigen::Vector3d(out[0].x, out[0].y, 1.0);
-  // The first surface on the ray: a one-pixel render along it (the rasteriser is the project's
-  // visibility test; an AABB tree for one ray per click is not worth building).
-  geometry::PinholeCamera cam;
-  cam.width = cam.height = 1;
-  cam.fx = cam.fy = 1e4;
-  cam.cx = cam.cy = 0;
-  const Eigen::Isometry3d look = geometry::CameraLookingAt(eye, target);
-  geometry::RenderBuffers b;
-  geometry::Rasterize(scene.organ, look, cam, &b);
-  if (!b.covered(0, 0)) return std::nullopt;
-  const Eigen::Vector3d d = (target - eye).normalized();
   SessionMarker m;
+  if (!geometry::FirstHit(scene.organ, eye, target, &m.point_mm)) return std::nullopt;
   m.frame = frame;
   m.pixel = pixel;
-  m.point_mm = eye + d * (b.depth[0] / d.dot(look.linear().row(2).transpose()));
   for (const guide::OverlayRing& r : scene.rings) {
     if (!overlay.port.empty() && r.port != overlay.port) continue;
     for (const guide::RingLoop& loop : r.ring.loops) {

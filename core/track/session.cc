@@ -110,6 +110,24 @@ TrackResult SessionFrame::AsTrackResult() const {
   return tr;
 }
 
+SessionFrame SessionFrame::Of(int frame, double time_s, double wall_s, const TrackResult& tr, double latency_ms,
+                              std::uint64_t shown) {
+  SessionFrame f;
+  f.frame = frame;
+  f.time_s = time_s;
+  f.wall_s = wall_s;
+  f.status = tr.status;
+  f.camera_from_reference = tr.camera_from_reference;
+  f.inliers = tr.inliers;
+  f.ransac_inliers = tr.ransac_inliers;
+  f.organ_inliers = tr.organ_inliers;
+  f.matches = tr.matches;
+  f.reprojection_px = tr.reprojection_px;
+  f.latency_ms = latency_ms;
+  f.shown = shown;
+  return f;
+}
+
 json OverlaySettingsJson(const guide::OverlayOptions& o) {
   guide::OverlayOptions copy = o;
   base::OptionSet set("overlay");

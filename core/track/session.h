@@ -71,6 +71,8 @@ struct SessionFrame {
   std::uint64_t shown = 0;  // ImageFingerprint of the composited frame (0: none composited)
   // The tracker's result as the overlay's status line needs it.
   TrackResult AsTrackResult() const;
+  // The row of a tracked frame (what `track` and the Live step record).
+  static SessionFrame Of(int frame, double time_s, double wall_s, const TrackResult& tr, double latency_ms, std::uint64_t shown);
 };
 
 struct SessionEvent {

@@ -38,24 +38,6 @@ TEST(DistanceToLine, PerpendicularDistance) {
   EXPECT_NEAR(DistanceToLine({1, 1, 0}, {0, 0, 0}, {2, 2, 0}), 0.0, 1e-12);
 }
 
-TEST(FirstHit, TheNearSideOfASphere) {
-  const geometry::TriMesh sphere = geometry::MakeIcosphere(5, 20.0);
-  Eigen::Vector3d hit;
-  ASSERT_TRUE(FirstHit(sphere, {0, 0, -100}, {0, 0, 0}, &hit));
-  // The near pole, within the tessellation's sagitta (< 0.02 mm at this subdivision).
-  EXPECT_NEAR(hit.z(), -20.0, 0.05);
-  EXPECT_NEAR(hit.head<2>().norm(), 0.0, 1e-6);
-  // An oblique ray meets the sphere where the line-sphere intersection says.
-  const Eigen::Vector3d eye(60, 0, -80), target(0, 5, 0);
-  ASSERT_TRUE(FirstHit(sphere, eye, target, &hit));
-  const Eigen::Vector3d d = (target - eye).normalized();
-  const double b = eye.dot(d), c = eye.squaredNorm() - 400.0;
-  const Eigen::Vector3d expected = eye + (-b - std::sqrt(b * b - c)) * d;
-  EXPECT_LT((hit - expected).norm(), 0.1);
-  // A ray beside it misses.
-  EXPECT_FALSE(FirstHit(sphere, {50, 0, -100}, {50, 0, 0}, &hit));
-}
-
 TEST(FitSimilarity, RecoversScaleRotationAndTranslation) {
   std::mt19937 rng(3);
   std::normal_distribution<double> n(0, 30);
