@@ -7,6 +7,7 @@ add_library(resectar_reg STATIC
   gauss_newton.cc gauss_newton.h
   init.cc init.h
   model.cc model.h
+  normal_equations.cc normal_equations.h
   register.cc register.h
   register_case.cc register_case.h
   terms.cc terms.h

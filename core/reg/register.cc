@@ -17,6 +17,7 @@
 #include "core/geometry/surface_repair.h"
 #include "core/reg/correspondences.h"
 #include "core/reg/gauss_newton.h"
+#include "core/reg/normal_equations.h"
 #include "core/reg/terms.h"
 
 namespace resectar::reg {
@@ -74,6 +75,7 @@ bool RegisterOptions::Check() const {
   RESECTAR_CHECK_OPTION(levels >= 1 && levels <= 12);
   RESECTAR_CHECK_OPTION(iterations_per_level >= 1 && final_iterations >= 1 && rigid_iterations >= 1);
   RESECTAR_CHECK_OPTION(max_points >= 0 && max_contour_distance_px > 0 && tolerance >= 0);
+  RESECTAR_CHECK_OPTION(correspondence_interval >= 1);
   RESECTAR_CHECK_OPTION(max_normal_angle_deg > 0 && max_normal_angle_deg <= 180);
   RESECTAR_CHECK_OPTION(max_median_point_mm > 0 && max_median_contour_px > 0);
   RESECTAR_CHECK_OPTION(max_inverted_fraction >= 0 && max_scale_change > 1);
@@ -471,6 +473,227 @@ class Solver {
     return true;
   }
 
+  // ---- The direct path (normal_equations.h): the same energy as DeformableIteration's
+  // problem, its Gauss-Newton system assembled on the fixed pattern. The robust losses enter
+  // as iteratively reweighted least squares: ρ(u) = √(u + ε) − √ε of a residual's squared norm
+  // u gives the weight ω = w ρ'(u) on its JᵀJ and Jᵀf (Ceres' corrector adds a second-order
+  // term; both descend, measured side by side in the benchmark).
+  struct Linearised {
+    struct Point {
+      NodeCombination comb;
+      Eigen::Vector3d n, q;
+    };
+    struct Pixel {
+      NodeCombination comb;
+      int view = 0;
+      Eigen::Vector2d c;
+    };
+    std::vector<Point> points;
+    std::vector<Pixel> pixels;
+    Weights w;
+    bool point_to_point = false;
+    int contour_pixels = 0;
+  };
+  struct Energies {
+    double total = 0.0, point = 0.0, contour = 0.0, internal = 0.0;  // point, contour weighted; internal unweighted
+  };
+
+  Linearised Linearise(const Correspondences& c, bool point_to_point) const {
+    Linearised l;
+    l.w = DataWeights(c);
+    l.point_to_point = point_to_point;
+    l.points.reserve(c.points.size());
+    for (const PointMatch& m : c.points) {
+      l.points.push_back({model_.organ.Combination(m.face, m.bary), m.normal, in_.cloud.points.row(m.point).transpose()});
+    }
+    for (const ContourPoint& p : c.contours) l.pixels.push_back({model_.organ.Combination(p.face, p.bary), p.view, p.c_normalised});
+    l.contour_pixels = static_cast<int>(c.contours.size());
+    return l;
+  }
+
+  NodeNormalEquations& Equations() {
+    if (!equations_) {
+      std::vector<std::vector<int>> cliques;
+      cliques.reserve(model_.tets.rows() + model_.organ.rest.F.rows());
+      for (Eigen::Index t = 0; t < model_.tets.rows(); ++t) {
+        cliques.push_back({model_.tets(t, 0), model_.tets(t, 1), model_.tets(t, 2), model_.tets(t, 3)});
+      }
+      for (Eigen::Index f = 0; f < model_.organ.rest.F.rows(); ++f) {
+        cliques.push_back(model_.organ.Combination(static_cast<int>(f), Eigen::Vector3d(1, 1, 1) / 3.0).nodes);
+      }
+      equations_ = std::make_unique<NodeNormalEquations>(static_cast<int>(model_.rest_nodes.rows()), cliques);
+    }
+    return *equations_;
+  }
+
+  // One residual group of m rows whose Jacobian with respect to node k is w_k G (G: m × 3) and
+  // with respect to s is js, at weight ω, into the normal equations.
+  template <int M>
+  static void Accumulate(NodeNormalEquations* ne, const NodeCombination& comb, const Eigen::Matrix<double, M, 3>& G,
+                         const Eigen::Matrix<double, M, 1>& f, const Eigen::Matrix<double, M, 1>& js, double omega) {
+    const Eigen::Matrix3d GG = omega * G.transpose() * G;
+    const Eigen::Vector3d Gf = omega * G.transpose() * f, Gs = omega * G.transpose() * js;
+    auto g = ne->gradient();
+    auto b = ne->coupling();
+    for (std::size_t a = 0; a < comb.nodes.size(); ++a) {
+      const int na = comb.nodes[a];
+      const double wa = comb.weights[a];
+      g.segment<3>(3 * na) += wa * Gf;
+      b.segment<3>(3 * na) += wa * Gs;
+      for (std::size_t c = a; c < comb.nodes.size(); ++c) ne->AddBlock(na, comb.nodes[c], (wa * comb.weights[c]) * GG);
+    }
+    ne->scale_gradient() += omega * js.dot(f);
+    ne->scale_diagonal() += omega * js.squaredNorm();
+  }
+
+  // The energy at (X, s) for fixed correspondences; with `ne`, its Gauss-Newton system too.
+  // +∞ where it is not defined (s ≤ 0, a contour point behind its camera).
+  Energies EnergyAt(const Linearised& l, const Eigen::MatrixX3d& X, double s, double lambda, NodeNormalEquations* ne) const {
+    Energies e;
+    if (!(s > 0)) {
+      e.total = std::numeric_limits<double>::infinity();
+      return e;
+    }
+    const double s0 = in_.initial_scale;
+    const double eps_p = preset_.point_epsilon_mm2, eps_c = ContourEpsilon();
+    for (const auto& pt : l.points) {
+      const Eigen::Vector3d p = reg::Evaluate(pt.comb, X);
+      if (l.point_to_point) {
+        const Eigen::Vector3d f = s0 * (p / s - pt.q);
+        const double u = f.squaredNorm();
+        e.point += l.w.point * (std::sqrt(u + eps_p) - std::sqrt(eps_p));
+        if (ne) {
+          const Eigen::Matrix3d G = (s0 / s) * Eigen::Matrix3d::Identity();
+          const Eigen::Vector3d js = -s0 * p / (s * s);
+          Accumulate<3>(ne, pt.comb, G, f, js, l.w.point * 0.5 / std::sqrt(u + eps_p));
+        }
+      } else {
+        const double f = s0 * pt.n.dot(p / s - pt.q);
+        const double u = f * f;
+        e.point += l.w.point * (std::sqrt(u + eps_p) - std::sqrt(eps_p));
+        if (ne) {
+          const Eigen::Matrix<double, 1, 3> G = (s0 / s) * pt.n.transpose();
+          Accumulate<1>(ne, pt.comb, G, Eigen::Matrix<double, 1, 1>(f), Eigen::Matrix<double, 1, 1>(-s0 * pt.n.dot(p) / (s * s)),
+                        l.w.point * 0.5 / std::sqrt(u + eps_p));
+        }
+      }
+    }
+    for (const auto& px : l.pixels) {
+      const ContourView& v = in_.views[px.view];
+      const Eigen::Matrix3d& R = v.camera_from_world.linear();
+      const Eigen::Vector3d& t = v.camera_from_world.translation();
+      const Eigen::Vector3d c = R * reg::Evaluate(px.comb, X) + s * t;
+      if (c.z() <= 1e-9) {
+        e.total = std::numeric_limits<double>::infinity();
+        return e;
+      }
+      const Eigen::Vector2d f(c.x() / c.z() - px.c.x(), c.y() / c.z() - px.c.y());
+      const double u = f.squaredNorm();
+      e.contour += l.w.contour * (std::sqrt(u + eps_c) - std::sqrt(eps_c));
+      if (ne) {
+        Eigen::Matrix<double, 2, 3> dpi;
+        dpi << 1.0 / c.z(), 0.0, -c.x() / (c.z() * c.z()), 0.0, 1.0 / c.z(), -c.y() / (c.z() * c.z());
+        const Eigen::Matrix<double, 2, 3> G = dpi * R;
+        const Eigen::Vector2d js = dpi * t;
+        Accumulate<2>(ne, px.comb, G, f, js, l.w.contour * 0.5 / std::sqrt(u + eps_c));
+      }
+    }
+    if (ne) {
+      Eigen::Matrix<double, 4, 3> xt;
+      Eigen::Matrix<double, 6, 1> r;
+      Eigen::Matrix<double, 6, 12> J;
+      auto g = ne->gradient();
+      for (Eigen::Index t = 0; t < model_.tets.rows(); ++t) {
+        for (int m = 0; m < 4; ++m) xt.row(m) = X.row(model_.tets(t, m));
+        model_.stvk->TetResiduals(static_cast<int>(t), xt, &r, &J);
+        e.internal += r.squaredNorm();
+        for (int m = 0; m < 4; ++m) {
+          const int nm = model_.tets(t, m);
+          g.segment<3>(3 * nm) += lambda * J.middleCols<3>(3 * m).transpose() * r;
+          for (int k = m; k < 4; ++k) {
+            ne->AddBlock(nm, model_.tets(t, k), lambda * J.middleCols<3>(3 * m).transpose() * J.middleCols<3>(3 * k));
+          }
+        }
+      }
+    } else {
+      e.internal = model_.stvk->Energy(X);
+    }
+    e.total = e.point + e.contour + lambda * e.internal;
+    return e;
+  }
+
+  // One deformable iteration on the direct path; correspondences searched again when `refresh`
+  // (else the previous iteration's, carried by the surface).
+  bool DirectIteration(Eigen::MatrixX3d* X, double* s, const std::string& stage, int level, int iteration,
+                       double lambda, bool point_to_point, bool refresh) {
+    IterationRecord rec;
+    rec.stage = stage;
+    rec.level = level;
+    rec.iteration = iteration;
+    rec.lambda_internal = lambda;
+    if (refresh || !linearised_) {
+      const Correspondences c = Correspond(*X, *s, Points::kSample);
+      rec.seconds_correspondences = c.seconds;
+      linearised_ = std::make_unique<Linearised>(Linearise(c, point_to_point));
+    }
+    const Linearised& l = *linearised_;
+    if (l.w.point == 0 && l.w.contour == 0) {
+      result_->message = "no data term has correspondences left (level " + std::to_string(level) + ")";
+      return false;
+    }
+    const auto t0 = Clock::now();
+    NodeNormalEquations& ne = Equations();
+    ne.SetZero();
+    ne.set_scale_free(!in_.scale_fixed);
+    const Energies e0 = EnergyAt(l, *X, *s, lambda, &ne);
+    rec.seconds_assembly = Since(t0);
+    const auto t1 = Clock::now();
+    if (!std::isfinite(e0.total)) {
+      result_->message = "the energy is not defined at the current state (level " + std::to_string(level) + ")";
+      return false;
+    }
+    const NodeNormalEquations::Solution sol = ne.Solve();
+    if (!sol.ok) {
+      result_->message = "the Gauss-Newton system is singular (level " + std::to_string(level) + ")";
+      return false;
+    }
+    scale_curvature_ = sol.scale_curvature;
+    const Eigen::Map<const Eigen::VectorXd> g(ne.gradient().data(), ne.gradient().size());
+    const double slope = 2.0 * (g.dot(sol.dx) + ne.scale_gradient() * sol.ds);
+    Energies accepted = e0;
+    double alpha = 0.0;
+    if (slope < 0) {
+      Eigen::MatrixX3d trial(X->rows(), 3);
+      double a = 1.0;
+      for (int h = 0; h < 20; ++h, a *= 0.5) {
+        for (Eigen::Index k = 0; k < X->rows(); ++k) trial.row(k) = X->row(k) + a * sol.dx.segment<3>(3 * k).transpose();
+        const double ts = *s + a * sol.ds;
+        const Energies e = EnergyAt(l, trial, ts, lambda, nullptr);
+        if (std::isfinite(e.total) && e.total <= e0.total + 1e-4 * a * slope) {
+          *X = trial;
+          *s = ts;
+          accepted = e;
+          alpha = a;
+          break;
+        }
+      }
+    }
+    rec.seconds_solve = Since(t1);
+    last_step_ = alpha;
+    rec.e_point = accepted.point;
+    rec.e_contour = accepted.contour / lambda_contour_;
+    rec.e_internal = accepted.internal;
+    rec.total = accepted.total;
+    rec.points = static_cast<int>(l.points.size());
+    rec.contour_pixels = l.contour_pixels;
+    rec.step = alpha;
+    rec.scale = *s;
+    Account(rec);
+    return true;
+  }
+  void ForgetCorrespondences() { linearised_.reset(); }
+  double scale_curvature() const { return scale_curvature_; }
+
   // The final state's residual statistics, energies at the final weights, per-vertex residual.
   void Finish(const Eigen::MatrixX3d& X, double s, RegistrationState* st, bool rigid) {
     const Correspondences c = Correspond(X, s, Points::kAll);
@@ -599,6 +822,9 @@ class Solver {
   double lambda_contour_ = 0.0, lambda_internal_ = 0.0;
   double last_step_ = 0.0;
   double orientation_ = 1.0;
+  std::unique_ptr<NodeNormalEquations> equations_;
+  std::unique_ptr<Linearised> linearised_;
+  double scale_curvature_ = 0.0;
 };
 
 }  // namespace
@@ -664,9 +890,12 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
     previous = std::numeric_limits<double>::infinity();
     for (int it = 0; it < iterations; ++it) {
       report("level " + std::to_string(level + 1) + " of " + std::to_string(options.levels) + ", λ_internal " + std::to_string(lambda));
-      if (!solver.DeformableIteration(&X, &s, last ? "final" : "deformable", level + 1, it, lambda, last && solver.use_points())) {
-        return result;
-      }
+      const std::string stage = last ? "final" : "deformable";
+      const bool p2p = last && solver.use_points();
+      const bool ok = options.direct_assembly && !options.ceres_lm
+                          ? solver.DirectIteration(&X, &s, stage, level + 1, it, lambda, p2p, it % options.correspondence_interval == 0)
+                          : solver.DeformableIteration(&X, &s, stage, level + 1, it, lambda, p2p);
+      if (!ok) return result;
       const double total = result.log.back().total;
       if (!std::isfinite(total) || !X.allFinite()) {
         result.message = "diverged at level " + std::to_string(level + 1) + ": the energy is not finite";

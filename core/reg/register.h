@@ -66,6 +66,13 @@ struct RegisterOptions {
   int rigid_iterations = 30;
   bool deformable = true;         // false: the rigid + scale baseline only
   bool ceres_lm = false;          // Ceres' Levenberg-Marquardt instead of our Gauss-Newton (comparison)
+  // The deformable stage's normal equations assembled directly on a fixed pattern
+  // (normal_equations.h); false: the generic path through a ceres::Problem per iteration
+  // (slower; kept for the benchmark's side-by-side comparison and with ceres_lm).
+  bool direct_assembly = true;
+  // Deformable iterations per correspondence search: the matches (face, barycentrics) move with
+  // the surface in between, as ICP's inner loop. 1: every iteration.
+  int correspondence_interval = 1;
   int max_points = 8000;          // cloud points used (an even subsample; 0 = all)
   double max_contour_distance_px = 60.0;  // contour pixels farther from the silhouette are outliers
   double max_normal_angle_deg = 60.0;     // cloud points whose normal differs more from the surface's are outliers

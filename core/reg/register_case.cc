@@ -46,6 +46,10 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
   set.Int("max-points", o.max_points, "", "cloud points used (even subsample; 0 = all)", base::AtLeast(0));
   set.InverseFlag("rigid", o.deformable, "only the rigid + scale baseline");
   set.Flag("ceres-lm", o.ceres_lm, "Ceres' Levenberg-Marquardt instead of Gauss-Newton (comparison)");
+  set.InverseFlag("generic-assembly", o.direct_assembly,
+                  "the deformable stage through a ceres::Problem per iteration (the older, slower path; comparison)");
+  set.Int("correspondence-interval", o.correspondence_interval, "",
+          "deformable iterations per correspondence search (1: every iteration)", {1, 50});
   set.Double("max-median-mm", o.max_median_point_mm, "mm", "fail when the median cloud distance exceeds this",
              {0.01, 1000});
   set.Double("band", snap.band_px, "px", "how far from a stroke its edge may be (intelligent scissors)", {1, 50});

@@ -16,11 +16,16 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// state.range(0): 0 the defaults (direct assembly on the fixed pattern), 1 the older generic
+// path (a ceres::Problem per deformable iteration), side by side in the same run.
 void BM_RegisterDefaultPhantom(benchmark::State& state) {
   static const bench::BenchCase c("register", "RESECTAR_BENCH_REGISTER_CASE", false);
+  CaseRegisterOptions options;
+  options.solver.direct_assembly = state.range(0) == 0;
+  state.SetLabel(options.solver.direct_assembly ? "direct assembly (default)" : "generic ceres::Problem path");
   CaseRegisterResult r;
   for (auto _ : state) {
-    r = RunRegister(c.dir, {});
+    r = RunRegister(c.dir, options);
     if (!r.ok) state.SkipWithError(r.message.c_str());
   }
   for (const char* k : {"seconds_correspondences", "seconds_assembly", "seconds_solve", "seconds_optimisation",
@@ -32,7 +37,7 @@ void BM_RegisterDefaultPhantom(benchmark::State& state) {
     for (const auto& s : r.metrics["seconds_per_level"]) state.counters["seconds_level_" + std::to_string(level++)] = s.get<double>();
   }
 }
-BENCHMARK(BM_RegisterDefaultPhantom)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+BENCHMARK(BM_RegisterDefaultPhantom)->Arg(0)->Arg(1)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 }  // namespace
 }  // namespace resectar::reg
