@@ -511,7 +511,7 @@ void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
     metrics["cloud_alignment_rms_mm"] = std::sqrt((aligned - true_c.leftCols(n)).colwise().squaredNorm().mean());
     const io::PointCloud cloud = io::ReadPointCloud(cloud_path);
     r.inputs.push_back("cloud/dense.ply");
-    // The phantom's tray is the plane z = −0.5 mm of the scene; tray points beside the organ's
+    // The phantom's tray is the plane z = −0.05 mm of the scene; tray points beside the organ's
     // base are within 5 mm of it too, so the error is also given without them.
     std::vector<double> errors, above_tray;
     for (Eigen::Index i = 0; i < cloud.points.rows(); ++i) {

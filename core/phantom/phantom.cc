@@ -802,7 +802,7 @@ void WriteGroundTruth(const fs::path& gt, const PhantomOptions& o, const PreopMo
                                      {"indentation_decay_mm", deformation.dent_decay}};
   deformation_json["max_edge_strain"] = max_strain;
   json truth = {{"units", "mm"},
-                {"frame", "scene: tray plane z = -0.5, organ resting on it"},
+                {"frame", "scene: tray plane z = -0.05, organ resting on it"},
                 {"tumours", tumours_json},
                 {"scene_from_preop_without_deformation", io::TransformJson(scene_from_preop_rigid)},
                 {"deformation", deformation_json},
@@ -873,9 +873,13 @@ void WriteLabelMap(const fs::path& path, const PreopModel& model, io::CaseManife
   }
 }
 
-// The organ and the tray with its surroundings: a large plane (z = -0.5 mm) in 50 mm cells, so
+// The organ and the tray with its surroundings: a large plane (z = -0.05 mm) in 50 mm cells, so
 // that cells crossing the camera's near plane (skipped by the rasterizer) are small and out of
-// view. The organ's faces come first.
+// view. The organ's faces come first. The tray sits just under the organ's lowest point (z = 0),
+// which rests on it: the registration's support term (issue 17) holds the organ on the plane it
+// fits to the tray's points, so a visible gap would be an error in the truth (at −0.5 mm, as
+// before, it biased the scale by 0.4 % on the default phantom). 0.05 mm keeps the depth test
+// between the two unambiguous in float depth.
 TriMesh WithTray(const TriMesh& organ_scene, const Eigen::Vector3d& centre) {
   TriMesh scene = organ_scene;
   constexpr int kCells = 60;
@@ -885,7 +889,7 @@ TriMesh WithTray(const TriMesh& organ_scene, const Eigen::Vector3d& centre) {
   for (int j = 0; j <= kCells; ++j)
     for (int i = 0; i <= kCells; ++i) {
       scene.V.row(nv + j * (kCells + 1) + i) << centre.x() - kHalf + 2 * kHalf * i / kCells,
-          centre.y() - kHalf + 2 * kHalf * j / kCells, -0.5;
+          centre.y() - kHalf + 2 * kHalf * j / kCells, -0.05;
     }
   const Eigen::Index nf = scene.F.rows();
   scene.F.conservativeResize(nf + 2 * kCells * kCells, 3);

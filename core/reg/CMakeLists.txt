@@ -10,6 +10,7 @@ add_library(resectar_reg STATIC
   normal_equations.cc normal_equations.h
   register.cc register.h
   register_case.cc register_case.h
+  support.cc support.h
   terms.cc terms.h
 )
 target_link_libraries(resectar_reg PUBLIC resectar_base resectar_geometry resectar_io resectar_fem opencv_core

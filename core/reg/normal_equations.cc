@@ -151,7 +151,7 @@ NodeNormalEquations::Solution NodeNormalEquations::Solve(double damping) {
   double* rx = static_cast<double*>(rhs->x);
   for (int k = 0; k < n; ++k) {
     rx[k] = -g_[k];
-    rx[n + k] = scale_free_ ? b_[k] : 0.0;
+    rx[n + k] = b_[k];
   }
   cholmod_dense* sol = cholmod_solve(CHOLMOD_A, chol_->L, rhs, &cm);
   cholmod_free_dense(&rhs, &cm);
@@ -159,9 +159,9 @@ NodeNormalEquations::Solution NodeNormalEquations::Solve(double damping) {
   const Eigen::Map<const Eigen::VectorXd> u(static_cast<const double*>(sol->x), n);       // −A⁻¹ g_x
   const Eigen::Map<const Eigen::VectorXd> w(static_cast<const double*>(sol->x) + n, n);   // A⁻¹ b
   out.dx = u;
+  const double schur = c_ - b_.dot(w);
+  out.scale_curvature = schur;
   if (scale_free_) {
-    const double schur = c_ - b_.dot(w);
-    out.scale_curvature = schur;
     if (schur > 1e-300) {
       out.ds = (-gs_ - b_.dot(u)) / schur;
       out.dx -= out.ds * w;

@@ -43,15 +43,15 @@ class NodeNormalEquations {
   double& scale_diagonal() { return c_; }
   Eigen::Ref<Eigen::VectorXd> gradient() { return g_; }  // g_x
   double& scale_gradient() { return gs_; }
-  // Whether s is an unknown (false: δs = 0 and the border is ignored).
+  // Whether s is an unknown (false: δs = 0; the curvature along s is still computed).
   void set_scale_free(bool free) { scale_free_ = free; }
 
   struct Solution {
     bool ok = false;
     Eigen::VectorXd dx;  // 3·#nodes
     double ds = 0.0;
-    // c − bᵀ A⁻¹ b: the GN curvature of the energy along s with x re-optimised (0 when s is
-    // fixed).
+    // c − bᵀ A⁻¹ b: the GN curvature of the energy along s with x re-optimised (also when s
+    // is held).
     double scale_curvature = 0.0;
     double damping = 0.0;  // β actually added to A's diagonal
   };

@@ -285,7 +285,7 @@ class TermLoss {
 
 struct Assembled {
   std::unique_ptr<ceres::Problem> problem;
-  std::vector<ceres::ResidualBlockId> point_ids, contour_ids, internal_ids;
+  std::vector<ceres::ResidualBlockId> point_ids, contour_ids, internal_ids, contact_ids;
 };
 
 ceres::Problem::Options ProblemOptions() {
@@ -332,6 +332,57 @@ class Solver {
     orientation_ = volume < 0 ? -1.0 : 1.0;
     lambda_contour_ = options.lambda_contour > 0 ? options.lambda_contour : preset.lambda_contour;
     lambda_internal_ = options.lambda_internal > 0 ? options.lambda_internal : preset.lambda_internal;
+    use_support_ = options.support && in.support.found && options.lambda_support > 0;
+    if (use_support_) {
+      // Each surface vertex as its combination of nodes (a row of the embedding).
+      const auto& W = model.organ.W;
+      vertex_combination_.resize(W.rows());
+      for (Eigen::Index v = 0; v < W.rows(); ++v) {
+        for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(W, v); it; ++it) {
+          if (it.value() == 0.0) continue;
+          vertex_combination_[v].nodes.push_back(static_cast<int>(it.col()));
+          vertex_combination_[v].weights.push_back(it.value());
+        }
+      }
+    }
+  }
+
+  bool use_support() const { return use_support_; }
+
+  // The contact set: the organ's surface vertices within the band of the lowest one (heights
+  // above the plane in mm at scale s: n·y − s·offset), and the lowest height.
+  struct Contact {
+    std::vector<int> vertices;
+    double gap_mm = 0.0;
+  };
+  // Once frozen (FreezeContact, after the rigid stage) the set is the rigid stage's, plus any
+  // vertex below the plane: a deformable organ could otherwise flatten its bottom onto the
+  // plane, each vertex pulled into the band joining it, and the thickness would no longer hold
+  // the scale.
+  Contact ContactSet(const Eigen::MatrixX3d& X, double s) const {
+    Contact c;
+    if (!use_support_) return c;
+    const Eigen::VectorXd h = model_.organ.Deformed(X) * in_.support.normal - Eigen::VectorXd::Constant(model_.organ.W.rows(), s * in_.support.offset);
+    c.gap_mm = h.minCoeff();
+    if (frozen_contact_.empty()) {
+      for (Eigen::Index v = 0; v < h.size(); ++v)
+        if (h[v] <= c.gap_mm + o_.contact_band_mm) c.vertices.push_back(static_cast<int>(v));
+    } else {
+      std::vector<char> in(h.size(), 0);
+      for (int v : frozen_contact_) in[v] = 1;
+      for (Eigen::Index v = 0; v < h.size(); ++v)
+        if (in[v] || h[v] < 0) c.vertices.push_back(static_cast<int>(v));
+    }
+    return c;
+  }
+  void FreezeContact(const Eigen::MatrixX3d& X, double s) {
+    frozen_contact_.clear();
+    frozen_contact_ = ContactSet(X, s).vertices;
+  }
+  // A point of the plane [SfM units] for the point-to-plane residual s₀ (n·p/s − n·q).
+  Eigen::Vector3d PlanePoint() const { return in_.support.offset * in_.support.normal; }
+  double ContactWeight(const Contact& c) const {
+    return c.vertices.empty() ? 0.0 : o_.lambda_support / static_cast<double>(c.vertices.size());
   }
 
   bool use_points() const { return use_points_; }
@@ -385,6 +436,16 @@ class Solver {
       auto* f = new ceres::AutoDiffCostFunction<RigidContour, 2, 3, 3, 1>(new RigidContour{
           Evaluate(comb, *X), centre, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised});
       a.contour_ids.push_back(a.problem->AddResidualBlock(f, contour_loss.Use(), omega, trans, s));
+    }
+    const Contact contact = ContactSet(*X, *s);
+    TermLoss contact_loss(preset_.point_epsilon_mm2, ContactWeight(contact));
+    if (!contact.vertices.empty()) {
+      const Eigen::MatrixX3d Y = model_.organ.Deformed(*X);
+      for (int v : contact.vertices) {
+        auto* f = new ceres::AutoDiffCostFunction<RigidPointToPlane, 1, 3, 3, 1>(
+            new RigidPointToPlane{Y.row(v).transpose(), centre, in_.support.normal, PlanePoint(), in_.initial_scale});
+        a.contact_ids.push_back(a.problem->AddResidualBlock(f, contact_loss.Use(), omega, trans, s));
+      }
     }
     if (in_.scale_fixed) a.problem->SetParameterBlockConstant(s);
     rec.seconds_assembly = Since(t0);
@@ -451,6 +512,12 @@ class Solver {
       auto f = ContourCost(comb, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised);
       a.contour_ids.push_back(a.problem->AddResidualBlock(f.release(), contour_loss.Use(), blocks_of(comb)));
     }
+    const Contact contact = ContactSet(*X, *s);
+    TermLoss contact_loss(preset_.point_epsilon_mm2, ContactWeight(contact));
+    for (int v : contact.vertices) {
+      auto f = PointToPlaneCost(vertex_combination_[v], in_.support.normal, PlanePoint(), in_.initial_scale);
+      a.contact_ids.push_back(a.problem->AddResidualBlock(f.release(), contact_loss.Use(), blocks_of(vertex_combination_[v])));
+    }
     // E_internal: Ceres' cost is ½ Σ|r|², so the weight 2λ gives λ · (strain energy).
     ceres::LossFunction* internal_loss = new ceres::ScaledLoss(nullptr, 2.0 * lambda, ceres::TAKE_OWNERSHIP);
     std::vector<double*> tb(4);
@@ -490,15 +557,17 @@ class Solver {
     };
     std::vector<Point> points;
     std::vector<Pixel> pixels;
+    std::vector<Point> contacts;  // point-to-plane on the support (n, q: the plane's)
+    double contact_weight = 0.0;
     Weights w;
     bool point_to_point = false;
     int contour_pixels = 0;
   };
   struct Energies {
-    double total = 0.0, point = 0.0, contour = 0.0, internal = 0.0;  // point, contour weighted; internal unweighted
+    double total = 0.0, point = 0.0, contour = 0.0, contact = 0.0, internal = 0.0;  // data terms weighted; internal unweighted
   };
 
-  Linearised Linearise(const Correspondences& c, bool point_to_point) const {
+  Linearised Linearise(const Correspondences& c, bool point_to_point, const Contact& contact) const {
     Linearised l;
     l.w = DataWeights(c);
     l.point_to_point = point_to_point;
@@ -508,6 +577,8 @@ class Solver {
     }
     for (const ContourPoint& p : c.contours) l.pixels.push_back({model_.organ.Combination(p.face, p.bary), p.view, p.c_normalised});
     l.contour_pixels = static_cast<int>(c.contours.size());
+    l.contact_weight = ContactWeight(contact);
+    for (int v : contact.vertices) l.contacts.push_back({vertex_combination_[v], in_.support.normal, PlanePoint()});
     return l;
   }
 
@@ -578,6 +649,17 @@ class Solver {
         }
       }
     }
+    for (const auto& pt : l.contacts) {
+      const Eigen::Vector3d p = reg::Evaluate(pt.comb, X);
+      const double f = s0 * pt.n.dot(p / s - pt.q);
+      const double u = f * f;
+      e.contact += l.contact_weight * (std::sqrt(u + eps_p) - std::sqrt(eps_p));
+      if (ne) {
+        const Eigen::Matrix<double, 1, 3> G = (s0 / s) * pt.n.transpose();
+        Accumulate<1>(ne, pt.comb, G, Eigen::Matrix<double, 1, 1>(f), Eigen::Matrix<double, 1, 1>(-s0 * pt.n.dot(p) / (s * s)),
+                      l.contact_weight * 0.5 / std::sqrt(u + eps_p));
+      }
+    }
     for (const auto& px : l.pixels) {
       const ContourView& v = in_.views[px.view];
       const Eigen::Matrix3d& R = v.camera_from_world.linear();
@@ -618,7 +700,7 @@ class Solver {
     } else {
       e.internal = model_.stvk->Energy(X);
     }
-    e.total = e.point + e.contour + lambda * e.internal;
+    e.total = e.point + e.contour + e.contact + lambda * e.internal;
     return e;
   }
 
@@ -634,7 +716,7 @@ class Solver {
     if (refresh || !linearised_) {
       const Correspondences c = Correspond(*X, *s, Points::kSample);
       rec.seconds_correspondences = c.seconds;
-      linearised_ = std::make_unique<Linearised>(Linearise(c, point_to_point));
+      linearised_ = std::make_unique<Linearised>(Linearise(c, point_to_point, ContactSet(*X, *s)));
     }
     const Linearised& l = *linearised_;
     if (l.w.point == 0 && l.w.contour == 0) {
@@ -644,7 +726,7 @@ class Solver {
     const auto t0 = Clock::now();
     NodeNormalEquations& ne = Equations();
     ne.SetZero();
-    ne.set_scale_free(!in_.scale_fixed);
+    ne.set_scale_free(!in_.scale_fixed && !(o_.hold_scale_after_rigid && use_support_));
     const Energies e0 = EnergyAt(l, *X, *s, lambda, &ne);
     rec.seconds_assembly = Since(t0);
     const auto t1 = Clock::now();
@@ -721,6 +803,11 @@ class Solver {
     st->scale = s;
     st->inverted_tets = InvertedTets(model_, X);
     st->reference_from_model = RigidFit(model_.rest_nodes, X);
+    if (use_support_) {
+      const Contact contact = ContactSet(X, s);
+      st->support_gap_mm = contact.gap_mm;
+      st->contact_vertices = static_cast<int>(contact.vertices.size());
+    }
     if (!rigid || result_->organ_residual_mm.size() == 0) {
       const Eigen::Index nv = model_.organ.rest.V.rows();
       Eigen::VectorXd sum = Eigen::VectorXd::Zero(nv), weight = Eigen::VectorXd::Zero(nv);
@@ -797,7 +884,7 @@ class Solver {
   void RecordDataTerms(Assembled& a, const Correspondences& c, IterationRecord* rec) const {
     rec->e_point = TermCost(*a.problem, a.point_ids);
     rec->e_contour = TermCost(*a.problem, a.contour_ids) / lambda_contour_;
-    rec->total = rec->e_point + lambda_contour_ * rec->e_contour;
+    rec->total = rec->e_point + lambda_contour_ * rec->e_contour + TermCost(*a.problem, a.contact_ids);
     rec->points = static_cast<int>(c.points.size());
     rec->contour_pixels = static_cast<int>(c.contours.size());
     rec->step = last_step_;
@@ -822,6 +909,9 @@ class Solver {
   double lambda_contour_ = 0.0, lambda_internal_ = 0.0;
   double last_step_ = 0.0;
   double orientation_ = 1.0;
+  bool use_support_ = false;
+  std::vector<NodeCombination> vertex_combination_;  // per organ surface vertex (with a support)
+  std::vector<int> frozen_contact_;
   std::unique_ptr<NodeNormalEquations> equations_;
   std::unique_ptr<Linearised> linearised_;
   double scale_curvature_ = 0.0;
@@ -879,6 +969,7 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
     return result;
   }
   // ---- Stiff to flexible.
+  solver.FreezeContact(X, s);
   const double lc = solver.lambda_contour();
   const double reference_data = result.rigid.e_point + lc * result.rigid.e_contour;
   const double s_rigid = s;
@@ -918,6 +1009,15 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
     }
   }
   solver.Finish(X, s, &result.deformable, false);
+  if (options.direct_assembly && !options.ceres_lm && !in.scale_fixed && !result.log.empty()) {
+    // The scale confidence: the energy's curvature along s with x re-optimised (Schur
+    // complement of the last Gauss-Newton system; the assembled system is half the GN Hessian,
+    // so a change Δs raises E by κ Δs²), as the rise of a 1 % change relative to the energy.
+    const double kappa = solver.scale_curvature();
+    result.deformable.scale_curvature = kappa;
+    const double e = result.log.back().total;
+    result.deformable.scale_energy_rise_1pct = e > 0 ? kappa * std::pow(0.01 * s, 2) / e : 0.0;
+  }
   const double data = result.deformable.e_point + lc * result.deformable.e_contour;
   std::string problem = solver.Acceptable(result.deformable, in.initial_scale);
   if (problem.empty() && data > 2.0 * reference_data + 1e-12) {

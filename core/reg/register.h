@@ -28,6 +28,7 @@
 #include "core/base/progress.h"
 #include "core/io/annotations.h"
 #include "core/io/point_cloud.h"
+#include "core/reg/support.h"
 #include "core/reg/model.h"
 
 namespace resectar::reg {
@@ -73,6 +74,17 @@ struct RegisterOptions {
   // Deformable iterations per correspondence search: the matches (face, barycentrics) move with
   // the surface in between, as ICP's inner loop. 1: every iteration.
   int correspondence_interval = 1;
+  // The support plane (support.h) as a contact term, when the input has one: the organ's
+  // surface within `contact_band_mm` of its lowest point held on the plane (two-sided), none
+  // below it; weight λ_support on the mean contact distance [mm] (the cloud term's scale).
+  bool support = true;
+  double lambda_support = 1.0;
+  double contact_band_mm = 0.25;
+  // With a support in use, s stays at the rigid stage's value through the deformable levels:
+  // there the thickness between the seen top and the plane sets it, while a soft FEM can trade
+  // a uniform dilation for s (measured in issue 17's note: 0.35 % vs 0.87 % scale error on the
+  // default phantom). false: s stays free (direct path only; the generic path keeps it free).
+  bool hold_scale_after_rigid = true;
   int max_points = 8000;          // cloud points used (an even subsample; 0 = all)
   double max_contour_distance_px = 60.0;  // contour pixels farther from the silhouette are outliers
   double max_normal_angle_deg = 60.0;     // cloud points whose normal differs more from the surface's are outliers
@@ -104,6 +116,7 @@ struct RegistrationInput {
   double initial_scale = 0.0;                                            // s₀
   Eigen::Isometry3d reference_from_model = Eigen::Isometry3d::Identity();  // M (from the initialisation)
   bool scale_fixed = false;
+  SupportPlane support;  // found = false: no contact term
 };
 
 struct IterationRecord {
@@ -136,6 +149,15 @@ struct RegistrationState {
   ResidualStats residuals;
   double e_point = 0.0, e_contour = 0.0, e_internal = 0.0;  // unweighted, as IterationRecord's
   int inverted_tets = 0;
+  // With a support: the lowest organ point's height above the plane [mm] (negative: inside it)
+  // and how many surface vertices are in contact (within the band).
+  double support_gap_mm = 0.0;
+  int contact_vertices = 0;
+  // The Gauss-Newton curvature of the energy along s with the other unknowns re-optimised
+  // (the Schur complement, normal_equations.h), at the final state: d²E/d(Δs/s)² / 2, and the
+  // energy rise of a 1 % scale change relative to the energy. 0 when s is fixed or unknown.
+  double scale_curvature = 0.0;
+  double scale_energy_rise_1pct = 0.0;
 };
 
 struct RegisterResult {

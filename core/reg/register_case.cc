@@ -45,6 +45,12 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
   set.Int("iterations", o.iterations_per_level, "", "Gauss-Newton iterations per level", base::AtLeast(1));
   set.Int("max-points", o.max_points, "", "cloud points used (even subsample; 0 = all)", base::AtLeast(0));
   set.InverseFlag("rigid", o.deformable, "only the rigid + scale baseline");
+  set.InverseFlag("no-support", o.support,
+                  "no support plane (the contact term that holds the organ's lowest surface on the plane fitted to the cloud around it)");
+  set.InverseFlag("free-scale-deformable", o.hold_scale_after_rigid,
+                  "with a support: let the deformable levels move s too (by default it stays at the rigid stage's)");
+  set.Double("lambda-support", o.lambda_support, "", "weight of the support contact term (mean contact distance, as the cloud term)",
+             {0, 1000});
   set.Flag("ceres-lm", o.ceres_lm, "Ceres' Levenberg-Marquardt instead of Gauss-Newton (comparison)");
   set.InverseFlag("generic-assembly", o.direct_assembly,
                   "the deformable stage through a ceres::Problem per iteration (the older, slower path; comparison)");
@@ -138,6 +144,11 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
   }
   return out;
 }
+
+// A scale confidence below this (the energy rise of a 1 % scale change, relative) is reported
+// as weak. Set between the measured cases (issue 17's note): --terms points on the default
+// phantom (s 10.6 % off) against both terms.
+constexpr double kWeakScaleRise = 1e-3;
 
 json StateJson(const RegistrationState& st) {
   return {{"scale_mm_per_sfm_unit", st.scale},
@@ -280,10 +291,34 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
   }
 }
 
+json SupportJson(const CaseRegisterOptions& options, const SupportPlane& support, const RegistrationState& st) {
+  json j = support.ToJson();
+  j["used"] = options.solver.support && support.found;
+  if (!options.solver.support) j["message"] = "not used (--no-support)";
+  if (support.found && options.solver.support) {
+    j["final_gap_mm"] = st.support_gap_mm;
+    j["contact_vertices"] = st.contact_vertices;
+  }
+  return j;
+}
+
+json ScaleConfidenceJson(const RegistrationState& st, bool fixed) {
+  if (fixed) return {{"status", "fixed"}, {"message", "the scale was fixed (stereo or given)"}};
+  if (!(st.scale_curvature > 0)) return {{"status", "unknown"}, {"message", "not estimated (rigid only, or the generic assembly path)"}};
+  const bool weak = st.scale_energy_rise_1pct < kWeakScaleRise;
+  return {{"status", weak ? "weak" : "ok"},
+          {"curvature", st.scale_curvature},
+          {"energy_rise_1pct", st.scale_energy_rise_1pct},
+          {"weak_below", kWeakScaleRise},
+          {"message", "a 1 % change of s (the rest re-optimised) raises the energy by " +
+                          std::to_string(100 * st.scale_energy_rise_1pct) + " %" +
+                          (weak ? ": the scale is weakly determined by the data" : "")}};
+}
+
 // registration/result.json and rigid/result.json.
 std::pair<json, json> ResultJson(const CaseRegisterOptions& options, const RegistrationPreset& preset,
                                  const io::InitAnnotations& init, const InitResult& ir, bool fixed, const RegisterResult& r,
-                                 const json& levels) {
+                                 const json& levels, const SupportPlane& support) {
   const double lc = options.solver.lambda_contour > 0 ? options.solver.lambda_contour : preset.lambda_contour;
   const double li = options.solver.lambda_internal > 0 ? options.solver.lambda_internal : preset.lambda_internal;
   const bool deformable = r.deformable.nodes.rows() > 0;
@@ -311,6 +346,8 @@ std::pair<json, json> ResultJson(const CaseRegisterOptions& options, const Regis
               {"scale_mm_per_sfm_unit", final_state.scale},
               {"reference_from_model", io::TransformJson(final_state.reference_from_model)},
               {"surfaces", {{"organ", "organ.vtp"}, {"fem", "fem.vtu"}, {"fem_rest", "fem_rest.vtu"}}},
+              {"support", SupportJson(options, support, final_state)},
+              {"scale_confidence", ScaleConfidenceJson(final_state, fixed)},
               {"seconds", {{"correspondences", r.seconds_correspondences}, {"assembly", r.seconds_assembly},
                            {"solve", r.seconds_solve}, {"total", r.seconds_total}, {"per_level", levels}}}};
   json rigid_res = {{"schema_version", 1}, {"status", r.rigid_ok ? "ok" : "failed"}, {"mode", "rigid"},
@@ -327,7 +364,8 @@ std::pair<json, json> ResultJson(const CaseRegisterOptions& options, const Regis
 io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationContext& ctx, const Eigen::Matrix3d& K,
                               int width, int height, const CaseRegisterOptions& options,
                               const std::function<const recon::KeyframeRecord&(int, const std::string&)>& pose_of,
-                              const std::function<void(const std::string&)>& log, CaseRegisterResult* out) {
+                              const std::function<void(const std::string&)>& log, CaseRegisterResult* out,
+                              io::PointCloud* dense_cloud) {
   CaseRegisterResult& result = *out;
   const fs::path ann = case_dir / "annotations";
   const fs::path dense = case_dir / "cloud" / "dense.ply", organ_ply = case_dir / "cloud" / "organ.ply";
@@ -338,6 +376,7 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
   const bool have_crop = fs::exists(ann / "crop.json");
   if (fs::exists(organ_ply) && NewerThan(organ_ply, dense) && (!have_crop || NewerThan(organ_ply, ann / "crop.json"))) {
     cloud = io::ReadPointCloud(organ_ply);
+    *dense_cloud = io::ReadPointCloud(dense);
     log("using " + organ_ply.string() + " (newer than the dense cloud and the lasso)");
   } else if (have_crop) {
     const io::CropAnnotations crop = io::ReadCrop(ann / "crop.json", ctx);
@@ -346,7 +385,8 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
       const auto& k = pose_of(l.frame, (ann / "crop.json").string() + ": a lasso");
       views.push_back({k.frame, K, width, height, k.camera_from_world});
     }
-    const io::PointCloud all = io::ReadPointCloud(dense);
+    *dense_cloud = io::ReadPointCloud(dense);
+    const io::PointCloud& all = *dense_cloud;
     cloud = recon::CropCloud(all, crop, views);
     result.metrics["cloud_points_dense"] = all.size();
     if (cloud.size() > 0) {
@@ -356,6 +396,7 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
     result.inputs.push_back("annotations/crop.json");
   } else {
     cloud = io::ReadPointCloud(dense);
+    *dense_cloud = cloud;
     result.warnings.push_back("no annotations/crop.json: the whole dense cloud is used (the robust point term must handle "
                               "every non-organ point)");
   }
@@ -493,7 +534,8 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
 
   // ---- The cloud, cropped with the lasso (cloud/organ.ply; an organ.ply newer than its inputs
   // is taken as it is, as the operator may have cropped it by hand).
-  const io::PointCloud cloud = LoadOrganCloud(case_dir, ctx, K, width, height, options, pose_of, log, &result);
+  io::PointCloud dense_cloud;
+  const io::PointCloud cloud = LoadOrganCloud(case_dir, ctx, K, width, height, options, pose_of, log, &result, &dense_cloud);
 
   // ---- Contour fragments: the strokes snapped to edges, saved beside them.
   progress.Report(0.05, "snapping contour strokes");
@@ -547,6 +589,20 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   input.reference_from_model = ir.scaledworld_from_model;
   input.scale_fixed = fixed;
 
+  // ---- The support under the organ (support.h), from the cloud points off it.
+  if (options.solver.support) {
+    progress.Report(0.11, "fitting the support plane");
+    geometry::TriMesh posed = model.organ.rest;
+    posed.V = (ir.scaledworld_from_model * model.organ.rest.V.transpose()).transpose();
+    input.support = FitSupportPlane(dense_cloud, posed, ir.scale);
+    log(input.support.message);
+    if (!input.support.found) {
+      result.warnings.push_back(input.support.message + "; registering without the contact term (the scale rests on the "
+                                "contours and the cloud alone)");
+    }
+  }
+  mt["support_found"] = input.support.found;
+
   // ---- The registration.
   const RegisterResult r = Register(model, input, preset, options.solver, progress.Sub(0.12, 0.9));
   for (const auto& it : r.log) {
@@ -556,6 +612,15 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     log(line.str());
   }
   const json levels = AddRegistrationMetrics(r, &mt);
+  if (r.ok && r.deformable.nodes.rows() > 0) {
+    mt["scale_energy_rise_1pct"] = r.deformable.scale_energy_rise_1pct;
+    if (input.support.found && options.solver.support) mt["support_gap_mm"] = r.deformable.support_gap_mm;
+    if (r.deformable.scale_curvature > 0 && r.deformable.scale_energy_rise_1pct < kWeakScaleRise) {
+      result.warnings.push_back("the scale is weakly determined: a 1 % change of s raises the energy by only " +
+                                std::to_string(100 * r.deformable.scale_energy_rise_1pct) +
+                                " % (registration/result.json scale_confidence); add contours, a support in view or a stereo scale");
+    }
+  }
   if (!r.ok) {
     result.message = r.message;
     return result;
@@ -575,7 +640,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   mt["displacement_max_mm"] = WriteDeformedFem(case_dir, final_state, stage);
   WriteCheckImages(case_dir, model, final_state, r.rigid, contours, init, K, width, height, pose_of, stage);
   WriteIterationLog(r.log, stage / "iterations.csv");
-  const auto [res, rigid_res] = ResultJson(options, preset, init, ir, fixed, r, levels);
+  const auto [res, rigid_res] = ResultJson(options, preset, init, ir, fixed, r, levels, input.support);
   base::WriteFileAtomic(stage / "result.json", res.dump(1) + "\n");
   base::WriteFileAtomic(stage / "rigid" / "result.json", rigid_res.dump(1) + "\n");
   progress.ThrowIfCancelled();

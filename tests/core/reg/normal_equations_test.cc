@@ -94,6 +94,10 @@ TEST(NodeNormalEquations, AFixedScaleSolvesTheNodeBlockAlone) {
   const Eigen::VectorXd ref = d.M.topLeftCorner(3 * n, 3 * n).ldlt().solve(-d.g.head(3 * n));
   EXPECT_LT((sol.dx - ref).norm(), 1e-8 * ref.norm());
   EXPECT_EQ(sol.ds, 0.0);
+  // The curvature along s is still reported (the scale confidence of a held scale).
+  const Eigen::MatrixXd A = d.M.topLeftCorner(3 * n, 3 * n);
+  const Eigen::VectorXd b = d.M.col(3 * n).head(3 * n);
+  EXPECT_NEAR(sol.scale_curvature, d.M(3 * n, 3 * n) - b.dot(A.ldlt().solve(b)), 1e-6);
 }
 
 TEST(NodeNormalEquations, ASingularSystemIsDampedAndAPairOutsideThePatternThrows) {

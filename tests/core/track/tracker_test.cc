@@ -62,11 +62,11 @@ TEST(Tracker, FollowsTheOrganAndRecoversAfterTheBlackout) {
     views.push_back({Undistorted(img, calibration.left), exploration[f].camera_from_scene});
   }
   TrackerOptions to;
-  // The surroundings as the SfM points would give them: the phantom's tray is the plane z = −0.5
+  // The surroundings as the SfM points would give them: the phantom's tray is the plane z = −0.05
   // of the scene (sampled every 0.5 mm around the organ).
   std::vector<Eigen::Vector3d> tray;
   for (double x = -150; x <= 150; x += 0.5)
-    for (double y = -150; y <= 150; y += 0.5) tray.emplace_back(x, y, -0.5);
+    for (double y = -150; y <= 150; y += 0.5) tray.emplace_back(x, y, -0.05);
   Tracker tracker(BuildFeatureDatabase(views, calibration.left.K, organ, tray), calibration.left, to);
   ASSERT_GT(tracker.database().size(), 500);
   {
