@@ -27,6 +27,7 @@ add_executable(resectar_unit_tests
   core/reg/model_test.cc
   core/reg/gauss_newton_test.cc
   core/reg/normal_equations_test.cc
+  core/reg/support_test.cc
   core/reg/terms_test.cc
   core/reg/register_test.cc
   core/track/hamming_test.cc

@@ -82,10 +82,51 @@ bool NewerThan(const fs::path& a, const fs::path& b) {
 // strokes (thin red) and their snapped fragments (yellow).
 // The rigid baseline is seen through its own scale: each result's reference frame is the SfM
 // world scaled by that result's s.
+// The support plane in the reference frame [mm]: n·y = offset_mm on it.
+struct SupportInReference {
+  bool found = false;
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();
+  double offset_mm = 0.0;
+};
+
+// The contact line: where the organ's surface is kContactLineMm above the support plane (the
+// level curve of the height on each face); the parts the camera sees thick, those behind the
+// organ (usually all of it: the organ hides where it rests) thin, seen through as the tumours.
+constexpr double kContactLineMm = 1.0;
+void DrawContactLine(cv::Mat* out, const geometry::TriMesh& organ, const SupportInReference& support,
+                     const Eigen::Isometry3d& camera_from_reference, const geometry::PinholeCamera& cam,
+                     const geometry::RenderBuffers& depth) {
+  const Eigen::VectorXd h = (organ.V * support.normal).array() - support.offset_mm - kContactLineMm;
+  // 0: not drawable (behind the camera or out of the image), 1: hidden, 2: seen.
+  auto project = [&](const Eigen::Vector3d& y, cv::Point2d* px) {
+    const Eigen::Vector3d c = camera_from_reference * y;
+    if (c.z() <= 1e-6) return 0;
+    const Eigen::Vector2d u = cam.Project(c);
+    *px = cv::Point2d(u.x(), u.y());
+    const int x = static_cast<int>(std::lround(px->x)), yy = static_cast<int>(std::lround(px->y));
+    if (x < 0 || yy < 0 || x >= cam.width || yy >= cam.height) return 0;
+    const float d = depth.depth[static_cast<std::size_t>(yy) * cam.width + x];
+    return !std::isfinite(d) || c.z() <= d + 1.0 ? 2 : 1;  // 1 mm of slack for the line on the surface
+  };
+  for (Eigen::Index f = 0; f < organ.F.rows(); ++f) {
+    std::vector<Eigen::Vector3d> cross;
+    for (int k = 0; k < 3; ++k) {
+      const int a = organ.F(f, k), b = organ.F(f, (k + 1) % 3);
+      if ((h[a] < 0) == (h[b] < 0)) continue;
+      const double t = h[a] / (h[a] - h[b]);
+      cross.push_back((1 - t) * organ.V.row(a).transpose() + t * organ.V.row(b).transpose());
+    }
+    if (cross.size() != 2) continue;
+    cv::Point2d p, q;
+    const int a = project(cross[0], &p), b = project(cross[1], &q);
+    if (a && b) cv::line(*out, p, q, cv::Scalar(255, 255, 0), a == 2 && b == 2 ? 2 : 1, cv::LINE_AA);
+  }
+}
+
 cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, const std::vector<geometry::TriMesh>& tumours,
                    const Eigen::Isometry3d& camera_from_reference, const geometry::TriMesh& rigid_organ,
                    const Eigen::Isometry3d& camera_from_rigid_reference, const geometry::PinholeCamera& cam,
-                   const io::ContourKeyframe* contours, const CheckLayers& layers) {
+                   const io::ContourKeyframe* contours, const CheckLayers& layers, const SupportInReference& support) {
   cv::Mat out = keyframe.clone();
   geometry::RasterOptions ro;
   ro.cull_back_faces = true;
@@ -131,11 +172,17 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
     if (layers.fragments)
       for (const auto& f : contours->fragments) draw(f, cv::Scalar(0, 230, 255), 2);
   }
+  if (layers.support && support.found) {
+    geometry::RenderBuffers b;
+    geometry::Rasterize(organ, camera_from_reference, cam, &b, ro);
+    DrawContactLine(&out, organ, support, camera_from_reference, cam, b);
+  }
   if (!layers.legend) return out;
-  const std::vector<std::pair<std::string, cv::Scalar>> legend = {
+  std::vector<std::pair<std::string, cv::Scalar>> legend = {
       {"registered organ", cv::Scalar(60, 230, 60)}, {"rigid baseline", cv::Scalar(255, 140, 0)},
       {"tumours", cv::Scalar(200, 40, 220)},         {"contour fragments", cv::Scalar(0, 230, 255)},
       {"strokes", cv::Scalar(40, 40, 230)}};
+  if (layers.support && support.found) legend.push_back({"support contact line (1 mm up)", cv::Scalar(255, 255, 0)});
   int y = 24;
   for (const auto& [text, colour] : legend) {
     cv::putText(out, text, cv::Point(12, y), cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
@@ -262,7 +309,7 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
                       const RegistrationState& rigid, const io::ContourAnnotations& contours,
                       const io::InitAnnotations& init, const Eigen::Matrix3d& K, int width, int height,
                       const std::function<const recon::KeyframeRecord&(int, const std::string&)>& pose_of,
-                      const fs::path& stage) {
+                      const fs::path& stage, const SupportInReference& support) {
   geometry::TriMesh organ = model.organ.rest, rigid_organ = model.organ.rest;
   organ.V = model.organ.Deformed(final_state.nodes);
   rigid_organ.V = model.organ.Deformed(rigid.nodes);
@@ -284,7 +331,7 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
     rigid_pose.translation() *= rigid.scale;
     char name[48];
     std::snprintf(name, sizeof(name), "check_%06d.png", frame);
-    const cv::Mat img = CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, CheckLayers());
+    const cv::Mat img = CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, CheckLayers(), support);
     std::vector<unsigned char> png;
     cv::imencode(".png", img, png);
     base::WriteFileAtomic(stage / name, std::string(png.begin(), png.end()));
@@ -638,7 +685,11 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   WriteSurfaces(model, stage / "rigid", r.rigid.nodes, nullptr);
   WriteRings(case_dir, manifest, model, final_state, stage, progress, &result.warnings, &mt);
   mt["displacement_max_mm"] = WriteDeformedFem(case_dir, final_state, stage);
-  WriteCheckImages(case_dir, model, final_state, r.rigid, contours, init, K, width, height, pose_of, stage);
+  SupportInReference support_ref;
+  if (input.support.found && options.solver.support) {
+    support_ref = {true, input.support.normal, input.support.offset * final_state.scale};
+  }
+  WriteCheckImages(case_dir, model, final_state, r.rigid, contours, init, K, width, height, pose_of, stage, support_ref);
   WriteIterationLog(r.log, stage / "iterations.csv");
   const auto [res, rigid_res] = ResultJson(options, preset, init, ir, fixed, r, levels, input.support);
   base::WriteFileAtomic(stage / "result.json", res.dump(1) + "\n");
@@ -699,7 +750,18 @@ cv::Mat DrawCheckImage(const fs::path& case_dir, int frame, const CheckLayers& l
   Eigen::Isometry3d pose = k->camera_from_world, rigid_pose = k->camera_from_world;
   pose.translation() *= final_reg.scale;
   rigid_pose.translation() *= rigid_reg.scale;
-  return CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, layers);
+  // The support plane as registered (result.json's support, in SfM units, scaled by s).
+  SupportInReference support;
+  const json res = json::parse(base::ReadFileBytes(case_dir / "registration" / "result.json"), nullptr, false);
+  if (res.is_object() && res.contains("support") && res["support"].value("used", false) && res["support"].contains("normal")) {
+    const json& sj = res["support"];
+    const json& n = sj["normal"];
+    if (n.is_array() && n.size() == 3 && sj.contains("offset_sfm") && sj["offset_sfm"].is_number()) {
+      support = {true, Eigen::Vector3d(n[0].get<double>(), n[1].get<double>(), n[2].get<double>()).normalized(),
+                 sj["offset_sfm"].get<double>() * final_reg.scale};
+    }
+  }
+  return CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, layers, support);
 }
 
 RegistrationRecord ReadRegistration(const fs::path& case_dir, bool rigid) {

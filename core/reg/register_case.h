@@ -66,6 +66,7 @@ struct CheckLayers {
   bool tumours = true;    // magenta, seen through the organ
   bool strokes = true;    // the operator's strokes (thin red)
   bool fragments = true;  // their snapped contour fragments (yellow)
+  bool support = true;    // the support plane's contact line on the organ (cyan), when registered with one
   bool legend = true;
 };
 // The keyframes that have check images: every contour keyframe and the initialisation's.
