@@ -1,6 +1,9 @@
 #include "core/reg/correspondences.h"
 
 #include <cmath>
+#include <limits>
+
+#include <cmath>
 
 #include <opencv2/imgproc.hpp>
 
@@ -21,22 +24,58 @@ std::vector<ContourMatch> MatchContours(const geometry::TriMesh& mesh, const Eig
   }
   std::vector<ContourMatch> out;
   if (boundary.empty()) return out;
-  // Nearest boundary pixel for every pixel at once: a distance transform whose labels name the
-  // zero (boundary) pixels.
-  cv::Mat src(camera.height, camera.width, CV_8U, cv::Scalar(255));
-  for (const auto& p : boundary) src.at<unsigned char>(p.y(), p.x()) = 0;
-  cv::Mat dist, labels;
-  cv::distanceTransform(src, dist, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
-  std::vector<Eigen::Vector2i> of_label(boundary.size() + 1, Eigen::Vector2i(-1, -1));
-  for (const auto& p : boundary) of_label[labels.at<int>(p.y(), p.x())] = p;
+  // The nearest boundary pixel of each contour pixel, exactly, through a grid of buckets of
+  // boundary pixels searched in rings out to max_distance_px. (A distance transform of the
+  // whole image, OpenCV's labelled one, did the same for every pixel and cost 8 % of the
+  // registration; a contour keyframe has only about a thousand contour pixels.)
+  constexpr int kCell = 16;
+  const int gw = (camera.width + kCell - 1) / kCell, gh = (camera.height + kCell - 1) / kCell;
+  std::vector<int> start(static_cast<std::size_t>(gw) * gh + 1, 0), order(boundary.size());
+  for (const auto& p : boundary) ++start[static_cast<std::size_t>(p.y() / kCell) * gw + p.x() / kCell + 1];
+  for (std::size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
+  {
+    std::vector<int> fill(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < boundary.size(); ++i) {
+      order[fill[static_cast<std::size_t>(boundary[i].y() / kCell) * gw + boundary[i].x() / kCell]++] = static_cast<int>(i);
+    }
+  }
+  const int max_ring = static_cast<int>(std::ceil(max_distance_px / kCell)) + 1;
+  auto nearest = [&](const Eigen::Vector2d& c) {
+    const int cx = static_cast<int>(c.x()) / kCell, cy = static_cast<int>(c.y()) / kCell;
+    int best = -1;
+    double best_d2 = std::numeric_limits<double>::infinity();
+    for (int ring = 0; ring <= max_ring; ++ring) {
+      // Every cell at Chebyshev distance `ring`; once a hit is nearer than the ring's inner
+      // edge, no farther ring can hold a nearer one.
+      if (best >= 0 && std::sqrt(best_d2) <= (ring - 1) * kCell) break;
+      for (int gy = cy - ring; gy <= cy + ring; ++gy) {
+        if (gy < 0 || gy >= gh) continue;
+        const bool edge_row = gy == cy - ring || gy == cy + ring;
+        for (int gx = cx - ring; gx <= cx + ring; gx += edge_row ? 1 : 2 * ring) {
+          if (gx >= 0 && gx < gw) {
+            const std::size_t cell = static_cast<std::size_t>(gy) * gw + gx;
+            for (int k = start[cell]; k < start[cell + 1]; ++k) {
+              const Eigen::Vector2i& p = boundary[order[k]];
+              const double d2 = (Eigen::Vector2d(p.x(), p.y()) - c).squaredNorm();
+              if (d2 < best_d2) {
+                best_d2 = d2;
+                best = order[k];
+              }
+            }
+          }
+          if (ring == 0) break;
+        }
+      }
+    }
+    return best;
+  };
   for (const auto& fragment : fragments) {
     for (const Eigen::Vector2d& c : fragment) {
       const int x = static_cast<int>(std::lround(c.x())), y = static_cast<int>(std::lround(c.y()));
       if (x < 0 || y < 0 || x >= camera.width || y >= camera.height) continue;
-      const int label = labels.at<int>(y, x);
-      if (label <= 0 || label >= static_cast<int>(of_label.size())) continue;
-      const Eigen::Vector2i s = of_label[label];
-      if (s.x() < 0) continue;
+      const int nb = nearest(c);
+      if (nb < 0) continue;
+      const Eigen::Vector2i s = boundary[nb];
       const double d = (Eigen::Vector2d(s.x(), s.y()) - c).norm();
       if (d > max_distance_px) continue;
       ContourMatch m;

@@ -101,10 +101,101 @@ void NodeNormalEquations::AddBlock(int a, int b, const Eigen::Matrix3d& B) {
   }
 }
 
-NodeNormalEquations::Solution NodeNormalEquations::Solve(double damping) {
+// y = (A + βI) x with A's upper triangle in CSC.
+void NodeNormalEquations::Multiply(const Eigen::VectorXd& x, double beta, Eigen::VectorXd* y) const {
+  const int n = 3 * num_nodes_;
+  y->noalias() = beta * x;
+  for (int j = 0; j < n; ++j) {
+    double acc = 0.0;
+    const double xj = x[j];
+    for (int k = p_[j]; k < p_[j + 1]; ++k) {
+      const int i = i_[k];
+      const double v = x_[k];
+      if (i == j) {
+        acc += v * xj;
+      } else {
+        acc += v * x[i];
+        (*y)[i] += v * xj;
+      }
+    }
+    (*y)[j] += acc;
+  }
+}
+
+// Preconditioned conjugate gradients on (A + βI) u = r, the preconditioner the last factor (of
+// an earlier A): Eigen's ConjugateGradient wants its preconditioner as an Eigen class, which
+// CHOLMOD's factor is not, so the loop is written out (it is the textbook one).
+bool NodeNormalEquations::Pcg(const Eigen::VectorXd& rhs, double beta, double tolerance, int max_iterations,
+                              Eigen::VectorXd* u, int* iterations) {
+  const int n = 3 * num_nodes_;
+  cholmod_common& cm = chol_->common;
+  cholmod_dense* z_c = cholmod_zeros(static_cast<std::size_t>(n), 1, CHOLMOD_REAL, &cm);
+  auto precondition = [&](const Eigen::VectorXd& r, Eigen::VectorXd* z) {
+    std::copy(r.data(), r.data() + n, static_cast<double*>(z_c->x));
+    cholmod_dense* sol = cholmod_solve(CHOLMOD_A, chol_->L, z_c, &cm);
+    if (!sol) return false;
+    *z = Eigen::Map<const Eigen::VectorXd>(static_cast<const double*>(sol->x), n);
+    cholmod_free_dense(&sol, &cm);
+    return true;
+  };
+  u->setZero(n);
+  Eigen::VectorXd r = rhs, z(n), d(n), Ad(n);
+  const double norm_rhs = rhs.norm();
+  bool ok = norm_rhs == 0.0;
+  *iterations = 0;
+  if (!ok && precondition(r, &z)) {
+    d = z;
+    double rz = r.dot(z);
+    for (int it = 0; it < max_iterations; ++it) {
+      Multiply(d, beta, &Ad);
+      const double dAd = d.dot(Ad);
+      if (!(dAd > 0)) break;
+      const double alpha = rz / dAd;
+      *u += alpha * d;
+      r -= alpha * Ad;
+      *iterations = it + 1;
+      if (r.norm() <= tolerance * norm_rhs) {
+        ok = true;
+        break;
+      }
+      if (!precondition(r, &z)) break;
+      const double rz_next = r.dot(z);
+      d = z + (rz_next / rz) * d;
+      rz = rz_next;
+    }
+  }
+  cholmod_free_dense(&z_c, &cm);
+  return ok && u->allFinite();
+}
+
+NodeNormalEquations::Solution NodeNormalEquations::Solve(double damping, bool refactor) {
   const auto t0 = std::chrono::steady_clock::now();
   Solution out;
   const int n = 3 * num_nodes_;
+  if (!refactor && factored_) {
+    // The last factor as a preconditioner for this A (the same pattern, nearby values).
+    double max_diag = 1e-30;
+    for (int j = 0; j < n; ++j) max_diag = std::max(max_diag, x_[p_[j + 1] - 1]);
+    const double beta = std::max(damping, 1e-15) * max_diag;
+    Eigen::VectorXd u, w;
+    int iu = 0, iw = 0;
+    if (Pcg(-g_, beta, pcg_tolerance_, pcg_max_iterations_, &u, &iu) && Pcg(b_, beta, pcg_tolerance_, pcg_max_iterations_, &w, &iw)) {
+      out.dx = u;
+      const double schur = c_ - b_.dot(w);
+      out.scale_curvature = schur;
+      if (scale_free_ && schur > 1e-300) {
+        out.ds = (-gs_ - b_.dot(u)) / schur;
+        out.dx -= out.ds * w;
+      }
+      out.damping = beta;
+      out.cg_iterations = iu + iw;
+      out.ok = out.dx.allFinite() && std::isfinite(out.ds);
+      seconds_factorise_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      if (out.ok) return out;
+      out = Solution();
+    }
+    // Not converged: factorise this A.
+  }
   cholmod_common& cm = chol_->common;
   cholmod_sparse A{};
   A.nrow = static_cast<std::size_t>(n);
@@ -144,6 +235,7 @@ NodeNormalEquations::Solution NodeNormalEquations::Solve(double damping) {
       beta[0] *= 10.0;
     }
   }
+  factored_ = factored;
   if (!factored) return out;
   out.damping = beta[0];
   // Two right-hand sides: −g_x and the border b.

@@ -54,15 +54,24 @@ class NodeNormalEquations {
     // is held).
     double scale_curvature = 0.0;
     double damping = 0.0;  // β actually added to A's diagonal
+    int cg_iterations = 0;  // 0: solved by a new factorisation
   };
   // Solves with β = damping · max diag(A) added to A's diagonal (raised tenfold until A
-  // factorises, at most 6 times).
-  Solution Solve(double damping = 1e-9);
+  // factorises, at most 6 times). refactor = false: preconditioned conjugate gradients with the
+  // last factor (of an earlier A on the same pattern) as the preconditioner, to a relative
+  // residual of pcg_tolerance in at most pcg_max_iterations, else a new factorisation.
+  Solution Solve(double damping = 1e-9, bool refactor = true);
+  void set_pcg(double tolerance, int max_iterations) {
+    pcg_tolerance_ = tolerance;
+    pcg_max_iterations_ = max_iterations;
+  }
   double seconds_factorise() const { return seconds_factorise_; }
 
  private:
   int Position(int a, int b) const;  // index of block row a (a ≤ b) in block column b, −1 when absent
   double* Entry(int a, int b, int r, int c);  // a ≤ b
+  void Multiply(const Eigen::VectorXd& x, double beta, Eigen::VectorXd* y) const;
+  bool Pcg(const Eigen::VectorXd& rhs, double beta, double tolerance, int max_iterations, Eigen::VectorXd* u, int* iterations);
 
   int num_nodes_;
   std::vector<std::vector<int>> rows_;  // per block column b: the block rows a ≤ b, ascending
@@ -73,6 +82,9 @@ class NodeNormalEquations {
   double c_ = 0.0, gs_ = 0.0;
   bool scale_free_ = true;
   double seconds_factorise_ = 0.0;
+  bool factored_ = false;
+  double pcg_tolerance_ = 1e-3;
+  int pcg_max_iterations_ = 25;
   struct Cholmod;
   std::unique_ptr<Cholmod> chol_;
 };

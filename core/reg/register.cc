@@ -74,7 +74,7 @@ bool RegisterOptions::Check() const {
   RESECTAR_CHECK_OPTION(fixed_scale >= 0 && lambda_contour >= 0 && lambda_internal >= 0);
   RESECTAR_CHECK_OPTION(levels >= 1 && levels <= 12);
   RESECTAR_CHECK_OPTION(iterations_per_level >= 1 && final_iterations >= 1 && rigid_iterations >= 1);
-  RESECTAR_CHECK_OPTION(max_points >= 0 && max_contour_distance_px > 0 && tolerance >= 0);
+  RESECTAR_CHECK_OPTION(max_points >= 0 && finish_points >= 0 && max_contour_distance_px > 0 && tolerance >= 0);
   RESECTAR_CHECK_OPTION(correspondence_interval >= 1);
   RESECTAR_CHECK_OPTION(max_normal_angle_deg > 0 && max_normal_angle_deg <= 180);
   RESECTAR_CHECK_OPTION(max_median_point_mm > 0 && max_median_contour_px > 0);
@@ -320,8 +320,10 @@ class Solver {
     // Seven unknowns need fewer points: the rigid stage uses a quarter of them.
     const int mr = std::min(m, std::max(500, m / 4));
     for (int k = 0; k < mr; ++k) rigid_sample_.push_back(static_cast<int>(static_cast<long long>(k) * n / mr));
-    all_.resize(n);
-    for (int k = 0; k < n; ++k) all_[k] = k;
+    // The final residual statistics and the residual map: an even subsample of at most
+    // options.finish_points (0: every point).
+    const int mf = options.finish_points > 0 ? std::min(options.finish_points, n) : n;
+    for (int k = 0; k < mf; ++k) all_.push_back(static_cast<int>(static_cast<long long>(k) * n / mf));
     // Outward face normals: the model's surfaces are oriented outward by prepare; a mesh with
     // negative volume is inward and its normals are flipped.
     double volume = 0.0;
@@ -734,7 +736,9 @@ class Solver {
       result_->message = "the energy is not defined at the current state (level " + std::to_string(level) + ")";
       return false;
     }
-    const NodeNormalEquations::Solution sol = ne.Solve();
+    // A new factorisation at a level's first iteration (λ_internal changed); later ones reuse
+    // it as the preconditioner of conjugate gradients (normal_equations.h).
+    const NodeNormalEquations::Solution sol = ne.Solve(1e-9, iteration == 0 || !o_.reuse_factor);
     if (!sol.ok) {
       result_->message = "the Gauss-Newton system is singular (level " + std::to_string(level) + ")";
       return false;

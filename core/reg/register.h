@@ -74,6 +74,9 @@ struct RegisterOptions {
   // Deformable iterations per correspondence search: the matches (face, barycentrics) move with
   // the surface in between, as ICP's inner loop. 1: every iteration.
   int correspondence_interval = 1;
+  // Direct path: within a level, the level's first factorisation preconditions conjugate
+  // gradients for the later iterations (false: a new factorisation every iteration).
+  bool reuse_factor = true;
   // The support plane (support.h) as a contact term, when the input has one: the organ's
   // surface within `contact_band_mm` of its lowest point held on the plane (two-sided), none
   // below it; weight λ_support on the mean contact distance [mm] (the cloud term's scale).
@@ -86,6 +89,10 @@ struct RegisterOptions {
   // default phantom). false: s stays free (direct path only; the generic path keeps it free).
   bool hold_scale_after_rigid = true;
   int max_points = 8000;          // cloud points used (an even subsample; 0 = all)
+  // Cloud points of the final residual statistics and the per-vertex residual map (an even
+  // subsample; 0 = all): the whole cropped cloud (137k points on the default phantom) took
+  // 0.9 s per state for figures a 30k sample gives within 1 % (issue 17's note).
+  int finish_points = 30000;
   double max_contour_distance_px = 60.0;  // contour pixels farther from the silhouette are outliers
   double max_normal_angle_deg = 60.0;     // cloud points whose normal differs more from the surface's are outliers
   double tolerance = 2e-3;        // a level ends when an iteration improves the energy by less than this (relative)

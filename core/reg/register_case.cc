@@ -44,6 +44,8 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
   set.Int("levels", o.levels, "", "stiff-to-flexible levels", {1, 12});
   set.Int("iterations", o.iterations_per_level, "", "Gauss-Newton iterations per level", base::AtLeast(1));
   set.Int("max-points", o.max_points, "", "cloud points used (even subsample; 0 = all)", base::AtLeast(0));
+  set.Int("finish-points", o.finish_points, "", "cloud points of the final residual statistics and residual map (even subsample; 0 = all)",
+          base::AtLeast(0));
   set.InverseFlag("rigid", o.deformable, "only the rigid + scale baseline");
   set.InverseFlag("no-support", o.support,
                   "no support plane (the contact term that holds the organ's lowest surface on the plane fitted to the cloud around it)");
@@ -54,6 +56,9 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
   set.Flag("ceres-lm", o.ceres_lm, "Ceres' Levenberg-Marquardt instead of Gauss-Newton (comparison)");
   set.InverseFlag("generic-assembly", o.direct_assembly,
                   "the deformable stage through a ceres::Problem per iteration (the older, slower path; comparison)");
+  set.InverseFlag("refactor-every-iteration", o.reuse_factor,
+                  "factorise the Gauss-Newton system at every iteration (default: once per level, then conjugate gradients "
+                  "preconditioned by that factor)");
   set.Int("correspondence-interval", o.correspondence_interval, "",
           "deformable iterations per correspondence search (1: every iteration)", {1, 50});
   set.Double("max-median-mm", o.max_median_point_mm, "mm", "fail when the median cloud distance exceeds this",
@@ -531,9 +536,17 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     if (log_line) log_line(s);
   };
   CaseRegisterResult result;
+  // Wall time per phase (reports/register.json seconds_phases, the benchmark's split).
+  auto t_phase = t_start;
+  auto phase = [&](const char* name) {
+    const auto now = std::chrono::steady_clock::now();
+    result.metrics["seconds_phases"][name] = std::chrono::duration<double>(now - t_phase).count();
+    t_phase = now;
+  };
   const io::CaseManifest manifest = io::LoadCase(case_dir);
   progress.Report(0.0, "reading the model");
   const RegistrationModel model = LoadRegistrationModel(case_dir);
+  phase("model");
   const RegistrationPreset preset = LoadRegistrationPreset(options.solver.preset.empty() ? model.organ_type : options.solver.preset);
   result.inputs = {"model/model.json", "model/fem.vtu", "model/organ.vtp"};
 
@@ -585,6 +598,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   const io::PointCloud cloud = LoadOrganCloud(case_dir, ctx, K, width, height, options, pose_of, log, &result, &dense_cloud);
 
   // ---- Contour fragments: the strokes snapped to edges, saved beside them.
+  phase("keyframes_and_cloud");
   progress.Report(0.05, "snapping contour strokes");
   RegistrationInput input;
   input.K = K;
@@ -596,6 +610,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   result.metrics["contour_fragment_pixels"] = fragment_pixels;
 
   // ---- Initialisation.
+  phase("contours");
   progress.Report(0.1, "initialising (PnP + scale)");
   const auto& k1 = pose_of(init.frame, (ann / "init.json").string());
   const bool fixed = options.solver.scale == ScaleMode::kFixed || (options.solver.scale == ScaleMode::kAuto && stereo_scale > 0);
@@ -636,6 +651,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   input.reference_from_model = ir.scaledworld_from_model;
   input.scale_fixed = fixed;
 
+  phase("initialisation");
   // ---- The support under the organ (support.h), from the cloud points off it.
   if (options.solver.support) {
     progress.Report(0.11, "fitting the support plane");
@@ -649,6 +665,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     }
   }
   mt["support_found"] = input.support.found;
+  phase("support");
 
   // ---- The registration.
   const RegisterResult r = Register(model, input, preset, options.solver, progress.Sub(0.12, 0.9));
@@ -658,6 +675,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
          << it.e_point << ", contour " << it.e_contour << ", internal " << it.e_internal << "), α " << it.step << ", s " << it.scale;
     log(line.str());
   }
+  phase("solver");
   const json levels = AddRegistrationMetrics(r, &mt);
   if (r.ok && r.deformable.nodes.rows() > 0) {
     mt["scale_energy_rise_1pct"] = r.deformable.scale_energy_rise_1pct;
@@ -700,6 +718,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     if (e.is_regular_file() && e.path().filename().string()[0] != '.') result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
   }
   std::sort(result.outputs.begin(), result.outputs.end());
+  phase("outputs");
   mt["seconds_total"] = Seconds(t_start);
   result.ok = true;
   result.message = r.message;
