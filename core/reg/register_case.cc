@@ -701,13 +701,17 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   const RegistrationState& final_state = deformable ? r.deformable : r.rigid;
   WriteSurfaces(model, stage, final_state.nodes, &r.organ_residual_mm);
   WriteSurfaces(model, stage / "rigid", r.rigid.nodes, nullptr);
+  phase("outputs_surfaces");
   WriteRings(case_dir, manifest, model, final_state, stage, progress, &result.warnings, &mt);
+  phase("outputs_rings");
   mt["displacement_max_mm"] = WriteDeformedFem(case_dir, final_state, stage);
+  phase("outputs_fem");
   SupportInReference support_ref;
   if (input.support.found && options.solver.support) {
     support_ref = {true, input.support.normal, input.support.offset * final_state.scale};
   }
   WriteCheckImages(case_dir, model, final_state, r.rigid, contours, init, K, width, height, pose_of, stage, support_ref);
+  phase("outputs_check_images");
   WriteIterationLog(r.log, stage / "iterations.csv");
   const auto [res, rigid_res] = ResultJson(options, preset, init, ir, fixed, r, levels, input.support);
   base::WriteFileAtomic(stage / "result.json", res.dump(1) + "\n");

@@ -57,7 +57,8 @@ SupportPlane FitSupportPlane(const io::PointCloud& dense, const geometry::TriMes
   for (int k = 0; k < n && static_cast<int>(cand.size()) < o.max_candidates; k += stride) {
     const Eigen::Vector3d q = s0 * dense.points.row(k).transpose();
     if (!q.allFinite()) continue;
-    if (organ.Distance(q) > o.exclusion_mm && !organ.Inside(q)) cand.push_back(q);
+    // (Points inside the organ are SfM outliers; RANSAC leaves them out like any other.)
+    if (organ.Distance(q) > o.exclusion_mm) cand.push_back(q);
   }
   out.candidates = static_cast<int>(cand.size());
   if (out.candidates < o.min_inliers) {

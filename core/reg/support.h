@@ -38,7 +38,7 @@ struct SupportOptions {
   double exclusion_mm = 5.0;    // cloud points nearer the initially posed organ are not candidates
   double threshold_mm = 1.0;    // RANSAC inlier distance
   int iterations = 400;
-  int max_candidates = 20000;   // an even subsample of the off-organ points
+  int max_candidates = 6000;    // an even subsample of the off-organ points
   int min_inliers = 300;
   double min_inlier_fraction = 0.2;
   double max_gap_mm = 12.0;     // the posed organ's lowest point at most this far from the plane

@@ -59,7 +59,7 @@ TEST(SupportPlane, FoundUnderTheOrganOrientedTowardsIt) {
   EXPECT_NEAR(4.0 * p.offset, 0.0, 0.1);
   EXPECT_NEAR(p.organ_gap_mm, 0.3, 0.15);
   EXPECT_NEAR(p.rms_mm, 0.3, 0.1);
-  EXPECT_GT(p.inliers, 3000);
+  EXPECT_GT(p.inliers, 2500);
 }
 
 TEST(SupportPlane, NoPlaneOffTheOrganIsSaid) {
