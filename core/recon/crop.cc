@@ -18,7 +18,8 @@ bool InsidePolygon(const io::Polyline2d& poly, const Eigen::Vector2d& p) {
   return inside;
 }
 
-io::PointCloud CropCloud(const io::PointCloud& cloud, const io::CropAnnotations& crop, const std::vector<CropView>& views) {
+io::PointCloud CropCloud(const io::PointCloud& cloud, const io::CropAnnotations& crop, const std::vector<CropView>& views,
+                         std::vector<char>* kept) {
   std::map<int, const CropView*> by_frame;
   for (const auto& v : views) by_frame[v.frame] = &v;
   std::vector<std::pair<const CropView*, const io::Polyline2d*>> lassos;
@@ -46,6 +47,10 @@ io::PointCloud CropCloud(const io::PointCloud& cloud, const io::CropAnnotations&
       }
     }
     if (seen && inside_all) keep.push_back(i);
+  }
+  if (kept) {
+    kept->assign(static_cast<std::size_t>(cloud.points.rows()), 0);
+    for (Eigen::Index i : keep) (*kept)[static_cast<std::size_t>(i)] = 1;
   }
   io::PointCloud out;
   const Eigen::Index n = static_cast<Eigen::Index>(keep.size());

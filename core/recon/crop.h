@@ -21,9 +21,10 @@ struct CropView {
   Eigen::Isometry3d camera_from_world = Eigen::Isometry3d::Identity();
 };
 
-// Throws base::InputError when a lasso names a keyframe that `views` lacks.
+// Throws base::InputError when a lasso names a keyframe that `views` lacks. `kept`, when given,
+// gets one flag per input point (1: kept), e.g. for the points off the organ.
 io::PointCloud CropCloud(const io::PointCloud& cloud, const io::CropAnnotations& crop,
-                         const std::vector<CropView>& views);
+                         const std::vector<CropView>& views, std::vector<char>* kept = nullptr);
 
 // Point in a closed polygon (even-odd rule).
 bool InsidePolygon(const io::Polyline2d& polygon, const Eigen::Vector2d& p);

@@ -75,7 +75,8 @@ bool RegisterOptions::Check() const {
   RESECTAR_CHECK_OPTION(levels >= 1 && levels <= 12);
   RESECTAR_CHECK_OPTION(iterations_per_level >= 1 && final_iterations >= 1 && rigid_iterations >= 1);
   RESECTAR_CHECK_OPTION(max_points >= 0 && finish_points >= 0 && max_contour_distance_px > 0 && tolerance >= 0);
-  RESECTAR_CHECK_OPTION(correspondence_interval >= 1);
+  RESECTAR_CHECK_OPTION(correspondence_interval >= 1 && start_iterations >= 1 && lambda_landmark >= 0);
+  RESECTAR_CHECK_OPTION(lambda_support >= 0 && contact_band_mm >= 0);
   RESECTAR_CHECK_OPTION(max_normal_angle_deg > 0 && max_normal_angle_deg <= 180);
   RESECTAR_CHECK_OPTION(max_median_point_mm > 0 && max_median_contour_px > 0);
   RESECTAR_CHECK_OPTION(max_inverted_fraction >= 0 && max_scale_change > 1);
@@ -334,7 +335,15 @@ class Solver {
     orientation_ = volume < 0 ? -1.0 : 1.0;
     lambda_contour_ = options.lambda_contour > 0 ? options.lambda_contour : preset.lambda_contour;
     lambda_internal_ = options.lambda_internal > 0 ? options.lambda_internal : preset.lambda_internal;
+    if (options.lambda_landmark > 0) {
+      for (const auto& l : in.landmarks) {
+        if (l.face < 0 || l.face >= model.organ.rest.F.rows()) continue;
+        landmarks_.push_back({model.organ.Combination(l.face, l.bary), l.camera_from_world.linear(),
+                              l.camera_from_world.translation(), l.c_normalised});
+      }
+    }
     use_support_ = options.support && in.support.found && options.lambda_support > 0;
+    use_support_requested_ = use_support_;
     if (use_support_) {
       // Each surface vertex as its combination of nodes (a row of the embedding).
       const auto& W = model.organ.W;
@@ -350,6 +359,50 @@ class Solver {
   }
 
   bool use_support() const { return use_support_; }
+  // The support stays only when the organ at (X, s) rests near it; returns the gap [mm].
+  double ValidateSupport(const Eigen::MatrixX3d& X, double s) {
+    if (!use_support_requested_) return 0.0;
+    use_support_ = true;
+    const double gap = ContactSet(X, s).gap_mm;
+    use_support_ = std::abs(gap) <= o_.max_support_gap_mm;
+    return gap;
+  }
+  void set_rigid_stage_name(const std::string& name) { rigid_stage_ = name; }
+  void DisableSupport() { use_support_ = false; }
+  double LandmarkWeight() const { return landmarks_.empty() ? 0.0 : o_.lambda_landmark / landmarks_.size(); }
+
+  // A start's robust score at (X, s), comparable between starts: every sampled cloud point and
+  // every contour pixel counts, the unmatched (or rejected) at the term's cap (3 mm, the contour
+  // distance limit), plus the contact and landmark terms as in the energy.
+  double Score(const Eigen::MatrixX3d& X, double s) {
+    const Correspondences c = Correspond(X, s, Points::kRigid);
+    auto rho = [](double v, double eps) { return std::sqrt(v * v + eps) - std::sqrt(eps); };
+    double score = 0.0;
+    if (use_points_ && !rigid_sample_.empty()) {
+      const double cap = rho(3.0, preset_.point_epsilon_mm2);
+      double e = cap * (static_cast<double>(rigid_sample_.size()) - static_cast<double>(c.points.size()));
+      for (const PointMatch& m : c.points) e += std::min(cap, rho(m.distance, preset_.point_epsilon_mm2));
+      score += e / rigid_sample_.size();
+    }
+    if (use_contours_ && c.contour_pixels > 0) {
+      const double f = in_.K(0, 0), cap = rho(o_.max_contour_distance_px / f, ContourEpsilon());
+      double e = cap * (c.contour_pixels - static_cast<double>(c.contours.size()));
+      for (const ContourPoint& p : c.contours) e += rho(p.distance_px / f, ContourEpsilon());
+      score += lambda_contour_ * e / c.contour_pixels;
+    }
+    const Contact contact = ContactSet(X, s);
+    const double wc = ContactWeight(contact);
+    for (int v : contact.vertices) {
+      const Eigen::Vector3d p = reg::Evaluate(vertex_combination_[v], X);
+      score += wc * rho(in_.initial_scale * in_.support.normal.dot(p / s - PlanePoint()), preset_.point_epsilon_mm2);
+    }
+    const double wl = LandmarkWeight();
+    for (const auto& l : landmarks_) {
+      const Eigen::Vector3d q = l.R * reg::Evaluate(l.comb, X) + s * l.t;
+      score += wl * (q.z() > 1e-9 ? rho((q.head<2>() / q.z() - l.c).norm(), ContourEpsilon()) : 1.0);
+    }
+    return score;
+  }
 
   // The contact set: the organ's surface vertices within the band of the lowest one (heights
   // above the plane in mm at scale s: n·y − s·offset), and the lowest height.
@@ -412,7 +465,7 @@ class Solver {
   // One rigid iteration: correspondences, GN step over (ω, t, s), X and s updated in place.
   bool RigidIteration(Eigen::MatrixX3d* X, double* s, int iteration) {
     IterationRecord rec;
-    rec.stage = "rigid";
+    rec.stage = rigid_stage_;
     rec.iteration = iteration;
     const Correspondences c = Correspond(*X, *s, Points::kRigid);
     rec.seconds_correspondences = c.seconds;
@@ -438,6 +491,11 @@ class Solver {
       auto* f = new ceres::AutoDiffCostFunction<RigidContour, 2, 3, 3, 1>(new RigidContour{
           Evaluate(comb, *X), centre, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised});
       a.contour_ids.push_back(a.problem->AddResidualBlock(f, contour_loss.Use(), omega, trans, s));
+    }
+    TermLoss landmark_loss(ContourEpsilon(), LandmarkWeight());
+    for (const auto& l : landmarks_) {
+      auto* f = new ceres::AutoDiffCostFunction<RigidContour, 2, 3, 3, 1>(new RigidContour{Evaluate(l.comb, *X), centre, l.R, l.t, l.c});
+      a.contact_ids.push_back(a.problem->AddResidualBlock(f, landmark_loss.Use(), omega, trans, s));
     }
     const Contact contact = ContactSet(*X, *s);
     TermLoss contact_loss(preset_.point_epsilon_mm2, ContactWeight(contact));
@@ -513,6 +571,11 @@ class Solver {
       const ContourView& v = in_.views[p.view];
       auto f = ContourCost(comb, v.camera_from_world.linear(), v.camera_from_world.translation(), p.c_normalised);
       a.contour_ids.push_back(a.problem->AddResidualBlock(f.release(), contour_loss.Use(), blocks_of(comb)));
+    }
+    TermLoss landmark_loss(ContourEpsilon(), LandmarkWeight());
+    for (const auto& l : landmarks_) {
+      auto f = ContourCost(l.comb, l.R, l.t, l.c);
+      a.contact_ids.push_back(a.problem->AddResidualBlock(f.release(), landmark_loss.Use(), blocks_of(l.comb)));
     }
     const Contact contact = ContactSet(*X, *s);
     TermLoss contact_loss(preset_.point_epsilon_mm2, ContactWeight(contact));
@@ -660,6 +723,22 @@ class Solver {
         const Eigen::Matrix<double, 1, 3> G = (s0 / s) * pt.n.transpose();
         Accumulate<1>(ne, pt.comb, G, Eigen::Matrix<double, 1, 1>(f), Eigen::Matrix<double, 1, 1>(-s0 * pt.n.dot(p) / (s * s)),
                       l.contact_weight * 0.5 / std::sqrt(u + eps_p));
+      }
+    }
+    const double wl = LandmarkWeight();
+    for (const auto& mk : landmarks_) {
+      const Eigen::Vector3d c = mk.R * reg::Evaluate(mk.comb, X) + s * mk.t;
+      if (c.z() <= 1e-9) {
+        e.total = std::numeric_limits<double>::infinity();
+        return e;
+      }
+      const Eigen::Vector2d f(c.x() / c.z() - mk.c.x(), c.y() / c.z() - mk.c.y());
+      const double u = f.squaredNorm();
+      e.contact += wl * (std::sqrt(u + eps_c) - std::sqrt(eps_c));
+      if (ne) {
+        Eigen::Matrix<double, 2, 3> dpi;
+        dpi << 1.0 / c.z(), 0.0, -c.x() / (c.z() * c.z()), 0.0, 1.0 / c.z(), -c.y() / (c.z() * c.z());
+        Accumulate<2>(ne, mk.comb, Eigen::Matrix<double, 2, 3>(dpi * mk.R), f, Eigen::Vector2d(dpi * mk.t), wl * 0.5 / std::sqrt(u + eps_c));
       }
     }
     for (const auto& px : l.pixels) {
@@ -913,7 +992,15 @@ class Solver {
   double lambda_contour_ = 0.0, lambda_internal_ = 0.0;
   double last_step_ = 0.0;
   double orientation_ = 1.0;
-  bool use_support_ = false;
+  bool use_support_ = false, use_support_requested_ = false;
+  struct LandmarkTerm {
+    NodeCombination comb;
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+    Eigen::Vector2d c;
+  };
+  std::vector<LandmarkTerm> landmarks_;
+  std::string rigid_stage_ = "rigid";
   std::vector<NodeCombination> vertex_combination_;  // per organ surface vertex (with a support)
   std::vector<int> frozen_contact_;
   std::unique_ptr<NodeNormalEquations> equations_;
@@ -950,6 +1037,43 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
   // the previous one: a level ends when it improves by less than `tolerance` (relative).
   auto settled = [&](double previous, double now) { return !(now < previous * (1.0 - options.tolerance)); };
   double previous = std::numeric_limits<double>::infinity();
+  // ---- Multi-start: each alternative gets a short rigid run; the best score goes on.
+  if (options.multi_start && !in.starts.empty()) {
+    std::vector<RegistrationInput::Start> starts = {{"pnp", in.reference_from_model, 1.0}};
+    for (const auto& st : in.starts) starts.push_back(st);
+    double best = std::numeric_limits<double>::infinity();
+    Eigen::MatrixX3d best_X = X;
+    double best_s = s;
+    solver.set_rigid_stage_name("start");
+    solver.DisableSupport();
+    for (const auto& [name, pose, factor] : starts) {
+      progress.ThrowIfCancelled();
+      Eigen::MatrixX3d Xs = (pose * model.rest_nodes.transpose()).transpose();
+      double ss = factor * in.initial_scale;
+      bool ok = true;
+      for (int it = 0; it < options.start_iterations && ok; ++it) ok = solver.RigidIteration(&Xs, &ss, it);
+      const double score = ok && Xs.allFinite() && std::isfinite(ss) && ss > 0 ? solver.Score(Xs, ss) : std::numeric_limits<double>::infinity();
+      result.start_scores.emplace_back(name, score);
+      if (score < best) {
+        best = score;
+        best_X = Xs;
+        best_s = ss;
+        result.chosen_start = name;
+      }
+    }
+    solver.set_rigid_stage_name("rigid");
+    result.message.clear();
+    if (!std::isfinite(best)) {
+      result.message = "no start of the multi-start reached a finite score";
+      return result;
+    }
+    X = best_X;
+    s = best_s;
+  }
+  if (in.support.found && options.support) {
+    result.support_initial_gap_mm = solver.ValidateSupport(X, s);
+    result.support_used = solver.use_support();
+  }
   for (int it = 0; it < options.rigid_iterations; ++it) {
     report("rigid alignment");
     if (!solver.RigidIteration(&X, &s, it)) return result;

@@ -83,11 +83,21 @@ struct RegisterOptions {
   bool support = true;
   double lambda_support = 1.0;
   double contact_band_mm = 0.25;
+  double max_support_gap_mm = 12.0;  // the chosen start's lowest organ point farther from the plane: no support
   // With a support in use, s stays at the rigid stage's value through the deformable levels:
   // there the thickness between the seen top and the plane sets it, while a soft FEM can trade
   // a uniform dilation for s (measured in issue 17's note: 0.35 % vs 0.87 % scale error on the
   // default phantom). false: s stays free (direct path only; the generic path keeps it free).
   bool hold_scale_after_rigid = true;
+  // Multi-start (issue 17, step 4): the input's alternative starts (flips about the organ's
+  // principal axes, PnP on subsets of the pairs) each get `start_iterations` rigid iterations;
+  // the lowest robust score (fixed denominators: unmatched points and contour pixels count at
+  // the term's cap) goes on to the full rigid stage and the deformable one.
+  bool multi_start = true;
+  int start_iterations = 3;
+  // The initialisation pairs as a reprojection term (pseudo-L1 in normalised coordinates, as
+  // the contours), weight λ_landmark on their mean; 0: off.
+  double lambda_landmark = 1.0;
   int max_points = 8000;          // cloud points used (an even subsample; 0 = all)
   // Cloud points of the final residual statistics and the per-vertex residual map (an even
   // subsample; 0 = all): the whole cropped cloud (137k points on the default phantom) took
@@ -124,6 +134,21 @@ struct RegistrationInput {
   Eigen::Isometry3d reference_from_model = Eigen::Isometry3d::Identity();  // M (from the initialisation)
   bool scale_fixed = false;
   SupportPlane support;  // found = false: no contact term
+  // The initialisation pairs: a point of the organ's rest surface and where the operator saw it.
+  struct Landmark {
+    int face = -1;
+    Eigen::Vector3d bary = Eigen::Vector3d::Zero();
+    Eigen::Isometry3d camera_from_world = Eigen::Isometry3d::Identity();  // its keyframe [SfM units]
+    Eigen::Vector2d c_normalised = Eigen::Vector2d::Zero();
+  };
+  std::vector<Landmark> landmarks;
+  // Alternatives to reference_from_model for the multi-start (same initial scale).
+  struct Start {
+    std::string name;
+    Eigen::Isometry3d reference_from_model = Eigen::Isometry3d::Identity();
+    double scale_factor = 1.0;  // its s = factor · initial_scale (the model scaled about the camera)
+  };
+  std::vector<Start> starts;
 };
 
 struct IterationRecord {
@@ -179,6 +204,14 @@ struct RegisterResult {
   // Per vertex of the organ: the mean unsigned distance of the cloud points whose closest
   // point lies on its faces [mm], −1 where none does (VTK readers reject NaN).
   Eigen::VectorXd organ_residual_mm;
+  // The multi-start: every start's name and score after its short rigid run, and the chosen
+  // one ("pnp" when there was no alternative).
+  std::vector<std::pair<std::string, double>> start_scores;
+  std::string chosen_start = "pnp";
+  // With a support: its gap at the chosen start [mm] and whether it was kept (within
+  // max_support_gap_mm).
+  double support_initial_gap_mm = 0.0;
+  bool support_used = false;
 };
 
 RegisterResult Register(const RegistrationModel& model, const RegistrationInput& input, const RegistrationPreset& preset,

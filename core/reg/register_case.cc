@@ -10,6 +10,7 @@
 #include <map>
 #include <sstream>
 
+#include <Eigen/Eigenvalues>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -17,6 +18,7 @@
 #include "core/base/file_util.h"
 #include "core/base/options.h"
 #include "core/geometry/rasterizer.h"
+#include "core/geometry/surface_repair.h"
 #include "core/guide/overlay.h"
 #include "core/io/annotations.h"
 #include "core/io/calibration.h"
@@ -51,6 +53,10 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
                   "no support plane (the contact term that holds the organ's lowest surface on the plane fitted to the cloud around it)");
   set.InverseFlag("free-scale-deformable", o.hold_scale_after_rigid,
                   "with a support: let the deformable levels move s too (by default it stays at the rigid stage's)");
+  set.InverseFlag("no-multi-start", o.multi_start,
+                  "start from the PnP pose only (default: also its flips about the organ's principal axes and PnP on subsets of the pairs)");
+  set.Int("start-iterations", o.start_iterations, "", "rigid iterations per start of the multi-start", {1, 50});
+  set.Double("lambda-landmark", o.lambda_landmark, "", "weight of the initialisation pairs' reprojection term (0: off)", {0, 1000});
   set.Double("lambda-support", o.lambda_support, "", "weight of the support contact term (mean contact distance, as the cloud term)",
              {0, 1000});
   set.Flag("ceres-lm", o.ceres_lm, "Ceres' Levenberg-Marquardt instead of Gauss-Newton (comparison)");
@@ -195,6 +201,74 @@ cv::Mat CheckImage(const cv::Mat& keyframe, const geometry::TriMesh& organ, cons
     y += 22;
   }
   return out;
+}
+
+// The multi-start's alternatives to the PnP pose M (issue 17, step 4): M flipped by 180° about
+// each principal axis of the organ (through its centroid; a near-symmetric organ fits the cloud
+// and the contours almost as well turned over), the scale ±15 %, and PnP on subsets of the
+// pairs leaving out the worst-fitting ones, skipping those within 2° and 2 mm of M.
+std::vector<RegistrationInput::Start> AlternativeStarts(const RegistrationModel& model, const io::InitAnnotations& init,
+                                                        const InitResult& ir, const Eigen::Isometry3d& camera1_from_world,
+                                                        const Eigen::Matrix3d& K, const InitOptions& init_options) {
+  std::vector<RegistrationInput::Start> starts;
+  const Eigen::MatrixX3d& V = model.organ.rest.V;
+  const Eigen::Vector3d c = V.colwise().mean().transpose();
+  const Eigen::MatrixX3d D = V.rowwise() - c.transpose();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(D.transpose() * D);
+  const char* axis_name[3] = {"minor", "middle", "major"};
+  for (int a = 0; a < 3; ++a) {
+    Eigen::Isometry3d flip = Eigen::Isometry3d::Identity();
+    flip.linear() = Eigen::AngleAxisd(M_PI, es.eigenvectors().col(a).normalized()).toRotationMatrix();
+    flip.translation() = c - flip.linear() * c;
+    starts.push_back({std::string("flip-") + axis_name[a], ir.scaledworld_from_model * flip, 1.0});
+  }
+  // The scale from the keyframe's depth inherits PnP's depth error (16 % on a uterus phantom):
+  // the same pose with the world scaled about the keyframe's camera by ±15 %, so that the
+  // organ keeps its image position. In the scaled world a camera centre C is s·C; scaling s by
+  // f with the model fixed in the camera moves the model by (f − 1)·s·C₁ in the reference.
+  {
+    const Eigen::Vector3d C1 = -(camera1_from_world.linear().transpose() * camera1_from_world.translation());
+    for (double f : {0.85, 1.15}) {
+      Eigen::Isometry3d M = ir.scaledworld_from_model;
+      M.pretranslate((f - 1.0) * ir.scale * C1);
+      starts.push_back({f < 1 ? "scale-0.85" : "scale-1.15", M, f});
+    }
+  }
+  const int n = static_cast<int>(init.pairs.size());
+  auto near_m = [&](const Eigen::Isometry3d& T) {
+    const Eigen::Isometry3d d = ir.scaledworld_from_model.inverse() * T;
+    return Eigen::AngleAxisd(d.linear()).angle() < 2.0 * M_PI / 180.0 && d.translation().norm() < 2.0;
+  };
+  if (n >= 5) {
+    // Without the pairs PnP fits worst (an operator's wrong click is among them): the worst
+    // alone, the second worst alone, and both — the subsets a RANSAC over the pairs would keep.
+    std::vector<std::pair<double, int>> err;
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector3d q = K * (ir.camera_from_model * init.pairs[i].model_mm);
+      err.emplace_back(q.z() > 0 ? (q.head<2>() / q.z() - init.pairs[i].pixel).norm() : 1e9, i);
+    }
+    std::sort(err.rbegin(), err.rend());
+    std::vector<std::vector<int>> drop = {{err[0].second}, {err[1].second}};
+    if (n >= 6) drop.push_back({err[0].second, err[1].second});
+    for (const auto& d : drop) {
+      io::InitAnnotations sub;
+      sub.frame = init.frame;
+      for (int i = 0; i < n; ++i)
+        if (std::find(d.begin(), d.end(), i) == d.end()) sub.pairs.push_back(init.pairs[i]);
+      try {
+        const InitResult r = SolveInitialPose(sub, K, init_options);
+        if (!r.ok) continue;
+        const Eigen::Isometry3d M = ScaledWorldFromModel(r.camera_from_model, camera1_from_world, ir.scale);
+        if (near_m(M)) continue;
+        std::string name = "pnp-without";
+        for (int i : d) name += "-" + std::to_string(i + 1);
+        starts.push_back({name, M, 1.0});
+      } catch (const base::Error&) {
+        // A degenerate subset: no start from it.
+      }
+    }
+  }
+  return starts;
 }
 
 // A scale confidence below this (the energy rise of a 1 % scale change, relative) is reported
@@ -343,11 +417,25 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
   }
 }
 
-json SupportJson(const CaseRegisterOptions& options, const SupportPlane& support, const RegistrationState& st) {
+json StartJson(const RegisterResult& r) {
+  json scores = json::array();
+  for (const auto& [name, score] : r.start_scores) scores.push_back({{"name", name}, {"score", std::isfinite(score) ? json(score) : json(nullptr)}});
+  return {{"chosen", r.chosen_start}, {"scores", scores},
+          {"message", r.start_scores.empty() ? "the PnP pose only (no multi-start)"
+                                             : "the start with the lowest robust score after a short rigid run"}};
+}
+
+json SupportJson(const CaseRegisterOptions& options, const SupportPlane& support, const RegisterResult& r,
+                 const RegistrationState& st) {
   json j = support.ToJson();
-  j["used"] = options.solver.support && support.found;
+  j["used"] = r.support_used;
   if (!options.solver.support) j["message"] = "not used (--no-support)";
-  if (support.found && options.solver.support) {
+  if (support.found && options.solver.support) j["chosen_start_gap_mm"] = r.support_initial_gap_mm;
+  if (support.found && options.solver.support && !r.support_used) {
+    j["message"] = "not used: at the chosen start the organ's lowest point is " + std::to_string(r.support_initial_gap_mm) +
+                   " mm from the plane (at most " + std::to_string(options.solver.max_support_gap_mm) + " for an organ resting on it)";
+  }
+  if (r.support_used) {
     j["final_gap_mm"] = st.support_gap_mm;
     j["contact_vertices"] = st.contact_vertices;
   }
@@ -398,7 +486,8 @@ std::pair<json, json> ResultJson(const CaseRegisterOptions& options, const Regis
               {"scale_mm_per_sfm_unit", final_state.scale},
               {"reference_from_model", io::TransformJson(final_state.reference_from_model)},
               {"surfaces", {{"organ", "organ.vtp"}, {"fem", "fem.vtu"}, {"fem_rest", "fem_rest.vtu"}}},
-              {"support", SupportJson(options, support, final_state)},
+              {"support", SupportJson(options, support, r, final_state)},
+              {"start", StartJson(r)},
               {"scale_confidence", ScaleConfidenceJson(final_state, fixed)},
               {"seconds", {{"correspondences", r.seconds_correspondences}, {"assembly", r.seconds_assembly},
                            {"solve", r.seconds_solve}, {"total", r.seconds_total}, {"per_level", levels}}}};
@@ -417,7 +506,8 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
                               int width, int height, const CaseRegisterOptions& options,
                               const std::function<const recon::KeyframeRecord&(int, const std::string&)>& pose_of,
                               const std::function<void(const std::string&)>& log, CaseRegisterResult* out,
-                              io::PointCloud* dense_cloud) {
+                              io::PointCloud* surroundings) {
+  io::PointCloud* dense_cloud = surroundings;  // the points the support plane is fitted to
   CaseRegisterResult& result = *out;
   const fs::path ann = case_dir / "annotations";
   const fs::path dense = case_dir / "cloud" / "dense.ply", organ_ply = case_dir / "cloud" / "organ.ply";
@@ -428,7 +518,7 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
   const bool have_crop = fs::exists(ann / "crop.json");
   if (fs::exists(organ_ply) && NewerThan(organ_ply, dense) && (!have_crop || NewerThan(organ_ply, ann / "crop.json"))) {
     cloud = io::ReadPointCloud(organ_ply);
-    *dense_cloud = io::ReadPointCloud(dense);
+    *dense_cloud = io::ReadPointCloud(dense);  // all of it: the support's candidates by distance alone
     log("using " + organ_ply.string() + " (newer than the dense cloud and the lasso)");
   } else if (have_crop) {
     const io::CropAnnotations crop = io::ReadCrop(ann / "crop.json", ctx);
@@ -437,9 +527,15 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
       const auto& k = pose_of(l.frame, (ann / "crop.json").string() + ": a lasso");
       views.push_back({k.frame, K, width, height, k.camera_from_world});
     }
-    *dense_cloud = io::ReadPointCloud(dense);
-    const io::PointCloud& all = *dense_cloud;
-    cloud = recon::CropCloud(all, crop, views);
+    const io::PointCloud all = io::ReadPointCloud(dense);
+    std::vector<char> kept;
+    cloud = recon::CropCloud(all, crop, views, &kept);
+    // The support's candidates: the points the lasso leaves out (robust to a poor initial
+    // pose, which the distance test alone is not).
+    std::vector<Eigen::Index> off;
+    for (std::size_t i = 0; i < kept.size(); ++i)
+      if (!kept[i]) off.push_back(static_cast<Eigen::Index>(i));
+    dense_cloud->points = all.points(off, Eigen::all);
     result.metrics["cloud_points_dense"] = all.size();
     if (cloud.size() > 0) {
       io::WritePointCloud(organ_ply, cloud);
@@ -657,7 +753,8 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     progress.Report(0.11, "fitting the support plane");
     geometry::TriMesh posed = model.organ.rest;
     posed.V = (ir.scaledworld_from_model * model.organ.rest.V.transpose()).transpose();
-    input.support = FitSupportPlane(dense_cloud, posed, ir.scale);
+    const Eigen::Vector3d camera = -(k1.camera_from_world.linear().transpose() * k1.camera_from_world.translation());
+    input.support = FitSupportPlane(dense_cloud, posed, ir.scale, camera);
     log(input.support.message);
     if (!input.support.found) {
       result.warnings.push_back(input.support.message + "; registering without the contact term (the scale rests on the "
@@ -665,6 +762,22 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
     }
   }
   mt["support_found"] = input.support.found;
+  mt["support_used"] = false;
+
+  // ---- The pairs as landmarks, and the multi-start's alternatives to the PnP pose.
+  {
+    const geometry::SurfaceQuery rest(model.organ.rest);
+    for (const auto& pr : init.pairs) {
+      const auto hit = rest.Closest(pr.model_mm);
+      RegistrationInput::Landmark l;
+      l.face = hit.face;
+      l.bary = hit.bary;
+      l.camera_from_world = k1.camera_from_world;
+      l.c_normalised = Eigen::Vector2d((pr.pixel.x() - K(0, 2)) / K(0, 0), (pr.pixel.y() - K(1, 2)) / K(1, 1));
+      input.landmarks.push_back(l);
+    }
+    if (options.solver.multi_start) input.starts = AlternativeStarts(model, init, ir, k1.camera_from_world, K, options.init);
+  }
   phase("support");
 
   // ---- The registration.
@@ -677,9 +790,15 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   }
   phase("solver");
   const json levels = AddRegistrationMetrics(r, &mt);
+  mt["support_used"] = r.support_used;
+  mt["chosen_start"] = r.chosen_start;
   if (r.ok && r.deformable.nodes.rows() > 0) {
     mt["scale_energy_rise_1pct"] = r.deformable.scale_energy_rise_1pct;
-    if (input.support.found && options.solver.support) mt["support_gap_mm"] = r.deformable.support_gap_mm;
+    if (r.support_used) mt["support_gap_mm"] = r.deformable.support_gap_mm;
+    if (input.support.found && options.solver.support && !r.support_used) {
+      result.warnings.push_back("the support plane was not used: at the chosen start the organ's lowest point is " +
+                                std::to_string(r.support_initial_gap_mm) + " mm from it");
+    }
     if (r.deformable.scale_curvature > 0 && r.deformable.scale_energy_rise_1pct < kWeakScaleRise) {
       result.warnings.push_back("the scale is weakly determined: a 1 % change of s raises the energy by only " +
                                 std::to_string(100 * r.deformable.scale_energy_rise_1pct) +
@@ -707,7 +826,7 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   mt["displacement_max_mm"] = WriteDeformedFem(case_dir, final_state, stage);
   phase("outputs_fem");
   SupportInReference support_ref;
-  if (input.support.found && options.solver.support) {
+  if (r.support_used) {
     support_ref = {true, input.support.normal, input.support.offset * final_state.scale};
   }
   WriteCheckImages(case_dir, model, final_state, r.rigid, contours, init, K, width, height, pose_of, stage, support_ref);

@@ -43,7 +43,7 @@ void FitPlane(const std::vector<Eigen::Vector3d>& p, Eigen::Vector3d* n, double*
 }  // namespace
 
 SupportPlane FitSupportPlane(const io::PointCloud& dense, const geometry::TriMesh& organ_mm, double s0,
-                             const SupportOptions& o) {
+                             const Eigen::Vector3d& camera_sfm, const SupportOptions& o) {
   SupportPlane out;
   if (dense.size() == 0 || organ_mm.V.rows() == 0 || !(s0 > 0)) {
     out.message = "no support: the dense cloud is empty";
@@ -66,16 +66,16 @@ SupportPlane FitSupportPlane(const io::PointCloud& dense, const geometry::TriMes
                   std::to_string(o.min_inliers) + " needed)";
     return out;
   }
-  // The organ's surface at the initial pose, for the side and the gap.
-  Eigen::Vector3d centroid = organ_mm.V.colwise().mean().transpose();
+  // The camera's side of the plane is the organ's; the gap is measured at the initial pose.
+  const Eigen::Vector3d camera = s0 * camera_sfm;
   std::mt19937 rng(o.seed);
   std::uniform_int_distribution<int> pick(0, out.candidates - 1);
   int best = 0;
   Eigen::Vector3d best_n = Eigen::Vector3d::UnitZ();
   double best_d = 0.0;
   auto organ_ok = [&](const Eigen::Vector3d& nn, double dd) {
-    // The organ above the plane (its centroid on the positive side) and resting near it.
-    const double side = nn.dot(centroid) - dd;
+    // Oriented towards the camera, with the organ resting near it.
+    const double side = nn.dot(camera) - dd;
     const Eigen::Vector3d sn = side >= 0 ? nn : -nn;
     const double sd = side >= 0 ? dd : -dd;
     const double gap = ((organ_mm.V * sn).array() - sd).minCoeff();
@@ -113,7 +113,7 @@ SupportPlane FitSupportPlane(const io::PointCloud& dense, const geometry::TriMes
     if (in.size() < 3) break;
     FitPlane(in, &best_n, &best_d);
   }
-  if (best_n.dot(centroid) - best_d < 0) {
+  if (best_n.dot(camera) - best_d < 0) {
     best_n = -best_n;
     best_d = -best_d;
   }
@@ -125,6 +125,15 @@ SupportPlane FitSupportPlane(const io::PointCloud& dense, const geometry::TriMes
   out.inliers = static_cast<int>(in.size());
   out.rms_mm = std::sqrt(ss / std::max<std::size_t>(1, in.size()));
   out.organ_gap_mm = ((organ_mm.V * best_n).array() - best_d).minCoeff();
+  if (std::abs(out.organ_gap_mm) > o.max_gap_mm) {
+    // The refined plane is not the one the organ rests on (or the initial pose is far off).
+    std::ostringstream m;
+    m << "no support: the plane fitted to " << out.inliers << " off-organ points has the initially posed organ's lowest point "
+      << out.organ_gap_mm << " mm from it (at most " << o.max_gap_mm << " for an organ resting on it)";
+    out.message = m.str();
+    out.found = false;
+    return out;
+  }
   std::ostringstream m;
   m << "support plane from " << out.inliers << " of " << out.candidates << " off-organ points (rms " << out.rms_mm
     << " mm); the initial pose's lowest organ point is " << out.organ_gap_mm << " mm above it";

@@ -41,13 +41,18 @@ struct SupportOptions {
   int max_candidates = 6000;    // an even subsample of the off-organ points
   int min_inliers = 300;
   double min_inlier_fraction = 0.2;
-  double max_gap_mm = 12.0;     // the posed organ's lowest point at most this far from the plane
+  // The posed organ's lowest point at most this far from the plane. The registration checks it
+  // again at the start it chooses (register.cc), where the pose is better than the
+  // initialisation's (on a uterus phantom PnP put the organ 19 mm into the tray).
+  double max_gap_mm = 40.0;
   unsigned seed = 17;
 };
 
-// `dense`: the whole dense cloud [SfM units]; `organ_mm`: the organ surface posed by the
-// initialisation [mm, the scaled SfM world]; s0 the initial scale [mm per SfM unit].
+// `dense`: the cloud's points off the organ (or all of them) [SfM units]; `organ_mm`: the organ
+// surface posed by the initialisation [mm, the scaled SfM world]; s0 the initial scale [mm per
+// SfM unit]; `camera_sfm` a camera centre that saw the organ [SfM units]: the organ's side of
+// the plane is the camera's (the initial pose can put the organ's centroid through it).
 SupportPlane FitSupportPlane(const io::PointCloud& dense, const geometry::TriMesh& organ_mm, double s0,
-                             const SupportOptions& options = SupportOptions());
+                             const Eigen::Vector3d& camera_sfm, const SupportOptions& options = SupportOptions());
 
 }  // namespace resectar::reg

@@ -2,7 +2,7 @@
 # The whole chain on a set of phantoms, for both deformation models (issue 11's table; not CI:
 # about 5 minutes per FEM phantom and 3 per analytic one on 2 cores).
 #
-#   tests/bench/phantom_table.sh RESECTAR OUT_DIR MODEL [SHARED_DATA]
+#   [KEEP_WORK=1] [ROWS="name ..."] tests/bench/phantom_table.sh RESECTAR OUT_DIR MODEL [SHARED_DATA]
 #
 # MODEL is fem or analytic. Each row: `resectar phantom` with the row's options, then
 # `resectar demo --case` on it (info, prepare, reconstruct, annotate --simulate, register,
@@ -18,9 +18,10 @@ mkdir -p "$out"
 table="$out/$model.tsv"
 rows=(
   "kidney-s1|--seed 1"
-  "kidney-s2|--seed 2"
-  "kidney-s3|--seed 3"
   "uterus-s1|--seed 1 --organ uterus"
+  "kidney-s3|--seed 3"
+  "kidney-s2|--seed 2"
+  "kidney-s8-stereo|--seed 8 --stereo"
   "kidney-s4-tools0|--seed 4 --tools 0"
   "kidney-s5-tools2|--seed 5 --tools 2"
   "kidney-s6-soft|--seed 6 --young-min 5 --young-max 5"
@@ -33,6 +34,7 @@ printf "phantom\tmodel\ttumour_tre_mm\trigid_tumour_tre_mm\ttruth_rigid_fit_mm\t
 for row in "${rows[@]}"; do
   name=${row%%|*}
   opts=${row#*|}
+  if [ -n "${ROWS:-}" ] && [[ " $ROWS " != *" $name "* ]]; then continue; fi
   p="$out/$model-$name"
   rm -rf "$p" "$p-demo"
   start=$(date +%s)
@@ -65,7 +67,10 @@ print("\t".join([name, model, med("tumour_tre_mm"), med("rigid_tumour_tre_mm"), 
                  num("tracking_success_rate", "%.2f"), med("ring_error_mm"), num("tracking_pose_wrong_rate", "%.2f"),
                  mx("truth_surface_displacement_mm"), med("truth_tumour_displacement_mm"), secs]))
 PY
-  # Keep the reports, drop the bulky working files.
-  rm -rf "$p-demo/sfm" "$p-demo/cloud" "$p-demo/video" "$p-demo/keyframes/images" "$p/video"
+  # Keep the reports, drop the bulky working files (KEEP_WORK=1 keeps them, to re-register the
+  # rows with other options).
+  if [ -z "${KEEP_WORK:-}" ]; then
+    rm -rf "$p-demo/sfm" "$p-demo/cloud" "$p-demo/video" "$p-demo/keyframes/images" "$p/video"
+  fi
 done
 column -t -s $'\t' "$table"

@@ -22,6 +22,7 @@ struct Scene {
   geometry::TriMesh organ_mm;
   io::PointCloud cloud;
   Eigen::Matrix3d R;
+  Eigen::Vector3d camera;  // above the organ [SfM units]
 };
 Scene MakeScene(bool with_tray) {
   Scene sc;
@@ -44,6 +45,7 @@ Scene MakeScene(bool with_tray) {
     pts.push_back(Eigen::Vector3d(0, 0, 20.3) + 20.0 * d);
   }
   const double s0 = 4.0;
+  sc.camera = sc.R * Eigen::Vector3d(10, -20, 150) / s0;
   sc.cloud.points.resize(static_cast<Eigen::Index>(pts.size()), 3);
   for (std::size_t i = 0; i < pts.size(); ++i) sc.cloud.points.row(static_cast<Eigen::Index>(i)) = (sc.R * pts[i]).transpose() / s0;
   return sc;
@@ -51,7 +53,7 @@ Scene MakeScene(bool with_tray) {
 
 TEST(SupportPlane, FoundUnderTheOrganOrientedTowardsIt) {
   const Scene sc = MakeScene(true);
-  const SupportPlane p = FitSupportPlane(sc.cloud, sc.organ_mm, 4.0);
+  const SupportPlane p = FitSupportPlane(sc.cloud, sc.organ_mm, 4.0, sc.camera);
   ASSERT_TRUE(p.found) << p.message;
   const Eigen::Vector3d n_true = sc.R * Eigen::Vector3d::UnitZ();
   // The normal within 0.5°, pointing to the organ; the plane within 0.1 mm (offset in SfM units).
@@ -64,11 +66,11 @@ TEST(SupportPlane, FoundUnderTheOrganOrientedTowardsIt) {
 
 TEST(SupportPlane, NoPlaneOffTheOrganIsSaid) {
   const Scene sc = MakeScene(false);
-  const SupportPlane p = FitSupportPlane(sc.cloud, sc.organ_mm, 4.0);
+  const SupportPlane p = FitSupportPlane(sc.cloud, sc.organ_mm, 4.0, sc.camera);
   EXPECT_FALSE(p.found);
   EXPECT_NE(p.message.find("no support in view"), std::string::npos) << p.message;
   io::PointCloud empty;
-  EXPECT_FALSE(FitSupportPlane(empty, sc.organ_mm, 4.0).found);
+  EXPECT_FALSE(FitSupportPlane(empty, sc.organ_mm, 4.0, sc.camera).found);
 }
 
 }  // namespace
