@@ -229,3 +229,37 @@ TEST(Register, ReportsFailureWithoutOverlapOrAtTenTimesTheScale) {
 
 }  // namespace
 }  // namespace resectar::reg
+
+namespace resectar::reg {
+namespace {
+
+// The multi-start: from a start turned 150° about the view axis (a wrong minimum for the
+// rigid stage) with the near-true pose among the alternatives, the score picks the
+// alternative and the registration is as good as from a good start; without the multi-start
+// the turned start stays wrong.
+TEST(Register, TheMultiStartChoosesTheStartWithTheLowestScore) {
+  Scene scene(0.0);
+  const Eigen::Isometry3d good = scene.input.reference_from_model;
+  const Eigen::Vector3d c = (good * scene.model.rest_nodes.transpose()).transpose().colwise().mean().transpose();
+  Eigen::Isometry3d turn = Eigen::Isometry3d::Identity();
+  const Eigen::Vector3d axis = scene.input.views[0].camera_from_world.linear().transpose() * Eigen::Vector3d::UnitZ();
+  turn.linear() = Eigen::AngleAxisd(150.0 * M_PI / 180.0, axis).toRotationMatrix();
+  turn.translation() = c - turn.linear() * c;
+  scene.input.reference_from_model = turn * good;
+  scene.input.starts = {{"good", good, 1.0}};
+  RegisterOptions o = Fast();
+  o.deformable = false;
+  const RegisterResult r = Register(scene.model, scene.input, Preset(), o);
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_EQ(r.chosen_start, "good");
+  ASSERT_EQ(r.start_scores.size(), 2u);
+  EXPECT_LT(r.start_scores[1].second, r.start_scores[0].second);
+  EXPECT_LT(scene.TumourError(r.rigid), 0.6);
+  o.multi_start = false;
+  const RegisterResult single = Register(scene.model, scene.input, Preset(), o);
+  EXPECT_EQ(single.chosen_start, "pnp");
+  EXPECT_GT(single.ok ? scene.TumourError(single.rigid) : 1e9, 3.0);
+}
+
+}  // namespace
+}  // namespace resectar::reg
