@@ -590,7 +590,7 @@ class Solver {
       for (int m = 0; m < 4; ++m) tb[m] = &x[3 * model_.tets(t, m)];
       a.internal_ids.push_back(a.problem->AddResidualBlock(StvkTetCost(*model_.stvk, static_cast<int>(t)).release(), internal_loss, tb));
     }
-    if (in_.scale_fixed) a.problem->SetParameterBlockConstant(s);
+    if (in_.scale_fixed || (o_.hold_scale_after_rigid && use_support_)) a.problem->SetParameterBlockConstant(s);
     rec.seconds_assembly = Since(t0);
     const auto t1 = Clock::now();
     if (!Step(a.problem.get())) return false;

@@ -87,7 +87,7 @@ struct RegisterOptions {
   // With a support in use, s stays at the rigid stage's value through the deformable levels:
   // there the thickness between the seen top and the plane sets it, while a soft FEM can trade
   // a uniform dilation for s (measured in issue 17's note: 0.35 % vs 0.87 % scale error on the
-  // default phantom). false: s stays free (direct path only; the generic path keeps it free).
+  // default phantom). false: s stays free.
   bool hold_scale_after_rigid = true;
   // Multi-start (issue 17, step 4): the input's alternative starts (flips about the organ's
   // principal axes, PnP on subsets of the pairs) each get `start_iterations` rigid iterations;
