@@ -103,7 +103,9 @@ RegistrationModel LoadRegistrationModel(const fs::path& case_dir) {
     throw base::FormatError((dir / "fem.vtu").string(), "has no cell data young_modulus / poisson_ratio");
   }
   try {
-    m.stvk = std::make_unique<fem::StvkModel>(fem.V, fem.T, young->second.col(0), poisson->second.col(0));
+    m.young = young->second.col(0);
+    m.poisson = poisson->second.col(0);
+    m.stvk = std::make_unique<fem::StvkModel>(fem.V, fem.T, m.young, m.poisson);
   } catch (const std::invalid_argument& e) {
     throw base::FormatError((dir / "fem.vtu").string(), e.what());
   }

@@ -31,6 +31,7 @@ struct RegistrationModel {
   Eigen::MatrixX3d rest_nodes;  // #nodes × 3 [mm]
   Eigen::MatrixX4i tets;
   std::unique_ptr<fem::StvkModel> stvk;  // materials from fem.vtu's cell data
+  Eigen::VectorXd young, poisson;         // those materials per tet [kPa], [-]
   EmbeddedSurface organ;
   std::vector<EmbeddedSurface> tumours, margins;
 };

@@ -76,7 +76,7 @@ bool RegisterOptions::Check() const {
   RESECTAR_CHECK_OPTION(iterations_per_level >= 1 && final_iterations >= 1 && rigid_iterations >= 1);
   RESECTAR_CHECK_OPTION(max_points >= 0 && finish_points >= 0 && max_contour_distance_px > 0 && tolerance >= 0);
   RESECTAR_CHECK_OPTION(correspondence_interval >= 1 && start_iterations >= 1 && lambda_landmark >= 0);
-  RESECTAR_CHECK_OPTION(lambda_support >= 0 && contact_band_mm >= 0);
+  RESECTAR_CHECK_OPTION(lambda_support >= 0 && contact_band_mm >= 0 && poisson_override >= 0 && poisson_override < 0.5);
   RESECTAR_CHECK_OPTION(max_normal_angle_deg > 0 && max_normal_angle_deg <= 180);
   RESECTAR_CHECK_OPTION(max_median_point_mm > 0 && max_median_contour_px > 0);
   RESECTAR_CHECK_OPTION(max_inverted_fraction >= 0 && max_scale_change > 1);

@@ -89,6 +89,9 @@ struct RegisterOptions {
   // a uniform dilation for s (measured in issue 17's note: 0.35 % vs 0.87 % scale error on the
   // default phantom). false: s stays free.
   bool hold_scale_after_rigid = true;
+  // > 0: the registration's Poisson ratio for every tet instead of the model's (the
+  // near-incompressibility experiment of issue 17, step 3; linear tets lock as ν → 0.5).
+  double poisson_override = 0.0;
   // Multi-start (issue 17, step 4): the input's alternative starts (flips about the organ's
   // principal axes, PnP on subsets of the pairs) each get `start_iterations` rigid iterations;
   // the lowest robust score (fixed denominators: unmatched points and contour pixels count at

@@ -51,6 +51,7 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
   set.InverseFlag("rigid", o.deformable, "only the rigid + scale baseline");
   set.InverseFlag("no-support", o.support,
                   "no support plane (the contact term that holds the organ's lowest surface on the plane fitted to the cloud around it)");
+  set.Double("poisson", o.poisson_override, "", "the registration model's Poisson ratio for every tet (0: the model's)", {0, 0.499});
   set.InverseFlag("free-scale-deformable", o.hold_scale_after_rigid,
                   "with a support: let the deformable levels move s too (by default it stays at the rigid stage's)");
   set.InverseFlag("no-multi-start", o.multi_start,
@@ -641,7 +642,11 @@ CaseRegisterResult RunRegister(const fs::path& case_dir, const CaseRegisterOptio
   };
   const io::CaseManifest manifest = io::LoadCase(case_dir);
   progress.Report(0.0, "reading the model");
-  const RegistrationModel model = LoadRegistrationModel(case_dir);
+  RegistrationModel model = LoadRegistrationModel(case_dir);
+  if (options.solver.poisson_override > 0) {
+    model.poisson.setConstant(options.solver.poisson_override);
+    model.stvk = std::make_unique<fem::StvkModel>(model.rest_nodes, model.tets, model.young, model.poisson);
+  }
   phase("model");
   const RegistrationPreset preset = LoadRegistrationPreset(options.solver.preset.empty() ? model.organ_type : options.solver.preset);
   result.inputs = {"model/model.json", "model/fem.vtu", "model/organ.vtp"};
