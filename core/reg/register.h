@@ -86,8 +86,9 @@ struct RegisterOptions {
   double max_support_gap_mm = 12.0;  // the chosen start's lowest organ point farther from the plane: no support
   // With a support in use, s stays at the rigid stage's value through the deformable levels:
   // there the thickness between the seen top and the plane sets it, while a soft FEM can trade
-  // a uniform dilation for s (measured in issue 17's note: 0.35 % vs 0.87 % scale error on the
-  // default phantom). false: s stays free.
+  // a uniform dilation for s (issue 17's note, tumour error median held vs free: 0.63 vs 0.98 mm
+  // on the default phantom, lower too on the uterus and kidney s5, about equal on s3 and s6,
+  // higher on s2, 1.38 vs 0.35 mm). false: s stays free.
   bool hold_scale_after_rigid = true;
   // > 0: the registration's Poisson ratio for every tet instead of the model's (the
   // near-incompressibility experiment of issue 17, step 3; linear tets lock as ν → 0.5).
