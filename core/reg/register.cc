@@ -1040,7 +1040,10 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
   // ---- Multi-start: each alternative gets a short rigid run; the best score goes on.
   if (options.multi_start && !in.starts.empty()) {
     std::vector<RegistrationInput::Start> starts = {{"pnp", in.reference_from_model, 1.0}};
-    for (const auto& st : in.starts) starts.push_back(st);
+    for (const auto& st : in.starts) {
+      if (in.scale_fixed && st.scale_factor != 1.0) continue;  // a known s is not a start's to change
+      starts.push_back(st);
+    }
     double best = std::numeric_limits<double>::infinity();
     Eigen::MatrixX3d best_X = X;
     double best_s = s;

@@ -55,7 +55,8 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
   set.InverseFlag("free-scale-deformable", o.hold_scale_after_rigid,
                   "with a support: let the deformable levels move s too (by default it stays at the rigid stage's)");
   set.InverseFlag("no-multi-start", o.multi_start,
-                  "start from the PnP pose only (default: also its flips about the organ's principal axes and PnP on subsets of the pairs)");
+                  "start from the PnP pose only (default: also its flips about the organ's principal axes, the scale ±15 % and PnP "
+                  "without the worst-fitting pairs)");
   set.Int("start-iterations", o.start_iterations, "", "rigid iterations per start of the multi-start", {1, 50});
   set.Double("lambda-landmark", o.lambda_landmark, "", "weight of the initialisation pairs' reprojection term (0: off)", {0, 1000});
   set.Double("lambda-support", o.lambda_support, "", "weight of the support contact term (mean contact distance, as the cloud term)",
