@@ -42,7 +42,8 @@ class CheckView : public QWidget {
     const std::pair<const char*, bool reg::CheckLayers::*> layers[] = {
         {"registered organ", &reg::CheckLayers::organ}, {"rigid baseline", &reg::CheckLayers::rigid},
         {"tumours", &reg::CheckLayers::tumours},        {"strokes", &reg::CheckLayers::strokes},
-        {"fragments", &reg::CheckLayers::fragments},    {"legend", &reg::CheckLayers::legend}};
+        {"fragments", &reg::CheckLayers::fragments},    {"support", &reg::CheckLayers::support},
+        {"legend", &reg::CheckLayers::legend}};
     for (const auto& [name, member] : layers) {
       auto* box = new QCheckBox(name);
       box->setObjectName(QString("layer-") + QString(name).replace(' ', '-'));

@@ -668,7 +668,7 @@ class GuiTest : public QObject {
     };
     settle();
     for (const char* layer : {"layer-registered-organ", "layer-rigid-baseline", "layer-tumours", "layer-strokes",
-                              "layer-fragments", "layer-legend"}) {
+                              "layer-fragments", "layer-support", "layer-legend"}) {
       auto* box = w.findChild<QCheckBox*>(layer);
       QVERIFY2(box, layer);
       box->setChecked(false);
