@@ -3,10 +3,6 @@
 #include <cmath>
 #include <limits>
 
-#include <cmath>
-
-#include <opencv2/imgproc.hpp>
-
 namespace resectar::reg {
 
 std::vector<ContourMatch> MatchContours(const geometry::TriMesh& mesh, const Eigen::Isometry3d& camera_from_mesh,

@@ -44,10 +44,8 @@ NodeNormalEquations::NodeNormalEquations(int num_nodes, const std::vector<std::v
   // block's rows 3b .. 3b+c (the upper triangle only).
   const int n = 3 * num_nodes;
   p_.assign(n + 1, 0);
-  base_.resize(num_nodes);
   for (int b = 0; b < num_nodes; ++b) {
     const int off = static_cast<int>(rows_[b].size()) - 1;
-    base_[b] = p_[3 * b];
     for (int c = 0; c < 3; ++c) {
       const int col = 3 * b + c;
       p_[col + 1] = p_[col] + 3 * off + c + 1;

@@ -69,13 +69,11 @@ class NodeNormalEquations {
 
  private:
   int Position(int a, int b) const;  // index of block row a (a ≤ b) in block column b, −1 when absent
-  double* Entry(int a, int b, int r, int c);  // a ≤ b
   void Multiply(const Eigen::VectorXd& x, double beta, Eigen::VectorXd* y) const;
   bool Pcg(const Eigen::VectorXd& rhs, double beta, double tolerance, int max_iterations, Eigen::VectorXd* u, int* iterations);
 
   int num_nodes_;
   std::vector<std::vector<int>> rows_;  // per block column b: the block rows a ≤ b, ascending
-  std::vector<long> base_;              // per block column: the first value's index
   std::vector<int> p_, i_;              // CSC of A's upper part (diagonal blocks stored whole)
   std::vector<double> x_;
   Eigen::VectorXd b_, g_;

@@ -856,7 +856,6 @@ class Solver {
     Account(rec);
     return true;
   }
-  void ForgetCorrespondences() { linearised_.reset(); }
   double scale_curvature() const { return scale_curvature_; }
 
   // The final state's residual statistics, energies at the final weights, per-vertex residual.

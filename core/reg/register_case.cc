@@ -508,8 +508,7 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
                               int width, int height, const CaseRegisterOptions& options,
                               const std::function<const recon::KeyframeRecord&(int, const std::string&)>& pose_of,
                               const std::function<void(const std::string&)>& log, CaseRegisterResult* out,
-                              io::PointCloud* surroundings) {
-  io::PointCloud* dense_cloud = surroundings;  // the points the support plane is fitted to
+                              io::PointCloud* dense_cloud) {  // out: the points the support plane is fitted to
   CaseRegisterResult& result = *out;
   const fs::path ann = case_dir / "annotations";
   const fs::path dense = case_dir / "cloud" / "dense.ply", organ_ply = case_dir / "cloud" / "organ.ply";
