@@ -3,6 +3,7 @@
 add_executable(resectar
   cli.cc cli.h
   cmd_annotate.cc
+  cmd_calibrate.cc
   cmd_demo.cc
   cmd_evaluate.cc
   cmd_fem.cc

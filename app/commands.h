@@ -26,10 +26,11 @@ Command PortsCommand();
 Command StudyCommand();
 Command SimulateStudyCommand();
 Command ReplayCommand();
+Command CalibrateCommand();
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
-          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
+          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
           DemoCommand(),     GuiCommand()};
 }
 

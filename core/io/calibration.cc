@@ -131,7 +131,8 @@ Calibration ReadCalibration(const std::filesystem::path& path) {
   return c;
 }
 
-void WriteCalibration(const std::filesystem::path& path, const Calibration& c) {
+void WriteCalibration(const std::filesystem::path& path, const Calibration& c,
+                      const std::vector<std::pair<std::string, std::string>>& notes) {
   const std::string ext = base::LowerExtension(path);
   if (ext != "yml" && ext != "yaml" && ext != "xml") {
     throw base::InputError(path.string() + ": calibrations are written as .yml or .xml");
@@ -155,6 +156,7 @@ void WriteCalibration(const std::filesystem::path& path, const Calibration& c) {
     cv::eigen2cv(c.stereo->right_from_left_t, T);
     fs << "R" << R << "T" << T;
   }
+  for (const auto& [key, value] : notes) fs << key << value;
   base::WriteFileAtomic(path, fs.releaseAndGetString());
 }
 

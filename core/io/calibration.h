@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -50,7 +52,10 @@ geometry::PinholeCamera ToPinhole(const CameraIntrinsics& camera);
 // Reads .yml/.yaml/.xml; throws IoError / FormatError naming the file and the field.
 Calibration ReadCalibration(const std::filesystem::path& path);
 
-// Writes atomically in the same layout (format by extension).
-void WriteCalibration(const std::filesystem::path& path, const Calibration& calibration);
+// Writes atomically in the same layout (format by extension). `notes` are written as extra
+// string fields after the contract's (how the calibration was made: `calibration_source`,
+// `calibration_rms_px` …); readers ignore them. Keys must be FileStorage identifiers.
+void WriteCalibration(const std::filesystem::path& path, const Calibration& calibration,
+                      const std::vector<std::pair<std::string, std::string>>& notes = {});
 
 }  // namespace resectar::io

@@ -3,6 +3,7 @@
 # rendering.
 add_library(resectar_pipeline STATIC
   annotate.cc
+  calibrate_stage.cc calibrate_stage.h
   demo.cc
   fem_inspect.cc
   new_case.cc new_case.h
@@ -14,7 +15,7 @@ add_library(resectar_pipeline STATIC
   study_stage.cc study_stage.h
 )
 target_link_libraries(resectar_pipeline
-  PUBLIC resectar_base resectar_io resectar_prep resectar_recon resectar_reg resectar_track resectar_phantom resectar_eval
-  PRIVATE resectar_fem)
+  PUBLIC resectar_base resectar_io resectar_calib resectar_prep resectar_recon resectar_reg resectar_track resectar_phantom resectar_eval
+  PRIVATE resectar_fem opencv_imgproc opencv_imgcodecs opencv_calib3d)
 target_compile_definitions(resectar_pipeline PRIVATE
   RESECTAR_SAMPLE_CASES_DIR="${PROJECT_SOURCE_DIR}/sample_cases")

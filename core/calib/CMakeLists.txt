@@ -1,0 +1,9 @@
+# core/calib: camera, stereo and hand-eye calibration, pattern detection (issue 18, seed 002).
+add_library(resectar_calib STATIC
+  calibrate.cc calibrate.h
+  image_set.cc image_set.h
+  import.cc import.h
+  pattern.cc pattern.h
+)
+target_link_libraries(resectar_calib PUBLIC resectar_base resectar_io opencv_core
+  PRIVATE opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_features2d opencv_flann opencv_aruco)

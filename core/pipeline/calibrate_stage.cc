@@ -1,0 +1,501 @@
+#include "core/pipeline/calibrate_stage.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/log.h"
+#include "core/base/options.h"
+#include "core/calib/calibrate.h"
+#include "core/calib/image_set.h"
+#include "core/calib/import.h"
+#include "core/io/video.h"
+#include "core/pipeline/stages.h"
+
+namespace resectar::pipeline {
+namespace {
+
+using nlohmann::json;
+
+cv::Size ParseImageSize(const std::string& text) {
+  int w = 0, h = 0;
+  char extra = 0;
+  if (std::sscanf(text.c_str(), "%dx%d%c", &w, &h, &extra) != 2 || w <= 0 || h <= 0 || w > 100000 || h > 100000) {
+    throw base::InputError("--image-size " + text + ": expected WIDTHxHEIGHT in pixels, e.g. 1920x1080");
+  }
+  return {w, h};
+}
+
+cv::Mat ReadImage(const fs::path& p) {
+  cv::Mat img = cv::imread(p.string(), cv::IMREAD_COLOR);
+  if (img.empty()) throw base::FormatError(p.string(), "cannot be decoded as an image");
+  return img;
+}
+
+// A view as the stage keeps it: its name(s) and detection(s).
+struct ViewRecord {
+  std::string name, right_name;
+  calib::Detection left, right;
+};
+
+// The variance of the Laplacian on a 640-wide copy: the usual focus measure.
+double Sharpness(const cv::Mat& bgr) {
+  cv::Mat grey, small, lap;
+  cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+  const double s = 640.0 / std::max(1, grey.cols);
+  cv::resize(grey, small, cv::Size(), s, s, cv::INTER_AREA);
+  cv::Laplacian(small, lap, CV_64F);
+  cv::Scalar mean, dev;
+  cv::meanStdDev(lap, mean, dev);
+  return dev[0] * dev[0];
+}
+
+// A view's place in "pose space" for the video picker: where the board is, how big, and how it
+// is foreshortened (the local affine map of board → image at the board's centre).
+std::vector<double> PoseFeature(const calib::Pattern& pattern, const calib::Detection& d, cv::Size size) {
+  cv::Point2f centre(0, 0);
+  for (const auto& p : d.pixels) centre += p;
+  centre *= 1.0f / d.pixels.size();
+  std::vector<cv::Point> pts;
+  for (const auto& p : d.pixels) pts.push_back(p);
+  std::vector<cv::Point> hull;
+  cv::convexHull(pts, hull);
+  const double area = cv::contourArea(hull) / (double(size.width) * size.height);
+  // Least-squares affine from board (mm) to pixels over the detection.
+  std::vector<cv::Point2f> board;
+  for (int id : d.ids) {
+    const cv::Point3f o = pattern.ObjectPoint(id);
+    board.push_back({o.x, o.y});
+  }
+  const cv::Mat A = cv::estimateAffine2D(board, d.pixels);
+  double aniso = 0.0, angle = 0.0;
+  if (!A.empty()) {
+    cv::Mat w, u, vt;
+    cv::SVD::compute(A(cv::Rect(0, 0, 2, 2)), w, u, vt);
+    aniso = std::log(std::max(1e-9, w.at<double>(0)) / std::max(1e-9, w.at<double>(1)));
+    angle = std::atan2(u.at<double>(1, 0), u.at<double>(0, 0));
+  }
+  return {centre.x / size.width, centre.y / size.height, std::sqrt(area), 0.5 * aniso * std::cos(2 * angle),
+          0.5 * aniso * std::sin(2 * angle)};
+}
+
+// Views of a video: candidates spread over the video, the blurred ones (below half the median
+// sharpness) rejected, the pattern detected, then up to max_views picked by farthest-point
+// sampling in pose space, starting from the view that covers most of the image.
+std::vector<ViewRecord> ViewsFromVideo(const fs::path& path, const calib::Pattern& pattern, int max_views, cv::Size* size,
+                                       const base::Progress& p, std::vector<std::string>* summary) {
+  io::VideoReader probe = io::VideoReader::OpenFile(path);
+  const std::int64_t frames = probe.info().frame_count;
+  const std::int64_t stride = std::max<std::int64_t>(1, frames > 0 ? frames / 240 : 1);
+  std::vector<std::int64_t> index;
+  std::vector<double> sharp;
+  {
+    io::VideoReader video = io::VideoReader::OpenFile(path);
+    cv::Mat frame;
+    for (std::int64_t i = 0; video.Read(&frame); ++i) {
+      if (i % stride) continue;
+      p.ThrowIfCancelled();
+      *size = frame.size();
+      index.push_back(i);
+      sharp.push_back(Sharpness(frame));
+      if (frames > 0) p.Report(0.3 * i / frames, "measuring sharpness (frame " + std::to_string(i) + ")");
+    }
+  }
+  if (index.empty()) throw base::FormatError(path.string(), "no frame could be decoded");
+  std::vector<double> sorted = sharp;
+  std::sort(sorted.begin(), sorted.end());
+  const double median = sorted[sorted.size() / 2];
+  std::vector<ViewRecord> candidates;
+  std::vector<std::vector<double>> features;
+  int blurred = 0;
+  {
+    io::VideoReader video = io::VideoReader::OpenFile(path);
+    cv::Mat frame;
+    std::size_t k = 0;
+    for (std::int64_t i = 0; k < index.size() && video.Read(&frame); ++i) {
+      if (i != index[k]) continue;
+      p.ThrowIfCancelled();
+      if (sharp[k] < 0.5 * median) {
+        ++blurred;
+        ++k;
+        continue;
+      }
+      p.Report(0.3 + 0.5 * k / index.size(), "detecting the pattern (frame " + std::to_string(i) + ")");
+      ViewRecord v;
+      v.name = "frame " + std::to_string(i);
+      v.left = calib::Detect(pattern, frame);
+      if (v.left.found) {
+        features.push_back(PoseFeature(pattern, v.left, frame.size()));
+        candidates.push_back(v);
+      }
+      ++k;
+    }
+  }
+  summary->push_back(std::to_string(index.size()) + " candidate frames (every " + std::to_string(stride) + "th), " +
+                     std::to_string(blurred) + " rejected as blurred, the pattern found in " + std::to_string(candidates.size()));
+  if (static_cast<int>(candidates.size()) <= max_views) return candidates;
+  std::vector<int> chosen;
+  int first = 0;
+  for (int i = 1; i < static_cast<int>(features.size()); ++i)
+    if (features[i][2] > features[first][2]) first = i;
+  chosen.push_back(first);
+  std::vector<double> dist(features.size(), 1e30);
+  while (static_cast<int>(chosen.size()) < max_views) {
+    const auto& last = features[chosen.back()];
+    int best = -1;
+    for (int i = 0; i < static_cast<int>(features.size()); ++i) {
+      double d2 = 0.0;
+      for (std::size_t j = 0; j < last.size(); ++j) d2 += (features[i][j] - last[j]) * (features[i][j] - last[j]);
+      dist[i] = std::min(dist[i], d2);
+      if (best < 0 || dist[i] > dist[best]) best = i;
+    }
+    if (dist[best] <= 0.0) break;
+    chosen.push_back(best);
+  }
+  std::sort(chosen.begin(), chosen.end());
+  std::vector<ViewRecord> out;
+  for (int i : chosen) out.push_back(candidates[i]);
+  summary->push_back(std::to_string(out.size()) + " views picked for coverage and pose diversity");
+  return out;
+}
+
+json EyeJson(const calib::EyeCalibration& e, const std::vector<ViewRecord>& views, bool right) {
+  json j;
+  j["rms_px"] = e.rms_px;
+  j["fx"] = e.camera.fx();
+  j["fy"] = e.camera.fy();
+  j["cx"] = e.camera.cx();
+  j["cy"] = e.camera.cy();
+  j["distortion"] = std::vector<double>(e.camera.distortion.data(), e.camera.distortion.data() + e.camera.distortion.size());
+  json sd;
+  const char* names[] = {"fx", "fy", "cx", "cy"};
+  for (int i = 0; i < 4 && i < static_cast<int>(e.std_dev.size()); ++i) sd[names[i]] = e.std_dev[i];
+  sd["distortion"] = std::vector<double>(e.std_dev.begin() + std::min<std::size_t>(4, e.std_dev.size()), e.std_dev.end());
+  j["std_dev"] = sd;
+  j["views_used"] = e.views.size();
+  json per = json::array();
+  for (std::size_t k = 0; k < e.views.size(); ++k) {
+    const ViewRecord& v = views[e.views[k]];
+    per.push_back({{"view", right ? v.right_name : v.name}, {"rms_px", e.view_rms_px[k]}});
+  }
+  j["views"] = per;
+  json dropped = json::array();
+  for (const auto& [i, rms] : e.dropped) {
+    const ViewRecord& v = views[i];
+    dropped.push_back({{"view", right ? v.right_name : v.name},
+                       {"reason", rms < 0 ? "pattern not found (or too few points)" : "outlier"},
+                       {"rms_px", rms < 0 ? json() : json(rms)}});
+  }
+  j["dropped"] = dropped;
+  return j;
+}
+
+std::string Fmt(const char* format, double a, double b = 0, double c = 0, double d = 0) {
+  char s[256];
+  std::snprintf(s, sizeof s, format, a, b, c, d);
+  return s;
+}
+
+void RefuseExisting(const CalibrateOptions& o, const fs::path& out) {
+  std::error_code ec;
+  if (fs::exists(out, ec) && !o.force) throw base::InputError(out.string() + ": exists; give --force to replace it");
+}
+
+StageOutcome Import(const CalibrateOptions& o, const fs::path& out_path, const base::Progress& p) {
+  p.Report(0.0, "reading " + o.import_from);
+  cv::Size size;
+  if (!o.image_size.empty()) size = ParseImageSize(o.image_size);
+  calib::ImportedCalibration imp = calib::ImportCalibration({fs::path(o.import_from)}, size);
+  StageOutcome out;
+  out.metrics["mode"] = "import";
+  out.metrics["layout"] = imp.layout;
+  out.metrics["files"] = imp.files;
+  out.metrics["notes"] = imp.notes;
+  out.metrics["interlaced"] = imp.interlaced;
+  for (const auto& n : imp.notes) out.summary.push_back(n);
+  if (imp.calibration.is_stereo()) {
+    if (!o.images.empty() && !o.pattern.empty()) {
+      p.Report(0.3, "checking the stereo transform's direction on " + o.images);
+      const calib::Pattern pattern = calib::Pattern::Parse(o.pattern);
+      imp.check = calib::CheckStereoDirection(pattern, calib::ListStereoPairs(o.images), &imp.calibration);
+    } else {
+      imp.check.message = "direction not checked: give --images DIR (stereo pairs) and --pattern to check it";
+      out.warnings.push_back(imp.check.message);
+    }
+    out.summary.push_back(imp.check.message);
+    out.metrics["direction_check"] = {{"done", imp.check.done},         {"pairs", imp.check.pairs},
+                                      {"points", imp.check.points},     {"rms_as_read_px", imp.check.rms_as_read_px},
+                                      {"rms_inverted_px", imp.check.rms_inverted_px}, {"inverted", imp.check.inverted},
+                                      {"message", imp.check.message}};
+    if (imp.check.done && std::min(imp.check.rms_as_read_px, imp.check.rms_inverted_px) > 5.0) {
+      out.warnings.push_back("the stereo transform fits neither way (best right-eye reprojection " +
+                             Fmt("%.1f px", std::min(imp.check.rms_as_read_px, imp.check.rms_inverted_px)) +
+                             "): the images may not belong to this calibration");
+    }
+    out.metrics["baseline_mm"] = imp.calibration.stereo->baseline_mm();
+    out.summary.push_back(Fmt("stereo baseline %.3f mm", imp.calibration.stereo->baseline_mm()));
+  }
+  const auto& l = imp.calibration.left;
+  out.summary.push_back(Fmt("left: fx %.2f fy %.2f cx %.2f cy %.2f px", l.fx(), l.fy(), l.cx(), l.cy()) + ", " +
+                        std::to_string(l.width) + "x" + std::to_string(l.height) + ", " + std::to_string(l.distortion.size()) +
+                        " distortion coefficients");
+  std::string sources;
+  for (const auto& f : imp.files) sources += (sources.empty() ? "" : "; ") + fs::path(f).filename().string();
+  io::WriteCalibration(out_path, imp.calibration,
+                       {{"calibration_source", "imported (" + imp.layout + "): " + sources},
+                        {"calibration_direction_check", imp.check.message.empty() ? "mono" : imp.check.message}});
+  out.outputs.push_back(out_path.filename().string());
+  out.message = "imported " + imp.layout + " calibration → " + out_path.string();
+  return out;
+}
+
+}  // namespace
+
+void CalibrateOptions::Declare(base::OptionSet& set) {
+  set.Path("images", images, "folder of pattern views (natural name order; --stereo: DIR/left/ and DIR/right/)");
+  set.Path("video", video, "a video of the pattern: sharp, well-spread views are picked from it");
+  set.String("pattern", pattern,
+             "chessboard:COLSxROWS:SQUARE_MM (inner corners) | charuco:COLSxROWS:SQUARE_MM:MARKER_MM:DICT[:legacy] (squares) | "
+             "dots:COLSxROWS:PITCH_MM");
+  set.Flag("stereo", stereo, "calibrate a stereo pair (left/ and right/ views)");
+  set.Path("import", import_from, "read a calibration in another layout (OpenCV XML/YML, SciKit-Surgery text/XML) instead");
+  set.String("image-size", image_size, "WIDTHxHEIGHT for --import layouts that store no image size");
+  set.Path("out", out, "the camera.yml to write (.yml/.yaml/.xml)", true);
+  set.String("distortion", distortion, "distortion model: k4 (k1 k2 p1 p2), k5 (+k3), rational (8 coefficients), thin-prism (12)");
+  set.Int("max-views", max_views, "", "video: the most views to keep", base::Range{3, 500});
+  set.Double("outlier-factor", outlier_factor, "", "drop a view whose RMS exceeds this × the median", base::Range{1.0, 100.0});
+  set.NoFlag("fix-intrinsics", fix_intrinsics, "stereo: keep each eye's own calibration and solve R, T only (--no-fix-intrinsics: refine all)");
+  set.Flag("force", force, "replace an existing --out");
+}
+
+bool CalibrateOptions::Check() const {
+  RESECTAR_CHECK_OPTION_MSG(!out.empty(), "--out: give the camera.yml to write");
+  if (import_from.empty()) {
+    RESECTAR_CHECK_OPTION_MSG(images.empty() != video.empty(), "give --images DIR or --video FILE (one of them), or --import");
+    RESECTAR_CHECK_OPTION_MSG(!pattern.empty(), "--pattern: give the calibration pattern, e.g. chessboard:9x6:25");
+    RESECTAR_CHECK_OPTION_MSG(!(stereo && !video.empty()), "--stereo reads --images DIR/left and DIR/right, not a video");
+  } else {
+    RESECTAR_CHECK_OPTION_MSG(video.empty(), "--import and --video do not go together");
+  }
+  return true;
+}
+
+StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCallback& progress,
+                         const base::CancellationToken& cancel) {
+  StageSpec spec{"calibrate", {}, {}};
+  spec.needs_case = false;
+  const fs::path out_path = options.out.empty() ? fs::path() : fs::absolute(options.out);
+  const fs::path out_dir = out_path.empty() ? fs::current_path() : out_path.parent_path();
+  return RunDeclaredStage(spec, options, out_dir, progress, cancel, [&](const OpenedCase&, const base::Progress& p) {
+    const std::string ext = base::LowerExtension(out_path);
+    if (ext != "yml" && ext != "yaml" && ext != "xml") throw base::InputError("--out " + options.out + ": write a .yml, .yaml or .xml");
+    RefuseExisting(options, out_path);
+    if (!options.import_from.empty()) return Import(options, out_path, p);
+
+    const calib::Pattern pattern = calib::Pattern::Parse(options.pattern);
+    calib::CalibrationSettings settings;
+    settings.model = calib::ParseDistortionModel(options.distortion);
+    settings.outlier_factor = options.outlier_factor;
+    settings.fix_intrinsics = options.fix_intrinsics;
+    StageOutcome out;
+    std::vector<ViewRecord> views;
+    cv::Size size;
+    std::vector<std::string> skipped_names;
+    if (!options.video.empty()) {
+      views = ViewsFromVideo(options.video, pattern, options.max_views, &size, p.Sub(0.0, 0.8), &out.summary);
+      out.inputs.push_back(fs::absolute(options.video).string());
+    } else if (options.stereo) {
+      const auto pairs = calib::ListStereoPairs(options.images);
+      for (std::size_t i = 0; i < pairs.size(); ++i) {
+        p.ThrowIfCancelled();
+        p.Report(0.8 * i / pairs.size(), "detecting the pattern in pair " + std::to_string(pairs[i].number));
+        const cv::Mat l = ReadImage(pairs[i].left), r = ReadImage(pairs[i].right);
+        if (size.width == 0) size = l.size();
+        if (l.size() != size || r.size() != size) {
+          throw base::InputError(pairs[i].left.string() + " / " + pairs[i].right.filename().string() + ": " + std::to_string(l.cols) + "x" +
+                                 std::to_string(l.rows) + " / " + std::to_string(r.cols) + "x" + std::to_string(r.rows) +
+                                 ", but the first pair is " + std::to_string(size.width) + "x" + std::to_string(size.height));
+        }
+        ViewRecord v;
+        v.name = pairs[i].left.filename().string();
+        v.right_name = pairs[i].right.filename().string();
+        v.left = calib::Detect(pattern, l);
+        v.right = calib::Detect(pattern, r, v.left.found ? calib::BoardXDirection(pattern, v.left) : cv::Vec2f(1, 0));
+        views.push_back(v);
+      }
+    } else {
+      std::vector<fs::path> skipped;
+      const auto files = calib::ListImages(options.images, &skipped);
+      for (const auto& s : skipped) skipped_names.push_back(s.filename().string());
+      if (files.empty()) throw base::InputError(options.images + ": no images (png, jpg, bmp, tif) in the folder");
+      for (std::size_t i = 0; i < files.size(); ++i) {
+        p.ThrowIfCancelled();
+        p.Report(0.8 * i / files.size(), "detecting the pattern in " + files[i].filename().string());
+        const cv::Mat img = ReadImage(files[i]);
+        if (size.width == 0) size = img.size();
+        if (img.size() != size) {
+          throw base::InputError(files[i].string() + ": " + std::to_string(img.cols) + "x" + std::to_string(img.rows) + ", but " +
+                                 files[0].filename().string() + " is " + std::to_string(size.width) + "x" + std::to_string(size.height));
+        }
+        ViewRecord v;
+        v.name = files[i].filename().string();
+        v.left = calib::Detect(pattern, img);
+        views.push_back(v);
+      }
+    }
+    if (!skipped_names.empty()) {
+      out.summary.push_back(std::to_string(skipped_names.size()) + " file(s) that are not images skipped");
+      out.metrics["skipped_files"] = skipped_names;
+    }
+    int found_left = 0, found_right = 0;
+    for (const auto& v : views) {
+      found_left += v.left.found;
+      found_right += v.right.found;
+    }
+    if (found_left == 0) {
+      throw base::InputError((options.video.empty() ? options.images : options.video) + ": the pattern " + pattern.ToString() +
+                             " was found in none of the " + std::to_string(views.size()) + " views" +
+                             (views.empty() ? "" : " (" + views[0].left.message + " in " + views[0].name + ")"));
+    }
+    p.Report(0.85, "calibrating");
+    std::vector<calib::Detection> left, right;
+    for (const auto& v : views) {
+      left.push_back(v.left);
+      right.push_back(v.right);
+    }
+    io::Calibration calibration;
+    std::vector<std::string> names;
+    std::vector<double> rms_plot;
+    std::vector<bool> dropped_plot;
+    std::vector<int> used;
+    std::ostringstream csv;
+    csv << "view,eye,detected,points,rms_px,used,note\n";
+    auto csv_rows = [&](const calib::EyeCalibration& e, bool right_eye) {
+      for (std::size_t i = 0; i < views.size(); ++i) {
+        const auto& d = right_eye ? views[i].right : views[i].left;
+        const auto it = std::find(e.views.begin(), e.views.end(), static_cast<int>(i));
+        double rms = -1;
+        std::string note = d.found ? "" : d.message;
+        if (it != e.views.end()) rms = e.view_rms_px[it - e.views.begin()];
+        for (const auto& [k, r] : e.dropped)
+          if (k == static_cast<int>(i) && r >= 0) {
+            rms = r;
+            note = "dropped as an outlier";
+          }
+        csv << '"' << (right_eye ? views[i].right_name : views[i].name) << "\"," << (right_eye ? "right" : "left") << ','
+            << (d.found ? 1 : 0) << ',' << d.size() << ',' << (rms >= 0 ? Fmt("%.4f", rms) : "") << ','
+            << (it != e.views.end() ? 1 : 0) << ",\"" << note << "\"\n";
+      }
+    };
+    if (!options.stereo) {
+      const calib::EyeCalibration e = calib::CalibrateEye(pattern, left, size, settings);
+      calibration.left = e.camera;
+      out.metrics = EyeJson(e, views, false);
+      out.metrics["mode"] = "mono";
+      used = e.views;
+      for (std::size_t i = 0; i < views.size(); ++i) {
+        names.push_back(views[i].name);
+        const auto it = std::find(e.views.begin(), e.views.end(), static_cast<int>(i));
+        double rms = it != e.views.end() ? e.view_rms_px[it - e.views.begin()] : -1.0;
+        bool dropped = it == e.views.end();
+        for (const auto& [k, r] : e.dropped)
+          if (k == static_cast<int>(i) && r >= 0) rms = r;
+        rms_plot.push_back(rms);
+        dropped_plot.push_back(dropped);
+      }
+      csv_rows(e, false);
+      out.summary.push_back(Fmt("RMS %.3f px over %.0f views (%.0f dropped)", e.rms_px, e.views.size(), views.size() - e.views.size()));
+      out.summary.push_back(Fmt("fx %.2f ± %.2f, fy %.2f ± %.2f px", e.camera.fx(), e.std_dev[0], e.camera.fy(), e.std_dev[1]));
+      out.summary.push_back(Fmt("cx %.2f ± %.2f, cy %.2f ± %.2f px", e.camera.cx(), e.std_dev[2], e.camera.cy(), e.std_dev[3]));
+      out.message = Fmt("mono calibration: RMS %.3f px, fx %.2f px", e.rms_px, e.camera.fx());
+    } else {
+      if (found_right == 0) throw base::InputError(options.images + ": the pattern was found in none of the right-eye views");
+      const calib::StereoCalibration s = calib::CalibrateStereo(pattern, left, right, size, settings);
+      calibration.left = s.left.camera;
+      calibration.right = s.right.camera;
+      calibration.stereo = s.extrinsics;
+      out.metrics["mode"] = "stereo";
+      out.metrics["left"] = EyeJson(s.left, views, false);
+      out.metrics["right"] = EyeJson(s.right, views, true);
+      const Eigen::AngleAxisd aa(s.extrinsics.right_from_left_R);
+      json st;
+      st["rms_px"] = s.rms_px;
+      st["baseline_mm"] = s.extrinsics.baseline_mm();
+      st["baseline_jackknife_std_mm"] = s.baseline_jackknife_std_mm;
+      st["T_mm"] = {s.extrinsics.right_from_left_t[0], s.extrinsics.right_from_left_t[1], s.extrinsics.right_from_left_t[2]};
+      st["rotation_deg"] = aa.angle() * 180.0 / M_PI;
+      st["epipolar_rms_px"] = s.epipolar_rms_px;
+      st["epipolar_max_px"] = s.epipolar_max_px;
+      st["intrinsics_fixed"] = s.intrinsics_fixed;
+      st["pairs_used"] = s.pairs.size();
+      json pairs = json::array();
+      for (std::size_t k = 0; k < s.pairs.size(); ++k) pairs.push_back({{"view", views[s.pairs[k]].name}, {"rms_px", s.pair_rms_px[k]}});
+      st["pairs"] = pairs;
+      json dropped = json::array();
+      for (const auto& [i, rms] : s.dropped)
+        dropped.push_back({{"view", views[i].name}, {"reason", rms < 0 ? "not usable in both eyes" : "outlier"}, {"rms_px", rms < 0 ? json() : json(rms)}});
+      st["dropped"] = dropped;
+      out.metrics["stereo"] = st;
+      out.metrics["rms_px"] = s.rms_px;
+      used = s.pairs;
+      for (std::size_t i = 0; i < views.size(); ++i) {
+        names.push_back(views[i].name);
+        const auto it = std::find(s.pairs.begin(), s.pairs.end(), static_cast<int>(i));
+        double rms = it != s.pairs.end() ? s.pair_rms_px[it - s.pairs.begin()] : -1.0;
+        for (const auto& [k, r] : s.dropped)
+          if (k == static_cast<int>(i) && r >= 0) rms = r;
+        rms_plot.push_back(rms);
+        dropped_plot.push_back(it == s.pairs.end());
+      }
+      csv_rows(s.left, false);
+      csv_rows(s.right, true);
+      out.summary.push_back(Fmt("left: RMS %.3f px, fx %.2f fy %.2f px; right: RMS %.3f px", s.left.rms_px, s.left.camera.fx(),
+                                s.left.camera.fy(), s.right.rms_px) +
+                            Fmt(", fx %.2f fy %.2f px", s.right.camera.fx(), s.right.camera.fy()));
+      out.summary.push_back(Fmt("stereo: RMS %.3f px over %.0f pairs; baseline %.3f mm (jackknife σ %.3f mm)", s.rms_px, s.pairs.size(),
+                                s.extrinsics.baseline_mm(), s.baseline_jackknife_std_mm) +
+                            (s.intrinsics_fixed ? ", intrinsics fixed" : ", intrinsics refined"));
+      out.summary.push_back(Fmt("epipolar error RMS %.3f px, max %.3f px", s.epipolar_rms_px, s.epipolar_max_px));
+      out.message = Fmt("stereo calibration: RMS %.3f px, baseline %.3f mm", s.rms_px, s.extrinsics.baseline_mm());
+      if (s.epipolar_rms_px > 1.0) out.warnings.push_back(Fmt("epipolar error RMS %.2f px: the pairs may not be synchronised", s.epipolar_rms_px));
+    }
+    out.metrics["pattern"] = pattern.ToString();
+    out.metrics["distortion_model"] = calib::ToString(settings.model);
+    out.metrics["image_width"] = size.width;
+    out.metrics["image_height"] = size.height;
+    out.metrics["views_total"] = views.size();
+    out.metrics["views_detected"] = found_left;
+    double coverage = 0.0;
+    const cv::Mat map = calib::CoverageMap(pattern, left, used, size, &coverage);
+    out.metrics["coverage_fraction"] = coverage;
+    if (coverage < 0.5) out.warnings.push_back(Fmt("the pattern covered %.0f %% of the image: the distortion is poorly constrained near the edges", 100 * coverage));
+    const fs::path dir = out_path.parent_path();
+    fs::create_directories(dir);
+    auto write_png = [&](const std::string& name, const cv::Mat& img) {
+      std::vector<unsigned char> buf;
+      cv::imencode(".png", img, buf);
+      base::WriteFileAtomic(dir / name, std::string(buf.begin(), buf.end()));
+      out.outputs.push_back(name);
+    };
+    write_png("calibration_coverage.png", map);
+    write_png("calibration_errors.png", calib::ViewErrorPlot(names, rms_plot, dropped_plot));
+    base::WriteFileAtomic(dir / "calibration_views.csv", csv.str());
+    out.outputs.push_back("calibration_views.csv");
+    const double rms = out.metrics.contains("rms_px") ? out.metrics["rms_px"].get<double>() : 0.0;
+    io::WriteCalibration(out_path, calibration,
+                         {{"calibration_source", std::string(options.stereo ? "stereo" : "mono") + " calibration, " + pattern.ToString() + ", " +
+                                                     std::to_string(used.size()) + " views, model " + calib::ToString(settings.model)},
+                          {"calibration_rms_px", Fmt("%.4f", rms)}});
+    out.outputs.push_back(out_path.filename().string());
+    return out;
+  });
+}
+
+}  // namespace resectar::pipeline

@@ -1,0 +1,47 @@
+// `calibrate` (issue 18): a camera.yml from pattern views, or from another calibration layout.
+//
+//   resectar calibrate --images DIR | --video FILE --pattern SPEC [--stereo] --out camera.yml
+//   resectar calibrate --import FILE|DIR [--image-size WxH] [--images DIR --pattern SPEC] --out camera.yml
+//
+// Pattern views (calib/pattern.h for SPEC): images in DIR in natural name order (files that are
+// not images skipped), or for --stereo DIR/left/ and DIR/right/ paired by the number in their
+// names; from a video, well-spread sharp views picked automatically (coverage and pose
+// diversity, blurred frames rejected). Mono: calibrateCamera; stereo: each eye, then
+// stereoCalibrate with the intrinsics fixed (--no-fix-intrinsics refines them too). Views
+// whose RMS exceeds --outlier-factor × the median are dropped one at a time.
+//
+// Beside --out it writes reports/calibrate.json (RMS, per-view errors and the dropped views,
+// the parameters' standard deviations, for stereo the baseline, its jackknife spread and the
+// epipolar error; for --import what was read and the direction check), calibration_views.csv,
+// calibration_coverage.png and calibration_errors.png. Nothing is written when it fails, and
+// an existing --out is kept unless --force.
+#pragma once
+
+#include <string>
+
+#include "core/base/option_set.h"
+#include "core/pipeline/stage.h"
+
+namespace resectar::pipeline {
+
+struct CalibrateOptions {
+  std::string images;           // folder of pattern views
+  std::string video;            // or a video of the pattern
+  std::string pattern;          // chessboard:… | charuco:… | dots:…
+  bool stereo = false;
+  std::string import_from;      // --import: a calibration file or folder in another layout
+  std::string image_size;       // "WxH" for --import layouts that store none
+  std::string out;              // camera.yml (.yml/.yaml/.xml)
+  std::string distortion = "k5";  // k4 | k5 | rational | thin-prism
+  int max_views = 30;           // video: views kept
+  double outlier_factor = 3.0;  // a view is dropped above this × the median RMS
+  bool fix_intrinsics = true;   // stereo
+  bool force = false;           // replace an existing --out
+  void Declare(base::OptionSet& set);
+  bool Check() const;
+};
+
+StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCallback& progress = {},
+                         const base::CancellationToken& cancel = {});
+
+}  // namespace resectar::pipeline
