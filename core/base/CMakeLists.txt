@@ -13,6 +13,7 @@ add_library(resectar_base STATIC
   sha256.cc sha256.h
   stats.cc stats.h
   staged_dir.cc staged_dir.h
+  fp_mode.h
   thread_pool.cc thread_pool.h
 )
 target_include_directories(resectar_base

@@ -4,6 +4,7 @@ add_library(resectar_calib STATIC
   image_set.cc image_set.h
   import.cc import.h
   pattern.cc pattern.h
+  render.cc render.h
 )
 target_link_libraries(resectar_calib PUBLIC resectar_base resectar_io opencv_core
-  PRIVATE opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_features2d opencv_flann opencv_aruco)
+  PRIVATE opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_features2d opencv_aruco)

@@ -30,7 +30,8 @@ struct CalibrationSettings {
   double outlier_factor = 3.0;   // a view is dropped when its RMS exceeds this × the median RMS …
   double outlier_min_px = 0.5;   // … and this [px]
   int min_views = 3;             // fewer usable views than this is an error
-  bool fix_intrinsics = true;    // stereo: each eye calibrated alone first, then only R, T
+  bool fix_intrinsics = false;   // stereo: true = each eye's own calibration kept, only R, T solved;
+                                 // false = both eyes refined with R, T from those
   bool fix_principal_point = false;
   bool fix_aspect_ratio = false;
 };

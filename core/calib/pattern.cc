@@ -11,7 +11,6 @@
 #include <opencv2/aruco/charuco.hpp>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
-#include <opencv2/flann.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
@@ -234,12 +233,63 @@ Detection DetectCharuco(const Pattern& p, const cv::Mat& grey) {
     d.message = std::to_string(kept_ids.size()) + " ArUco marker(s) of " + p.dictionary + " on the board found (need 2)";
     return d;
   }
+  // The corners are interpolated here rather than by aruco::interpolateCornersCharuco: its
+  // sub-pixel refinement uses a window that reaches the markers on boards of the usual
+  // proportions and then settles on a marker's corner (measured on renders of a 12/9 mm board:
+  // 6 px off at a quarter of the corners). Each inner corner is predicted by the homography of
+  // its neighbouring detected markers (board layout: MakeCharucoBoard's nearestMarkerIdx) and
+  // refined with a window that stays inside the white margin around the markers.
+  std::vector<const std::vector<cv::Point2f>*> by_id(board->ids.size(), nullptr);
+  for (std::size_t i = 0; i < kept_ids.size(); ++i) by_id[kept_ids[i]] = &kept[i];
   std::vector<cv::Point2f> ch;
   std::vector<int> ch_ids;
-  cv::aruco::interpolateCornersCharuco(kept, kept_ids, grey, board, ch, ch_ids);
+  std::vector<double> reach;  // how far each prediction may move [px]
+  const double margin = (p.pitch_mm - p.marker_mm) / 2.0;
+  for (std::size_t i = 0; i < board->chessboardCorners.size(); ++i) {
+    std::vector<cv::Point2f> model, image;
+    for (int k : board->nearestMarkerIdx[i]) {
+      if (!by_id[k]) continue;
+      for (int c = 0; c < 4; ++c) {
+        model.push_back({board->objPoints[k][c].x, board->objPoints[k][c].y});
+        image.push_back((*by_id[k])[c]);
+      }
+    }
+    if (model.size() < 4) continue;
+    const cv::Mat H = cv::findHomography(model, image, 0);
+    if (H.empty()) continue;
+    const cv::Point3f corner = board->chessboardCorners[i];
+    std::vector<cv::Point2f> q;
+    cv::perspectiveTransform(std::vector<cv::Point2f>{{corner.x, corner.y}, {corner.x + float(margin), corner.y}}, q, H);
+    ch.push_back(q[0]);
+    ch_ids.push_back(static_cast<int>(i));
+    reach.push_back(cv::norm(q[1] - q[0]));  // the white margin's width in pixels
+  }
   if (static_cast<int>(ch_ids.size()) < p.min_points()) {
     d.message = std::to_string(kept_ids.size()) + " markers but only " + std::to_string(ch_ids.size()) +
                 " ChArUco corners (need " + std::to_string(p.min_points()) + ")";
+    return d;
+  }
+  std::vector<double> sorted_reach = reach;
+  std::sort(sorted_reach.begin(), sorted_reach.end());
+  const int w = std::clamp(static_cast<int>(0.8 * sorted_reach[sorted_reach.size() / 2]), 2, 12);
+  std::vector<cv::Point2f> refined = ch;
+  cv::cornerSubPix(grey, refined, cv::Size(w, w), cv::Size(-1, -1), cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 0.005));
+  {
+    // A corner that ran further than the window from its prediction found something else.
+    std::vector<cv::Point2f> keep_px;
+    std::vector<int> keep_ids;
+    for (std::size_t i = 0; i < refined.size(); ++i) {
+      if (cv::norm(refined[i] - ch[i]) <= w) {
+        keep_px.push_back(refined[i]);
+        keep_ids.push_back(ch_ids[i]);
+      }
+    }
+    ch = keep_px;
+    ch_ids = keep_ids;
+  }
+  if (static_cast<int>(ch_ids.size()) < p.min_points()) {
+    d.message = std::to_string(kept_ids.size()) + " markers but only " + std::to_string(ch_ids.size()) +
+                " ChArUco corners refined (need " + std::to_string(p.min_points()) + ")";
     return d;
   }
   std::vector<int> order(ch_ids.size());
@@ -256,8 +306,8 @@ Detection DetectCharuco(const Pattern& p, const cv::Mat& grey) {
 
 // --- The UCL dot grid --------------------------------------------------------------------------
 // Hand-written because OpenCV's findCirclesGrid needs the whole grid in view and knows nothing
-// of the fiducials. The four large dots sit on grid positions (cols/3, rows/3.6) … placed
-// symmetrically about the grid's centre: columns c0 = (cols−1)/3 and cols−1−c0, rows
+// of the fiducials. The four large dots sit on grid positions placed symmetrically about the
+// grid's centre: columns c0 = (cols−1)/3 and cols−1−c0, rows
 // r0 = round((rows−1)·5/17) and rows−1−r0 — for the 25×18 board, (8, 5), (16, 5), (16, 12),
 // (8, 12). Their rectangle is 8 × 7 pitches, which settles the 90° ambiguity; the 180° one is
 // settled by the caller's preferred direction of the board's x axis.
@@ -269,34 +319,6 @@ Fiducials DotFiducials(const Pattern& p) {
   const int r0 = static_cast<int>(std::lround((p.rows - 1) * 5.0 / 17.0));
   return {c0, p.cols - 1 - c0, r0, p.rows - 1 - r0};
 }
-
-// A cubic polynomial map from grid coordinates (col, row) to pixels, fitted by least squares;
-// it follows the lens distortion that a homography cannot.
-struct GridMap {
-  cv::Mat coeffs;  // 10×2
-  double scale = 1.0;
-  static cv::Mat Basis(double c, double r, double s) {
-    c /= s;
-    r /= s;
-    cv::Mat b = (cv::Mat_<double>(1, 10) << 1, c, r, c * c, c * r, r * r, c * c * c, c * c * r, c * r * r, r * r * r);
-    return b;
-  }
-  bool Fit(const std::vector<cv::Point2d>& grid, const std::vector<cv::Point2f>& px, double s) {
-    if (grid.size() < 16) return false;
-    scale = s;
-    cv::Mat A(static_cast<int>(grid.size()), 10, CV_64F), B(static_cast<int>(grid.size()), 2, CV_64F);
-    for (std::size_t i = 0; i < grid.size(); ++i) {
-      Basis(grid[i].x, grid[i].y, s).copyTo(A.row(static_cast<int>(i)));
-      B.at<double>(static_cast<int>(i), 0) = px[i].x;
-      B.at<double>(static_cast<int>(i), 1) = px[i].y;
-    }
-    return cv::solve(A, B, coeffs, cv::DECOMP_SVD);
-  }
-  cv::Point2d operator()(double c, double r) const {
-    const cv::Mat v = Basis(c, r, scale) * coeffs;
-    return {v.at<double>(0, 0), v.at<double>(0, 1)};
-  }
-};
 
 Detection DetectDots(const Pattern& p, const cv::Mat& grey, const cv::Vec2f& prefer_x) {
   Detection d;
@@ -325,38 +347,35 @@ Detection DetectDots(const Pattern& p, const cv::Mat& grey, const cv::Vec2f& pre
   for (const auto& b : blobs) sizes.push_back(b.size);
   std::nth_element(sizes.begin(), sizes.begin() + sizes.size() / 2, sizes.end());
   const float median = sizes[sizes.size() / 2];
+  // Fiducial candidates: dots well above the median size (a dark corner of the image can pass
+  // the blob filters too, so every 4 of the 7 largest candidates are tried).
   std::vector<int> big;
   for (int i = 0; i < static_cast<int>(blobs.size()); ++i) {
-    if (blobs[i].size > 1.8f * median) big.push_back(i);
+    if (blobs[i].size > 1.8f * median && blobs[i].size < 6.0f * median) big.push_back(i);
   }
   std::sort(big.begin(), big.end(), [&](int a, int b) { return blobs[a].size > blobs[b].size; });
   if (big.size() < 4) {
     d.message = std::to_string(blobs.size()) + " dots but " + std::to_string(big.size()) + " of the 4 fiducial dots";
     return d;
   }
-  big.resize(4);
-  // The fiducials clockwise on screen (y down), and the model's clockwise from (c0, r0).
-  cv::Point2f centre(0, 0);
-  for (int i : big) centre += blobs[i].pt * 0.25f;
-  std::sort(big.begin(), big.end(), [&](int a, int b) {
-    return std::atan2(blobs[a].pt.y - centre.y, blobs[a].pt.x - centre.x) <
-           std::atan2(blobs[b].pt.y - centre.y, blobs[b].pt.x - centre.x);
-  });
+  if (big.size() > 7) big.resize(7);
   const Fiducials f = DotFiducials(p);
   const std::vector<cv::Point2f> model = {{float(f.c0), float(f.r0)}, {float(f.c1), float(f.r0)},
                                           {float(f.c1), float(f.r1)}, {float(f.c0), float(f.r1)}};
-  std::vector<cv::Point2f> blob_pts;
-  for (const auto& b : blobs) blob_pts.push_back(b.pt);
-  cv::flann::KDTreeIndexParams kd(1);
-  cv::Mat blob_mat = cv::Mat(blob_pts).reshape(1);
-  cv::flann::Index index(blob_mat, kd);
+  // Exact nearest dot by a linear scan: a few hundred dots, and an approximate k-d tree search
+  // returned a farther dot at the grid's edge.
   auto nearest = [&](const cv::Point2d& q, float* dist2) {
-    std::vector<float> query = {static_cast<float>(q.x), static_cast<float>(q.y)};
-    std::vector<int> idx(1);
-    std::vector<float> dd(1);
-    index.knnSearch(query, idx, dd, 1, cv::flann::SearchParams(32));
-    *dist2 = dd[0];
-    return idx[0];
+    int best = -1;
+    double bd = 1e300;
+    for (int i = 0; i < static_cast<int>(blobs.size()); ++i) {
+      const double dx = blobs[i].pt.x - q.x, dy = blobs[i].pt.y - q.y, dd = dx * dx + dy * dy;
+      if (dd < bd) {
+        bd = dd;
+        best = i;
+      }
+    }
+    *dist2 = static_cast<float>(bd);
+    return best;
   };
   // Assigns each grid position the nearest blob within `gate` of the local pitch (one blob
   // to one position, the closer claim wins).
@@ -380,67 +399,116 @@ Detection DetectDots(const Pattern& p, const cv::Mat& grey, const cv::Vec2f& pre
     }
     return static_cast<int>(std::count_if(blob_of->begin(), blob_of->end(), [](int b) { return b >= 0; }));
   };
-  // The four rotations of the fiducial assignment; a reflection cannot be seen from the front.
-  std::vector<std::pair<int, int>> scores;  // (matched, shift)
-  std::vector<cv::Mat> H(4);
-  for (int shift = 0; shift < 4; ++shift) {
-    std::vector<cv::Point2f> img(4);
-    for (int k = 0; k < 4; ++k) img[k] = blobs[big[(k + shift) % 4]].pt;
-    H[shift] = cv::getPerspectiveTransform(model, img);
-    std::vector<int> blob_of;
-    const int matched = assign(
-        [&](double c, double r) {
-          const cv::Mat& h = H[shift];
-          const double w = h.at<double>(2, 0) * c + h.at<double>(2, 1) * r + h.at<double>(2, 2);
-          return cv::Point2d((h.at<double>(0, 0) * c + h.at<double>(0, 1) * r + h.at<double>(0, 2)) / w,
-                             (h.at<double>(1, 0) * c + h.at<double>(1, 1) * r + h.at<double>(1, 2)) / w);
-        },
-        0.3, &blob_of);
-    scores.push_back({matched, shift});
-  }
-  std::sort(scores.rbegin(), scores.rend());
-  // The best and its 180° twin score alike (the board is symmetric); keep the one whose x axis
-  // points the preferred way.
-  int shift = scores[0].second;
-  const int twin = (shift + 2) % 4;
-  auto x_dir = [&](int s) {
-    const cv::Mat& h = H[s];
-    auto at = [&](double c, double r) {
-      const double w = h.at<double>(2, 0) * c + h.at<double>(2, 1) * r + h.at<double>(2, 2);
-      return cv::Point2d((h.at<double>(0, 0) * c + h.at<double>(0, 1) * r + h.at<double>(0, 2)) / w,
-                         (h.at<double>(1, 0) * c + h.at<double>(1, 1) * r + h.at<double>(1, 2)) / w);
-    };
-    return at(f.c1, (f.r0 + f.r1) / 2.0) - at(f.c0, (f.r0 + f.r1) / 2.0);
-  };
-  {
-    const cv::Point2d a = x_dir(shift);
-    if (a.x * prefer_x[0] + a.y * prefer_x[1] < 0.0) shift = twin;
-  }
-  std::vector<int> blob_of;
-  std::function<cv::Point2d(double, double)> map = [&](double c, double r) {
-    const cv::Mat& h = H[shift];
+  auto apply = [](const cv::Mat& h, double c, double r) {
     const double w = h.at<double>(2, 0) * c + h.at<double>(2, 1) * r + h.at<double>(2, 2);
     return cv::Point2d((h.at<double>(0, 0) * c + h.at<double>(0, 1) * r + h.at<double>(0, 2)) / w,
                        (h.at<double>(1, 0) * c + h.at<double>(1, 1) * r + h.at<double>(1, 2)) / w);
   };
-  int matched = assign(map, 0.3, &blob_of);
-  // Grow outwards: fit the cubic map to what matched, predict again, match again.
-  GridMap poly;
-  for (int iter = 0; iter < 4; ++iter) {
-    std::vector<cv::Point2d> grid;
-    std::vector<cv::Point2f> px;
-    for (int id = 0; id < p.num_points(); ++id) {
-      if (blob_of[id] < 0) continue;
-      grid.push_back({double(id % p.cols), double(id / p.cols)});
-      px.push_back(blobs[blob_of[id]].pt);
-    }
-    if (!poly.Fit(grid, px, std::max(p.cols, p.rows))) break;
-    const int before = matched;
-    matched = assign([&](double c, double r) { return poly(c, r); }, 0.35, &blob_of);
-    if (matched <= before && iter > 0) break;
+  // For each 4 candidates, clockwise on screen (y down) against the model's clockwise from
+  // (c0, r0): the four rotations of the assignment (a reflection cannot be seen from the
+  // front), scored by the dots the homography predicts.
+  struct Candidate {
+    int matched = -1;
+    cv::Mat H;
+  };
+  std::vector<Candidate> best(4);  // per rotation, of the best quadruple
+  int best_total = -1, alternative = 0;
+  const int nb = static_cast<int>(big.size());
+  for (int i0 = 0; i0 < nb; ++i0)
+    for (int i1 = i0 + 1; i1 < nb; ++i1)
+      for (int i2 = i1 + 1; i2 < nb; ++i2)
+        for (int i3 = i2 + 1; i3 < nb; ++i3) {
+          std::vector<int> quad = {big[i0], big[i1], big[i2], big[i3]};
+          cv::Point2f centre(0, 0);
+          for (int i : quad) centre += blobs[i].pt * 0.25f;
+          std::sort(quad.begin(), quad.end(), [&](int a, int b) {
+            return std::atan2(blobs[a].pt.y - centre.y, blobs[a].pt.x - centre.x) <
+                   std::atan2(blobs[b].pt.y - centre.y, blobs[b].pt.x - centre.x);
+          });
+          std::vector<Candidate> rot(4);
+          for (int shift = 0; shift < 4; ++shift) {
+            std::vector<cv::Point2f> img(4);
+            for (int k = 0; k < 4; ++k) img[k] = blobs[quad[(k + shift) % 4]].pt;
+            rot[shift].H = cv::getPerspectiveTransform(model, img);
+            std::vector<int> blob_of;
+            rot[shift].matched = assign([&](double c, double r) { return apply(rot[shift].H, c, r); }, 0.3, &blob_of);
+          }
+          const int top = std::max({rot[0].matched, rot[1].matched, rot[2].matched, rot[3].matched});
+          if (top > best_total) {
+            best_total = top;
+            best = rot;
+            std::vector<int> m = {rot[0].matched, rot[1].matched, rot[2].matched, rot[3].matched};
+            std::sort(m.rbegin(), m.rend());
+            alternative = m[2];
+          }
+        }
+  int shift = 0;
+  for (int k = 1; k < 4; ++k)
+    if (best[k].matched > best[shift].matched) shift = k;
+  // The best and its 180° twin score alike (the board is symmetric); keep the one whose x axis
+  // points the preferred way.
+  {
+    const double rm = (f.r0 + f.r1) / 2.0;
+    const cv::Point2d a = apply(best[shift].H, f.c1, rm) - apply(best[shift].H, f.c0, rm);
+    if (a.x * prefer_x[0] + a.y * prefer_x[1] < 0.0) shift = (shift + 2) % 4;
   }
+  const cv::Mat h = best[shift].H;
+  auto homography = [&](double c, double r) { return apply(h, c, r); };
+  std::vector<int> blob_of;
+  assign(homography, 0.3, &blob_of);
+  std::vector<char> used(blobs.size(), 0);
+  for (int id = 0; id < p.num_points(); ++id) {
+    const int c = id % p.cols, r = id / p.cols;
+    if (blob_of[id] >= 0 && (c < f.c0 - 1 || c > f.c1 + 1 || r < f.r0 - 1 || r > f.r1 + 1)) blob_of[id] = -1;
+    if (blob_of[id] >= 0) used[blob_of[id]] = 1;
+  }
+  // Grow outwards from what is identified: each unidentified grid position is predicted by an
+  // affine map fitted to the identified ones in its 5×5 grid neighbourhood (local, so the lens
+  // distortion does not matter) and takes the nearest free dot within 0.3 of the local pitch.
+  for (bool grew = true; grew;) {
+    grew = false;
+    for (int id = 0; id < p.num_points(); ++id) {
+      if (blob_of[id] >= 0) continue;
+      const int c = id % p.cols, r = id / p.cols;
+      std::vector<cv::Point2f> g, px;
+      for (int dr = -2; dr <= 2; ++dr)
+        for (int dc = -2; dc <= 2; ++dc) {
+          const int cc = c + dc, rr = r + dr;
+          if (cc < 0 || rr < 0 || cc >= p.cols || rr >= p.rows) continue;
+          const int b = blob_of[rr * p.cols + cc];
+          if (b < 0) continue;
+          g.push_back(cv::Point2f(float(dc), float(dr)));  // centred on the position predicted
+          px.push_back(blobs[b].pt);
+        }
+      if (g.size() < 4) continue;
+      // Least-squares affine grid → pixels (needs the neighbours off one line).
+      cv::Mat A(static_cast<int>(g.size()), 3, CV_64F), B(static_cast<int>(g.size()), 2, CV_64F);
+      for (int i = 0; i < A.rows; ++i) {
+        A.at<double>(i, 0) = g[i].x;
+        A.at<double>(i, 1) = g[i].y;
+        A.at<double>(i, 2) = 1.0;
+        B.at<double>(i, 0) = px[i].x;
+        B.at<double>(i, 1) = px[i].y;
+      }
+      cv::Mat X;
+      if (!cv::solve(A, B, X, cv::DECOMP_SVD)) continue;
+      cv::Mat w;
+      cv::SVD::compute(A, w);
+      if (w.at<double>(2) < 0.05 * w.at<double>(0)) continue;  // neighbours on one line
+      const cv::Point2d q(X.at<double>(2, 0), X.at<double>(2, 1));
+      const double pitch = std::min(std::hypot(X.at<double>(0, 0), X.at<double>(0, 1)), std::hypot(X.at<double>(1, 0), X.at<double>(1, 1)));
+      float d2 = 0;
+      const int b = nearest(q, &d2);
+      if (b < 0 || used[b] || std::sqrt(d2) > 0.3 * pitch) continue;
+      blob_of[id] = b;
+      used[b] = 1;
+      grew = true;
+    }
+  }
+  const int matched = static_cast<int>(std::count_if(blob_of.begin(), blob_of.end(), [](int b) { return b >= 0; }));
   if (matched < p.min_points()) {
-    d.message = std::to_string(matched) + " grid dots identified (need " + std::to_string(p.min_points()) + ")";
+    d.message = std::to_string(matched) + " grid dots identified (need " + std::to_string(p.min_points()) + "; " +
+                std::to_string(blobs.size()) + " dots, the fiducials' homography matched " + std::to_string(best_total) + ")";
     return d;
   }
   for (int id = 0; id < p.num_points(); ++id) {
@@ -449,8 +517,8 @@ Detection DetectDots(const Pattern& p, const cv::Mat& grey, const cv::Vec2f& pre
     d.pixels.push_back(blobs[blob_of[id]].pt);
   }
   d.found = true;
-  d.message = std::to_string(matched) + " dots; fiducial rotation score " + std::to_string(scores[0].first) + " vs " +
-              std::to_string(scores[2].first) + " for the 90° alternatives; the 180° flip settled by the preferred x direction (" +
+  d.message = std::to_string(matched) + " dots; fiducial rotation score " + std::to_string(best_total) + " vs " +
+              std::to_string(alternative) + " for the 90° alternatives; the 180° flip settled by the preferred x direction (" +
               std::to_string(prefer_x[0]) + ", " + std::to_string(prefer_x[1]) + ")";
   return d;
 }
@@ -609,9 +677,11 @@ cv::Mat DrawPattern(const Pattern& p, double px_per_mm) {
       for (int c = 0; c < p.cols; ++c) {
         const bool fid = (c == f.c0 || c == f.c1) && (r == f.r0 || r == f.r1);
         const double radius = (fid ? 0.6 : 0.2) * p.pitch_mm;
-        // Sub-pixel centres: drawn with 4 fractional bits.
-        cv::circle(img, cv::Point(px(16 * (margin + c * p.pitch_mm)), px(16 * (margin + r * p.pitch_mm))),
-                   px(16 * radius), cv::Scalar(0), cv::FILLED, cv::LINE_AA, 4);
+        // Sub-pixel centres, drawn with 4 fractional bits; pixel i spans [i, i + 1) / px_per_mm,
+        // so a point at x mm lies at index x · px_per_mm − 0.5.
+        auto sub = [&](double mm) { return static_cast<int>(std::lround(16.0 * (mm * px_per_mm - 0.5))); };
+        cv::circle(img, cv::Point(sub(margin + c * p.pitch_mm), sub(margin + r * p.pitch_mm)),
+                   static_cast<int>(std::lround(16.0 * radius * px_per_mm)), cv::Scalar(0), cv::FILLED, cv::LINE_AA, 4);
       }
   }
   return img;

@@ -211,7 +211,17 @@ void RefuseExisting(const CalibrateOptions& o, const fs::path& out) {
 StageOutcome Import(const CalibrateOptions& o, const fs::path& out_path, const base::Progress& p) {
   p.Report(0.0, "reading " + o.import_from);
   cv::Size size;
-  if (!o.image_size.empty()) size = ParseImageSize(o.image_size);
+  std::string size_note;
+  if (!o.image_size.empty()) {
+    size = ParseImageSize(o.image_size);
+  } else if (!o.images.empty()) {
+    // The layout may store no size: the check images' own.
+    std::error_code ec;
+    const fs::path first = fs::is_directory(fs::path(o.images) / "left", ec) ? calib::ListImages(fs::path(o.images) / "left").front()
+                                                                              : calib::ListStereoPairs(o.images).front().left;
+    size = ReadImage(first).size();
+    size_note = "image size " + std::to_string(size.width) + "x" + std::to_string(size.height) + " from " + first.string();
+  }
   calib::ImportedCalibration imp = calib::ImportCalibration({fs::path(o.import_from)}, size);
   StageOutcome out;
   out.metrics["mode"] = "import";
@@ -219,6 +229,7 @@ StageOutcome Import(const CalibrateOptions& o, const fs::path& out_path, const b
   out.metrics["files"] = imp.files;
   out.metrics["notes"] = imp.notes;
   out.metrics["interlaced"] = imp.interlaced;
+  if (!size_note.empty() && imp.layout == "scikit-surgery") out.summary.push_back(size_note);
   for (const auto& n : imp.notes) out.summary.push_back(n);
   if (imp.calibration.is_stereo()) {
     if (!o.images.empty() && !o.pattern.empty()) {
@@ -240,6 +251,14 @@ StageOutcome Import(const CalibrateOptions& o, const fs::path& out_path, const b
                              "): the images may not belong to this calibration");
     }
     out.metrics["baseline_mm"] = imp.calibration.stereo->baseline_mm();
+    const double rot_deg = Eigen::AngleAxisd(imp.calibration.stereo->right_from_left_R).angle() * 180.0 / M_PI;
+    out.metrics["rotation_deg"] = rot_deg;
+    // A stereo laparoscope's eyes are a few millimetres apart and nearly parallel.
+    if (imp.calibration.stereo->baseline_mm() > 30.0 || imp.calibration.stereo->baseline_mm() < 0.5 || rot_deg > 15.0) {
+      out.warnings.push_back(Fmt("the stereo transform is implausible for a stereo laparoscope (baseline %.1f mm, rotation %.1f°): "
+                                 "check the file's units and what it transforms",
+                                 imp.calibration.stereo->baseline_mm(), rot_deg));
+    }
     out.summary.push_back(Fmt("stereo baseline %.3f mm", imp.calibration.stereo->baseline_mm()));
   }
   const auto& l = imp.calibration.left;
@@ -271,7 +290,7 @@ void CalibrateOptions::Declare(base::OptionSet& set) {
   set.String("distortion", distortion, "distortion model: k4 (k1 k2 p1 p2), k5 (+k3), rational (8 coefficients), thin-prism (12)");
   set.Int("max-views", max_views, "", "video: the most views to keep", base::Range{3, 500});
   set.Double("outlier-factor", outlier_factor, "", "drop a view whose RMS exceeds this × the median", base::Range{1.0, 100.0});
-  set.NoFlag("fix-intrinsics", fix_intrinsics, "stereo: keep each eye's own calibration and solve R, T only (--no-fix-intrinsics: refine all)");
+  set.Flag("fix-intrinsics", fix_intrinsics, "stereo: keep each eye's own calibration and solve R, T only (default: refine both eyes with R, T)");
   set.Flag("force", force, "replace an existing --out");
 }
 
@@ -350,10 +369,7 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
         views.push_back(v);
       }
     }
-    if (!skipped_names.empty()) {
-      out.summary.push_back(std::to_string(skipped_names.size()) + " file(s) that are not images skipped");
-      out.metrics["skipped_files"] = skipped_names;
-    }
+    if (!skipped_names.empty()) out.summary.push_back(std::to_string(skipped_names.size()) + " file(s) that are not images skipped");
     int found_left = 0, found_right = 0;
     for (const auto& v : views) {
       found_left += v.left.found;
@@ -466,6 +482,7 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
       out.message = Fmt("stereo calibration: RMS %.3f px, baseline %.3f mm", s.rms_px, s.extrinsics.baseline_mm());
       if (s.epipolar_rms_px > 1.0) out.warnings.push_back(Fmt("epipolar error RMS %.2f px: the pairs may not be synchronised", s.epipolar_rms_px));
     }
+    if (!skipped_names.empty()) out.metrics["skipped_files"] = skipped_names;
     out.metrics["pattern"] = pattern.ToString();
     out.metrics["distortion_model"] = calib::ToString(settings.model);
     out.metrics["image_width"] = size.width;

@@ -7,7 +7,8 @@
 // not images skipped), or for --stereo DIR/left/ and DIR/right/ paired by the number in their
 // names; from a video, well-spread sharp views picked automatically (coverage and pose
 // diversity, blurred frames rejected). Mono: calibrateCamera; stereo: each eye, then
-// stereoCalibrate with the intrinsics fixed (--no-fix-intrinsics refines them too). Views
+// stereoCalibrate refining both eyes with R, T (--fix-intrinsics keeps each eye's own: on
+// rendered truth that turned a 0.1 % focal error into 0.57 mm of t_z). Views
 // whose RMS exceeds --outlier-factor × the median are dropped one at a time.
 //
 // Beside --out it writes reports/calibrate.json (RMS, per-view errors and the dropped views,
@@ -35,7 +36,7 @@ struct CalibrateOptions {
   std::string distortion = "k5";  // k4 | k5 | rational | thin-prism
   int max_views = 30;           // video: views kept
   double outlier_factor = 3.0;  // a view is dropped above this × the median RMS
-  bool fix_intrinsics = true;   // stereo
+  bool fix_intrinsics = false;  // stereo: keep each eye's own calibration, solve R, T only
   bool force = false;           // replace an existing --out
   void Declare(base::OptionSet& set);
   bool Check() const;

@@ -11,6 +11,7 @@
 #include "core/base/stats.h"
 #include "core/base/error.h"
 #include "core/base/file_util.h"
+#include "core/base/fp_mode.h"
 #include "core/base/options.h"
 #include "core/base/resources.h"
 #include "core/base/thread_pool.h"
@@ -1012,6 +1013,8 @@ class Solver {
 RegisterResult Register(const RegistrationModel& model, const RegistrationInput& in, const RegistrationPreset& preset,
                         const RegisterOptions& options, const base::Progress& progress) {
   base::CheckOptions(options, "register");
+  // Before the solver's thread pool exists: its workers inherit this mode.
+  const base::DefaultFloatingPointMode fp_mode;
   const auto t_start = Clock::now();
   RegisterResult result;
   if (!(in.initial_scale > 0) || !std::isfinite(in.initial_scale)) throw base::InputError("register: the initial scale must be positive");

@@ -549,18 +549,30 @@ class GuiTest : public QObject {
     QVERIFY(page->last_result() && page->last_result()->ok());
     QVERIFY2(live_points > 5, "the plot had no iterations while the solver ran");
     qInfo("event-loop stall while register ran: max %.1f ms", stalls.max_ms());
-    // The same registration as the CLI: the same solver on the same inputs. Summation order may
-    // differ between runs with threads: 1e-6 mm / 1e-9 relative.
+    // The same registration as the CLI: the same solver on the same inputs, the same start.
+    // Not asserted bit for bit: the result jitters under round-off (a 1e-12 relative change of
+    // --lambda-landmark moved s by 4.7e-5 and the translation by 0.17 mm on this case, because
+    // the correspondences are re-matched discretely every iteration), and a CI machine once
+    // gave the GUI's run a different last bit somewhere (register now runs in the default
+    // floating-point mode whatever the GUI thread's is). The bounds are 20× that jitter and far
+    // below what a different option or input gives (--no-multi-start: another start).
     using nlohmann::json;
     const json g = json::parse(resectar::base::ReadFileBytes(gui_case / "registration" / "result.json"));
     const json l = json::parse(resectar::base::ReadFileBytes(cli_case / "registration" / "result.json"));
-    QVERIFY(std::abs(g["scale_mm_per_sfm_unit"].get<double>() - l["scale_mm_per_sfm_unit"].get<double>()) <
-            1e-9 * l["scale_mm_per_sfm_unit"].get<double>());
+    const double gs = g["scale_mm_per_sfm_unit"].get<double>(), ls = l["scale_mm_per_sfm_unit"].get<double>();
+    double pose = 0.0;
     for (int r = 0; r < 3; ++r)
       for (int col = 0; col < 4; ++col)
-        QVERIFY(std::abs(g["reference_from_model"][r][col].get<double>() - l["reference_from_model"][r][col].get<double>()) < 1e-6);
-    QVERIFY(std::abs(g["result"]["residuals"]["point_median_mm"].get<double>() -
-                     l["result"]["residuals"]["point_median_mm"].get<double>()) < 1e-6);
+        pose = std::max(pose, std::abs(g["reference_from_model"][r][col].get<double>() - l["reference_from_model"][r][col].get<double>()));
+    const double gm = g["result"]["residuals"]["point_median_mm"].get<double>(), lm = l["result"]["residuals"]["point_median_mm"].get<double>();
+    const std::string same = "GUI s " + std::to_string(gs) + " vs CLI " + std::to_string(ls) + ", largest pose entry difference " +
+                             std::to_string(pose) + ", median " + std::to_string(gm) + " vs " + std::to_string(lm) + " mm, start " +
+                             g["start"]["chosen"].get<std::string>() + " vs " + l["start"]["chosen"].get<std::string>();
+    qInfo("%s", same.c_str());
+    QVERIFY2(g["start"]["chosen"] == l["start"]["chosen"], same.c_str());
+    QVERIFY2(std::abs(gs - ls) < 1e-3 * ls, same.c_str());
+    QVERIFY2(pose < 3.0, same.c_str());  // translation entries [mm]; rotation entries move far less
+    QVERIFY2(std::abs(gm - lm) < 0.05, same.c_str());
     // The plot after the run is iterations.csv.
     std::ifstream csv(gui_case / "registration" / "iterations.csv");
     int rows = -1;
