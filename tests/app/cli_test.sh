@@ -28,9 +28,9 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" && contains help-gui "  gui" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom" \
-  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study"
+  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 18 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 19 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -84,6 +84,20 @@ done
 check prepare-fem 0 "$resectar" fem --rest "$work/prep/model/fem.vtu" --deformed "$work/prep/model/fem.vtu" \
   && contains prepare-fem-zero "StVK energy: 0 "
 check prepare-bad-mesher 2 "$resectar" prepare --case "$work/prep" --mesher magic
+# calibrate: a missing folder, an unknown pattern, a SciKit-Surgery folder without an image size;
+# nothing written.
+check calibrate-no-folder 1 "$resectar" calibrate --images "$work/nowhere" --pattern chessboard:9x6:10 --out "$work/cal/camera.yml" \
+  && contains calibrate-no-folder-msg "nowhere: not a folder"
+check calibrate-bad-pattern 1 "$resectar" calibrate --images "$work" --pattern circles:4x11:20 --out "$work/cal/camera.yml" \
+  && contains calibrate-bad-pattern-msg "unknown pattern 'circles'"
+check calibrate-no-source 1 "$resectar" calibrate --out "$work/cal/camera.yml" && contains calibrate-no-source-msg "--images DIR or --video FILE"
+mkdir -p "$work/skcal"
+printf '700 0 400\n0 700 300\n0 0 1\n' > "$work/skcal/calib.left.intrinsic.txt"
+check calibrate-import-no-size 1 "$resectar" calibrate --import "$work/skcal" --out "$work/cal/camera.yml" && contains calibrate-import-no-size-msg "--image-size"
+if [ ! -e "$work/cal/camera.yml" ]; then pass=$((pass + 1)); else echo "FAIL calibrate wrote camera.yml on failure"; fail=$((fail + 1)); fi
+check calibrate-import 0 "$resectar" calibrate --import "$work/skcal" --image-size 800x600 --out "$work/cal/camera.yml" \
+  && contains calibrate-import-msg "imported scikit-surgery calibration" && "$resectar" info "$work/cal/camera.yml" >"$work/log" 2>&1 \
+  && contains calibrate-import-info "800"
 check prepare-no-case 1 "$resectar" prepare --case "$work/nowhere"
 mkdir -p "$work/broken/preop" && cp "$work/prep/case.json" "$work/broken/" && cp -r "$work/prep/calibration" "$work/broken/"
 head -c 3000 "$work/prep/preop/organ.stl" >"$work/broken/preop/organ.stl"
