@@ -14,3 +14,15 @@ Command CalibrateCommand() {
 }
 
 }  // namespace resectar::app
+
+namespace resectar::app {
+
+Command HandEyeCommand() {
+  return OptionsCommand<pipeline::HandEyeOptions>(
+      "handeye", "hand-eye calibration (AX = XB, binocular refinement) from pattern views + tracker poses",
+      [](const pipeline::HandEyeOptions& options, CommandContext& context) {
+        return context.Finish(pipeline::RunHandEye(options, context.progress(), context.cancel()));
+      });
+}
+
+}  // namespace resectar::app

@@ -27,10 +27,11 @@ Command StudyCommand();
 Command SimulateStudyCommand();
 Command ReplayCommand();
 Command CalibrateCommand();
+Command HandEyeCommand();
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
-          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
+          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), HandEyeCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
           DemoCommand(),     GuiCommand()};
 }
 

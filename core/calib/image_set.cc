@@ -16,7 +16,13 @@ bool IsImage(const fs::path& p) {
   return std::find(std::begin(kExt), std::end(kExt), ext) != std::end(kExt);
 }
 
-// The last run of digits in the file's stem, −1 when there is none.
+std::string Lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+}  // namespace
+
 long LastNumber(const fs::path& p) {
   const std::string s = p.stem().string();
   int end = static_cast<int>(s.size()) - 1;
@@ -26,13 +32,6 @@ long LastNumber(const fs::path& p) {
   while (begin > 0 && std::isdigit(static_cast<unsigned char>(s[begin - 1]))) --begin;
   return std::stol(s.substr(begin, std::min(end - begin + 1, 15)));
 }
-
-std::string Lower(std::string s) {
-  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
-  return s;
-}
-
-}  // namespace
 
 bool NaturalLess(const std::string& a, const std::string& b) {
   std::size_t i = 0, j = 0;

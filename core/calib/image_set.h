@@ -12,6 +12,9 @@ namespace resectar::calib {
 
 namespace fs = std::filesystem;
 
+// The last run of digits in the file's stem ("calib.left.images.12" → 12), −1 when none.
+long LastNumber(const fs::path& p);
+
 // a < b in natural order: runs of digits compare as numbers.
 bool NaturalLess(const std::string& a, const std::string& b);
 

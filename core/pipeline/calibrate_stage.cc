@@ -1,6 +1,9 @@
 #include "core/pipeline/calibrate_stage.h"
 
 #include <algorithm>
+#include <cctype>
+#include <map>
+#include <set>
 #include <cmath>
 #include <cstdio>
 #include <sstream>
@@ -14,6 +17,7 @@
 #include "core/base/log.h"
 #include "core/base/options.h"
 #include "core/calib/calibrate.h"
+#include "core/calib/handeye.h"
 #include "core/calib/image_set.h"
 #include "core/calib/import.h"
 #include "core/io/video.h"
@@ -511,6 +515,191 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
                                                      std::to_string(used.size()) + " views, model " + calib::ToString(settings.model)},
                           {"calibration_rms_px", Fmt("%.4f", rms)}});
     out.outputs.push_back(out_path.filename().string());
+    return out;
+  });
+}
+
+}  // namespace resectar::pipeline
+
+namespace resectar::pipeline {
+
+void HandEyeOptions::Declare(base::OptionSet& set) {
+  set.Path("images", images, "folder of pattern views (--stereo: DIR/left/ and DIR/right/, or left/right in the names)", true);
+  set.Path("poses", poses, "folder of the tracker's 4×4 poses (tracker_from_marker, mm), paired with the views by number", true);
+  set.String("pattern", pattern, "the calibration pattern (as calibrate's --pattern)");
+  set.Path("calibration", calibration, "the laparoscope's camera.yml (stereo for --stereo)", true);
+  set.Flag("stereo", stereo, "stereo views: both eyes' equations stacked (seed 002 §3.2) and refined together");
+  set.Flag("poses-inverted", poses_inverted, "the pose files hold marker_from_tracker (the tracker's coordinates to the marker's)");
+  set.Path("out", out, "handeye.json to write", true);
+  set.Flag("force", force, "replace an existing --out");
+}
+
+bool HandEyeOptions::Check() const {
+  RESECTAR_CHECK_OPTION_MSG(!pattern.empty(), "--pattern: give the calibration pattern, e.g. dots:25x18:5");
+  RESECTAR_CHECK_OPTION_MSG(!out.empty(), "--out: give the handeye.json to write");
+  return true;
+}
+
+namespace {
+
+json PoseJson(const Eigen::Isometry3d& T) {
+  json m = json::array();
+  for (int r = 0; r < 4; ++r) m.push_back({T.matrix()(r, 0), T.matrix()(r, 1), T.matrix()(r, 2), T.matrix()(r, 3)});
+  return m;
+}
+
+}  // namespace
+
+StageResult RunHandEye(const HandEyeOptions& options, const base::ProgressCallback& progress, const base::CancellationToken& cancel) {
+  StageSpec spec{"handeye", {}, {}};
+  spec.needs_case = false;
+  const fs::path out_path = options.out.empty() ? fs::path() : fs::absolute(options.out);
+  const fs::path out_dir = out_path.empty() ? fs::current_path() : out_path.parent_path();
+  return RunDeclaredStage(spec, options, out_dir, progress, cancel, [&](const OpenedCase&, const base::Progress& p) {
+    std::error_code ec;
+    if (fs::exists(out_path, ec) && !options.force) throw base::InputError(out_path.string() + ": exists; give --force to replace it");
+    const calib::Pattern pattern = calib::Pattern::Parse(options.pattern);
+    const io::Calibration cal = io::ReadCalibration(options.calibration);
+    if (options.stereo && !cal.is_stereo()) throw base::InputError(options.calibration + ": --stereo needs a stereo calibration");
+    // The poses by number.
+    std::map<long, fs::path> hand, board;
+    std::vector<fs::path> files;
+    if (!fs::is_directory(options.poses, ec)) throw base::IoError(options.poses, "not a folder");
+    for (const auto& e : fs::directory_iterator(options.poses, ec)) {
+      if (!e.is_regular_file()) continue;
+      const std::string name = e.path().filename().string();
+      const long n = calib::LastNumber(e.path());
+      if (n < 0 || name.find("handeye") != std::string::npos) continue;
+      const std::string ext = base::LowerExtension(e.path());
+      if (ext != "txt" && ext != "4x4") continue;
+      std::string lower = name;
+      std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char c) { return std::tolower(c); });
+      if (lower.find("model") != std::string::npos || lower.find("board") != std::string::npos) {
+        board[n] = e.path();
+      } else if (lower.find("left") == std::string::npos && lower.find("right") == std::string::npos &&
+                 lower.find("intrinsic") == std::string::npos && lower.find("distortion") == std::string::npos &&
+                 lower.find("l2r") == std::string::npos && lower.find("r2l") == std::string::npos && lower.find("result") == std::string::npos) {
+        hand[n] = e.path();
+      }
+    }
+    if (hand.empty()) throw base::InputError(options.poses + ": no 4×4 pose files with a number in their names");
+    struct View {
+      long number;
+      fs::path left, right;
+    };
+    std::vector<View> views;
+    if (options.stereo) {
+      for (const auto& pr : calib::ListStereoPairs(options.images)) views.push_back({pr.number, pr.left, pr.right});
+    } else {
+      for (const auto& f : calib::ListImages(options.images)) views.push_back({calib::LastNumber(f), f, {}});
+    }
+    std::vector<std::string> missing;
+    for (const auto& v : views)
+      if (!hand.count(v.number)) missing.push_back(v.left.filename().string());
+    if (!missing.empty()) {
+      std::string list;
+      for (std::size_t i = 0; i < missing.size() && i < 6; ++i) list += (i ? ", " : "") + missing[i];
+      throw base::InputError(options.poses + ": no tracker pose numbered like " + list + " (poses and images do not match)");
+    }
+    StageOutcome out;
+    std::vector<calib::HandEyeCapture> captures;
+    std::set<long> used_numbers;
+    cv::Vec2f prefer(1.0f, 0.0f);
+    for (std::size_t i = 0; i < views.size(); ++i) {
+      p.ThrowIfCancelled();
+      p.Report(0.8 * i / views.size(), "detecting the pattern in " + views[i].left.filename().string());
+      calib::HandEyeCapture c;
+      c.name = views[i].left.filename().string();
+      c.tracker_from_hand = calib::ReadPose4x4(hand.at(views[i].number));
+      if (board.count(views[i].number)) c.tracker_from_board_marker = calib::ReadPose4x4(board.at(views[i].number));
+      if (options.poses_inverted) {
+        c.tracker_from_hand = c.tracker_from_hand.inverse();
+        if (c.tracker_from_board_marker) c.tracker_from_board_marker = c.tracker_from_board_marker->inverse();
+      }
+      // The board's 180° symmetry must be settled the same way in every view: continuity with
+      // the previous view (the scope turns little between captures).
+      c.left = calib::Detect(pattern, ReadImage(views[i].left), prefer);
+      if (c.left.found) prefer = calib::BoardXDirection(pattern, c.left);
+      if (options.stereo) c.right = calib::Detect(pattern, ReadImage(views[i].right), c.left.found ? calib::BoardXDirection(pattern, c.left) : prefer);
+      captures.push_back(c);
+      used_numbers.insert(views[i].number);
+    }
+    std::vector<std::string> unused;
+    for (const auto& [n, f] : hand)
+      if (!used_numbers.count(n)) unused.push_back(f.filename().string());
+    if (!unused.empty()) out.summary.push_back(std::to_string(unused.size()) + " pose file(s) without a view ignored");
+    const bool any_board = std::any_of(captures.begin(), captures.end(), [](const auto& c) { return c.tracker_from_board_marker.has_value(); });
+    const bool all_board = std::all_of(captures.begin(), captures.end(), [](const auto& c) { return c.tracker_from_board_marker.has_value(); });
+    if (any_board && !all_board) throw base::InputError(options.poses + ": the board's marker pose is missing for some captures");
+    p.Report(0.85, "solving AX = XB");
+    io::Calibration use = cal;
+    if (!options.stereo) {
+      use.right.reset();
+      use.stereo.reset();
+    }
+    const calib::HandEyeResult r = calib::SolveHandEye(pattern, captures, use);
+    json j;
+    j["conventions"] = {
+        {"transforms", "b_from_a: 4×4, maps points in frame a to frame b, millimetres"},
+        {"tracker_from_hand", "the tracker's pose files as read (the laparoscope marker's coordinates to the tracker's)"},
+        {"hand_from_camera_left", "the answer: left camera coordinates to the laparoscope marker's"},
+        {"hand_from_camera_right", "hand_from_camera_left · left_from_right (the stereo calibration)"},
+        {"board_reference_from_board",
+         any_board ? "board coordinates (pattern.h's board frame) to the board marker's" : "board coordinates to the tracker's (the board did not move)"}};
+    j["pattern"] = pattern.ToString();
+    j["captures"] = captures.size();
+    json used = json::array();
+    for (int k : r.used) used.push_back(captures[k].name);
+    j["captures_used"] = used;
+    json sols = json::array();
+    for (const auto& s : r.solutions) {
+      sols.push_back({{"method", s.method},
+                      {"hand_from_camera_left", PoseJson(s.hand_from_camera)},
+                      {"board_reference_from_board", PoseJson(s.board_reference_from_board)},
+                      {"reprojection_rms_px", s.rms_px},
+                      {"board_rotation_spread_deg", s.rotation_spread_deg},
+                      {"board_translation_spread_mm", s.translation_spread_mm}});
+    }
+    j["solutions"] = sols;
+    const calib::HandEyeSolution& best = r.best();
+    j["hand_from_camera_left"] = PoseJson(best.hand_from_camera);
+    if (use.is_stereo()) {
+      Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+      right_from_left.linear() = use.stereo->right_from_left_R;
+      right_from_left.translation() = use.stereo->right_from_left_t;
+      j["hand_from_camera_right"] = PoseJson(best.hand_from_camera * right_from_left.inverse());
+      j["closure_rotation_deg"] = r.closure_rotation_deg;
+      j["closure_translation_mm"] = r.closure_translation_mm;
+    }
+    json loo = json::array();
+    for (std::size_t k = 0; k < r.leave_one_out_px.size(); ++k) loo.push_back({{"capture", captures[r.used[k]].name}, {"rms_px", r.leave_one_out_px[k]}});
+    j["leave_one_out"] = loo;
+    j["notes"] = r.notes;
+    fs::create_directories(out_dir);
+    base::WriteFileAtomic(out_path, j.dump(2) + "\n");
+    out.outputs.push_back(out_path.filename().string());
+    out.metrics = {{"method", best.method},
+                   {"captures_used", r.used.size()},
+                   {"reprojection_rms_px", best.rms_px},
+                   {"board_rotation_spread_deg", best.rotation_spread_deg},
+                   {"board_translation_spread_mm", best.translation_spread_mm}};
+    if (use.is_stereo()) {
+      out.metrics["closure_rotation_deg"] = r.closure_rotation_deg;
+      out.metrics["closure_translation_mm"] = r.closure_translation_mm;
+    }
+    for (const auto& s : r.solutions) {
+      out.summary.push_back(s.method + Fmt(": reprojection %.2f px, board spread %.2f° / %.2f mm", s.rms_px, s.rotation_spread_deg,
+                                           s.translation_spread_mm));
+    }
+    if (!r.leave_one_out_px.empty()) {
+      std::vector<double> v = r.leave_one_out_px;
+      std::sort(v.begin(), v.end());
+      out.summary.push_back(Fmt("leave-one-out reprojection: median %.2f px, worst %.2f px", v[v.size() / 2], v.back()));
+    }
+    if (use.is_stereo()) out.summary.push_back(Fmt("left/right closure %.3f° / %.3f mm", r.closure_rotation_deg, r.closure_translation_mm));
+    const Eigen::Vector3d t = best.hand_from_camera.translation();
+    out.message = "hand-eye (" + best.method + "): " +
+                  Fmt("the left camera at %.1f, %.1f, %.1f mm in the marker's frame, reprojection %.2f px", t.x(), t.y(), t.z(), best.rms_px);
     return out;
   });
 }

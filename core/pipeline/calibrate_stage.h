@@ -45,4 +45,31 @@ struct CalibrateOptions {
 StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCallback& progress = {},
                          const base::CancellationToken& cancel = {});
 
+// `handeye` (issue 18, seed 002 §3.2; calib/handeye.h for the frames):
+//   resectar handeye --images DIR --poses DIR --pattern SPEC --calibration camera.yml [--stereo] --out handeye.json
+// DIR holds the pattern views (as calibrate reads them); --poses DIR the tracker's 4×4 text
+// poses, tracker_from_marker (the marker's coordinates to the tracker's, mm), one per capture,
+// paired with the views by the last number in their names; files whose names say "model" or
+// "board" are the board's own marker (the board moved). Every view needs a pose (a view
+// without one is refused by name); poses without a view are listed and ignored. handeye.json:
+// every OpenCV method (left eye), the stacked stereo Tsai, the refinement (the answer:
+// hand_from_camera for the left eye, and the right eye's through the stereo calibration), the
+// reprojection RMS and the spread of the board's implied pose per solution, leave-one-out
+// residuals, the left/right closure, and each transform's convention.
+struct HandEyeOptions {
+  std::string images;
+  std::string poses;
+  std::string pattern;
+  std::string calibration;
+  bool stereo = false;
+  bool poses_inverted = false;  // the files hold marker_from_tracker instead
+  std::string out;
+  bool force = false;
+  void Declare(base::OptionSet& set);
+  bool Check() const;
+};
+
+StageResult RunHandEye(const HandEyeOptions& options, const base::ProgressCallback& progress = {},
+                       const base::CancellationToken& cancel = {});
+
 }  // namespace resectar::pipeline

@@ -28,9 +28,9 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" && contains help-gui "  gui" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom" \
-  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate"
+  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 19 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 20 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <random>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -13,6 +14,7 @@
 #include "core/base/error.h"
 #include "core/base/file_util.h"
 #include "core/calib/calibrate.h"
+#include "core/calib/handeye.h"
 #include "core/calib/image_set.h"
 #include "core/calib/import.h"
 #include "core/calib/pattern.h"
@@ -599,6 +601,111 @@ TEST(SharedData, VikingDotGridDetectedInEveryView) {
     EXPECT_GE(l.size(), 300u) << pair.left;
     EXPECT_GE(r.size(), 300u) << pair.right;
   }
+}
+
+}  // namespace
+}  // namespace resectar::calib
+
+namespace resectar::calib {
+namespace {
+
+Eigen::Isometry3d Iso(const Eigen::Vector3d& rot, const Eigen::Vector3d& t) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  if (rot.norm() > 0) T.linear() = Eigen::AngleAxisd(rot.norm(), rot.normalized()).toRotationMatrix();
+  T.translation() = t;
+  return T;
+}
+
+Eigen::Isometry3d ToIso(const Pose& p) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) T.linear()(a, b) = p.R(a, b);
+    T.translation()[a] = p.t[a];
+  }
+  return T;
+}
+
+double RotDeg(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
+  return Eigen::AngleAxisd(a.linear().transpose() * b.linear()).angle() * 180.0 / M_PI;
+}
+
+// A tracked scope looking at a static board: H_i = Y C_i⁻¹ X⁻¹.
+struct HandEyeTruth {
+  Eigen::Isometry3d X = Iso({0.2, -0.1, 0.5}, {20, -35, 150});   // hand_from_camera
+  Eigen::Isometry3d Y = Iso({0.1, 2.9, 0.2}, {-300, 120, -1400});  // tracker_from_board
+  std::vector<Eigen::Isometry3d> C, H;
+  HandEyeTruth(const Pattern& p, int n, double noise_mm, double noise_deg, std::uint32_t seed) {
+    std::mt19937 rng(seed);
+    std::normal_distribution<double> g(0.0, 1.0);
+    for (const Pose& pose : Poses(p, n, 230, 35)) {
+      C.push_back(ToIso(pose));
+      Eigen::Isometry3d h = Y * C.back().inverse() * X.inverse();
+      // The tracker's noise: per axis σ, as an optical tracker's marker error.
+      const Eigen::Vector3d dr(g(rng), g(rng), g(rng)), dt(g(rng), g(rng), g(rng));
+      h = h * Iso(dr * (noise_deg * M_PI / 180.0), dt * noise_mm);
+      H.push_back(h);
+    }
+  }
+};
+
+TEST(HandEye, ExactPosesRecoverX) {
+  const Pattern p = Pattern::Parse("chessboard:9x6:10");
+  const HandEyeTruth truth(p, 10, 0.0, 0.0, 1);
+  for (int method : {cv::CALIB_HAND_EYE_TSAI, cv::CALIB_HAND_EYE_PARK, cv::CALIB_HAND_EYE_HORAUD, cv::CALIB_HAND_EYE_DANIILIDIS}) {
+    const Eigen::Isometry3d X = HandEyeFromPoses(truth.H, truth.C, method);
+    EXPECT_LT((X.matrix() - truth.X.matrix()).cwiseAbs().maxCoeff(), 1e-6) << "method " << method;
+  }
+}
+
+TEST(HandEye, RenderedViewsWithTrackerNoiseWithinTheTargets) {
+  // 0.25 mm / 0.1° tracker noise (the phantom), 12 rendered views of a chessboard
+  // through the true camera; the target: X within 0.5° and 1 mm.
+  const Pattern p = Pattern::Parse("chessboard:9x6:10");
+  const io::CameraIntrinsics cam = TrueCamera();
+  const HandEyeTruth truth(p, 12, 0.25, 0.1, 7);
+  io::Calibration c;
+  c.left = cam;
+  std::vector<HandEyeCapture> captures;
+  const RenderSettings rs;
+  const cv::Mat printed = DrawPattern(p, rs.px_per_mm);
+  cv::Vec2f prefer(1, 0);
+  for (std::size_t i = 0; i < truth.C.size(); ++i) {
+    cv::Matx33d R;
+    cv::Vec3d t;
+    for (int a = 0; a < 3; ++a) {
+      for (int b = 0; b < 3; ++b) R(a, b) = truth.C[i].linear()(a, b);
+      t[a] = truth.C[i].translation()[a];
+    }
+    HandEyeCapture cap;
+    cap.name = std::to_string(i);
+    cap.tracker_from_hand = truth.H[i];
+    cap.left = Detect(p, RenderPatternView(p, cam, R, t, rs, printed), prefer);
+    captures.push_back(cap);
+  }
+  const HandEyeResult r = SolveHandEye(p, captures, c);
+  ASSERT_GE(r.used.size(), 10u);
+  const Eigen::Isometry3d& X = r.best().hand_from_camera;
+  EXPECT_LT(RotDeg(X, truth.X), 0.5);
+  EXPECT_LT((X.translation() - truth.X.translation()).norm(), 1.0);
+  EXPECT_EQ(r.best().method, "refined");
+  EXPECT_EQ(r.leave_one_out_px.size(), r.used.size());
+  std::printf("hand-eye on rendered views, 0.25 mm / 0.1° tracker noise: %.3f° / %.3f mm (Tsai %.3f° / %.3f mm)\n", RotDeg(X, truth.X),
+              (X.translation() - truth.X.translation()).norm(), RotDeg(r.solutions[0].hand_from_camera, truth.X),
+              (r.solutions[0].hand_from_camera.translation() - truth.X.translation()).norm());
+}
+
+TEST(HandEye, TooLittleRotationIsRefused) {
+  const Pattern p = Pattern::Parse("chessboard:9x6:10");
+  HandEyeTruth truth(p, 4, 0.0, 0.0, 1);
+  io::Calibration c;
+  c.left = TrueCamera();
+  std::vector<HandEyeCapture> captures;
+  for (std::size_t i = 0; i < truth.C.size(); ++i) {
+    HandEyeCapture cap;
+    cap.tracker_from_hand = truth.H[0];  // the scope never moved
+    captures.push_back(cap);
+  }
+  EXPECT_THROW(SolveHandEye(p, captures, c), base::InputError);  // no board poses either
 }
 
 }  // namespace
