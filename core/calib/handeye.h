@@ -11,6 +11,13 @@
 //   Y = tracker_from_board, or board_marker_from_board when the board is tracked: constant.
 // For every capture H_i X C_i = Y (with H_i = board_marker_from_tracker · tracker_from_hand
 // when the board moves), so (H_j⁻¹ H_i) X = X (C_j C_i⁻¹).
+//
+// On the Viking set in ../shared/data (5 stereo dot-grid captures, tracked board) the files are
+// tracker_from_marker: read that way the board's implied pose agrees to 0.11° / 0.25 mm across
+// the captures (Tsai) and the eyes close to 0.15° / 0.39 mm; read inverted, 3.6° / 4.6 mm. The
+// upstream calib.left.handeye.txt is 58° / 562 mm from our X (75° / 284 mm read inverted), and
+// the same folder's calib.l2r.txt (72°, 565 mm between the eyes) and results.txt (552.9, 91.7)
+// look like a failed run, so it is not used as truth.
 #pragma once
 
 #include <optional>
@@ -35,7 +42,9 @@ struct HandEyeSolution {
   std::string method;
   Eigen::Isometry3d hand_from_camera = Eigen::Isometry3d::Identity();  // left eye
   Eigen::Isometry3d board_reference_from_board = Eigen::Isometry3d::Identity();  // Y
-  double rms_px = 0.0;        // reprojection of every capture's board through H, X, Y (both eyes)
+  double rms_px = 0.0;        // reprojection of every capture's board through H (as the tracker
+                              // gave it), X, Y, both eyes; the refinement's own fit, with its
+                              // corrected tracker poses, is tighter than this
   double rotation_spread_deg = 0.0;    // of Y_i = H_i X C_i over the captures about their mean
   double translation_spread_mm = 0.0;  // RMS distance of the Y_i origins from their mean
 };

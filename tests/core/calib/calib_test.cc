@@ -710,3 +710,46 @@ TEST(HandEye, TooLittleRotationIsRefused) {
 
 }  // namespace
 }  // namespace resectar::calib
+
+namespace resectar::calib {
+namespace {
+
+// The Viking captures end to end: calibrate the stereo scope on its dot grid, then hand-eye.
+// The upstream reference hand-eye cannot be matched (see the note in handeye.h); what is
+// asserted is that the board's implied pose agrees across the captures and the eyes close.
+TEST(SharedData, VikingHandEyeConsistent) {
+  RESECTAR_REQUIRE_SHARED(dir, "viking-stereo-handeye");
+  TempDir tmp;
+  pipeline::CalibrateOptions co;
+  co.images = (dir / "10_54_44").string();
+  co.pattern = "dots:25x18:5";
+  co.stereo = true;
+  co.out = (tmp / "camera.yml").string();
+  ASSERT_TRUE(pipeline::RunCalibrate(co).ok());
+  pipeline::HandEyeOptions ho;
+  ho.images = co.images;
+  ho.poses = co.images;
+  ho.pattern = co.pattern;
+  ho.calibration = co.out;
+  ho.stereo = true;
+  ho.out = (tmp / "handeye.json").string();
+  const auto r = pipeline::RunHandEye(ho);
+  ASSERT_TRUE(r.ok()) << r.message;
+  const auto j = nlohmann::json::parse(base::ReadFileBytes(tmp / "handeye.json"));
+  const auto& tsai = j["solutions"][0];
+  EXPECT_EQ(tsai["method"], "tsai");
+  EXPECT_LT(tsai["board_rotation_spread_deg"].get<double>(), 0.5);
+  EXPECT_LT(tsai["board_translation_spread_mm"].get<double>(), 1.0);
+  EXPECT_LT(j["closure_rotation_deg"].get<double>(), 0.5);
+  EXPECT_LT(j["closure_translation_mm"].get<double>(), 1.0);
+  EXPECT_EQ(j["captures_used"].size(), 5u);
+  // The other convention (marker_from_tracker) does not fit: the files are tracker_from_marker.
+  ho.poses_inverted = true;
+  ho.force = true;
+  ASSERT_TRUE(pipeline::RunHandEye(ho).ok());
+  const auto k = nlohmann::json::parse(base::ReadFileBytes(tmp / "handeye.json"));
+  EXPECT_GT(k["solutions"][0]["board_rotation_spread_deg"].get<double>(), 2.0);
+}
+
+}  // namespace
+}  // namespace resectar::calib
