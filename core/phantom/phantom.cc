@@ -1,4 +1,5 @@
 #include "core/phantom/phantom.h"
+#include "core/phantom/calibration_captures.h"
 
 #include "core/base/staged_dir.h"
 #include "core/base/option_set.h"
@@ -67,6 +68,10 @@ void PhantomOptions::Declare(base::OptionSet& set) {
              "texture contrast of the surroundings (0 = featureless, 1 = full): the share of reconstructed points "
              "off the organ",
              {0, 1});
+  set.Int("calibration-captures", calibration_captures, "",
+          "also render N calibration captures into calibration_captures/: chessboard and dot-grid views through the "
+          "phantom's laparoscope, noisy tracker poses (0.25 mm / 0.1°) and the true hand-eye",
+          {0, 60});
   set.Flag("preop-only", preop_only,
            "write only case.json, preop/, calibration/, ports.json, phantom.json and, with the fem model, "
            "phantom_fem.json (the solved truth; no videos or ground truth), as the bundled sample case is committed");
@@ -107,6 +112,7 @@ json PhantomOptions::ToJson() const {
   if (deformation_model == DeformationModel::kFem) {
     j["fem"] = {{"tools", tools}, {"element_mm", fem_element_mm}, {"young_kpa", {young_min_kpa, young_max_kpa}}};
   }
+  if (calibration_captures > 0) j["calibration_captures"] = calibration_captures;
   if (!builtin) j["organ_is_file"] = true;  // the file itself is not part of the case's options
   return j;
 }
@@ -175,6 +181,7 @@ PhantomOptions PhantomOptions::FromJson(const json& j, const std::string& source
   get("stereo", o.stereo);
   get("stereo_baseline_mm", o.stereo_baseline_mm);
   get("background_detail", o.background_detail);
+  get("calibration_captures", o.calibration_captures);
   if (!o.Check()) {
     throw base::FormatError(source, "holds invalid phantom options: " + base::LastOptionFailure());
   }
@@ -947,6 +954,16 @@ std::vector<Eye> MakeEyes(const PhantomOptions& o, io::Calibration* out) {
   return eyes;
 }
 
+}  // namespace
+
+io::Calibration PhantomCalibration(const PhantomOptions& options) {
+  io::Calibration c;
+  MakeEyes(options, &c);
+  return c;
+}
+
+namespace {
+
 // The phantom's laparoscope: renders the scene (shading with the albedo), then records it as
 // the scope does — lens distortion, the circular field stop, sensor noise — and measures the
 // organ's visible fraction in the last rendered view.
@@ -1196,6 +1213,14 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   const std::vector<Eye> eyes = MakeEyes(o, &calibration);
   io::WriteCalibration(out / "calibration" / "camera.yml", calibration);
   manifest.calibration = "calibration/camera.yml";
+  if (o.calibration_captures > 0) {
+    progress.Report(0.05, "rendering " + std::to_string(o.calibration_captures) + " calibration captures");
+    CaptureOptions co;
+    co.views = o.calibration_captures;
+    co.seed = o.seed;
+    co.image_noise = o.noise_sigma;
+    WriteCalibrationCaptures(out / "calibration_captures", calibration, co);
+  }
   PhantomCamera camera(o, scene, albedo, organ_scene, eyes[0].pinhole);
 
   // ---- Exploration video.

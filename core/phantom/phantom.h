@@ -8,6 +8,8 @@
 
 #include <cstdint>
 #include <filesystem>
+
+#include "core/io/calibration.h"
 #include <string>
 #include <vector>
 
@@ -58,6 +60,9 @@ struct PhantomOptions {
   // videos and ground truth: how the bundled sample case is committed (`demo` regenerates the
   // rest from phantom.json).
   bool preop_only = false;
+  // Also render this many calibration captures into calibration_captures/ (issue 18;
+  // calibration_captures.h): chessboard and dot-grid views, tracker poses, the true hand-eye.
+  int calibration_captures = 0;
   // Not an option (not in phantom.json): a solved FEM truth (a case's phantom_fem.json) to use
   // instead of running CalculiX again. It must have been solved for these very options.
   std::filesystem::path fem_solution;
@@ -89,6 +94,9 @@ PhantomResult GeneratePhantom(const std::filesystem::path& out, const PhantomOpt
 // is committed), and is solved otherwise (and added). Returns the case-relative
 // paths added; none when nothing is missing or the case has no phantom.json. Throws
 // base::InputError when the case's files differ from phantom.json's, base::Error otherwise.
+// The calibration the phantom's laparoscope has (the case's calibration/camera.yml).
+io::Calibration PhantomCalibration(const PhantomOptions& options);
+
 std::vector<std::string> RestorePhantomCase(const std::filesystem::path& case_dir,
                                             const base::Progress& progress = base::Progress());
 

@@ -19,6 +19,8 @@
 #include "core/calib/import.h"
 #include "core/calib/pattern.h"
 #include "core/calib/render.h"
+#include "core/phantom/calibration_captures.h"
+#include "core/phantom/phantom.h"
 #include "core/pipeline/calibrate_stage.h"
 #include "tests/test_util.h"
 
@@ -749,6 +751,69 @@ TEST(SharedData, VikingHandEyeConsistent) {
   ASSERT_TRUE(pipeline::RunHandEye(ho).ok());
   const auto k = nlohmann::json::parse(base::ReadFileBytes(tmp / "handeye.json"));
   EXPECT_GT(k["solutions"][0]["board_rotation_spread_deg"].get<double>(), 2.0);
+}
+
+}  // namespace
+}  // namespace resectar::calib
+
+namespace resectar::calib {
+namespace {
+
+Eigen::Isometry3d FromJson4x4(const nlohmann::json& m) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) T.linear()(r, c) = m[r][c].get<double>();
+    T.translation()[r] = m[r][3].get<double>();
+  }
+  return T;
+}
+
+// The phantom's captures through the commands: intrinsics within 0.3 %, hand-eye within 0.5°
+// and 1 mm of the truth (the phantom targets).
+TEST(PhantomCaptures, CalibrateAndHandEyeAgainstTheTruth) {
+  TempDir tmp;
+  phantom::PhantomOptions po;
+  po.stereo = true;
+  const io::Calibration truth = phantom::PhantomCalibration(po);
+  phantom::CaptureOptions co;
+  co.views = 12;
+  phantom::WriteCalibrationCaptures(tmp / "captures", truth, co);
+  for (const char* kind : {"chessboard", "dots"}) {
+    pipeline::CalibrateOptions o;
+    o.images = (tmp / "captures" / kind).string();
+    o.pattern = std::string(kind) == "dots" ? "dots:25x18:5" : "chessboard:9x6:10";
+    o.stereo = true;
+    o.out = (tmp / (std::string(kind) + "-camera.yml")).string();
+    const auto r = pipeline::RunCalibrate(o);
+    ASSERT_TRUE(r.ok()) << kind << ": " << r.message;
+    const io::Calibration c = io::ReadCalibration(o.out);
+    for (const auto& [got, want] : {std::make_pair(c.left, truth.left), std::make_pair(*c.right, *truth.right)}) {
+      EXPECT_NEAR(got.fx(), want.fx(), 0.003 * want.fx()) << kind;
+      EXPECT_NEAR(got.fy(), want.fy(), 0.003 * want.fy()) << kind;
+      EXPECT_NEAR(got.cx(), want.cx(), 3.0) << kind;
+      EXPECT_NEAR(got.cy(), want.cy(), 3.0) << kind;
+    }
+    EXPECT_NEAR(c.stereo->baseline_mm(), truth.stereo->baseline_mm(), 0.05) << kind;
+    std::printf("phantom %s: fx %.2f (true %.2f), right fx %.2f (true %.2f), baseline %.3f mm (true %.3f)\n", kind, c.left.fx(),
+                truth.left.fx(), c.right->fx(), truth.right->fx(), c.stereo->baseline_mm(), truth.stereo->baseline_mm());
+  }
+  pipeline::HandEyeOptions h;
+  h.images = (tmp / "captures" / "chessboard").string();
+  h.poses = (tmp / "captures" / "tracking").string();
+  h.pattern = "chessboard:9x6:10";
+  h.calibration = (tmp / "chessboard-camera.yml").string();
+  h.stereo = true;
+  h.out = (tmp / "handeye.json").string();
+  const auto r = pipeline::RunHandEye(h);
+  ASSERT_TRUE(r.ok()) << r.message;
+  const auto j = nlohmann::json::parse(base::ReadFileBytes(tmp / "handeye.json"));
+  const auto t = nlohmann::json::parse(base::ReadFileBytes(tmp / "captures" / "truth.json"));
+  const Eigen::Isometry3d X = FromJson4x4(j["hand_from_camera_left"]), Xt = FromJson4x4(t["hand_from_camera_left"]);
+  EXPECT_LT(RotDeg(X, Xt), 0.5);
+  EXPECT_LT((X.translation() - Xt.translation()).norm(), 1.0);
+  const Eigen::Isometry3d tsai = FromJson4x4(j["solutions"][0]["hand_from_camera_left"]);
+  std::printf("phantom hand-eye: refined %.3f° / %.3f mm, Tsai (left) %.3f° / %.3f mm\n", RotDeg(X, Xt),
+              (X.translation() - Xt.translation()).norm(), RotDeg(tsai, Xt), (tsai.translation() - Xt.translation()).norm());
 }
 
 }  // namespace
