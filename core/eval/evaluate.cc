@@ -4,6 +4,7 @@
 #include "core/base/option_set.h"
 
 #include <algorithm>
+#include <numeric>
 #include <cmath>
 #include <fstream>
 #include <limits>
@@ -70,6 +71,18 @@ void InTruthFile(const fs::path& path, F&& body) {
   } catch (const json::exception& e) {
     throw base::FormatError(path.string(), std::string("malformed content: ") + e.what());
   }
+}
+
+// A trajectory's figures for the report (metrics::CompareTrajectories).
+json TrajectoryJson(const metrics::TrajectoryError& e, const char* alignment) {
+  return {{"poses", e.poses},
+          {"alignment", alignment},
+          {"alignment_scale", e.scale},
+          {"ape_mm", {{"rmse", e.ape_rmse_mm}, {"mean", e.ape_mean_mm}, {"median", e.ape_median_mm}, {"std", e.ape_std_mm},
+                      {"min", e.ape_min_mm}, {"max", e.ape_max_mm}}},
+          {"rpe_pairs", e.rpe_pairs},
+          {"rpe_translation_mm_per_s", e.rpe_translation_mm_per_s},
+          {"rpe_rotation_deg_per_s", e.rpe_rotation_deg_per_s}};
 }
 
 std::vector<Eigen::Isometry3d> ReadPoses(const fs::path& path) {
@@ -195,6 +208,8 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
   int visible_frames = 0, visible_confident = 0, hidden_frames = 0, hidden_confident = 0, confident = 0, wrong = 0;
   std::vector<double> rot, trans, ring_mm, ring_px, pose_ring_mm, pose_ring_px;
   int wrong_pose = 0;
+  std::vector<Eigen::Isometry3d> traj_est, traj_truth;  // the confident frames' tracked poses
+  std::vector<double> traj_times;
   std::map<std::string, std::vector<double>> cut_view, cut_ring;
   int stride_count = 0;
   for (const track::TrackedFrame& f : tracked) {
@@ -214,6 +229,9 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
     }
     if (!is_confident) continue;
     ++confident;
+    traj_est.push_back(f.camera_from_reference);
+    traj_truth.push_back(live[f.frame]);
+    traj_times.push_back(f.time_s);
     const Eigen::Isometry3d& camera_from_scene = live[f.frame];
     const Eigen::Isometry3d true_camera_from_reference = implied(camera_from_scene);
     const Eigen::Isometry3d& T = f.camera_from_reference;
@@ -297,6 +315,12 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
   metrics["tracking_visible_frames"] = visible_frames;
   metrics["tracking_hidden_frames"] = hidden_frames;
   metrics["tracking_success_rate"] = visible_frames ? static_cast<double>(visible_confident) / visible_frames : 0.0;
+  {
+    // The tracker's live trajectory (confident frames): APE after a rigid alignment of the
+    // reference frame (mm, as the registration scaled it) to the scene.
+    const metrics::TrajectoryError te = metrics::CompareTrajectories(traj_est, traj_truth, traj_times, false);
+    if (te.poses > 0) metrics["tracking_trajectory"] = TrajectoryJson(te, "rigid");
+  }
   metrics["tracking_confident_hidden_rate"] = hidden_frames ? static_cast<double>(hidden_confident) / hidden_frames : 0.0;
   metrics["tracking_confident_wrong_rate"] = confident ? static_cast<double>(wrong) / confident : 0.0;
   // The same with the registration's error taken out: rings moved by the tracking error alone.
@@ -485,8 +509,8 @@ void CheckTruthRings(const fs::path& gt, const std::string& gt_rel, const geomet
 // SfM camera centres to the true ones (SfM has no scale); for stereo, the scale it measured.
 void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
                             const std::vector<recon::KeyframeRecord>& keyframes,
-                            const std::vector<Eigen::Isometry3d>& exploration, const geometry::SurfaceQuery& organ_query,
-                            EvaluateResult* out) {
+                            const std::vector<Eigen::Isometry3d>& exploration, const std::vector<double>& exploration_times,
+                            const geometry::SurfaceQuery& organ_query, EvaluateResult* out) {
   EvaluateResult& r = *out;
   auto& metrics = r.metrics;
   r.inputs.push_back("keyframes/keyframes.json");
@@ -498,6 +522,29 @@ void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
     sfm_c.col(n) = k.camera_from_world.inverse().translation();
     true_c.col(n) = exploration[k.frame].inverse().translation();
     ++n;
+  }
+  {
+    // The keyframes' SfM trajectory: APE after a similarity alignment (SfM has no scale).
+    std::vector<Eigen::Isometry3d> est, truth;
+    std::vector<double> times;
+    for (const auto& k : keyframes) {
+      if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
+      est.push_back(k.camera_from_world);
+      truth.push_back(exploration[k.frame]);
+      times.push_back(k.frame < static_cast<int>(exploration_times.size()) ? exploration_times[k.frame] : 0.0);
+    }
+    std::vector<int> order(est.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::sort(order.begin(), order.end(), [&](int a, int b) { return times[a] < times[b]; });
+    std::vector<Eigen::Isometry3d> e2, t2;
+    std::vector<double> s2;
+    for (int i : order) {
+      e2.push_back(est[i]);
+      t2.push_back(truth[i]);
+      s2.push_back(times[i]);
+    }
+    const metrics::TrajectoryError te = metrics::CompareTrajectories(e2, t2, s2, true);
+    if (te.poses > 0) metrics["keyframe_trajectory"] = TrajectoryJson(te, "similarity");
   }
   const fs::path cloud_path = case_dir / "cloud" / "dense.ply";
   if (n >= 3 && fs::exists(cloud_path)) {
@@ -624,7 +671,14 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
   const bool have_keyframes = fs::exists(case_dir / "keyframes" / "keyframes.json");
   const std::vector<recon::KeyframeRecord> keyframes =
       have_keyframes ? recon::ReadKeyframes(case_dir) : std::vector<recon::KeyframeRecord>{};
-  if (have_keyframes) EvaluateReconstruction(case_dir, calibration.left.K, keyframes, truth("exploration"), organ_query, &r);
+  if (have_keyframes) {
+    std::vector<double> times;
+    for (const io::PoseRow& row : io::ReadPoseCsv(gt / "exploration_camera_from_scene.csv")) {
+      if (row.frame >= static_cast<int>(times.size())) times.resize(row.frame + 1, 0.0);
+      times[row.frame] = row.time_s;
+    }
+    EvaluateReconstruction(case_dir, calibration.left.K, keyframes, truth("exploration"), times, organ_query, &r);
+  }
 
   // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ
   // under each posed keyframe's estimated pose (R_i, s·t_i) against the truth under that frame's
