@@ -2,6 +2,7 @@
 # threads; the only target besides app/ that links Qt and VTK's rendering.
 add_library(resectar_ui STATIC
   annotate_editor.cc annotate_editor.h
+  calibration_dialog.cc calibration_dialog.h
   convergence_plot.cc convergence_plot.h
   gui.cc gui.h
   live_page.cc live_page.h

@@ -27,6 +27,7 @@
 #include "core/pipeline/stages.h"
 #include "core/reg/register.h"
 #include "ui/background.h"
+#include "ui/calibration_dialog.h"
 #include "ui/convergence_plot.h"
 #include "ui/live_page.h"
 #include "ui/replay_page.h"
@@ -149,6 +150,11 @@ QWidget* MainWindow::MakeCasePage() {
   auto* create = new QPushButton("New case from files…");
   create->setObjectName("new-case");
   buttons->addWidget(create);
+  calibrate_button_ = new QPushButton("Calibration…");
+  calibrate_button_->setObjectName("calibration");
+  calibrate_button_->setToolTip("calibrate the case's laparoscope from pattern views, or import a calibration");
+  calibrate_button_->setEnabled(false);
+  buttons->addWidget(calibrate_button_);
   buttons->addStretch(1);
   layout->addLayout(buttons);
   layout->addWidget(new QLabel("Recent cases (double-click to open):"));
@@ -177,6 +183,7 @@ QWidget* MainWindow::MakeCasePage() {
     const QString dir = QFileDialog::getExistingDirectory(this, "Open a case folder");
     if (!dir.isEmpty()) OpenCase(dir.toStdString());
   });
+  connect(calibrate_button_, &QPushButton::clicked, this, [this] { OpenCalibration(); });
   connect(create, &QPushButton::clicked, this, [this] {
     auto* dialog = new NewCaseDialog([this](const fs::path& dir) { OpenCase(dir); }, this);
     dialog->setAttribute(Qt::WA_DeleteOnClose);
@@ -318,7 +325,22 @@ bool MainWindow::OpenCase(const fs::path& dir) {
   return true;
 }
 
+CalibrationDialog* MainWindow::OpenCalibration() {
+  if (case_dir_.empty()) return nullptr;
+  CalibrationDialog* dialog = nullptr;
+  try {
+    dialog = new CalibrationDialog(case_dir_, [this] { Refresh(); }, this);
+  } catch (const base::Error& e) {
+    QMessageBox::warning(this, "Calibration", QString::fromStdString(e.what()));
+    return nullptr;
+  }
+  dialog->setAttribute(Qt::WA_DeleteOnClose);
+  dialog->show();
+  return dialog;
+}
+
 void MainWindow::Refresh() {
+  if (calibrate_button_) calibrate_button_->setEnabled(!case_dir_.empty());
   if (!case_dir_.empty()) {
     // The summary (it opens the videos and meshes) and the stages' states (they hash their
     // inputs, the videos too) are read on a worker: after each stage of Run all they would

@@ -25,6 +25,7 @@ namespace resectar::ui {
 
 namespace fs = std::filesystem;
 
+class CalibrationDialog;
 class ConvergencePlot;
 class LivePage;
 class ReplayPage;
@@ -58,6 +59,8 @@ class MainWindow : public QMainWindow {
   ReplayPage* Replay() const { return replay_; }
   // Re-reads the case: the summary and every step's readiness.
   void Refresh();
+  // The Case step's calibration dialog for the open case (nullptr without a case).
+  CalibrationDialog* OpenCalibration();
   // The Case step's "Run all": prepare, reconstruct, annotate (when the case has no
   // annotations), register, one after the other, each with its progress bar; stops at the
   // first failure. False when it cannot start.
@@ -90,6 +93,7 @@ class MainWindow : public QMainWindow {
   ReplayPage* replay_ = nullptr;
   ConvergencePlot* plot_ = nullptr;
   QPushButton* run_all_ = nullptr;
+  QPushButton* calibrate_button_ = nullptr;
   QLabel* run_all_status_ = nullptr;
   std::vector<QProgressBar*> run_all_bars_;
   std::vector<QLabel*> run_all_phases_;

@@ -32,11 +32,14 @@
 
 #include "core/base/file_util.h"
 #include "core/base/sha256.h"
+#include "core/io/calibration.h"
+#include "core/phantom/calibration_captures.h"
 #include "core/pipeline/readiness.h"
 #include "core/recon/keyframes.h"
 #include "core/reg/register_case.h"
 #include "core/pipeline/stages.h"
 #include "core/track/tracker.h"
+#include "ui/calibration_dialog.h"
 #include "ui/convergence_plot.h"
 #include "ui/view3d.h"
 #include "ui/gui.h"
@@ -517,6 +520,40 @@ class GuiTest : public QObject {
     QVERIFY(bar);
     QCOMPARE(bar->value(), 1000);
     QCOMPARE(w.findChild<QProgressBar*>("run-all-reconstruct")->value(), 0);
+  }
+
+  // The Case step's Calibration…: the case's laparoscope calibrated from pattern views through
+  // the calibrate stage's own form; the calibration it replaces is kept as camera.previous.yml.
+  void CalibrationFromTheCaseStep() {
+    QTemporaryDir tmp;
+    const fs::path c = MakeCase(tmp, "case");
+    const fs::path captures = fs::path(tmp.path().toStdString()) / "captures";
+    resectar::phantom::CaptureOptions co;
+    co.views = 8;
+    const auto truth = resectar::io::ReadCalibration(c / "calibration" / "camera.yml");
+    resectar::phantom::WriteCalibrationCaptures(captures, truth, co);
+    const std::string before = resectar::base::ReadFileBytes(c / "calibration" / "camera.yml");
+    MainWindow w;
+    QVERIFY(!w.findChild<QPushButton*>("calibration")->isEnabled());
+    QVERIFY(w.OpenCase(c));
+    QTRY_VERIFY(w.findChild<QPushButton*>("calibration")->isEnabled());
+    auto* dialog = w.OpenCalibration();
+    QVERIFY(dialog);
+    StagePage* page = dialog->page();
+    page->options().SetWord("images", (captures / "chessboard" / "left").string());
+    page->options().SetWord("pattern", "chessboard:9x6:10");
+    QVERIFY(RunAndWait(page));
+    QVERIFY2(page->last_result() && page->last_result()->ok(), page->last_result() ? page->last_result()->message.c_str() : "no result");
+    const auto got = resectar::io::ReadCalibration(c / "calibration" / "camera.yml");
+    QVERIFY2(std::abs(got.left.fx() - truth.left.fx()) < 0.003 * truth.left.fx(), qPrintable(QString::number(got.left.fx())));
+    QCOMPARE(resectar::base::ReadFileBytes(c / "calibration" / "camera.previous.yml"), before);
+    // A run that fails (no pattern in the folder) keeps the calibration it has.
+    const std::string after = resectar::base::ReadFileBytes(c / "calibration" / "camera.yml");
+    page->options().SetWord("images", tmp.path().toStdString());
+    QVERIFY(RunAndWait(page));
+    QVERIFY(page->last_result() && !page->last_result()->ok());
+    QCOMPARE(resectar::base::ReadFileBytes(c / "calibration" / "camera.yml"), after);
+    dialog->close();
   }
 
   // Register through the GUI on one copy of the demo case and through the stage function the CLI
