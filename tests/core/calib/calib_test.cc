@@ -818,3 +818,56 @@ TEST(PhantomCaptures, CalibrateAndHandEyeAgainstTheTruth) {
 
 }  // namespace
 }  // namespace resectar::calib
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+namespace resectar::calib {
+namespace {
+
+// Calibration from a video: a slow sweep over the board with some frames blurred; the picker
+// keeps sharp, spread views (at most --max-views) and the result matches the camera.
+TEST(CalibrateStage, FromAVideoPicksSharpSpreadViews) {
+  TempDir tmp;
+  const Pattern p = Pattern::Parse("chessboard:9x6:10");
+  io::CameraIntrinsics cam = TrueCamera();
+  cam.distortion.setZero();  // the video codec's artefacts are the test here, not the lens
+  const auto poses = Poses(p, 40, 230, 40);
+  const fs::path video = tmp / "sweep.avi";
+  cv::VideoWriter writer(video.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, cv::Size(cam.width, cam.height));
+  ASSERT_TRUE(writer.isOpened());
+  const RenderSettings rs;
+  const cv::Mat printed = DrawPattern(p, rs.px_per_mm);
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    cv::Mat frame = RenderPatternView(p, cam, poses[i].R, poses[i].t, rs, printed);
+    if (i % 4 == 3) cv::GaussianBlur(frame, frame, cv::Size(), 4.0);  // motion blur
+    writer.write(frame);
+  }
+  writer.release();
+  pipeline::CalibrateOptions o;
+  o.video = video.string();
+  o.pattern = p.ToString();
+  o.max_views = 12;
+  o.out = (tmp / "camera.yml").string();
+  const auto r = pipeline::RunCalibrate(o);
+  ASSERT_TRUE(r.ok()) << r.message;
+  const auto report = nlohmann::json::parse(base::ReadFileBytes(tmp / "reports" / "calibrate.json"));
+  EXPECT_LE(report["metrics"]["views_total"].get<int>(), 12);
+  EXPECT_GE(report["metrics"]["views_used"].get<int>(), 8);
+  bool blurred_reported = false;
+  for (const auto& line : r.summary) blurred_reported |= line.find("10 rejected as blurred") != std::string::npos;
+  EXPECT_TRUE(blurred_reported) << (r.summary.empty() ? "" : r.summary[0]);
+  const io::Calibration c = io::ReadCalibration(tmp / "camera.yml");
+  EXPECT_NEAR(c.left.fx(), cam.fx(), 0.005 * cam.fx());
+  // A file that is not a video: a message naming it, nothing written.
+  test::WriteBytes(tmp / "not-a-video.avi", "plain text");
+  o.video = (tmp / "not-a-video.avi").string();
+  o.out = (tmp / "other.yml").string();
+  const auto bad = pipeline::RunCalibrate(o);
+  EXPECT_FALSE(bad.ok());
+  EXPECT_NE(bad.message.find("not-a-video.avi"), std::string::npos) << bad.message;
+  EXPECT_FALSE(fs::exists(tmp / "other.yml"));
+}
+
+}  // namespace
+}  // namespace resectar::calib
