@@ -327,7 +327,7 @@ cv::Mat CoverageMap(const Pattern& pattern, const std::vector<Detection>& views,
 cv::Mat ViewErrorPlot(const std::vector<std::string>& names, const std::vector<double>& rms_px,
                       const std::vector<bool>& dropped) {
   const int n = static_cast<int>(rms_px.size());
-  const int width = std::max(480, 60 + 28 * n), height = 320, left = 50, bottom = 90, top = 30;
+  const int width = std::max(480, 60 + 28 * n), height = 340, left = 50, bottom = 112, top = 30;
   cv::Mat canvas(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   double top_value = 0.0;
   for (double v : rms_px) top_value = std::max(top_value, v);
@@ -351,12 +351,14 @@ cv::Mat ViewErrorPlot(const std::vector<std::string>& names, const std::vector<d
     if (rms_px[i] >= 0) cv::rectangle(canvas, {x0, y_of(rms_px[i])}, {x0 + 18, top + plot_h}, colour, cv::FILLED);
     std::string name = i < static_cast<int>(names.size()) ? names[i] : std::to_string(i);
     if (name.size() > 14) name = name.substr(name.size() - 14);
-    cv::Mat text(18, 160, CV_8UC3, cv::Scalar(255, 255, 255));
+    // The name written along the bar's axis, reading downwards from under the bar.
+    const int room = height - top - plot_h - 6;
+    cv::Mat text(18, room, CV_8UC3, cv::Scalar(255, 255, 255));
     cv::putText(text, name, {2, 13}, cv::FONT_HERSHEY_SIMPLEX, 0.38, {0, 0, 0}, 1, cv::LINE_AA);
     cv::Mat rotated;
-    cv::rotate(text, rotated, cv::ROTATE_90_COUNTERCLOCKWISE);
-    const cv::Rect roi(x0, top + plot_h + 4, rotated.cols, std::min(rotated.rows, height - top - plot_h - 4));
-    if (roi.x + roi.width <= width) rotated(cv::Rect(0, 0, roi.width, roi.height)).copyTo(canvas(roi));
+    cv::rotate(text, rotated, cv::ROTATE_90_CLOCKWISE);
+    const cv::Rect roi(x0, top + plot_h + 4, rotated.cols, rotated.rows);
+    if (roi.x + roi.width <= width && roi.y + roi.height <= height) rotated.copyTo(canvas(roi));
   }
   if (!kept.empty()) {
     const double med = Median(kept);
