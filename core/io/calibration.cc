@@ -106,6 +106,12 @@ Calibration ReadCalibration(const std::filesystem::path& path) {
   if (!fs.isOpened()) throw FormatError(source, "not a valid OpenCV FileStorage file");
   Calibration c;
   try {
+    if (fs["image_width"].empty() && fs["camera_matrix"].empty()) {
+      // Another layout (OpenCV's stereo sample, SciKit-Surgery's XML matrices): say how to read it.
+      throw FormatError(source, "missing: not a camera.yml of the project's layout; `resectar calibrate --import " + source +
+                                    "` converts OpenCV and SciKit-Surgery calibrations",
+                        "field 'image_width'");
+    }
     const int w = ReadInt(fs, "image_width", source);
     const int h = ReadInt(fs, "image_height", source);
     c.left = ReadCamera(fs, "", w, h, source);

@@ -158,6 +158,8 @@ TEST(Calibration, MalformedFilesNameTheField) {
        "  data: [0, 0, 0]\n",
        "4, 5, 8, 12 or 14"},
       {"this is : not : yaml : [", "FileStorage"},
+      {"%YAML:1.0\nM1: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n  data: [500, 0, 320, 0, 500, 240, 0, 0, 1]\n",
+       "calibrate --import"},
   };
   int n = 0;
   for (const auto& [text, phrase] : cases) {
