@@ -59,22 +59,22 @@ io::CameraIntrinsics ToIntrinsics(const cv::Mat& K, const cv::Mat& D, cv::Size s
   return c;
 }
 
-cv::Mat ToK(const io::CameraIntrinsics& c) {
+const cv::TermCriteria kCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 200, DBL_EPSILON);
+
+}  // namespace
+
+cv::Mat CameraMatrix(const io::CameraIntrinsics& c) {
   cv::Mat K(3, 3, CV_64F);
   for (int r = 0; r < 3; ++r)
     for (int col = 0; col < 3; ++col) K.at<double>(r, col) = c.K(r, col);
   return K;
 }
 
-cv::Mat ToD(const io::CameraIntrinsics& c) {
+cv::Mat DistortionRow(const io::CameraIntrinsics& c) {
   cv::Mat D(1, static_cast<int>(c.distortion.size()), CV_64F);
   for (int i = 0; i < D.cols; ++i) D.at<double>(0, i) = c.distortion[i];
   return D;
 }
-
-const cv::TermCriteria kCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 200, DBL_EPSILON);
-
-}  // namespace
 
 DistortionModel ParseDistortionModel(const std::string& name) {
   if (name == "k4") return DistortionModel::kK4;
@@ -193,7 +193,8 @@ StereoCalibration CalibrateStereo(const Pattern& pattern, const std::vector<Dete
   for (std::size_t i = 0; i < left.size(); ++i) {
     if (!std::binary_search(both.begin(), both.end(), static_cast<int>(i))) out.dropped.push_back({static_cast<int>(i), -1.0});
   }
-  cv::Mat K1 = ToK(out.left.camera), D1 = ToD(out.left.camera), K2 = ToK(out.right.camera), D2 = ToD(out.right.camera);
+  cv::Mat K1 = CameraMatrix(out.left.camera), D1 = DistortionRow(out.left.camera), K2 = CameraMatrix(out.right.camera),
+          D2 = DistortionRow(out.right.camera);
   const int flags = settings.fix_intrinsics ? cv::CALIB_FIX_INTRINSIC : (cv::CALIB_USE_INTRINSIC_GUESS | Flags(settings));
   out.intrinsics_fixed = settings.fix_intrinsics;
   auto solve = [&](const std::vector<int>& use, cv::Mat* R, cv::Mat* T, cv::Mat* F, cv::Mat* per_view, cv::Mat* k1, cv::Mat* d1,
@@ -283,9 +284,8 @@ StereoCalibration CalibrateStereo(const Pattern& pattern, const std::vector<Dete
   return out;
 }
 
-cv::Mat CoverageMap(const Pattern& pattern, const std::vector<Detection>& views, const std::vector<int>& used,
+cv::Mat CoverageMap(const std::vector<Detection>& views, const std::vector<int>& used,
                     cv::Size image_size, double* covered_fraction) {
-  (void)pattern;
   const double scale = std::min(1.0, 960.0 / std::max(1, image_size.width));
   const cv::Size size(std::max(1, static_cast<int>(image_size.width * scale)), std::max(1, static_cast<int>(image_size.height * scale)));
   cv::Mat canvas(size, CV_8UC3, cv::Scalar(40, 40, 40));

@@ -72,13 +72,17 @@ StereoCalibration CalibrateStereo(const Pattern& pattern, const std::vector<Dete
                                   const std::vector<Detection>& right, cv::Size image_size,
                                   const CalibrationSettings& settings);
 
+// OpenCV's K (3×3) and distortion row (1×N) of a camera, for calib3d's calls.
+cv::Mat CameraMatrix(const io::CameraIntrinsics& camera);
+cv::Mat DistortionRow(const io::CameraIntrinsics& camera);
+
 // The points both detections share, as (object, left pixel, right pixel).
 void CommonPoints(const Pattern& pattern, const Detection& a, const Detection& b, std::vector<cv::Point3f>* object,
                   std::vector<cv::Point2f>* pa, std::vector<cv::Point2f>* pb);
 
 // Where the image was covered: each used view's point hull in its own colour over a 6×8 grid of
 // the image, the fraction of cells touched written on it. `covered_fraction` gets that fraction.
-cv::Mat CoverageMap(const Pattern& pattern, const std::vector<Detection>& views, const std::vector<int>& used,
+cv::Mat CoverageMap(const std::vector<Detection>& views, const std::vector<int>& used,
                     cv::Size image_size, double* covered_fraction);
 // A bar per view (RMS [px]), dropped views in red, the median as a line.
 cv::Mat ViewErrorPlot(const std::vector<std::string>& names, const std::vector<double>& rms_px,

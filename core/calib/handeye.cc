@@ -12,23 +12,13 @@
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
+#include "core/calib/calibrate.h"
+#include "core/calib/import.h"
 
 namespace resectar::calib {
 namespace {
 
 constexpr double kDeg = 180.0 / M_PI;
-
-cv::Mat CameraMatrix(const io::CameraIntrinsics& c) {
-  cv::Mat K;
-  cv::eigen2cv(c.K, K);
-  return K;
-}
-
-cv::Mat Distortion(const io::CameraIntrinsics& c) {
-  cv::Mat d(1, static_cast<int>(c.distortion.size()), CV_64F);
-  for (int i = 0; i < d.cols; ++i) d.at<double>(0, i) = c.distortion[i];
-  return d;
-}
 
 double AngleDeg(const Eigen::Matrix3d& R) { return Eigen::AngleAxisd(R).angle() * kDeg; }
 
@@ -84,13 +74,19 @@ void Reprojection(const Prepared& p, int k, const Eigen::Isometry3d& X, const Ei
   }
 }
 
+// Y_i = H_i X C_i of every capture (one Y when X is right).
+std::vector<Eigen::Isometry3d> BoardReferences(const Prepared& p, const Eigen::Isometry3d& X) {
+  std::vector<Eigen::Isometry3d> Ys;
+  for (std::size_t k = 0; k < p.H.size(); ++k) Ys.push_back(p.H[k] * X * p.CL[k]);
+  return Ys;
+}
+
 HandEyeSolution Evaluate(const std::string& method, const Prepared& p, const Eigen::Isometry3d& X, const io::Calibration& c,
                          const std::optional<Eigen::Isometry3d>& Y_given = std::nullopt) {
   HandEyeSolution s;
   s.method = method;
   s.hand_from_camera = X;
-  std::vector<Eigen::Isometry3d> Ys;
-  for (std::size_t k = 0; k < p.H.size(); ++k) Ys.push_back(p.H[k] * X * p.CL[k]);
+  const std::vector<Eigen::Isometry3d> Ys = BoardReferences(p, X);
   const Eigen::Isometry3d Y = Y_given ? *Y_given : Mean(Ys);
   s.board_reference_from_board = Y;
   double r2 = 0.0, t2 = 0.0;
@@ -230,37 +226,20 @@ void Refine(const Prepared& p, const std::vector<int>& use, const io::Calibratio
 }  // namespace
 
 Eigen::Isometry3d ReadPose4x4(const std::filesystem::path& path) {
-  const std::string text = base::ReadFileBytes(path, 1u << 20);
-  std::istringstream in(text);
-  std::vector<double> v;
-  for (std::string token; in >> token;) {
-    char* end = nullptr;
-    const double x = std::strtod(token.c_str(), &end);
-    if (*end != '\0' || !std::isfinite(x)) throw base::FormatError(path.string(), "'" + token + "' is not a finite number");
-    v.push_back(x);
-  }
-  if (v.size() != 16) throw base::FormatError(path.string(), "expected a 4×4 matrix (16 numbers), found " + std::to_string(v.size()));
-  Eigen::Matrix4d M;
-  for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = v[i];
-  if ((M.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-6) throw base::FormatError(path.string(), "the last row is not 0 0 0 1");
-  const Eigen::Matrix3d R = M.block<3, 3>(0, 0);
-  if ((R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-3 || R.determinant() < 0) {
-    throw base::FormatError(path.string(), "the rotation is not orthonormal");
-  }
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  // Re-orthonormalise the few-digit text rotations of tracker exports.
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  T.linear() = svd.matrixU() * svd.matrixV().transpose();
-  T.translation() = M.block<3, 1>(0, 3);
-  return T;
+  // Tracker exports: a 4×4 with few digits.
+  TransformChecks checks;
+  checks.allow_rotation_then_translation = false;
+  checks.orthonormal_tolerance = 1e-3;
+  checks.last_row_tolerance = 1e-6;
+  return ReadTransformFile(path, checks);
 }
 
 bool BoardPose(const Pattern& pattern, const Detection& d, const io::CameraIntrinsics& camera, Eigen::Isometry3d* camera_from_board) {
   if (!d.found || d.size() < 4) return false;
   const std::vector<cv::Point3f> obj = ObjectPoints(pattern, d);
   cv::Mat rvec, tvec;
-  if (!cv::solvePnP(obj, d.pixels, CameraMatrix(camera), Distortion(camera), rvec, tvec, false, cv::SOLVEPNP_IPPE)) return false;
-  cv::solvePnPRefineLM(obj, d.pixels, CameraMatrix(camera), Distortion(camera), rvec, tvec);
+  if (!cv::solvePnP(obj, d.pixels, CameraMatrix(camera), DistortionRow(camera), rvec, tvec, false, cv::SOLVEPNP_IPPE)) return false;
+  cv::solvePnPRefineLM(obj, d.pixels, CameraMatrix(camera), DistortionRow(camera), rvec, tvec);
   cv::Mat R;
   cv::Rodrigues(rvec, R);
   Eigen::Matrix3d Re;
@@ -309,7 +288,7 @@ HandEyeResult SolveHandEye(const Pattern& pattern, const std::vector<HandEyeCapt
   auto normalise = [&](const Detection& d, const io::CameraIntrinsics& cam, std::vector<Eigen::Vector3d>* obj,
                        std::vector<Eigen::Vector2d>* nrm) {
     std::vector<cv::Point2f> u;
-    cv::undistortPoints(d.pixels, u, CameraMatrix(cam), Distortion(cam), cv::noArray(), cv::noArray(),
+    cv::undistortPoints(d.pixels, u, CameraMatrix(cam), DistortionRow(cam), cv::noArray(), cv::noArray(),
                         cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 30, 1e-12));
     for (std::size_t i = 0; i < d.size(); ++i) {
       const cv::Point3f o = pattern.ObjectPoint(d.ids[i]);
@@ -354,8 +333,10 @@ HandEyeResult SolveHandEye(const Pattern& pattern, const std::vector<HandEyeCapt
                                                  {cv::CALIB_HAND_EYE_HORAUD, "horaud"},
                                                  {cv::CALIB_HAND_EYE_ANDREFF, "andreff"},
                                                  {cv::CALIB_HAND_EYE_DANIILIDIS, "daniilidis"}};
+  std::optional<Eigen::Isometry3d> tsai_left;
   for (const auto& [m, name] : methods) {
     const Eigen::Isometry3d X = HandEyeFromPoses(p.H, p.CL, m);
+    if (m == cv::CALIB_HAND_EYE_TSAI) tsai_left = X;
     if (!X.matrix().allFinite()) {
       result.notes.push_back(std::string(name) + ": no solution");
       continue;
@@ -382,18 +363,17 @@ HandEyeResult SolveHandEye(const Pattern& pattern, const std::vector<HandEyeCapt
       result.solutions.push_back(Evaluate("tsai-stereo-stacked", p, X, c));
       start = X;
     }
-    if (HR.size() >= 3) {
+    if (HR.size() >= 3 && tsai_left) {
       // Closure: the right eye alone against the left eye's through the stereo calibration.
       const Eigen::Isometry3d XR = HandEyeFromPoses(HR, CR, cv::CALIB_HAND_EYE_TSAI);
-      const Eigen::Isometry3d XL = HandEyeFromPoses(p.H, p.CL, cv::CALIB_HAND_EYE_TSAI);
-      const Eigen::Isometry3d predicted = XL * right_from_left.inverse();
+      const Eigen::Isometry3d predicted = *tsai_left * right_from_left.inverse();
       result.closure_rotation_deg = AngleDeg(predicted.linear().transpose() * XR.linear());
       result.closure_translation_mm = (predicted.translation() - XR.translation()).norm();
     }
   }
   // Our addition: X and Y refined jointly on the reprojection error in both eyes.
   Eigen::Isometry3d X = start;
-  Eigen::Isometry3d Y = Evaluate("start", p, X, c).board_reference_from_board;
+  Eigen::Isometry3d Y = Mean(BoardReferences(p, X));
   std::vector<int> all(p.H.size());
   std::iota(all.begin(), all.end(), 0);
   Refine(p, all, c, noise, &X, &Y);

@@ -101,30 +101,6 @@ Eigen::VectorXd ReadDistortion(const fs::path& path) {
   return Eigen::Map<const Eigen::VectorXd>(v.data(), n);
 }
 
-// A rigid transform from 16 numbers (4×4) or 12 (3×3 R, then t).
-Eigen::Isometry3d ReadTransform(const fs::path& path) {
-  const std::vector<double> v = ReadValues(path);
-  Eigen::Matrix4d M = Eigen::Matrix4d::Identity();
-  if (v.size() == 16) {
-    for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = v[i];
-    if ((M.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9) throw FormatError(path.string(), "the 4×4 matrix's last row is not 0 0 0 1");
-  } else if (v.size() == 12) {
-    for (int i = 0; i < 9; ++i) M(i / 3, i % 3) = v[i];
-    for (int i = 0; i < 3; ++i) M(i, 3) = v[9 + i];
-  } else {
-    throw FormatError(path.string(), "expected a 4×4 matrix or a 3×3 rotation then a translation (16 or 12 numbers), found " +
-                                         std::to_string(v.size()));
-  }
-  const Eigen::Matrix3d R = M.block<3, 3>(0, 0);
-  if ((R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-4 || R.determinant() < 0) {
-    throw FormatError(path.string(), "the rotation is not orthonormal (|RRᵀ − I| = " + std::to_string((R * R.transpose() - Eigen::Matrix3d::Identity()).norm()) + ")");
-  }
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  T.linear() = R;
-  T.translation() = M.block<3, 1>(0, 3);
-  return T;
-}
-
 io::StereoExtrinsics ToExtrinsics(const Eigen::Isometry3d& right_from_left) {
   io::StereoExtrinsics s;
   s.right_from_left_R = right_from_left.linear();
@@ -205,6 +181,37 @@ bool TryOpenCv(const fs::path& path, cv::Size image_size, ImportedCalibration* o
 }
 
 }  // namespace
+
+Eigen::Isometry3d ReadTransformFile(const fs::path& path, const TransformChecks& checks) {
+  const bool allow_rotation_then_translation = checks.allow_rotation_then_translation;
+  const std::vector<double> v = ReadValues(path);
+  Eigen::Matrix4d M = Eigen::Matrix4d::Identity();
+  if (v.size() == 16) {
+    for (int i = 0; i < 16; ++i) M(i / 4, i % 4) = v[i];
+    if ((M.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > checks.last_row_tolerance) {
+      throw FormatError(path.string(), "the 4×4 matrix's last row is not 0 0 0 1");
+    }
+  } else if (v.size() == 12 && allow_rotation_then_translation) {
+    for (int i = 0; i < 9; ++i) M(i / 3, i % 3) = v[i];
+    for (int i = 0; i < 3; ++i) M(i, 3) = v[9 + i];
+  } else {
+    throw FormatError(path.string(), std::string(allow_rotation_then_translation
+                                                     ? "expected a 4×4 matrix or a 3×3 rotation then a translation (16 or 12 numbers)"
+                                                     : "expected a 4×4 matrix (16 numbers)") +
+                                         ", found " + std::to_string(v.size()));
+  }
+  const Eigen::Matrix3d R = M.block<3, 3>(0, 0);
+  const double error = (R * R.transpose() - Eigen::Matrix3d::Identity()).norm();
+  if (error > checks.orthonormal_tolerance || R.determinant() < 0) {
+    throw FormatError(path.string(), "the rotation is not orthonormal (|RRᵀ − I| = " + std::to_string(error) + ")");
+  }
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  // The nearest rotation: text exports carry a few digits.
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  T.linear() = svd.matrixU() * svd.matrixV().transpose();
+  T.translation() = M.block<3, 1>(0, 3);
+  return T;
+}
 
 ImportedCalibration ImportCalibration(const std::vector<fs::path>& inputs, cv::Size image_size) {
   if (inputs.empty()) throw base::InputError("--import: give a calibration file or folder");
@@ -299,11 +306,11 @@ ImportedCalibration ImportCalibration(const std::vector<fs::path>& inputs, cv::S
   out.calibration.left = camera(left_k, left_d);
   if (!right_k.empty()) out.calibration.right = camera(right_k, right_d);
   if (!l2r.empty()) {
-    out.calibration.stereo = ToExtrinsics(ReadTransform(l2r));
+    out.calibration.stereo = ToExtrinsics(ReadTransformFile(l2r));
     out.files.push_back(l2r.string());
     out.notes.push_back(l2r.filename().string() + ": read as left → right (right camera from left)");
   } else if (!r2l.empty()) {
-    out.calibration.stereo = ToExtrinsics(ReadTransform(r2l).inverse());
+    out.calibration.stereo = ToExtrinsics(ReadTransformFile(r2l).inverse());
     out.files.push_back(r2l.string());
     out.notes.push_back(r2l.filename().string() + ": read as right → left and inverted");
   } else if (!r2l_rot.empty() && !r2l_trans.empty()) {
@@ -343,15 +350,8 @@ DirectionCheck CheckStereoDirection(const Pattern& pattern, const std::vector<St
     check.message = "not a stereo calibration: nothing to check";
     return check;
   }
-  auto K_of = [](const io::CameraIntrinsics& cam) {
-    cv::Mat K(3, 3, CV_64F), D(1, static_cast<int>(cam.distortion.size()), CV_64F);
-    for (int r = 0; r < 3; ++r)
-      for (int col = 0; col < 3; ++col) K.at<double>(r, col) = cam.K(r, col);
-    for (int i = 0; i < D.cols; ++i) D.at<double>(0, i) = cam.distortion[i];
-    return std::make_pair(K, D);
-  };
-  const auto [K1, D1] = K_of(c->left);
-  const auto [K2, D2] = K_of(*c->right);
+  const cv::Mat K1 = CameraMatrix(c->left), D1 = DistortionRow(c->left);
+  const cv::Mat K2 = CameraMatrix(*c->right), D2 = DistortionRow(*c->right);
   Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
   X.linear() = c->stereo->right_from_left_R;
   X.translation() = c->stereo->right_from_left_t;

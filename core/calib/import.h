@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Geometry>
 #include <opencv2/core.hpp>
 
 #include "core/calib/image_set.h"
@@ -46,6 +47,16 @@ struct ImportedCalibration {
   bool interlaced = false;
   DirectionCheck check;
 };
+
+// A rigid transform from a text (or OpenCV XML/YML) matrix file: 16 numbers (4×4, last row
+// 0 0 0 1) or, when allowed, 12 (3×3 R then t); returned with the nearest rotation. Throws
+// base::FormatError naming the file.
+struct TransformChecks {
+  bool allow_rotation_then_translation = true;
+  double orthonormal_tolerance = 1e-4;  // |RRᵀ − I|
+  double last_row_tolerance = 1e-9;
+};
+Eigen::Isometry3d ReadTransformFile(const fs::path& path, const TransformChecks& checks = {});
 
 // `inputs`: one folder, or files. `image_size` is used where the layout has none (width 0:
 // take it from the first image in the folder whose name says "left", else the first image).

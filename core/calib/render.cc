@@ -5,20 +5,9 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/calib/calibrate.h"
+
 namespace resectar::calib {
-namespace {
-
-cv::Mat CameraMatrix(const io::CameraIntrinsics& c) {
-  return (cv::Mat_<double>(3, 3) << c.K(0, 0), c.K(0, 1), c.K(0, 2), c.K(1, 0), c.K(1, 1), c.K(1, 2), 0, 0, 1);
-}
-
-cv::Mat Distortion(const io::CameraIntrinsics& c) {
-  cv::Mat d(1, static_cast<int>(c.distortion.size()), CV_64F);
-  for (int i = 0; i < d.cols; ++i) d.at<double>(0, i) = c.distortion[i];
-  return d;
-}
-
-}  // namespace
 
 cv::Mat RenderPatternView(const Pattern& pattern, const io::CameraIntrinsics& camera, const cv::Matx33d& R,
                           const cv::Vec3d& t, const RenderSettings& s, const cv::Mat& printed_in) {
@@ -29,7 +18,7 @@ cv::Mat RenderPatternView(const Pattern& pattern, const io::CameraIntrinsics& ca
   for (int v = 0; v < h; ++v)
     for (int u = 0; u < w; ++u) pixels.emplace_back(static_cast<float>(u), static_cast<float>(v));
   std::vector<cv::Point2f> normalised;
-  cv::undistortPoints(pixels, normalised, CameraMatrix(camera), Distortion(camera), cv::noArray(), cv::noArray(),
+  cv::undistortPoints(pixels, normalised, CameraMatrix(camera), DistortionRow(camera), cv::noArray(), cv::noArray(),
                       cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 30, 1e-12));
   const cv::Matx33d Rt = R.t();
   const cv::Vec3d origin = -(Rt * t);  // the camera centre in the board frame
@@ -92,7 +81,7 @@ std::vector<cv::Point2f> ProjectPattern(const Pattern& pattern, const io::Camera
   cv::Vec3d rvec;
   cv::Rodrigues(cv::Mat(R), rvec);
   std::vector<cv::Point2f> out;
-  cv::projectPoints(obj, rvec, t, CameraMatrix(camera), Distortion(camera), out);
+  cv::projectPoints(obj, rvec, t, CameraMatrix(camera), DistortionRow(camera), out);
   return out;
 }
 

@@ -397,21 +397,44 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
     std::vector<int> used;
     std::ostringstream csv;
     csv << "view,eye,detected,points,rms_px,used,note\n";
+    // View i's RMS [px] (−1: none) and whether it was used, from a calibration's used views with
+    // their RMS and its dropped views (an outlier's RMS when it was dropped).
+    struct ViewFit {
+      double rms = -1.0;
+      bool used = false, outlier = false;
+    };
+    auto view_fit = [](const std::vector<int>& used_views, const std::vector<double>& rms,
+                       const std::vector<std::pair<int, double>>& dropped, std::size_t i) {
+      ViewFit f;
+      const auto it = std::find(used_views.begin(), used_views.end(), static_cast<int>(i));
+      if (it != used_views.end()) {
+        f.used = true;
+        f.rms = rms[it - used_views.begin()];
+      }
+      for (const auto& [k, r] : dropped)
+        if (k == static_cast<int>(i) && r >= 0) {
+          f.rms = r;
+          f.outlier = true;
+        }
+      return f;
+    };
     auto csv_rows = [&](const calib::EyeCalibration& e, bool right_eye) {
       for (std::size_t i = 0; i < views.size(); ++i) {
         const auto& d = right_eye ? views[i].right : views[i].left;
-        const auto it = std::find(e.views.begin(), e.views.end(), static_cast<int>(i));
-        double rms = -1;
-        std::string note = d.found ? "" : d.message;
-        if (it != e.views.end()) rms = e.view_rms_px[it - e.views.begin()];
-        for (const auto& [k, r] : e.dropped)
-          if (k == static_cast<int>(i) && r >= 0) {
-            rms = r;
-            note = "dropped as an outlier";
-          }
+        const ViewFit f = view_fit(e.views, e.view_rms_px, e.dropped, i);
+        const std::string note = f.outlier ? "dropped as an outlier" : d.found ? "" : d.message;
         csv << '"' << (right_eye ? views[i].right_name : views[i].name) << "\"," << (right_eye ? "right" : "left") << ','
-            << (d.found ? 1 : 0) << ',' << d.size() << ',' << (rms >= 0 ? Fmt("%.4f", rms) : "") << ','
-            << (it != e.views.end() ? 1 : 0) << ",\"" << note << "\"\n";
+            << (d.found ? 1 : 0) << ',' << d.size() << ',' << (f.rms >= 0 ? Fmt("%.4f", f.rms) : "") << ',' << (f.used ? 1 : 0)
+            << ",\"" << note << "\"\n";
+      }
+    };
+    auto plot_rows = [&](const std::vector<int>& used_views, const std::vector<double>& rms,
+                         const std::vector<std::pair<int, double>>& dropped) {
+      for (std::size_t i = 0; i < views.size(); ++i) {
+        const ViewFit f = view_fit(used_views, rms, dropped, i);
+        names.push_back(views[i].name);
+        rms_plot.push_back(f.rms);
+        dropped_plot.push_back(!f.used);
       }
     };
     if (!options.stereo) {
@@ -420,16 +443,7 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
       out.metrics = EyeJson(e, views, false);
       out.metrics["mode"] = "mono";
       used = e.views;
-      for (std::size_t i = 0; i < views.size(); ++i) {
-        names.push_back(views[i].name);
-        const auto it = std::find(e.views.begin(), e.views.end(), static_cast<int>(i));
-        double rms = it != e.views.end() ? e.view_rms_px[it - e.views.begin()] : -1.0;
-        bool dropped = it == e.views.end();
-        for (const auto& [k, r] : e.dropped)
-          if (k == static_cast<int>(i) && r >= 0) rms = r;
-        rms_plot.push_back(rms);
-        dropped_plot.push_back(dropped);
-      }
+      plot_rows(e.views, e.view_rms_px, e.dropped);
       csv_rows(e, false);
       out.summary.push_back(Fmt("RMS %.3f px over %.0f views (%.0f dropped)", e.rms_px, e.views.size(), views.size() - e.views.size()));
       out.summary.push_back(Fmt("fx %.2f ± %.2f, fy %.2f ± %.2f px", e.camera.fx(), e.std_dev[0], e.camera.fy(), e.std_dev[1]));
@@ -465,15 +479,7 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
       out.metrics["stereo"] = st;
       out.metrics["rms_px"] = s.rms_px;
       used = s.pairs;
-      for (std::size_t i = 0; i < views.size(); ++i) {
-        names.push_back(views[i].name);
-        const auto it = std::find(s.pairs.begin(), s.pairs.end(), static_cast<int>(i));
-        double rms = it != s.pairs.end() ? s.pair_rms_px[it - s.pairs.begin()] : -1.0;
-        for (const auto& [k, r] : s.dropped)
-          if (k == static_cast<int>(i) && r >= 0) rms = r;
-        rms_plot.push_back(rms);
-        dropped_plot.push_back(it == s.pairs.end());
-      }
+      plot_rows(s.pairs, s.pair_rms_px, s.dropped);
       csv_rows(s.left, false);
       csv_rows(s.right, true);
       out.summary.push_back(Fmt("left: RMS %.3f px, fx %.2f fy %.2f px; right: RMS %.3f px", s.left.rms_px, s.left.camera.fx(),
@@ -494,7 +500,7 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
     out.metrics["views_total"] = views.size();
     out.metrics["views_detected"] = found_left;
     double coverage = 0.0;
-    const cv::Mat map = calib::CoverageMap(pattern, left, used, size, &coverage);
+    const cv::Mat map = calib::CoverageMap(left, used, size, &coverage);
     out.metrics["coverage_fraction"] = coverage;
     if (coverage < 0.5) out.warnings.push_back(Fmt("the pattern covered %.0f %% of the image: the distortion is poorly constrained near the edges", 100 * coverage));
     const fs::path dir = out_path.parent_path();
