@@ -37,6 +37,7 @@ add_executable(resectar_unit_tests
   core/track/tracker_test.cc
   core/recon/port_estimate_test.cc
   core/recon/reconstruct_test.cc
+  core/recon/stereo_depth_test.cc
   core/io/case_manifest_test.cc
   core/phantom/calculix_test.cc
   core/phantom/phantom_test.cc

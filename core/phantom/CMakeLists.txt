@@ -6,6 +6,7 @@ add_library(resectar_phantom STATIC
   fem_truth.cc fem_truth.h
   noise.cc noise.h
   phantom.cc phantom.h
+  stereo_scene.cc stereo_scene.h
 )
 target_link_libraries(resectar_phantom PUBLIC resectar_base resectar_geometry resectar_io resectar_guide resectar_prep resectar_calib
   PRIVATE opencv_imgproc opencv_imgcodecs opencv_videoio)

@@ -6,6 +6,7 @@ add_library(resectar_recon STATIC
   port_estimate.cc port_estimate.h
   reconstruct.cc reconstruct.h
   sfm.cc sfm.h
+  stereo_depth.cc stereo_depth.h
 )
 target_link_libraries(resectar_recon PUBLIC resectar_base resectar_io opencv_core
-  PRIVATE opencv_imgproc opencv_features2d opencv_imgcodecs opencv_calib3d opencv_videoio)
+  PRIVATE opencv_imgproc opencv_features2d opencv_imgcodecs opencv_calib3d opencv_videoio opencv_ximgproc)
