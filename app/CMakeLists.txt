@@ -16,6 +16,7 @@ add_executable(resectar
   cmd_prepare.cc
   cmd_reconstruct.cc
   cmd_register.cc
+  cmd_stereo.cc
   cmd_track.cc
   commands.h
   main.cc

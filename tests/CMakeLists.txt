@@ -84,7 +84,7 @@ vtk_module_autoinit(TARGETS resectar_render_truth MODULES VTK::RenderingOpenGL2 
 # The executable: help, usage errors, info on every format, the bad-input corpus, demo.
 add_executable(resectar_make_test_files tools/make_test_files.cc)
 target_include_directories(resectar_make_test_files PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(resectar_make_test_files PRIVATE resectar_io opencv_videoio opencv_imgproc)
+target_link_libraries(resectar_make_test_files PRIVATE resectar_phantom resectar_io opencv_videoio opencv_imgproc opencv_imgcodecs)
 add_test(NAME cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/cli_test.sh $<TARGET_FILE:resectar>
           ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar_make_test_files>)

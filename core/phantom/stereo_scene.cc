@@ -48,6 +48,7 @@ StereoScene RenderStereoScene(const StereoSceneOptions& o) {
   left.distortion = Eigen::VectorXd::Zero(5);
   left.distortion[0] = o.k1;
   left.distortion[1] = o.k2;
+  if (o.distortion.size() > 0) left.distortion = o.distortion;
   io::CameraIntrinsics right = left;
   right.K(0, 2) += o.right_cx_offset_px;
   io::StereoExtrinsics ext;

@@ -21,7 +21,8 @@ struct StereoSceneOptions {
   double pixel_aspect = 1.0;         // fy / fx (0.5: an interlaced camera's field)
   double baseline_mm = 5.0;
   double right_cx_offset_px = 0.0;   // the right eye's principal point minus the left's (x)
-  double k1 = -0.12, k2 = 0.05;      // radial distortion of both eyes
+  double k1 = -0.12, k2 = 0.05;      // radial distortion of both eyes …
+  Eigen::VectorXd distortion;        // … or any OpenCV model (4, 5, 8, 12, 14) when not empty
   double distance_mm = 70.0;         // the sheet's mean distance along the view axis
   double relief_mm = 6.0;            // peak-to-peak height of its folds
   double tilt_deg = 20.0;            // the sheet's tilt about the camera's x axis

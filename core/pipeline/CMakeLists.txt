@@ -12,6 +12,7 @@ add_library(resectar_pipeline STATIC
   simulate_study.cc simulate_study.h
   stage.cc stage.h
   stages.cc stages.h
+  stereo_stage.cc stereo_stage.h
   study_stage.cc study_stage.h
 )
 target_link_libraries(resectar_pipeline

@@ -9,4 +9,4 @@ add_library(resectar_recon STATIC
   stereo_depth.cc stereo_depth.h
 )
 target_link_libraries(resectar_recon PUBLIC resectar_base resectar_io opencv_core
-  PRIVATE opencv_imgproc opencv_features2d opencv_imgcodecs opencv_calib3d opencv_videoio opencv_ximgproc)
+  PRIVATE opencv_imgproc opencv_features2d opencv_imgcodecs opencv_calib3d opencv_videoio opencv_video opencv_ximgproc)

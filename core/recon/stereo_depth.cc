@@ -10,6 +10,7 @@
 
 #include <Eigen/Dense>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/video/tracking.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/ximgproc/slic.hpp>
 
@@ -83,6 +84,7 @@ bool StereoDepthOptions::Check(std::string* why) const {
   if (aggregation < 1 || aggregation % 2 == 0) return fail("the aggregation window must be odd");
   if (uniqueness < 0 || uniqueness >= 1) return fail("uniqueness must lie in [0, 1)");
   if (lr_tolerance < 0) return fail("the left-right tolerance must be non-negative");
+  if (min_texture < 0) return fail("the texture threshold must be non-negative");
   if (sgbm_block < 1 || sgbm_block % 2 == 0) return fail("the SGBM block must be odd");
   if (superpixel_size < 4) return fail("superpixels must be at least 4 px");
   if (plane_inlier_px <= 0 || plane_iterations < 1 || plane_min_points < 3) return fail("bad plane-fit settings");
@@ -107,17 +109,40 @@ StereoRectifier::StereoRectifier(const io::Calibration& calibration, cv::Size ra
   const double a = L.fx() / L.fy();
   Eigen::Matrix3d S = Eigen::Matrix3d::Identity();
   S(1, 1) = a;
-  const cv::Size square(raw_size.width, std::max(1, static_cast<int>(std::lround(raw_size.height * a))));
+  cv::Size square(raw_size.width, std::max(1, static_cast<int>(std::lround(raw_size.height * a))));
   cv::Mat R1, R2, P1, P2, Q;
   const Eigen::Matrix3d& Rlr = calibration.stereo->right_from_left_R;
   const Eigen::Vector3d& t = calibration.stereo->right_from_left_t;
   cv::stereoRectify(ToCv(S * L.K), DistortionRow(L.distortion), ToCv(S * R.K), DistortionRow(R.distortion), square,
                     ToCv(Rlr), ToCv(t), R1, R2, P1, P2, Q, cv::CALIB_ZERO_DISPARITY, -1.0, square);
+  // OpenCV's default view crops to the pixels both eyes share, which for convergent eyes with
+  // differing principal points cuts off a side of the left image. Move and widen the rectified
+  // view so that every raw left pixel lands in it (within 1.5× the raw size, for wide lenses).
+  {
+    std::vector<cv::Point2f> border, moved;
+    const int n = 64;
+    for (int i = 0; i <= n; ++i) {
+      const float fx = (raw_size.width - 1) * static_cast<float>(i) / n, fy = (raw_size.height - 1) * static_cast<float>(i) / n;
+      border.insert(border.end(), {cv::Point2f(fx, 0), cv::Point2f(fx, raw_size.height - 1.0f), cv::Point2f(0, fy),
+                                   cv::Point2f(raw_size.width - 1.0f, fy)});
+    }
+    for (auto& b : border) b.y *= static_cast<float>(a);  // into the square-pixel space
+    cv::undistortPoints(border, moved, ToCv(S * L.K), DistortionRow(L.distortion), R1, P1.colRange(0, 3));
+    cv::Rect2f box = cv::boundingRect(moved);
+    const float max_w = 1.5f * square.width, max_h = 1.5f * square.height;
+    if (box.width > max_w) box = cv::Rect2f(box.x + (box.width - max_w) / 2, box.y, max_w, box.height);
+    if (box.height > max_h) box = cv::Rect2f(box.x, box.y + (box.height - max_h) / 2, box.width, max_h);
+    for (cv::Mat* P : {&P1, &P2}) {
+      P->at<double>(0, 2) -= box.x;
+      P->at<double>(1, 2) -= box.y;
+    }
+    square.width = static_cast<int>(std::ceil(box.width)) + 1;
+    square.height = static_cast<int>(std::ceil(box.height)) + 1;
+  }
   scale_ = matching_height > 0 ? static_cast<double>(matching_height) / raw_size.height : 1.0;
-  rect_size_ = cv::Size(std::max(1, static_cast<int>(std::lround(raw_size.width * scale_))),
-                        std::max(1, static_cast<int>(std::lround(raw_size.height * scale_))));
-  const double sx = static_cast<double>(rect_size_.width) / square.width;
-  const double sy = static_cast<double>(rect_size_.height) / square.height;
+  const double sx = scale_, sy = scale_ / a;
+  rect_size_ = cv::Size(std::max(1, static_cast<int>(std::lround(square.width * sx))),
+                        std::max(1, static_cast<int>(std::lround(square.height * sy))));
   cv::Mat D = cv::Mat::eye(3, 3, CV_64F);
   D.at<double>(0, 0) = sx;
   D.at<double>(1, 1) = sy;
@@ -139,6 +164,14 @@ StereoRectifier::StereoRectifier(const io::Calibration& calibration, cv::Size ra
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) left_from_rect_(r, c) = R1.at<double>(c, r);
   const cv::Mat P1k = P1.colRange(0, 3), P2k = P2.colRange(0, 3);
+  K_[0] = ToCv(L.K);
+  K_[1] = ToCv(R.K);
+  D_[0] = DistortionRow(L.distortion);
+  D_[1] = DistortionRow(R.distortion);
+  R_[0] = R1;
+  R_[1] = R2;
+  P_[0] = P1k.clone();
+  P_[1] = P2k.clone();
   cv::Mat lx, ly, rx, ry;
   cv::initUndistortRectifyMap(ToCv(L.K), DistortionRow(L.distortion), R1, P1k, rect_size_, CV_32FC1, lx, ly);
   cv::initUndistortRectifyMap(ToCv(R.K), DistortionRow(R.distortion), R2, P2k, rect_size_, CV_32FC1, rx, ry);
@@ -152,6 +185,15 @@ StereoRectifier::StereoRectifier(const io::Calibration& calibration, cv::Size ra
                       cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 1e-6));
   raw_to_rect_ = cv::Mat(raw_size, CV_32FC2);
   std::copy(rect.begin(), rect.end(), raw_to_rect_.ptr<cv::Point2f>(0));
+}
+
+std::vector<cv::Point2f> StereoRectifier::RectifyPoints(const std::vector<cv::Point2f>& raw, bool right_eye) const {
+  std::vector<cv::Point2f> out;
+  if (raw.empty()) return out;
+  const int e = right_eye ? 1 : 0;
+  cv::undistortPoints(raw, out, K_[e], D_[e], R_[e], P_[e],
+                      cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 1e-6));
+  return out;
 }
 
 void StereoRectifier::DisparityRange(double z_min, double z_max, int* d_min, int* d_max) const {
@@ -224,6 +266,16 @@ cv::Mat MatchCensus(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_m
   const cv::Rect roi = roi_in & cv::Rect(0, 0, left_rect.cols, left_rect.rows);
   if (roi.empty() || d_max <= d_min + 2) return disparity;
   const cv::Mat cl = CensusTransform(left_rect, o.census_width, o.census_height);
+  // The census window's contrast (std dev of the grey levels).
+  cv::Mat textured;
+  {
+    cv::Mat f, mean, sq;
+    left_rect.convertTo(f, CV_32F);
+    const cv::Size win(o.census_width, o.census_height);
+    cv::boxFilter(f, mean, CV_32F, win);
+    cv::boxFilter(f.mul(f), sq, CV_32F, win);
+    textured = (sq - mean.mul(mean)) >= o.min_texture * o.min_texture;
+  }
   const cv::Mat cr = CensusTransform(right_rect, o.census_width, o.census_height);
   const int r = o.aggregation / 2, W = left_rect.cols, H = left_rect.rows;
   const int range = d_max - d_min;
@@ -293,7 +345,7 @@ cv::Mat MatchCensus(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_m
       for (int x = roi.x - cx0; x < roi.x + roi.width - cx0; ++x) {
         const int i = y * bw + x;
         const int db = best_d[i];
-        if (db <= d_min || db >= d_max) continue;
+        if (db <= d_min || db >= d_max || !textured.at<unsigned char>(y0 + y, cx0 + x)) continue;
         if (cx0 + x - db < r) continue;  // the match would lie off the right image
         if (best[i] >= (1.0 - o.uniqueness) * second[i]) continue;
         // Equiangular (V-shaped) sub-pixel fit: the box-summed Hamming cost is V-shaped near its
@@ -315,6 +367,65 @@ cv::Mat MatchCensus(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_m
     }
   });
   return disparity;
+}
+
+Eigen::Vector3d EstimateRowOffset(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min, int d_max,
+                                  const StereoDepthOptions& o, int* matches) {
+  *matches = 0;
+  // Corners tracked left → right by pyramidal Lucas–Kanade (sub-pixel, unlike ORB's keypoints,
+  // which measured the offset 0.6 px wrong on the UCL board) and back, kept when the round trip
+  // closes within 0.1 px.
+  std::vector<cv::Point2f> pl, pr, back;
+  cv::goodFeaturesToTrack(left_rect, pl, 800, 0.01, std::max(5.0, left_rect.cols / 100.0));
+  if (pl.size() < 30) return Eigen::Vector3d::Zero();
+  cv::cornerSubPix(left_rect, pl, cv::Size(5, 5), cv::Size(-1, -1),
+                   cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01));
+  const double mid = 0.5 * (d_min + d_max);
+  pr = pl;
+  for (auto& q : pr) q.x -= static_cast<float>(mid);
+  std::vector<unsigned char> st, st_back;
+  std::vector<float> err;
+  const int levels = std::max(2, static_cast<int>(std::ceil(std::log2(std::max(2.0, 0.5 * (d_max - d_min) / 10.0)))) + 1);
+  const cv::TermCriteria lk(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 40, 0.003);
+  cv::calcOpticalFlowPyrLK(left_rect, right_rect, pl, pr, st, err, cv::Size(21, 21), levels, lk,
+                           cv::OPTFLOW_USE_INITIAL_FLOW);
+  back = pl;
+  cv::calcOpticalFlowPyrLK(right_rect, left_rect, pr, back, st_back, err, cv::Size(21, 21), levels, lk,
+                           cv::OPTFLOW_USE_INITIAL_FLOW);
+  std::vector<Eigen::Vector3d> obs;  // (x, y, dy)
+  for (std::size_t i = 0; i < pl.size(); ++i) {
+    if (!st[i] || !st_back[i] || cv::norm(back[i] - pl[i]) > 0.1) continue;
+    const double dy = pl[i].y - pr[i].y, d = pl[i].x - pr[i].x;
+    if (std::abs(dy) > o.max_row_offset_px || d < d_min - 1 || d > d_max + 1) continue;
+    obs.emplace_back(pl[i].x, pl[i].y, dy);
+  }
+  if (obs.size() < 30) return Eigen::Vector3d::Zero();
+  // Iteratively re-weighted: least squares, then again on the matches within 3 MADs.
+  Eigen::Vector3d p(0, 0, 0);
+  std::vector<char> use(obs.size(), 1);
+  for (int it = 0; it < 4; ++it) {
+    Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
+    int n = 0;
+    for (std::size_t i = 0; i < obs.size(); ++i) {
+      if (!use[i]) continue;
+      const Eigen::Vector3d row(1.0, obs[i][0], obs[i][1]);
+      A += row * row.transpose();
+      rhs += row * obs[i][2];
+      ++n;
+    }
+    if (n < 30) return Eigen::Vector3d::Zero();
+    p = A.ldlt().solve(rhs);
+    std::vector<double> r;
+    for (const auto& q : obs) r.push_back(std::abs(p[0] + p[1] * q[0] + p[2] * q[1] - q[2]));
+    std::vector<double> sorted = r;
+    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+    const double band = std::max(0.15, 3.0 * 1.4826 * sorted[sorted.size() / 2]);
+    for (std::size_t i = 0; i < obs.size(); ++i) use[i] = r[i] <= band;
+    *matches = static_cast<int>(std::count(use.begin(), use.end(), 1));
+  }
+  if (!p.allFinite()) return Eigen::Vector3d::Zero();
+  return p;
 }
 
 cv::Mat MatchSgbm(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min, int d_max, const cv::Rect& roi_in,
@@ -348,8 +459,8 @@ cv::Mat MatchSgbm(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min
 
 // --- Refinement (seed 000 §2.2.4) ------------------------------------------------------------
 
-void RefineDisparity(const cv::Mat& left_rect_bgr, const cv::Mat& region_full, const StereoDepthOptions& o,
-                     cv::Mat* disparity_full) {
+void RefineDisparity(const cv::Mat& left_rect_bgr, const cv::Mat& region_full, int d_min, int d_max,
+                     const StereoDepthOptions& o, cv::Mat* disparity_full) {
   const cv::Rect box = cv::boundingRect(region_full);
   if (box.empty()) return;
   const int pad = o.superpixel_size;
@@ -541,10 +652,13 @@ void RefineDisparity(const cv::Mat& left_rect_bgr, const cv::Mat& region_full, c
         d = s / 8.0f;
       }
   }
-  // Outside the region nothing is reported.
+  // Outside the region nothing is reported, nor where a plane or the diffusion left the search
+  // range (a plane extrapolated over a superpixel without support).
   for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x)
-      if (!region.at<unsigned char>(y, x)) disp.at<float>(y, x) = kNaN;
+    for (int x = 0; x < W; ++x) {
+      float& d = disp.at<float>(y, x);
+      if (!region.at<unsigned char>(y, x) || !(d >= d_min - 1 && d <= d_max + 1)) d = kNaN;
+    }
 }
 
 // --- The whole chain -------------------------------------------------------------------------
@@ -592,9 +706,23 @@ StereoDepthResult ComputeStereoDepth(const cv::Mat& left, const cv::Mat& right, 
     rig.RectifyLeft(hlr, &highlight_left, true);
     rig.RectifyRight(hrr, &highlight_right, true);
   }
+  rig.DisparityRange(o.z_min_mm, o.z_max_mm, &res.d_min, &res.d_max);
+  if (o.correct_rows) {
+    res.row_offset = EstimateRowOffset(rl, rr, res.d_min, res.d_max, o, &res.row_matches);
+    if (res.row_matches > 0) {
+      // right'(x, y) = right(x, y − dy(x, y)): the right rows moved onto the left ones.
+      cv::Mat mx(rr.size(), CV_32F), my(rr.size(), CV_32F);
+      for (int y = 0; y < rr.rows; ++y)
+        for (int x = 0; x < rr.cols; ++x) {
+          mx.at<float>(y, x) = static_cast<float>(x);
+          my.at<float>(y, x) = static_cast<float>(y - (res.row_offset[0] + res.row_offset[1] * x + res.row_offset[2] * y));
+        }
+      cv::remap(rr, rr, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+      if (!highlight_right.empty()) cv::remap(highlight_right, highlight_right, mx, my, cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
+    }
+  }
   res.ms_rectify = Ms(t0);
   t0 = std::chrono::steady_clock::now();
-  rig.DisparityRange(o.z_min_mm, o.z_max_mm, &res.d_min, &res.d_max);
   const int max_range = std::max(64, rig.rect_size().width / 2);
   if (res.d_max - res.d_min > max_range) {
     throw base::InputError("the depth range " + std::to_string(o.z_min_mm) + "–" + std::to_string(o.z_max_mm) +
@@ -630,7 +758,7 @@ StereoDepthResult ComputeStereoDepth(const cv::Mat& left, const cv::Mat& right, 
   res.disparity_raw = disp.clone();
   res.ms_match = Ms(t0);
   t0 = std::chrono::steady_clock::now();
-  if (o.refine) RefineDisparity(rl_bgr, region, o, &disp);
+  if (o.refine) RefineDisparity(rl_bgr, region, res.d_min, res.d_max, o, &disp);
   res.disparity = disp;
   res.ms_refine = Ms(t0);
   t0 = std::chrono::steady_clock::now();

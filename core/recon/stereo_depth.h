@@ -33,20 +33,28 @@ const char* ToString(StereoMatcher m);
 struct StereoDepthOptions {
   StereoMatcher matcher = StereoMatcher::kCensus;
   bool refine = true;                 // the EnViSoRS refinement (seed 000 §2.2.4)
-  int height = 0;                     // matching height [px] (seed 000 §2.3: 288); 0 = the raw height
+  int height = 288;                   // matching height [px] (seed 000 §2.3); 0 = the raw height
   double z_min_mm = 15.0, z_max_mm = 250.0;  // depth range: the disparity search range
   // Census (Ma et al. 2013 as seed 000 cites it: each bit compares a window pixel with the
   // window's mean, not with the centre pixel, so one noisy centre does not flip every bit).
   int census_width = 9, census_height = 7;   // ≤ 64 bits
-  int aggregation = 7;                // box aggregation window of the Hamming costs [px]
+  int aggregation = 11;               // box aggregation window of the Hamming costs [px]
   double uniqueness = 0.03;           // best < (1 − u) × the best non-adjacent other
   double lr_tolerance = 1.0;          // left–right check [px]
+  double min_texture = 2.0;           // grey-level std dev the census window needs: below it the
+                                      // bits encode sensor noise, and the match is left to refinement
+  // The rows of a real rig's rectified pair disagree by a fraction of a pixel (calibration drift;
+  // 0.26 px median, up to 0.8 px, on the UCL laparoscope's board frame), which on near-horizontal
+  // edges becomes pixels of disparity error. Measured per pair from ORB matches (an affine
+  // dy = a + b·x + c·y) and removed from the right image before matching.
+  bool correct_rows = true;
+  double max_row_offset_px = 3.0;     // matches further off the row are not the rig's drift
   // SGBM (OpenCV's documented penalties P1 = 8·cn·b², P2 = 32·cn·b²).
   int sgbm_block = 5;
   // Specular highlights: bright and unsaturated, dilated; never matched.
   bool mask_highlights = true;
-  int highlight_value = 235;          // HSV V ≥ this …
-  int highlight_saturation = 60;      // … and S ≤ this
+  int highlight_value = 250;          // HSV V ≥ this (specularities clip the sensor) …
+  int highlight_saturation = 50;      // … and S ≤ this (white paper at V 230–245 is not one)
   int highlight_dilate = 2;           // [px]
   // Refinement.
   int superpixel_size = 16;           // SLIC region size [px, at matching resolution]
@@ -82,6 +90,8 @@ class StereoRectifier {
   void RectifyRight(const cv::Mat& raw, cv::Mat* rect, bool nearest = false) const;
   // The point of rectified left pixel (u, v) at disparity d, in the unrectified left camera [mm].
   Eigen::Vector3d Point(double u, double v, double d) const;
+  // Raw pixel positions of one eye in its rectified image.
+  std::vector<cv::Point2f> RectifyPoints(const std::vector<cv::Point2f>& raw, bool right_eye) const;
   // Where each raw left pixel lies in the rectified left image (CV_32FC2).
   const cv::Mat& raw_to_rect() const { return raw_to_rect_; }
 
@@ -90,6 +100,7 @@ class StereoRectifier {
   double scale_ = 1, fx_ = 1, fy_ = 1, cx_ = 0, cy_ = 0, doff_ = 0, baseline_ = 0;
   Eigen::Matrix3d left_from_rect_ = Eigen::Matrix3d::Identity();
   cv::Mat map_lx_, map_ly_, map_rx_, map_ry_, raw_to_rect_;
+  cv::Mat K_[2], D_[2], R_[2], P_[2];  // per eye: raw camera, distortion, rectifying rotation, new camera
 };
 
 struct StereoDepthResult {
@@ -103,6 +114,8 @@ struct StereoDepthResult {
   double valid_fraction() const { return mask_pixels ? static_cast<double>(valid_pixels) / mask_pixels : 0.0; }
   double valid_fraction_before_refinement = 0.0;  // rectified pixels in the region, before
   int d_min = 0, d_max = 0;
+  Eigen::Vector3d row_offset = Eigen::Vector3d::Zero();  // the removed dy = a + b·x + c·y [px]
+  int row_matches = 0;                                 // matches it was measured on (0: none)
   double ms_rectify = 0, ms_match = 0, ms_refine = 0, ms_output = 0;
 };
 
@@ -127,12 +140,17 @@ inline std::uint64_t CensusBits(const cv::Mat& census, int y, int x) {
 // invalid.
 cv::Mat MatchCensus(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min, int d_max, const cv::Rect& roi,
                     const StereoDepthOptions& options);
+// The rows' residual misalignment of a rectified pair (left y − right y ≈ a + b·x + c·y) from
+// ORB matches within max_row_offset_px of the row and inside [d_min, d_max]; zero when fewer
+// than 30 matches agree. `matches` receives the inlier count.
+Eigen::Vector3d EstimateRowOffset(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min, int d_max,
+                                  const StereoDepthOptions& options, int* matches);
 // OpenCV SGBM on the same inputs, NaN where invalid.
 cv::Mat MatchSgbm(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min, int d_max, const cv::Rect& roi,
                   const StereoDepthOptions& options);
 // The EnViSoRS refinement of `disparity` (CV_32F, NaN invalid) inside `region` (CV_8U) with the
-// rectified left colour image.
-void RefineDisparity(const cv::Mat& left_rect_bgr, const cv::Mat& region, const StereoDepthOptions& options,
-                     cv::Mat* disparity);
+// rectified left colour image; results outside [d_min − 1, d_max + 1] are dropped.
+void RefineDisparity(const cv::Mat& left_rect_bgr, const cv::Mat& region, int d_min, int d_max,
+                     const StereoDepthOptions& options, cv::Mat* disparity);
 
 }  // namespace resectar::recon

@@ -28,9 +28,9 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" && contains help-gui "  gui" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom" \
-  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye"
+  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 20 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 21 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -98,6 +98,25 @@ if [ ! -e "$work/cal/camera.yml" ]; then pass=$((pass + 1)); else echo "FAIL cal
 check calibrate-import 0 "$resectar" calibrate --import "$work/skcal" --image-size 800x600 --out "$work/cal/camera.yml" \
   && contains calibrate-import-msg "imported scikit-surgery calibration" && "$resectar" info "$work/cal/camera.yml" >"$work/log" 2>&1 \
   && contains calibrate-import-info "800"
+# stereo: a rendered pair; a mono calibration, a missing image, a mask of another size and an
+# existing output are refused by name, and nothing is replaced.
+f="$work/files"
+check stereo 0 "$resectar" stereo --left "$f/stereo_left.png" --right "$f/stereo_right.png" --calibration "$f/stereo_scene.yml" \
+  --mask "$f/stereo_mask.png" --out "$work/stereo/cloud.ply" && contains stereo-valid "of the mask's pixels have a depth"
+if [ -s "$work/stereo/cloud.ply" ] && [ -s "$work/stereo/depth.tiff" ] && [ -s "$work/stereo/depth.png" ] \
+  && grep -qF '"valid_fraction"' "$work/stereo/reports/stereo.json"; then pass=$((pass + 1)); else
+  echo "FAIL stereo outputs missing"; fail=$((fail + 1)); fi
+check stereo-exists 1 "$resectar" stereo --left "$f/stereo_left.png" --right "$f/stereo_right.png" --calibration "$f/stereo_scene.yml" \
+  --out "$work/stereo/cloud.ply" && contains stereo-exists-msg "exists; give --force"
+check stereo-mono 1 "$resectar" stereo --left "$f/stereo_left.png" --right "$f/stereo_right.png" --calibration "$f/camera.yml" \
+  --out "$work/stereo2/cloud.ply" && contains stereo-mono-msg "no right eye"
+check stereo-no-image 1 "$resectar" stereo --left "$f/nowhere.png" --right "$f/stereo_right.png" --calibration "$f/stereo_scene.yml" \
+  --out "$work/stereo2/cloud.ply" && contains stereo-no-image-msg "nowhere.png"
+check stereo-mask-size 1 "$resectar" stereo --left "$f/stereo_left.png" --right "$f/stereo_right.png" --calibration "$f/stereo_scene.yml" \
+  --mask "$f/stereo_mask_small.png" --out "$work/stereo2/cloud.ply" && contains stereo-mask-size-msg "the mask is 160x90"
+check stereo-bad-range 1 "$resectar" stereo --left "$f/stereo_left.png" --right "$f/stereo_right.png" --calibration "$f/stereo_scene.yml" \
+  --z-range 50 --out "$work/stereo2/cloud.ply" && contains stereo-bad-range-msg "--z-range: MIN,MAX"
+if [ ! -e "$work/stereo2/cloud.ply" ]; then pass=$((pass + 1)); else echo "FAIL stereo wrote a cloud on failure"; fail=$((fail + 1)); fi
 check prepare-no-case 1 "$resectar" prepare --case "$work/nowhere"
 mkdir -p "$work/broken/preop" && cp "$work/prep/case.json" "$work/broken/" && cp -r "$work/prep/calibration" "$work/broken/"
 head -c 3000 "$work/prep/preop/organ.stl" >"$work/broken/preop/organ.stl"

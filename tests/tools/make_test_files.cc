@@ -2,6 +2,7 @@
 // writers, for tests/app/cli_test.sh. usage: resectar_make_test_files OUT_DIR
 #include <iostream>
 
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
@@ -14,6 +15,7 @@
 #include "core/io/mesh_io.h"
 #include "core/io/point_cloud.h"
 #include "core/io/tet_mesh_io.h"
+#include "core/phantom/stereo_scene.h"
 
 int main(int argc, char** argv) {
   using namespace resectar;
@@ -66,6 +68,21 @@ int main(int argc, char** argv) {
     c.stereo = io::StereoExtrinsics();
     c.stereo->right_from_left_t = {-5, 0, 0};
     io::WriteCalibration(out / "stereo.xml", c);
+    // A rendered stereo pair of tissue with its calibration, for `resectar stereo`.
+    {
+      phantom::StereoSceneOptions so;
+      so.width = 320;
+      so.height = 180;
+      so.fx = 280;
+      const phantom::StereoScene scene = phantom::RenderStereoScene(so);
+      cv::imwrite((out / "stereo_left.png").string(), scene.left);
+      cv::imwrite((out / "stereo_right.png").string(), scene.right);
+      io::WriteCalibration(out / "stereo_scene.yml", scene.calibration);
+      cv::Mat mask = cv::Mat::zeros(scene.left.size(), CV_8U);
+      cv::circle(mask, cv::Point(160, 90), 60, cv::Scalar(255), cv::FILLED);
+      cv::imwrite((out / "stereo_mask.png").string(), mask);
+      cv::imwrite((out / "stereo_mask_small.png").string(), cv::Mat::zeros(90, 160, CV_8U));
+    }
     io::ColmapModel m;
     io::ColmapCamera cam{1, "PINHOLE", 640, 480, {500, 500, 319.5, 239.5}};
     m.cameras[1] = cam;
