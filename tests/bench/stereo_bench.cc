@@ -1,0 +1,63 @@
+// Stereo depth (issue 19 item 1): one pair of the stereo phantom (640×360, the central ellipse
+// as the region, like a drawn safety area) and of a 1280×720 view of it, matched at 288 px as
+// seed 000 §2.3 does; census alone, census + refinement, SGBM, and the time per part as
+// counters (ms). The seed's anchor: 227 µs per reconstructed pixel on a GPU machine.
+#include <benchmark/benchmark.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/phantom/stereo_scene.h"
+#include "core/recon/stereo_depth.h"
+
+namespace resectar::recon {
+namespace {
+
+const phantom::StereoScene& Scene(int width) {
+  static const phantom::StereoScene small = phantom::RenderStereoScene({});
+  static const phantom::StereoScene large = [] {
+    phantom::StereoSceneOptions o;
+    o.width = 1280;
+    o.height = 720;
+    o.fx = 1120;
+    return phantom::RenderStereoScene(o);
+  }();
+  return width > 640 ? large : small;
+}
+
+void BM_StereoDepth(benchmark::State& state) {
+  const phantom::StereoScene& scene = Scene(static_cast<int>(state.range(0)));
+  StereoDepthOptions o;
+  o.matcher = state.range(1) == 2 ? StereoMatcher::kSgbm : StereoMatcher::kCensus;
+  o.refine = state.range(1) == 1;
+  o.height = 288;
+  const StereoRectifier rig(scene.calibration, scene.left.size(), o.height);
+  cv::Mat mask = cv::Mat::zeros(scene.left.size(), CV_8U);
+  cv::ellipse(mask, cv::Point(mask.cols / 2, mask.rows / 2), cv::Size(mask.cols * 3 / 10, mask.rows * 3 / 10), 0, 0, 360,
+              cv::Scalar(255), cv::FILLED);
+  StereoDepthResult r;
+  double rect = 0, match = 0, refine = 0, out = 0;
+  for (auto _ : state) {
+    r = ComputeStereoDepth(scene.left, scene.right, rig, mask, o);
+    rect += r.ms_rectify;
+    match += r.ms_match;
+    refine += r.ms_refine;
+    out += r.ms_output;
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["rectify_ms"] = rect / n;
+  state.counters["match_ms"] = match / n;
+  state.counters["refine_ms"] = refine / n;
+  state.counters["output_ms"] = out / n;
+  state.counters["valid"] = r.valid_fraction();
+  // Per reconstructed pixel at the matching resolution (the seed's µs/px).
+  const double px = r.valid_fraction_before_refinement > 0 ? cv::countNonZero(r.disparity == r.disparity) : 1;
+  state.counters["us_per_px"] = 1000.0 * (rect + match + refine) / n / std::max(1.0, px);
+  state.SetLabel(o.matcher == StereoMatcher::kSgbm ? "sgbm" : (o.refine ? "census+refine" : "census"));
+}
+BENCHMARK(BM_StereoDepth)
+    ->ArgsProduct({{640, 1280}, {0, 1, 2}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+}  // namespace
+}  // namespace resectar::recon
