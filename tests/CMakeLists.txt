@@ -24,6 +24,7 @@ add_executable(resectar_unit_tests
   core/guide/rings_test.cc
   core/io/annotations_test.cc
   core/recon/dense_test.cc
+  core/recon/direct_odometry_test.cc
   core/reg/init_test.cc
   core/reg/model_test.cc
   core/reg/gauss_newton_test.cc

@@ -61,8 +61,12 @@ StereoScene RenderStereoScene(const StereoSceneOptions& o) {
   // The sheet: a grid in the left camera frame, wider than the view (distortion widens it).
   const double tilt = o.tilt_deg * M_PI / 180.0;
   const double far = o.distance_mm + o.relief_mm + std::abs(std::tan(tilt)) * o.distance_mm;
-  const double hx = 0.75 * o.width / o.fx * far + o.baseline_mm, hy = 0.75 * o.height / (o.fx * o.pixel_aspect) * far;
-  const int nx = 161, ny = 121;
+  // The same sheet for every pose (a grid that changed with the pose would change the surface):
+  // room for moves of up to 30 mm and turns of up to 0.3 rad.
+  const double moved = 30.0 + 0.3 * far;
+  const double hx = 0.75 * o.width / o.fx * far + o.baseline_mm + moved,
+               hy = 0.75 * o.height / (o.fx * o.pixel_aspect) * far + moved;
+  const int nx = 241, ny = 181;
   geometry::TriMesh& m = s.surface;
   m.V.resize(nx * ny, 3);
   for (int j = 0; j < ny; ++j)
@@ -82,6 +86,8 @@ StereoScene RenderStereoScene(const StereoSceneOptions& o) {
     }
   geometry::ShadingOptions shading;
   shading.specular = o.specular;
+  shading.vignetting = o.vignetting;
+  shading.ambient = o.ambient;
   shading.reference_distance_mm = o.distance_mm;
   const std::uint32_t seed = o.seed;
   const geometry::AlbedoFn albedo = [seed](int, const Eigen::Vector3d&, const Eigen::Vector3d& p) {
@@ -113,11 +119,11 @@ StereoScene RenderStereoScene(const StereoSceneOptions& o) {
     }
     return image;
   };
-  s.left = render(left, Eigen::Isometry3d::Identity(), &s.depth);
+  s.left = render(left, o.left_from_default, &s.depth);
   Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
   right_from_left.linear() = ext.right_from_left_R;
   right_from_left.translation() = ext.right_from_left_t;
-  s.right = render(right, right_from_left, nullptr);
+  s.right = render(right, right_from_left * o.left_from_default, nullptr);
   return s;
 }
 

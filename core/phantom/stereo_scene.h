@@ -8,6 +8,7 @@
 #include <cstdint>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <opencv2/core.hpp>
 
 #include "core/geometry/tri_mesh.h"
@@ -27,15 +28,21 @@ struct StereoSceneOptions {
   double relief_mm = 6.0;            // peak-to-peak height of its folds
   double tilt_deg = 20.0;            // the sheet's tilt about the camera's x axis
   double specular = 0.35;            // highlight strength (0: matte)
+  double vignetting = 0.35;          // brightness loss at the image corners
+  double ambient = 0.08;             // fraction lit without the scope's light (1: flat lighting)
   double noise_sigma = 2.0;          // sensor noise [grey levels]
   std::uint32_t seed = 1;
+  // The left camera's pose relative to the default view (the sheet stays where it is), for
+  // sequences; the sheet is the same for every pose, wide enough for moves of up to 30 mm and
+  // turns of up to 0.3 rad.
+  Eigen::Isometry3d left_from_default = Eigen::Isometry3d::Identity();
 };
 
 struct StereoScene {
   cv::Mat left, right;               // 8-bit BGR, as the cameras record them (distorted)
   cv::Mat depth;                     // CV_32F true left-camera z [mm] per raw left pixel, 0 where none
   io::Calibration calibration;       // the true calibration (right from left, mm)
-  geometry::TriMesh surface;         // the sheet in the left camera frame [mm]
+  geometry::TriMesh surface;         // the sheet in the default left camera frame [mm]
 };
 
 StereoScene RenderStereoScene(const StereoSceneOptions& options);

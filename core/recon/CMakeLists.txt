@@ -2,6 +2,7 @@
 add_library(resectar_recon STATIC
   crop.cc crop.h
   dense.cc dense.h
+  direct_odometry.cc direct_odometry.h
   keyframes.cc keyframes.h
   port_estimate.cc port_estimate.h
   reconstruct.cc reconstruct.h

@@ -92,6 +92,8 @@ class StereoRectifier {
   Eigen::Vector3d Point(double u, double v, double d) const;
   // Raw pixel positions of one eye in its rectified image.
   std::vector<cv::Point2f> RectifyPoints(const std::vector<cv::Point2f>& raw, bool right_eye) const;
+  // The rotation from the rectified left camera to the unrectified one.
+  const Eigen::Matrix3d& left_from_rect() const { return left_from_rect_; }
   // Where each raw left pixel lies in the rectified left image (CV_32FC2).
   const cv::Mat& raw_to_rect() const { return raw_to_rect_; }
 

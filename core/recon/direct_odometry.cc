@@ -1,0 +1,376 @@
+#include "core/recon/direct_odometry.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include <Eigen/Dense>
+#include <opencv2/imgproc.hpp>
+
+#include "core/base/error.h"
+
+namespace resectar::recon {
+namespace {
+
+using Vec8 = Eigen::Matrix<double, 8, 1>;
+using Mat8 = Eigen::Matrix<double, 8, 8>;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+
+Eigen::Matrix3d Hat(const Eigen::Vector3d& w) {
+  Eigen::Matrix3d m;
+  m << 0, -w.z(), w.y(), w.z(), 0, -w.x(), -w.y(), w.x(), 0;
+  return m;
+}
+
+// exp of the twist (v, ω) on SE(3).
+Eigen::Isometry3d Exp(const Vec6& xi) {
+  const Eigen::Vector3d v = xi.head<3>(), w = xi.tail<3>();
+  const double th = w.norm();
+  const Eigen::Matrix3d W = Hat(w);
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity(), V = Eigen::Matrix3d::Identity();
+  if (th > 1e-10) {
+    R = Eigen::AngleAxisd(th, w / th).toRotationMatrix();
+    V += (1 - std::cos(th)) / (th * th) * W + (th - std::sin(th)) / (th * th * th) * W * W;
+  } else {
+    R += W;
+    V += 0.5 * W;
+  }
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = R;
+  T.translation() = V * v;
+  return T;
+}
+
+float Bilinear(const cv::Mat& img, float u, float v) {
+  const int x = static_cast<int>(u), y = static_cast<int>(v);
+  const float fx = u - x, fy = v - y;
+  const float* r0 = img.ptr<float>(y) + x;
+  const float* r1 = img.ptr<float>(y + 1) + x;
+  return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
+}
+
+struct Camera {
+  double fx, fy, cx, cy;
+  // The same camera on pyramid level `l` (each level half the size of the one before).
+  Camera Level(int l) const {
+    const double s = 1.0 / (1 << l);
+    return {fx * s, fy * s, (cx + 0.5) * s - 0.5, (cy + 0.5) * s - 0.5};
+  }
+};
+
+// A keyframe's pixels on one level: 3D point (rectified keyframe camera), intensity, and the
+// inverse-compositional Jacobian of the intensity with respect to the twist.
+struct LevelPoints {
+  std::vector<Eigen::Vector3f> p;
+  std::vector<float> intensity;
+  std::vector<Vec6> J;
+};
+
+}  // namespace
+
+bool DirectOdometryOptions::Check() const {
+  return levels >= 1 && levels <= 6 && iterations >= 1 && min_gradient >= 0 && max_points >= 50 && huber > 0 &&
+         keyframe_visible > 0 && keyframe_visible < 1 && keyframe_motion > 0 && keyframe_rotation_deg > 0 && max_rms > 0 &&
+         depth.Check();
+}
+
+struct DirectOdometry::Impl {
+  DirectOdometryOptions o;
+  StereoRectifier rig;
+  Camera cam0{};
+  std::vector<cv::Mat> valid;  // per level: rectified pixels with a raw source (eroded)
+  // The keyframe.
+  std::vector<LevelPoints> kf;
+  Eigen::Isometry3d kf_from_world = Eigen::Isometry3d::Identity();  // rectified frames
+  double kf_median_depth = 0.0;
+  // The motion so far (rectified frames).
+  Eigen::Isometry3d prev_from_world = Eigen::Isometry3d::Identity(), velocity = Eigen::Isometry3d::Identity();
+  double alpha = 1.0, beta = 0.0;  // brightness: I_kf ≈ α·I_cur + β
+  int frames = 0;
+
+  Impl(const io::Calibration& c, cv::Size size, const DirectOdometryOptions& options)
+      : o(options), rig(c, size, options.depth.height) {
+    if (!o.Check()) throw base::InputError("direct odometry: invalid options");
+    cam0 = {rig.fx(), rig.fy(), rig.cx(), rig.cy()};
+    cv::Mat source;
+    rig.RectifyLeft(cv::Mat(size, CV_8U, cv::Scalar(255)), &source, true);
+    cv::erode(source, source, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
+    valid.push_back(source);
+    for (int l = 1; l < o.levels; ++l) {
+      cv::Mat half;
+      cv::resize(valid.back(), half, cv::Size((valid.back().cols + 1) / 2, (valid.back().rows + 1) / 2), 0, 0,
+                 cv::INTER_NEAREST);
+      cv::erode(half, half, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+      valid.push_back(half);
+    }
+  }
+
+  std::vector<cv::Mat> Pyramid(const cv::Mat& left) const {
+    cv::Mat grey, rect, f;
+    if (left.channels() == 3) {
+      cv::cvtColor(left, grey, cv::COLOR_BGR2GRAY);
+    } else {
+      grey = left;
+    }
+    rig.RectifyLeft(grey, &rect);
+    rect.convertTo(f, CV_32F);
+    if (o.normalise_lighting) {
+      // The scope's own light falls off with distance and the lens vignettes: both are smooth
+      // over the image and move with the camera, not the tissue (a 2.7 % bias of the translation
+      // on the phantom). Divide them out: I / its large-scale mean (normalised convolution, so
+      // that the black border of the rectified view does not darken its edge).
+      cv::Mat m, num, den;
+      valid[0].convertTo(m, CV_32F, 1.0 / 255.0);
+      const double sigma = o.lighting_scale * f.rows;
+      cv::GaussianBlur(f.mul(m), num, cv::Size(), sigma);
+      cv::GaussianBlur(m, den, cv::Size(), sigma);
+      f = 128.0f * f.mul(den) / (num + 1.0f);
+    }
+    if (o.smoothing > 0) cv::GaussianBlur(f, f, cv::Size(), o.smoothing);
+    std::vector<cv::Mat> pyr{f};
+    for (int l = 1; l < o.levels; ++l) {
+      cv::Mat half;
+      cv::pyrDown(pyr.back(), half, cv::Size((pyr.back().cols + 1) / 2, (pyr.back().rows + 1) / 2));
+      pyr.push_back(half);
+    }
+    return pyr;
+  }
+
+  // The keyframe's pixels from its own stereo pair: strong gradients with a disparity.
+  void MakeKeyframe(const cv::Mat& left, const cv::Mat& right, const std::vector<cv::Mat>& pyr,
+                    const Eigen::Isometry3d& from_world) {
+    const StereoDepthResult d = ComputeStereoDepth(left, right, rig, cv::Mat(), o.depth);
+    const double fB = rig.fx() * rig.baseline_mm();
+    kf.assign(o.levels, {});
+    std::vector<float> depths;
+    for (int l = 0; l < o.levels; ++l) {
+      const Camera c = cam0.Level(l);
+      const cv::Mat& I = pyr[l];
+      const int s = 1 << l;
+      // An even spread (as DSO selects): the image cut into cells holding about max_points in
+      // all, the strongest gradient of each cell that has a depth.
+      const int cell = std::max(3, static_cast<int>(std::sqrt(static_cast<double>(I.rows) * I.cols / o.max_points)));
+      std::vector<cv::Point> chosen;
+      for (int cy0 = 2; cy0 + 2 < I.rows; cy0 += cell)
+        for (int cx0 = 2; cx0 + 2 < I.cols; cx0 += cell) {
+          float best = o.min_gradient;
+          cv::Point pick(-1, -1);
+          for (int y = cy0; y < std::min(cy0 + cell, I.rows - 2); ++y)
+            for (int x = cx0; x < std::min(cx0 + cell, I.cols - 2); ++x) {
+              if (!valid[l].at<unsigned char>(y, x) || I.at<float>(y, x) >= 250.0f) continue;  // a clipped highlight
+              const float gx = 0.5f * (I.at<float>(y, x + 1) - I.at<float>(y, x - 1));
+              const float gy = 0.5f * (I.at<float>(y + 1, x) - I.at<float>(y - 1, x));
+              const float g = std::sqrt(gx * gx + gy * gy);
+              if (g <= best) continue;
+              const int x0 = std::min(d.disparity.cols - 1, x * s + s / 2), y0 = std::min(d.disparity.rows - 1, y * s + s / 2);
+              // Only matched disparities (smoothed by the refinement): its fills of unmatched
+              // areas — the left strip the right eye does not see, highlights — are guesses.
+              const float disp = d.disparity.at<float>(y0, x0);
+              if (!std::isfinite(disp) || !std::isfinite(d.disparity_raw.at<float>(y0, x0)) ||
+                  disp - rig.disparity_offset() <= 0.5) {
+                continue;
+              }
+              best = g;
+              pick = cv::Point(x, y);
+            }
+          if (pick.x >= 0) chosen.push_back(pick);
+        }
+      LevelPoints& lp = kf[l];
+      for (const cv::Point& q : chosen) {
+        const int x = q.x, y = q.y;
+        const int x0 = std::min(d.disparity.cols - 1, x * s + s / 2), y0 = std::min(d.disparity.rows - 1, y * s + s / 2);
+        const float disp = d.disparity.at<float>(y0, x0);
+        if (!std::isfinite(disp) || disp - rig.disparity_offset() <= 0.5) continue;
+        const double Z = fB / (disp - rig.disparity_offset());
+        const Eigen::Vector3d P((x - c.cx) * Z / c.fx, (y - c.cy) * Z / c.fy, Z);
+        const float gx = 0.5f * (I.at<float>(y, x + 1) - I.at<float>(y, x - 1));
+        const float gy = 0.5f * (I.at<float>(y + 1, x) - I.at<float>(y - 1, x));
+        Eigen::Matrix<double, 2, 3> du;
+        du << c.fx / Z, 0, -c.fx * P.x() / (Z * Z), 0, c.fy / Z, -c.fy * P.y() / (Z * Z);
+        Eigen::Matrix<double, 3, 6> dp;
+        dp << Eigen::Matrix3d::Identity(), -Hat(P);
+        const Vec6 J = (Eigen::RowVector2d(gx, gy) * du * dp).transpose();
+        lp.p.push_back(P.cast<float>());
+        lp.intensity.push_back(I.at<float>(y, x));
+        lp.J.push_back(J);
+        if (l == 0) depths.push_back(static_cast<float>(Z));
+      }
+    }
+    if (!depths.empty()) {
+      std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
+      kf_median_depth = depths[depths.size() / 2];
+    }
+    kf_from_world = from_world;
+    alpha = 1.0;
+    beta = 0.0;
+  }
+
+  // Aligns the current pyramid to the keyframe; T = current_from_keyframe (in/out). Returns the
+  // finest level's RMS, points used and the fraction of the keyframe's pixels in view.
+  struct Linearised {
+    Mat8 H = Mat8::Zero();
+    Vec8 g = Vec8::Zero();
+    double cost = 0.0;   // mean robust cost
+    double sigma = 1.0;  // the residuals' robust scale used
+    double rms = 0.0;
+    int n = 0;
+  };
+
+  // The keyframe's level-l pixels in the current image at (T, α, β): Student-t weighted normal
+  // equations (ν = 5, as dense visual odometry weighs: the few pixels with a wrong depth or a
+  // highlight must not pull the pose) on the residuals' robust scale, 1.4826·MAD (or `sigma`
+  // when given, to compare two candidates on one scale).
+  Linearised Evaluate(int l, const std::vector<cv::Mat>& pyr, const Eigen::Isometry3d& T, double a, double b,
+                      double sigma, bool normal_equations) {
+    const Camera c = cam0.Level(l);
+    const cv::Mat& I = pyr[l];
+    const LevelPoints& lp = kf[l];
+    const cv::Mat& ok = valid[l];
+    const Eigen::Matrix3f R = T.linear().cast<float>();
+    const Eigen::Vector3f t = T.translation().cast<float>();
+    es_.clear();
+    Js_.clear();
+    double sq = 0;
+    for (std::size_t i = 0; i < lp.p.size(); ++i) {
+      const Eigen::Vector3f Q = R * lp.p[i] + t;
+      if (Q.z() <= 1e-3f) continue;
+      const float u = static_cast<float>(c.fx * Q.x() / Q.z() + c.cx), v = static_cast<float>(c.fy * Q.y() / Q.z() + c.cy);
+      if (!(u >= 1 && v >= 1 && u < I.cols - 2 && v < I.rows - 2)) continue;
+      if (!ok.at<unsigned char>(static_cast<int>(v + 0.5f), static_cast<int>(u + 0.5f))) continue;
+      const float Ic = Bilinear(I, u, v);
+      const double e = lp.intensity[i] - (a * Ic + b);
+      es_.push_back(e);
+      sq += e * e;
+      if (!normal_equations) continue;
+      // Forward compositional: the current image's gradient at the warped point.
+      // ∂e/∂(v, ω) = −d·[I | −[Q]×] with d = α∇I·∂π/∂Q: −d for v, −(Q × d) for ω.
+      const double gx = 0.5 * (Bilinear(I, u + 1, v) - Bilinear(I, u - 1, v));
+      const double gy = 0.5 * (Bilinear(I, u, v + 1) - Bilinear(I, u, v - 1));
+      const double X = Q.x(), Y = Q.y(), Z = Q.z(), iz = 1.0 / Z;
+      const double dx = a * gx * c.fx * iz, dy = a * gy * c.fy * iz;
+      const double dz = -(dx * X + dy * Y) * iz;
+      Vec8 J;
+      J << -dx, -dy, -dz, dy * Z - dz * Y, dz * X - dx * Z, dx * Y - dy * X, -Ic, -1.0;
+      Js_.push_back(J);
+    }
+    Linearised L;
+    L.n = static_cast<int>(es_.size());
+    if (L.n < 30) return L;
+    L.rms = std::sqrt(sq / L.n);
+    if (sigma > 0) {
+      L.sigma = sigma;
+    } else {
+      abs_.resize(es_.size());
+      for (std::size_t i = 0; i < es_.size(); ++i) abs_[i] = std::abs(es_[i]);
+      std::nth_element(abs_.begin(), abs_.begin() + abs_.size() / 2, abs_.end());
+      L.sigma = std::max(0.5, 1.4826 * abs_[abs_.size() / 2]);
+    }
+    constexpr double nu = 5.0;
+    double cost = 0;
+    for (std::size_t i = 0; i < es_.size(); ++i) {
+      const double r2 = (es_[i] / L.sigma) * (es_[i] / L.sigma);
+      cost += std::log1p(r2 / nu);
+      if (!normal_equations) continue;
+      const double w = (nu + 1.0) / (nu + r2);
+      L.H.noalias() += w * Js_[i] * Js_[i].transpose();
+      L.g.noalias() += w * es_[i] * Js_[i];
+    }
+    // Points that leave the view cost as much as an outlier of 3σ.
+    const int lost = static_cast<int>(lp.p.size()) - L.n;
+    L.cost = (cost + lost * std::log1p(9.0 / nu)) / std::max<std::size_t>(1, lp.p.size());
+    if (normal_equations) {
+      L.H(6, 6) += 1.0 * L.n;  // weak priors on the brightness change: it drifts on few pixels
+      L.H(7, 7) += 0.01 * L.n;
+    }
+    return L;
+  }
+
+  // Aligns the current pyramid to the keyframe, coarse to fine; T = current_from_keyframe
+  // (in/out). Levenberg–Marquardt on the robust cost: a step that raises it is retried with
+  // more damping. Returns the finest level's RMS, points used and the fraction of the
+  // keyframe's pixels in view.
+  void Align(const std::vector<cv::Mat>& pyr, Eigen::Isometry3d* T, double* rms, int* used, double* visible) {
+    for (int l = o.levels - 1; l >= 0; --l) {
+      double lambda = 1e-3;
+      Linearised L = Evaluate(l, pyr, *T, alpha, beta, -1.0, true);
+      for (int it = 0; it < o.iterations && L.n >= 30; ++it) {
+        bool accepted = false;
+        Vec8 delta = Vec8::Zero();
+        for (int attempt = 0; attempt < 6 && !accepted; ++attempt) {
+          Mat8 A = L.H;
+          A.diagonal() *= 1.0 + lambda;
+          delta = -A.ldlt().solve(L.g);
+          if (!delta.allFinite()) break;
+          const Eigen::Isometry3d Tc = Exp(delta.head<6>()) * *T;
+          const double ac = std::clamp(alpha + delta[6], 0.5, 2.0), bc = std::clamp(beta + delta[7], -80.0, 80.0);
+          const Linearised C = Evaluate(l, pyr, Tc, ac, bc, L.sigma, false);
+          if (C.n >= 30 && C.cost <= L.cost) {
+            *T = Tc;
+            alpha = ac;
+            beta = bc;
+            accepted = true;
+            lambda = std::max(1e-6, lambda * 0.25);
+          } else {
+            lambda *= 8.0;
+          }
+        }
+        if (!accepted || delta.head<6>().norm() < 1e-6) break;
+        L = Evaluate(l, pyr, *T, alpha, beta, -1.0, true);
+      }
+      if (l == 0) {
+        *rms = L.rms;
+        *used = L.n;
+        *visible = kf[0].p.empty() ? 0.0 : static_cast<double>(L.n) / kf[0].p.size();
+      }
+    }
+  }
+
+  std::vector<double> es_, abs_;
+  std::vector<Vec8, Eigen::aligned_allocator<Vec8>> Js_;
+};
+
+DirectOdometry::DirectOdometry(const io::Calibration& calibration, cv::Size raw_size, const DirectOdometryOptions& options)
+    : impl_(std::make_unique<Impl>(calibration, raw_size, options)) {}
+DirectOdometry::~DirectOdometry() = default;
+const StereoRectifier& DirectOdometry::rectifier() const { return impl_->rig; }
+
+OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
+  Impl& m = *impl_;
+  const auto t0 = std::chrono::steady_clock::now();
+  OdometryFrame out;
+  const std::vector<cv::Mat> pyr = m.Pyramid(left);
+  Eigen::Isometry3d cur_from_world = Eigen::Isometry3d::Identity();
+  if (m.frames == 0) {
+    m.MakeKeyframe(left, right, pyr, Eigen::Isometry3d::Identity());
+    out.keyframe = true;
+  } else {
+    const Eigen::Isometry3d predicted = m.velocity * m.prev_from_world;
+    Eigen::Isometry3d T = predicted * m.kf_from_world.inverse();
+    double rms = 0, visible = 0;
+    int used = 0;
+    m.Align(pyr, &T, &rms, &used, &visible);
+    out.rms = rms;
+    out.points = used;
+    out.tracked = used >= 50 && rms <= m.o.max_rms;
+    cur_from_world = out.tracked ? T * m.kf_from_world : predicted;
+    const Eigen::Isometry3d from_kf = cur_from_world * m.kf_from_world.inverse();
+    const double angle = Eigen::AngleAxisd(from_kf.linear()).angle() * 180.0 / M_PI;
+    if (!out.tracked || visible < m.o.keyframe_visible || from_kf.translation().norm() > m.o.keyframe_motion * m.kf_median_depth ||
+        angle > m.o.keyframe_rotation_deg) {
+      m.MakeKeyframe(left, right, pyr, cur_from_world);
+      out.keyframe = true;
+    }
+    m.velocity = cur_from_world * m.prev_from_world.inverse();
+    if (!out.tracked) m.velocity = Eigen::Isometry3d::Identity();
+  }
+  m.prev_from_world = cur_from_world;
+  ++m.frames;
+  // Rectified → unrectified left camera: A·T·Aᵀ with A = left_from_rect.
+  Eigen::Isometry3d A = Eigen::Isometry3d::Identity();
+  A.linear() = m.rig.left_from_rect();
+  out.camera_from_world = A * cur_from_world * A.inverse();
+  out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+}  // namespace resectar::recon

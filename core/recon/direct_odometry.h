@@ -1,0 +1,74 @@
+// Binocular direct odometry (issue 18 item 4; seed 002 §3.4): the stereo laparoscope's pose per
+// frame by minimising the photometric error of the last keyframe's pixels in the current frame —
+// Levenberg–Marquardt on se(3) with an affine brightness change and Student-t weights, coarse to
+// fine over a 4-level pyramid (each level half the size of the next), from a constant-velocity
+// prediction. The keyframe's depth comes from its own stereo pair (recon/stereo_depth.h, matched
+// pixels only); pixels are picked as DSO does, the strongest gradient per cell. The image's
+// large-scale brightness (the scope's light and the lens's vignetting, which move with the
+// camera, not the tissue) is divided out first.
+//
+// Hand-written rather than OpenCV's rgbd::RgbdOdometry, which needs a depth map for every frame
+// (a stereo match per frame: 70–120 ms at 640×360 on two cores) and has no brightness model; the
+// comparison the issue asks for is not measured yet.
+//
+// State (issue 18, not resolved): short moves are recovered to 1–2 % and the first 14 frames
+// of a rendered 30 mm sweep to 0.05 mm APE, but over the whole sweep the pitch diverges after
+// about 26 frames, whatever the keyframe spacing; not yet wired into `reconstruct --poses`.
+//
+// Frames: camera_from_world of the UNRECTIFIED left camera of the calibration [mm]; the world is
+// the first frame's left camera.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <Eigen/Geometry>
+#include <opencv2/core.hpp>
+
+#include "core/io/calibration.h"
+#include "core/recon/stereo_depth.h"
+
+namespace resectar::recon {
+
+struct DirectOdometryOptions {
+  int levels = 4;
+  int iterations = 12;               // Gauss–Newton steps per level at most
+  double min_gradient = 3.0;         // grey levels per pixel a selected pixel needs
+  int max_points = 4000;             // selected pixels per level, about (one per cell)
+  double huber = 8.0;                // grey levels: residuals beyond weigh less
+  double keyframe_visible = 0.75;    // a new keyframe when fewer of its pixels stay in view …
+  double keyframe_motion = 0.08;     // … or the camera moved this fraction of the median depth
+  double keyframe_rotation_deg = 6.0;  // … or turned this much
+  double max_rms = 60.0;             // grey levels (after the normalisation: mean 128): above, lost
+  bool normalise_lighting = true;    // divide out the image's large-scale brightness (light, vignetting)
+  double lighting_scale = 0.08;      // its Gaussian σ as a fraction of the image height
+  double smoothing = 0.8;            // Gaussian σ [px] before the pyramid: texture finer than this aliases
+  StereoDepthOptions depth;          // the keyframes' stereo depth
+  bool Check() const;
+};
+
+struct OdometryFrame {
+  Eigen::Isometry3d camera_from_world = Eigen::Isometry3d::Identity();
+  bool keyframe = false;
+  bool tracked = true;               // false: lost (the pose is the prediction)
+  double rms = 0.0;                  // photometric RMS at the finest level [grey levels]
+  int points = 0;                    // pixels used at the finest level
+  double ms = 0.0;                   // time for this frame (keyframe depth included)
+};
+
+class DirectOdometry {
+ public:
+  // `raw_size` is each eye's image size. Throws base::InputError for a calibration without a
+  // right eye or that does not fit the size.
+  DirectOdometry(const io::Calibration& calibration, cv::Size raw_size, const DirectOdometryOptions& options = {});
+  ~DirectOdometry();
+  // Tracks the next stereo pair (raw, as recorded; 8-bit BGR or grey).
+  OdometryFrame Track(const cv::Mat& left, const cv::Mat& right);
+  const StereoRectifier& rectifier() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace resectar::recon
