@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
@@ -289,7 +290,8 @@ struct DirectOdometry::Impl {
   // (in/out). Levenberg–Marquardt on the robust cost: a step that raises it is retried with
   // more damping. Returns the finest level's RMS, points used and the fraction of the
   // keyframe's pixels in view.
-  void Align(const std::vector<cv::Mat>& pyr, Eigen::Isometry3d* T, double* rms, int* used, double* visible) {
+  double Align(const std::vector<cv::Mat>& pyr, Eigen::Isometry3d* T, double* rms, int* used, double* visible) {
+    double final_cost = std::numeric_limits<double>::infinity();
     for (int l = o.levels - 1; l >= 0; --l) {
       double lambda = 1e-3;
       Linearised L = Evaluate(l, pyr, *T, alpha, beta, -1.0, true);
@@ -321,8 +323,11 @@ struct DirectOdometry::Impl {
         *rms = L.rms;
         *used = L.n;
         *visible = kf[0].p.empty() ? 0.0 : static_cast<double>(L.n) / kf[0].p.size();
+        // On one scale for both starts compared in Track: the keyframe's own noise-free scale.
+        if (L.n >= 30) final_cost = Evaluate(0, pyr, *T, alpha, beta, 10.0, false).cost;
       }
     }
+    return final_cost;
   }
 
   std::vector<double> es_, abs_;
@@ -345,10 +350,31 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
     out.keyframe = true;
   } else {
     const Eigen::Isometry3d predicted = m.velocity * m.prev_from_world;
+    // Two starts — the constant-velocity prediction and the last pose — the better kept: one
+    // wrong alignment would otherwise enter the velocity and push the next start further off.
     Eigen::Isometry3d T = predicted * m.kf_from_world.inverse();
     double rms = 0, visible = 0;
     int used = 0;
-    m.Align(pyr, &T, &rms, &used, &visible);
+    const double a0 = m.alpha, b0 = m.beta;
+    const double cost = m.Align(pyr, &T, &rms, &used, &visible);
+    if (m.frames > 1) {
+      const double a1 = m.alpha, b1 = m.beta;
+      m.alpha = a0;
+      m.beta = b0;
+      Eigen::Isometry3d T2 = m.prev_from_world * m.kf_from_world.inverse();
+      double rms2 = 0, visible2 = 0;
+      int used2 = 0;
+      const double cost2 = m.Align(pyr, &T2, &rms2, &used2, &visible2);
+      if (cost2 < cost) {
+        T = T2;
+        rms = rms2;
+        visible = visible2;
+        used = used2;
+      } else {
+        m.alpha = a1;
+        m.beta = b1;
+      }
+    }
     out.rms = rms;
     out.points = used;
     out.tracked = used >= 50 && rms <= m.o.max_rms;

@@ -2,7 +2,7 @@
 // frame by minimising the photometric error of the last keyframe's pixels in the current frame —
 // Levenberg–Marquardt on se(3) with an affine brightness change and Student-t weights, coarse to
 // fine over a 4-level pyramid (each level half the size of the next), from a constant-velocity
-// prediction. The keyframe's depth comes from its own stereo pair (recon/stereo_depth.h, matched
+// prediction and from the last pose (the better kept). The keyframe's depth comes from its own stereo pair (recon/stereo_depth.h, matched
 // pixels only); pixels are picked as DSO does, the strongest gradient per cell. The image's
 // large-scale brightness (the scope's light and the lens's vignetting, which move with the
 // camera, not the tissue) is divided out first.
@@ -11,9 +11,6 @@
 // (a stereo match per frame: 70–120 ms at 640×360 on two cores) and has no brightness model; the
 // comparison the issue asks for is not measured yet.
 //
-// State (issue 18, not resolved): short moves are recovered to 1–2 % and the first 14 frames
-// of a rendered 30 mm sweep to 0.05 mm APE, but over the whole sweep the pitch diverges after
-// about 26 frames, whatever the keyframe spacing; not yet wired into `reconstruct --poses`.
 //
 // Frames: camera_from_world of the UNRECTIFIED left camera of the calibration [mm]; the world is
 // the first frame's left camera.

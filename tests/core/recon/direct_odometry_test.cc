@@ -1,12 +1,10 @@
 // Binocular direct odometry (issue 18 item 4) on rendered stereo views with known poses (the
 // tissue sheet of phantom/stereo_scene.h at 640×360, with its noise, sheen and vignetting).
 //
-// Not yet met (issue 18): over a whole 30 mm sweep with turns the pose diverges after about 26
-// frames (pitch error 0.3° → 4° within three frames), whatever the keyframe spacing; the tests
-// below hold what works: short moves and the first keyframe spans.
 #include <cmath>
 #include <iostream>
 #include <memory>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -54,17 +52,21 @@ TEST(DirectOdometry, RecoversASidewaysMoveFromTheKeyframe) {
   }
 }
 
-// The first 14 frames of the sweep (about 12 mm with a turn, three keyframes): APE ≤ 0.6 mm, the
-// seed's figure (002 §4).
-TEST(DirectOdometry, TracksTheFirstKeyframeSpansOfASweep) {
-  const int n = 36, used = 14;
+struct SweepResult {
+  eval::metrics::TrajectoryError te;
+  int keyframes = 0, lost = 0;
+  double ms = 0;
+};
+
+// The sweep in n frames over the sheet of texture seed `seed`.
+SweepResult Sweep(int n, std::uint32_t seed) {
   std::vector<Eigen::Isometry3d> truth, estimate;
   std::vector<double> times;
   std::unique_ptr<DirectOdometry> odometry;
-  int keyframes = 0, lost = 0;
-  double ms = 0;
-  for (int i = 0; i < used; ++i) {
+  SweepResult r;
+  for (int i = 0; i < n; ++i) {
     phantom::StereoSceneOptions so;
+    so.seed = seed;
     so.left_from_default = SweepPose(i, n);
     const phantom::StereoScene scene = phantom::RenderStereoScene(so);
     if (!odometry) odometry = std::make_unique<DirectOdometry>(scene.calibration, scene.left.size());
@@ -72,17 +74,29 @@ TEST(DirectOdometry, TracksTheFirstKeyframeSpansOfASweep) {
     truth.push_back(so.left_from_default * SweepPose(0, n).inverse());  // world = the first camera
     estimate.push_back(f.camera_from_world);
     times.push_back(i / 15.0);
-    keyframes += f.keyframe;
-    lost += !f.tracked;
-    ms += f.ms;
+    r.keyframes += f.keyframe;
+    r.lost += !f.tracked;
+    r.ms += f.ms / n;
   }
-  const eval::metrics::TrajectoryError te = eval::metrics::CompareTrajectories(estimate, truth, times, false);
-  std::cout << "[direct odometry, first " << used << " sweep frames] APE mean " << te.ape_mean_mm << " mm, max "
-            << te.ape_max_mm << " mm; " << keyframes << " keyframes, " << lost << " lost; " << ms / used << " ms/frame\n";
-  EXPECT_EQ(lost, 0);
-  EXPECT_GE(keyframes, 2);
-  EXPECT_LE(te.ape_mean_mm, 0.6);
-  EXPECT_LE(te.ape_max_mm, 1.0);
+  r.te = eval::metrics::CompareTrajectories(estimate, truth, times, false);
+  return r;
+}
+
+// The whole 30 mm sweep with its turns (up to 8.6° about y and 4.6° about x), at 0.9 mm per
+// frame and, on another texture, at 1.3 mm per frame: APE (rigid Umeyama) mean ≤ 0.6 mm, the
+// seed's figure (002 §4). Before the second start (the last pose beside the constant-velocity
+// prediction) one wrong alignment entered the velocity and the pitch ran away after 26 frames.
+TEST(DirectOdometry, TracksARenderedStereoSweepWithinTheSeedsAccuracy) {
+  for (const auto& [n, seed] : {std::pair<int, std::uint32_t>{36, 1}, {24, 2}}) {
+    const SweepResult r = Sweep(n, seed);
+    std::cout << "[direct odometry, " << n << " frames 640x360, texture " << seed << "] APE mean " << r.te.ape_mean_mm
+              << " mm, rmse " << r.te.ape_rmse_mm << ", max " << r.te.ape_max_mm << " mm; RPE " << r.te.rpe_translation_mm_per_s
+              << " mm/s, " << r.te.rpe_rotation_deg_per_s << " °/s; " << r.keyframes << " keyframes, " << r.lost << " lost; "
+              << r.ms << " ms/frame\n";
+    EXPECT_EQ(r.lost, 0);
+    EXPECT_LE(r.te.ape_mean_mm, 0.6);
+    EXPECT_LE(r.te.ape_max_mm, 1.5);
+  }
 }
 
 }  // namespace
