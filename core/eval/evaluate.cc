@@ -546,6 +546,25 @@ void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
     const metrics::TrajectoryError te = metrics::CompareTrajectories(e2, t2, s2, true);
     if (te.poses > 0) metrics["keyframe_trajectory"] = TrajectoryJson(te, "similarity");
   }
+  {
+    // The direct odometry's every-frame trajectory (reconstruct --poses direct): APE after a
+    // rigid alignment (it is in mm).
+    const fs::path traj = case_dir / "keyframes" / "trajectory.csv";
+    if (fs::exists(traj)) {
+      std::vector<Eigen::Isometry3d> est, truth;
+      std::vector<double> times;
+      for (const io::PoseRow& row : io::ReadPoseCsv(traj)) {
+        if (row.frame < 0 || row.frame >= static_cast<int>(exploration.size())) continue;
+        est.push_back(row.camera_from_scene);
+        truth.push_back(exploration[row.frame]);
+        times.push_back(row.frame < static_cast<int>(exploration_times.size()) ? exploration_times[row.frame] : row.time_s);
+      }
+      r.inputs.push_back("keyframes/trajectory.csv");
+      const metrics::TrajectoryError te = metrics::CompareTrajectories(est, truth, times, false);
+      if (te.poses > 0) metrics["odometry_trajectory"] = TrajectoryJson(te, "rigid");
+      metrics["odometry_frames_tracked"] = static_cast<int>(est.size());
+    }
+  }
   const fs::path cloud_path = case_dir / "cloud" / "dense.ply";
   if (n >= 3 && fs::exists(cloud_path)) {
     const Eigen::Matrix4d scene_from_sfm = metrics::FitSimilarity(sfm_c.leftCols(n), true_c.leftCols(n)).Matrix();

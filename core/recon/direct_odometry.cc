@@ -377,8 +377,12 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
     }
     out.rms = rms;
     out.points = used;
-    out.tracked = used >= 50 && rms <= m.o.max_rms;
-    cur_from_world = out.tracked ? T * m.kf_from_world : predicted;
+    // Lost: too few pixels, too poor a fit, or a jump no scope makes between two frames (half
+    // the scene's depth, 30°); the pose then stays the last one and a new keyframe starts there.
+    const double jump_deg = Eigen::AngleAxisd(T.linear()).angle() * 180.0 / M_PI;
+    out.tracked = used >= 50 && rms <= m.o.max_rms && T.matrix().allFinite() &&
+                  T.translation().norm() < 0.5 * m.kf_median_depth && jump_deg < 30.0;
+    cur_from_world = out.tracked ? T * m.kf_from_world : m.prev_from_world;
     const Eigen::Isometry3d from_kf = cur_from_world * m.kf_from_world.inverse();
     const double angle = Eigen::AngleAxisd(from_kf.linear()).angle() * 180.0 / M_PI;
     if (!out.tracked || visible < m.o.keyframe_visible || from_kf.translation().norm() > m.o.keyframe_motion * m.kf_median_depth ||

@@ -66,7 +66,8 @@ double TextureStrength(const cv::Mat& bgr) {
 
 std::vector<Keyframe> SelectKeyframes(const fs::path& video_path, const io::Calibration& calibration,
                                       const KeyframeOptions& options, StereoLayout layout,
-                                      const fs::path& right_video, const base::Progress& progress) {
+                                      const fs::path& right_video, const base::Progress& progress,
+                                      const FrameVisitor& on_frame) {
   base::CheckOptions(options, "keyframe");
   io::VideoReader video = io::VideoReader::OpenFile(video_path);
   std::unique_ptr<io::VideoReader> right;
@@ -93,8 +94,19 @@ std::vector<Keyframe> SelectKeyframes(const fs::path& video_path, const io::Cali
       throw base::FormatError(video_path.string(), "ends at frame " + std::to_string(i) + " although it states " + std::to_string(n));
     }
     SplitStereoFrame(frame, layout == StereoLayout::kTwoFiles ? StereoLayout::kMono : layout, &left, &right_img);
+    if (on_frame && right && !right->Read(&right_img)) {
+      throw base::FormatError(right_video.string(), "ends at frame " + std::to_string(i));
+    }
     w = left.cols;
     h = left.rows;
+    if (on_frame) {
+      if (i == 0 && (w != calibration.left.width || h != calibration.left.height)) {
+        throw base::InputError(video_path.string() + ": frames are " + std::to_string(w) + "×" + std::to_string(h) +
+                               " but the calibration is for " + std::to_string(calibration.left.width) + "×" +
+                               std::to_string(calibration.left.height));
+      }
+      on_frame(static_cast<int>(i), left, right_img);
+    }
     cv::Mat grey;
     cv::cvtColor(left, grey, cv::COLOR_BGR2GRAY);
     cv::resize(grey, small, cv::Size(), options.sad_scale, options.sad_scale, cv::INTER_AREA);

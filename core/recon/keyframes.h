@@ -7,6 +7,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -36,13 +37,18 @@ struct Keyframe {
   cv::Mat image_right;      // undistorted BGR (right eye), stereo only
 };
 
+// Every frame as the first pass decodes it: index, left and (stereo) right view, raw.
+using FrameVisitor = std::function<void(int frame, const cv::Mat& left, const cv::Mat& right)>;
+
 // Reads the video(s) once. Throws base::InputError when the video has fewer frames than
 // intervals, base::IoError / FormatError when it cannot be read. `right_video` is used for
-// kTwoFiles; for kSideBySide / kInterlaced the one video holds both views.
+// kTwoFiles; for kSideBySide / kInterlaced the one video holds both views. `on_frame`, when
+// given, sees every frame of the first pass in order (the direct odometry rides on it).
 std::vector<Keyframe> SelectKeyframes(const std::filesystem::path& video, const io::Calibration& calibration,
                                       const KeyframeOptions& options, StereoLayout layout = StereoLayout::kMono,
                                       const std::filesystem::path& right_video = {},
-                                      const base::Progress& progress = base::Progress());
+                                      const base::Progress& progress = base::Progress(),
+                                      const FrameVisitor& on_frame = {});
 
 // Splits a stereo frame of the given layout into its left and right views.
 void SplitStereoFrame(const cv::Mat& frame, StereoLayout layout, cv::Mat* left, cv::Mat* right);

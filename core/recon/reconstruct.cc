@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <sstream>
 #include <memory>
 #include <cmath>
 
@@ -17,6 +18,7 @@
 #include "core/io/case_manifest.h"
 #include "core/io/ports.h"
 #include "core/io/pose_csv.h"
+#include "core/io/video.h"
 
 namespace resectar::recon {
 
@@ -33,6 +35,8 @@ const char* ToString(StereoMode m) {
 }
 
 void ReconstructOptions::Declare(base::OptionSet& set) {
+  set.Enum("poses", poses, {{PoseSource::kSfm, "sfm"}, {PoseSource::kDirect, "direct"}},
+           "sfm: COLMAP on the keyframes; direct: binocular direct odometry over every frame (stereo videos)");
   set.Int("keyframes", keyframes.intervals, "", "keyframe intervals N (§2.3)", {2, 500});
   set.Enum("stereo", stereo,
            {{StereoMode::kAuto, "auto"}, {StereoMode::kOff, "off"}, {StereoMode::kSideBySide, "side-by-side"},
@@ -49,6 +53,7 @@ void ReconstructOptions::Declare(base::OptionSet& set) {
 bool ReconstructOptions::Check() const {
   RESECTAR_CHECK_OPTION(keyframes.Check() && sfm.Check() && dense.Check());
   RESECTAR_CHECK_OPTION(min_texture >= 0);
+  RESECTAR_CHECK_OPTION(odometry.Check());
   return true;
 }
 
@@ -104,7 +109,8 @@ namespace {
 // the sparse points, the depth maps fused in the SfM frame.
 DenseResult DensifyStereoKeyframes(const std::vector<Keyframe>& keyframes, const SfmResult& sfm,
                                    const std::vector<Eigen::Vector3d>& sparse, const io::Calibration& calibration,
-                                   const ReconstructOptions& o, const base::Progress& pd, double* scale_mm) {
+                                   const ReconstructOptions& o, const base::Progress& pd, double* scale_mm,
+                                   bool fixed_scale = false) {
   // Each keyframe's own stereo pair, in mm; the SfM frame's scale from the sparse points.
   Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
   right_from_left.linear() = calibration.stereo->right_from_left_R;
@@ -131,13 +137,16 @@ DenseResult DensifyStereoKeyframes(const std::vector<Keyframe>& keyframes, const
     }
     maps.push_back(std::move(map));
   }
-  if (ratios.size() < 20 || maps.empty()) {
+  if (maps.empty() || (!fixed_scale && ratios.size() < 20)) {
     DenseResult failed;
-    failed.message = "too few sparse SfM points fall on valid stereo depth to fix the scale (stereo)";
+    failed.message = maps.empty() ? "no keyframe pair gave a stereo depth map"
+                                  : "too few sparse SfM points fall on valid stereo depth to fix the scale (stereo)";
     return failed;
   }
-  std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
-  *scale_mm = ratios[ratios.size() / 2];
+  if (!fixed_scale) {
+    std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+    *scale_mm = ratios[ratios.size() / 2];
+  }
   std::vector<double> medians;
   for (auto& map : maps) {
     const Eigen::Isometry3d world_from_cam = map.camera_from_world.inverse();
@@ -158,7 +167,8 @@ DenseResult DensifyStereoKeyframes(const std::vector<Keyframe>& keyframes, const
 // keyframes/keyframes.json: the posed keyframes with camera_from_world [SfM units], the
 // unposed ones, the undistorted images' camera matrix and (stereo) the SfM frame's scale.
 json KeyframesJson(const std::vector<Keyframe>& keyframes, const SfmResult& sfm, const Eigen::Matrix3d& K,
-                   const std::string& video, int intervals, double scale_mm) {
+                   const std::string& video, int intervals, double scale_mm,
+                   const std::string& world = "the SfM frame (arbitrary scale; the registration's reference frame is it scaled by s)") {
   json kf = json::array(), unposed = json::array();
   for (const auto& k : keyframes) {
     if (!sfm.camera_from_world.count(k.frame)) {
@@ -178,7 +188,7 @@ json KeyframesJson(const std::vector<Keyframe>& keyframes, const SfmResult& sfm,
              {"intervals", intervals},
              {"images", "undistorted with the calibration: camera_matrix below, zero distortion"},
              {"camera_matrix", camera},
-             {"world", "the SfM frame (arbitrary scale; the registration's reference frame is it scaled by s)"},
+             {"world", world},
              {"keyframes", kf},
              {"unposed", unposed}};
   if (scale_mm > 0) kj["scale_mm_per_sfm_unit"] = scale_mm;
@@ -211,6 +221,104 @@ std::vector<int> WriteKeyframeImages(const std::vector<Keyframe>& keyframes, con
     }
   }
   return frames;
+}
+
+// --poses direct: the odometry rides on the keyframe selection's pass over every frame; the
+// keyframes take their poses from it, the dense cloud is their stereo depth in mm.
+ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseManifest& m, const io::Calibration& calibration,
+                                    StereoLayout layout, const KeyframeOptions& kopt, const ReconstructOptions& o,
+                                    const base::Progress& progress, ReconstructResult result, base::ResultTransaction& tx,
+                                    const fs::path& kf_dir, const fs::path& cloud_dir,
+                                    std::chrono::steady_clock::time_point t_start) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const fs::path video = case_dir / m.exploration_video;
+  const double fps = io::VideoReader::OpenFile(video).info().fps;
+  std::unique_ptr<DirectOdometry> odometry;
+  std::vector<OdometryFrame> frames;
+  const std::vector<Keyframe> keyframes = SelectKeyframes(
+      video, calibration, kopt, layout, layout == StereoLayout::kTwoFiles ? case_dir / m.exploration_video_right : fs::path(),
+      progress.Sub(0.0, 0.6), [&](int, const cv::Mat& left, const cv::Mat& right) {
+        if (!odometry) odometry = std::make_unique<DirectOdometry>(calibration, left.size(), o.odometry);
+        frames.push_back(odometry->Track(left, right));
+      });
+  const double t_odometry = Seconds(t0);
+  int lost = 0, odometry_keyframes = 0;
+  double ms = 0;
+  for (const auto& f : frames) {
+    lost += !f.tracked;
+    odometry_keyframes += f.keyframe;
+    ms += f.ms;
+  }
+  auto& mt = result.metrics;
+  mt["poses"] = "direct";
+  mt["odometry_frames"] = static_cast<int>(frames.size());
+  mt["odometry_lost"] = lost;
+  mt["odometry_keyframes"] = odometry_keyframes;
+  mt["odometry_ms_per_frame"] = frames.empty() ? 0.0 : ms / frames.size();
+  if (frames.empty() || lost * 2 > static_cast<int>(frames.size())) {
+    result.message = video.string() + ": the direct odometry lost " + std::to_string(lost) + " of " +
+                     std::to_string(frames.size()) + " frames (too little texture, or motion too fast for it)";
+    return result;
+  }
+  if (lost > 0) result.warnings.push_back(std::to_string(lost) + " frames lost by the odometry (their poses predicted)");
+  SfmResult poses;
+  poses.ok = true;
+  for (const auto& k : keyframes) {
+    if (k.frame < static_cast<int>(frames.size()) && frames[k.frame].tracked) {
+      poses.camera_from_world[k.frame] = frames[k.frame].camera_from_world;
+    } else {
+      poses.unposed.push_back(k.frame);
+    }
+  }
+  WriteKeyframeImages(keyframes, kf_dir);
+  const auto t_dense0 = std::chrono::steady_clock::now();
+  double scale_mm = 1.0;
+  const DenseResult dense =
+      DensifyStereoKeyframes(keyframes, poses, {}, calibration, o, progress.Sub(0.6, 0.97), &scale_mm, true);
+  if (!dense.ok) {
+    result.message = "densification failed: " + dense.message;
+    return result;
+  }
+  const json kj = KeyframesJson(keyframes, poses, calibration.left.K, m.exploration_video, kopt.intervals, 1.0,
+                                "the first frame's left camera, mm (binocular direct odometry)");
+  base::WriteFileAtomic(kf_dir / "keyframes.json", kj.dump(1) + "\n");
+  std::ostringstream csv;
+  csv.precision(10);
+  // The project's pose CSV (io/pose_csv.h); frames the odometry lost are left out.
+  csv << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    if (!frames[i].tracked) continue;
+    const Eigen::Isometry3d& T = frames[i].camera_from_world;
+    csv << i << ',' << (fps > 0 ? i / fps : 0.0);
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) csv << ',' << T(r, c);
+    csv << ',' << T(0, 3) << ',' << T(1, 3) << ',' << T(2, 3) << '\n';
+  }
+  base::WriteFileAtomic(kf_dir / "trajectory.csv", csv.str());
+  io::WritePointCloud(cloud_dir / "dense.ply", dense.cloud);
+  progress.ThrowIfCancelled();
+  tx.Commit();
+  for (const char* dir : {"keyframes", "cloud"}) {
+    for (const auto& e : fs::recursive_directory_iterator(case_dir / dir)) {
+      if (e.is_regular_file() && e.path().filename().string()[0] != '.') result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
+    }
+  }
+  std::sort(result.outputs.begin(), result.outputs.end());
+  mt["keyframes_asked"] = kopt.intervals;
+  mt["keyframes_chosen"] = static_cast<int>(keyframes.size());
+  mt["keyframes_posed"] = static_cast<int>(poses.camera_from_world.size());
+  mt["dense_points"] = dense.cloud.size();
+  mt["depth_maps"] = dense.depth_maps;
+  mt["stereo"] = true;
+  mt["scale_mm_per_sfm_unit"] = 1.0;
+  mt["seconds_odometry"] = t_odometry;
+  mt["seconds_dense"] = Seconds(t_dense0);
+  mt["seconds_total"] = Seconds(t_start);
+  result.ok = true;
+  result.message = "direct odometry over " + std::to_string(frames.size()) + " frames (" + std::to_string(lost) + " lost), " +
+                   std::to_string(dense.cloud.size()) + " dense points";
+  progress.Report(1.0, "reconstructed");
+  return result;
 }
 
 }  // namespace
@@ -257,6 +365,15 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
   };
   restage();
 
+  if (o.poses == PoseSource::kDirect) {
+    if (layout == StereoLayout::kMono) {
+      throw base::InputError((case_dir / "case.json").string() +
+                             ": --poses direct needs a stereo exploration video (a right-eye video in case.json, or "
+                             "--stereo side-by-side|interlaced)");
+    }
+    return ReconstructDirect(case_dir, m, calibration, layout, kopt, o, progress, std::move(result), *tx, kf_dir, cloud_dir,
+                             t_start);
+  }
   std::vector<Keyframe> keyframes;
   SfmResult sfm;
   double t_keyframes = 0, t_sfm = 0;

@@ -2,6 +2,10 @@
 // DESIGN.md §3/§4), or with a stereo laparoscope, keyframe stereo pairs in millimetres. Writes
 // keyframes/ (keyframes.json + undistorted images), sfm/ (the COLMAP workspace) and
 // cloud/dense.ply, all staged in a hidden folder and moved into the case only when complete.
+// With --poses direct (stereo): no COLMAP; the odometry's pose of every tracked frame goes to
+// keyframes/trajectory.csv (the pose CSV of io/pose_csv.h: camera_from_world, the world = the
+// first frame's left camera, mm),
+// the keyframes take theirs from it (scale 1 mm per unit), sfm/ is left empty.
 #pragma once
 
 #include <filesystem>
@@ -13,6 +17,7 @@
 
 #include "core/base/progress.h"
 #include "core/recon/dense.h"
+#include "core/recon/direct_odometry.h"
 #include "core/recon/keyframes.h"
 #include "core/recon/sfm.h"
 
@@ -27,7 +32,13 @@ namespace resectar::recon {
 enum class StereoMode { kAuto, kOff, kSideBySide, kInterlaced };
 const char* ToString(StereoMode m);
 
+// Where the keyframes' poses come from: COLMAP SfM on the keyframes (the core paper §2.3), or
+// the binocular direct odometry over every frame (seed 002 §3.4; stereo only, in mm, no COLMAP).
+enum class PoseSource { kSfm, kDirect };
+
 struct ReconstructOptions {
+  PoseSource poses = PoseSource::kSfm;
+  DirectOdometryOptions odometry;
   KeyframeOptions keyframes;
   SfmOptions sfm;
   DenseOptions dense;

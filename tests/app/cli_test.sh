@@ -129,6 +129,8 @@ if [ ! -e "$work/broken/model" ] && grep -qF '"status": "failed"' "$work/broken/
 check phantom 0 "$resectar" phantom --out "$work/phantom" --deformation-model analytic --width 320 --height 180 --exploration-s 3 --live-s 3 --fps 5 \
   && contains phantom-out "exploration"
 check phantom-info 0 "$resectar" info "$work/phantom" && contains phantom-video "video.exploration"
+check reconstruct-direct-mono 1 "$resectar" reconstruct --case "$work/phantom" --poses direct \
+  && contains reconstruct-direct-mono-msg "--poses direct needs a stereo exploration video"
 check phantom-again 1 "$resectar" phantom --out "$work/phantom"
 # A pre-operative file edited after `phantom` wrote it: prepare warns that it is stale.
 cp "$work/phantom/preop/tumour_01.stl" "$work/phantom/preop/tumour_01.bak"
