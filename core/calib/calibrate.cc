@@ -63,19 +63,6 @@ const cv::TermCriteria kCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS
 
 }  // namespace
 
-cv::Mat CameraMatrix(const io::CameraIntrinsics& c) {
-  cv::Mat K(3, 3, CV_64F);
-  for (int r = 0; r < 3; ++r)
-    for (int col = 0; col < 3; ++col) K.at<double>(r, col) = c.K(r, col);
-  return K;
-}
-
-cv::Mat DistortionRow(const io::CameraIntrinsics& c) {
-  cv::Mat D(1, static_cast<int>(c.distortion.size()), CV_64F);
-  for (int i = 0; i < D.cols; ++i) D.at<double>(0, i) = c.distortion[i];
-  return D;
-}
-
 DistortionModel ParseDistortionModel(const std::string& name) {
   if (name == "k4") return DistortionModel::kK4;
   if (name == "k5") return DistortionModel::kK5;

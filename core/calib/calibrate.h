@@ -72,10 +72,6 @@ StereoCalibration CalibrateStereo(const Pattern& pattern, const std::vector<Dete
                                   const std::vector<Detection>& right, cv::Size image_size,
                                   const CalibrationSettings& settings);
 
-// OpenCV's K (3×3) and distortion row (1×N) of a camera, for calib3d's calls.
-cv::Mat CameraMatrix(const io::CameraIntrinsics& camera);
-cv::Mat DistortionRow(const io::CameraIntrinsics& camera);
-
 // The points both detections share, as (object, left pixel, right pixel).
 void CommonPoints(const Pattern& pattern, const Detection& a, const Detection& b, std::vector<cv::Point3f>* object,
                   std::vector<cv::Point2f>* pa, std::vector<cv::Point2f>* pb);

@@ -51,7 +51,7 @@ cv::Mat RenderPatternView(const Pattern& pattern, const io::CameraIntrinsics& ca
   {
     double depth = 0.0;
     const double W = printed.cols / s.px_per_mm, Hmm = printed.rows / s.px_per_mm;
-    for (const cv::Vec3d corner : {cv::Vec3d(0, 0, 0), cv::Vec3d(W, 0, 0), cv::Vec3d(0, Hmm, 0), cv::Vec3d(W, Hmm, 0)}) {
+    for (const cv::Vec3d& corner : {cv::Vec3d(0, 0, 0), cv::Vec3d(W, 0, 0), cv::Vec3d(0, Hmm, 0), cv::Vec3d(W, Hmm, 0)}) {
       depth += 0.25 * (R * (corner - cv::Vec3d(offset.x, offset.y, 0)) + t)[2];
     }
     const double print_px_per_image_px = s.px_per_mm * std::max(1.0, depth) / camera.fx();

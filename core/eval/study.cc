@@ -5,11 +5,11 @@
 #include <set>
 #include <sstream>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
 #include "core/base/file_util.h"
+#include "core/io/image_io.h"
 #include "core/io/case_manifest.h"
 
 namespace resectar::eval {
@@ -374,9 +374,7 @@ void WriteStudyChart(const fs::path& png, const StudyStatistics& s) {
     std::snprintf(text, sizeof text, "%s vs %s: two-tailed Fisher p = %.4g", c.a.c_str(), c.b.c_str(), c.fisher_p);
     cv::putText(img, text, {left, ly}, cv::FONT_HERSHEY_SIMPLEX, 0.45, ink, 1, cv::LINE_AA);
   }
-  std::vector<uchar> bytes;
-  if (!cv::imencode(".png", img, bytes)) throw base::IoError(png.string(), "cannot encode the chart");
-  base::WriteFileAtomic(png, std::string(bytes.begin(), bytes.end()));
+  io::WriteImageAtomic(png, img);
 }
 
 }  // namespace resectar::eval

@@ -7,6 +7,7 @@ add_library(resectar_io STATIC
   case_manifest.cc case_manifest.h
   colmap_model.cc colmap_model.h
   describe.cc describe.h
+  image_io.cc image_io.h
   label_volume.cc label_volume.h
   label_volume_codec.cc label_volume_codec.h
   metaimage.cc
@@ -24,4 +25,4 @@ add_library(resectar_io STATIC
 )
 target_link_libraries(resectar_io
   PUBLIC resectar_base resectar_geometry Eigen3::Eigen opencv_core
-  PRIVATE opencv_videoio ZLIB::ZLIB VTK::CommonCore VTK::CommonDataModel VTK::IOXML VTK::IOLegacy)
+  PRIVATE opencv_videoio opencv_imgcodecs ZLIB::ZLIB VTK::CommonCore VTK::CommonDataModel VTK::IOXML VTK::IOLegacy)

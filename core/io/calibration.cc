@@ -11,6 +11,19 @@
 
 namespace resectar::io {
 
+cv::Mat CameraMatrix(const CameraIntrinsics& c) {
+  cv::Mat K(3, 3, CV_64F);
+  for (int r = 0; r < 3; ++r)
+    for (int col = 0; col < 3; ++col) K.at<double>(r, col) = c.K(r, col);
+  return K;
+}
+
+cv::Mat DistortionRow(const CameraIntrinsics& c) {
+  cv::Mat D(1, static_cast<int>(c.distortion.size()), CV_64F);
+  for (int i = 0; i < D.cols; ++i) D.at<double>(0, i) = c.distortion[i];
+  return D;
+}
+
 geometry::PinholeCamera ToPinhole(const CameraIntrinsics& c) {
   return geometry::PinholeCamera::FromK(c.K, c.width, c.height);
 }

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <opencv2/core.hpp>
 
 #include "core/geometry/rasterizer.h"
 
@@ -48,6 +49,10 @@ struct Calibration {
 // The undistorted pinhole of a calibrated camera, for the rasterizer (distortion is applied to
 // rendered images separately, geometry::LensDistortion).
 geometry::PinholeCamera ToPinhole(const CameraIntrinsics& camera);
+
+// The camera matrix (3×3) and distortion row (1×N) as OpenCV's functions take them.
+cv::Mat CameraMatrix(const CameraIntrinsics& camera);
+cv::Mat DistortionRow(const CameraIntrinsics& camera);
 
 // Reads .yml/.yaml/.xml; throws IoError / FormatError naming the file and the field.
 Calibration ReadCalibration(const std::filesystem::path& path);

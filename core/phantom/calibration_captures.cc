@@ -6,10 +6,10 @@
 #include <sstream>
 
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "core/base/file_util.h"
 #include "core/calib/render.h"
+#include "core/io/image_io.h"
 
 namespace resectar::phantom {
 namespace {
@@ -34,12 +34,6 @@ nlohmann::json Json4x4(const Eigen::Isometry3d& T) {
   nlohmann::json m = nlohmann::json::array();
   for (int r = 0; r < 4; ++r) m.push_back({T.matrix()(r, 0), T.matrix()(r, 1), T.matrix()(r, 2), T.matrix()(r, 3)});
   return m;
-}
-
-void WritePng(const std::filesystem::path& path, const cv::Mat& img) {
-  std::vector<unsigned char> buf;
-  cv::imencode(".png", img, buf);
-  base::WriteFileAtomic(path, std::string(buf.begin(), buf.end()));
 }
 
 }  // namespace
@@ -108,11 +102,11 @@ std::vector<std::string> WriteCalibrationCaptures(const std::filesystem::path& d
       };
       char name[64];
       std::snprintf(name, sizeof name, "left-%02d.png", i);
-      WritePng(dir / names[k] / "left" / name, render(calibration.left, C, o.seed * 1000 + 10 * i + k));
+      io::WriteImageAtomic(dir / names[k] / "left" / name, render(calibration.left, C, o.seed * 1000 + 10 * i + k));
       written.push_back(std::string(names[k]) + "/left/" + name);
       if (calibration.is_stereo()) {
         std::snprintf(name, sizeof name, "right-%02d.png", i);
-        WritePng(dir / names[k] / "right" / name, render(*calibration.right, right_from_left * C, o.seed * 1000 + 10 * i + k + 5));
+        io::WriteImageAtomic(dir / names[k] / "right" / name, render(*calibration.right, right_from_left * C, o.seed * 1000 + 10 * i + k + 5));
         written.push_back(std::string(names[k]) + "/right/" + name);
       }
     }

@@ -20,6 +20,7 @@
 #include "core/calib/handeye.h"
 #include "core/calib/image_set.h"
 #include "core/calib/import.h"
+#include "core/io/image_io.h"
 #include "core/io/video.h"
 #include "core/pipeline/stages.h"
 
@@ -506,9 +507,7 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
     const fs::path dir = out_path.parent_path();
     fs::create_directories(dir);
     auto write_png = [&](const std::string& name, const cv::Mat& img) {
-      std::vector<unsigned char> buf;
-      cv::imencode(".png", img, buf);
-      base::WriteFileAtomic(dir / name, std::string(buf.begin(), buf.end()));
+      io::WriteImageAtomic(dir / name, img);
       out.outputs.push_back(name);
     };
     write_png("calibration_coverage.png", map);

@@ -9,6 +9,7 @@
 #include "core/base/error.h"
 #include "core/base/file_util.h"
 #include "core/io/calibration.h"
+#include "core/io/image_io.h"
 #include "core/io/point_cloud.h"
 #include "core/pipeline/stages.h"
 
@@ -28,15 +29,6 @@ cv::Mat ReadImage(const std::string& p, int flags, const char* what) {
   if (img.empty()) throw base::FormatError(p, std::string("cannot be decoded as an image (") + what + ")");
   if (img.depth() != CV_8U) throw base::FormatError(p, std::string("is not an 8-bit image (") + what + ")");
   return img;
-}
-
-// An image written beside the others through a temporary name, so a failure leaves no half file.
-void WriteImageAtomic(const fs::path& path, const cv::Mat& image) {
-  std::vector<unsigned char> bytes;
-  if (!cv::imencode(path.extension().string(), image, bytes)) {
-    throw base::IoError(path.string(), "cannot encode the image");
-  }
-  base::WriteFileAtomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
 // Depth as a person reads it: turbo from near (red) to far (blue) over the 2–98 % range, black
@@ -139,8 +131,8 @@ StageResult RunStereo(const StereoOptions& options, const base::ProgressCallback
     p.ThrowIfCancelled();
     p.Report(0.9, "writing");
     io::WritePointCloud(out_path, r.cloud);
-    WriteImageAtomic(depth_path, r.depth);
-    WriteImageAtomic(preview_path, DepthPreview(r.depth));
+    io::WriteImageAtomic(depth_path, r.depth);
+    io::WriteImageAtomic(preview_path, DepthPreview(r.depth));
     StageOutcome out;
     out.inputs = {fs::absolute(options.left).string(), fs::absolute(options.right).string(),
                   fs::absolute(options.calibration).string()};

@@ -84,7 +84,6 @@ std::vector<Keyframe> SelectKeyframes(const fs::path& video_path, const io::Cali
   // Pass 1: the difference score of every frame to the next (the last frame's: to the previous).
   std::vector<double> score(static_cast<std::size_t>(n), std::numeric_limits<double>::infinity());
   cv::Mat frame, left, right_img, small, prev;
-  int w = 0, h = 0;
   for (std::int64_t i = 0; i < n; ++i) {
     if (i % 16 == 0) {
       progress.Report(0.8 * static_cast<double>(i) / n, "choosing keyframes");
@@ -97,16 +96,12 @@ std::vector<Keyframe> SelectKeyframes(const fs::path& video_path, const io::Cali
     if (on_frame && right && !right->Read(&right_img)) {
       throw base::FormatError(right_video.string(), "ends at frame " + std::to_string(i));
     }
-    w = left.cols;
-    h = left.rows;
-    if (on_frame) {
-      if (i == 0 && (w != calibration.left.width || h != calibration.left.height)) {
-        throw base::InputError(video_path.string() + ": frames are " + std::to_string(w) + "×" + std::to_string(h) +
-                               " but the calibration is for " + std::to_string(calibration.left.width) + "×" +
-                               std::to_string(calibration.left.height));
-      }
-      on_frame(static_cast<int>(i), left, right_img);
+    if (i == 0 && (left.cols != calibration.left.width || left.rows != calibration.left.height)) {
+      throw base::InputError(video_path.string() + ": frames are " + std::to_string(left.cols) + "×" +
+                             std::to_string(left.rows) + " but the calibration is for " +
+                             std::to_string(calibration.left.width) + "×" + std::to_string(calibration.left.height));
     }
+    if (on_frame) on_frame(static_cast<int>(i), left, right_img);
     cv::Mat grey;
     cv::cvtColor(left, grey, cv::COLOR_BGR2GRAY);
     cv::resize(grey, small, cv::Size(), options.sad_scale, options.sad_scale, cv::INTER_AREA);
@@ -116,11 +111,6 @@ std::vector<Keyframe> SelectKeyframes(const fs::path& video_path, const io::Cali
       if (i == n - 1) score[i] = sad;
     }
     prev = small.clone();
-  }
-  if (w != calibration.left.width || h != calibration.left.height) {
-    throw base::InputError(video_path.string() + ": frames are " + std::to_string(w) + "×" + std::to_string(h) +
-                           " but the calibration is for " + std::to_string(calibration.left.width) + "×" +
-                           std::to_string(calibration.left.height));
   }
   // Pass 2: the best frame of each interval (+ the extra one).
   std::vector<int> chosen;
@@ -138,17 +128,12 @@ std::vector<Keyframe> SelectKeyframes(const fs::path& video_path, const io::Cali
   std::sort(chosen.begin(), chosen.end());
   chosen.erase(std::unique(chosen.begin(), chosen.end()), chosen.end());
   // Pass 3: decode and undistort the chosen frames (same camera matrix, zero distortion).
-  const cv::Mat K = (cv::Mat_<double>(3, 3) << calibration.left.K(0, 0), calibration.left.K(0, 1), calibration.left.K(0, 2),
-                     calibration.left.K(1, 0), calibration.left.K(1, 1), calibration.left.K(1, 2), 0, 0, 1);
-  cv::Mat D(1, static_cast<int>(calibration.left.distortion.size()), CV_64F);
-  for (int i = 0; i < D.cols; ++i) D.at<double>(0, i) = calibration.left.distortion[i];
+  const cv::Mat K = io::CameraMatrix(calibration.left), D = io::DistortionRow(calibration.left);
   cv::Mat KR, DR;
   if (layout != StereoLayout::kMono) {
     if (!calibration.is_stereo()) throw base::InputError("a stereo video needs a stereo calibration (camera_matrix_right, R, T)");
-    const auto& r = *calibration.right;
-    KR = (cv::Mat_<double>(3, 3) << r.K(0, 0), r.K(0, 1), r.K(0, 2), r.K(1, 0), r.K(1, 1), r.K(1, 2), 0, 0, 1);
-    DR = cv::Mat(1, static_cast<int>(r.distortion.size()), CV_64F);
-    for (int i = 0; i < DR.cols; ++i) DR.at<double>(0, i) = r.distortion[i];
+    KR = io::CameraMatrix(*calibration.right);
+    DR = io::DistortionRow(*calibration.right);
   }
   std::vector<Keyframe> out;
   for (std::size_t c = 0; c < chosen.size(); ++c) {

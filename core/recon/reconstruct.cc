@@ -223,6 +223,18 @@ std::vector<int> WriteKeyframeImages(const std::vector<Keyframe>& keyframes, con
   return frames;
 }
 
+// The files reconstruct committed into the case (keyframes/ and cloud/), case-relative, sorted.
+std::vector<std::string> CommittedOutputs(const fs::path& case_dir) {
+  std::vector<std::string> out;
+  for (const char* dir : {"keyframes", "cloud"}) {
+    for (const auto& e : fs::recursive_directory_iterator(case_dir / dir)) {
+      if (e.is_regular_file() && e.path().filename().string()[0] != '.') out.push_back(fs::relative(e.path(), case_dir).generic_string());
+    }
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
 // --poses direct: the odometry rides on the keyframe selection's pass over every frame; the
 // keyframes take their poses from it, the dense cloud is their stereo depth in mm.
 ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseManifest& m, const io::Calibration& calibration,
@@ -298,12 +310,7 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
   io::WritePointCloud(cloud_dir / "dense.ply", dense.cloud);
   progress.ThrowIfCancelled();
   tx.Commit();
-  for (const char* dir : {"keyframes", "cloud"}) {
-    for (const auto& e : fs::recursive_directory_iterator(case_dir / dir)) {
-      if (e.is_regular_file() && e.path().filename().string()[0] != '.') result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
-    }
-  }
-  std::sort(result.outputs.begin(), result.outputs.end());
+  result.outputs = CommittedOutputs(case_dir);
   mt["keyframes_asked"] = kopt.intervals;
   mt["keyframes_chosen"] = static_cast<int>(keyframes.size());
   mt["keyframes_posed"] = static_cast<int>(poses.camera_from_world.size());
@@ -455,12 +462,7 @@ ReconstructResult RunReconstruct(const fs::path& case_dir, const ReconstructOpti
   io::WritePointCloud(cloud_dir / "dense.ply", dense.cloud);
   progress.ThrowIfCancelled();
   tx->Commit();
-  for (const char* dir : {"keyframes", "cloud"}) {
-    for (const auto& e : fs::recursive_directory_iterator(case_dir / dir)) {
-      if (e.is_regular_file() && e.path().filename().string()[0] != '.') result.outputs.push_back(fs::relative(e.path(), case_dir).generic_string());
-    }
-  }
-  std::sort(result.outputs.begin(), result.outputs.end());
+  result.outputs = CommittedOutputs(case_dir);
   auto& mt = result.metrics;
   mt["keyframes_asked"] = kopt.intervals;
   mt["keyframes_chosen"] = static_cast<int>(keyframes.size());

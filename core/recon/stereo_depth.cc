@@ -33,13 +33,6 @@ cv::Mat ToCv(const Eigen::MatrixXd& m) {
   return out;
 }
 
-cv::Mat DistortionRow(const Eigen::VectorXd& d) {
-  if (d.size() == 0) return cv::Mat::zeros(1, 5, CV_64F);
-  cv::Mat out(1, static_cast<int>(d.size()), CV_64F);
-  for (int i = 0; i < d.size(); ++i) out.at<double>(0, i) = d[i];
-  return out;
-}
-
 // The calibration of one eye brought to the raw image size (a common scale of both axes).
 io::CameraIntrinsics AtSize(const io::CameraIntrinsics& cam, cv::Size raw, const char* eye) {
   if (cam.width == raw.width && cam.height == raw.height) return cam;
@@ -113,7 +106,7 @@ StereoRectifier::StereoRectifier(const io::Calibration& calibration, cv::Size ra
   cv::Mat R1, R2, P1, P2, Q;
   const Eigen::Matrix3d& Rlr = calibration.stereo->right_from_left_R;
   const Eigen::Vector3d& t = calibration.stereo->right_from_left_t;
-  cv::stereoRectify(ToCv(S * L.K), DistortionRow(L.distortion), ToCv(S * R.K), DistortionRow(R.distortion), square,
+  cv::stereoRectify(ToCv(S * L.K), io::DistortionRow(L), ToCv(S * R.K), io::DistortionRow(R), square,
                     ToCv(Rlr), ToCv(t), R1, R2, P1, P2, Q, cv::CALIB_ZERO_DISPARITY, -1.0, square);
   // OpenCV's default view crops to the pixels both eyes share, which for convergent eyes with
   // differing principal points cuts off a side of the left image. Move and widen the rectified
@@ -127,7 +120,7 @@ StereoRectifier::StereoRectifier(const io::Calibration& calibration, cv::Size ra
                                    cv::Point2f(raw_size.width - 1.0f, fy)});
     }
     for (auto& b : border) b.y *= static_cast<float>(a);  // into the square-pixel space
-    cv::undistortPoints(border, moved, ToCv(S * L.K), DistortionRow(L.distortion), R1, P1.colRange(0, 3));
+    cv::undistortPoints(border, moved, ToCv(S * L.K), io::DistortionRow(L), R1, P1.colRange(0, 3));
     cv::Rect2f box = cv::boundingRect(moved);
     const float max_w = 1.5f * square.width, max_h = 1.5f * square.height;
     if (box.width > max_w) box = cv::Rect2f(box.x + (box.width - max_w) / 2, box.y, max_w, box.height);
@@ -164,25 +157,24 @@ StereoRectifier::StereoRectifier(const io::Calibration& calibration, cv::Size ra
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) left_from_rect_(r, c) = R1.at<double>(c, r);
   const cv::Mat P1k = P1.colRange(0, 3), P2k = P2.colRange(0, 3);
-  K_[0] = ToCv(L.K);
-  K_[1] = ToCv(R.K);
-  D_[0] = DistortionRow(L.distortion);
-  D_[1] = DistortionRow(R.distortion);
+  K_[0] = io::CameraMatrix(L);
+  K_[1] = io::CameraMatrix(R);
+  D_[0] = io::DistortionRow(L);
+  D_[1] = io::DistortionRow(R);
   R_[0] = R1;
   R_[1] = R2;
   P_[0] = P1k.clone();
   P_[1] = P2k.clone();
   cv::Mat lx, ly, rx, ry;
-  cv::initUndistortRectifyMap(ToCv(L.K), DistortionRow(L.distortion), R1, P1k, rect_size_, CV_32FC1, lx, ly);
-  cv::initUndistortRectifyMap(ToCv(R.K), DistortionRow(R.distortion), R2, P2k, rect_size_, CV_32FC1, rx, ry);
+  cv::initUndistortRectifyMap(K_[0], D_[0], R1, P1k, rect_size_, CV_32FC1, lx, ly);
+  cv::initUndistortRectifyMap(K_[1], D_[1], R2, P2k, rect_size_, CV_32FC1, rx, ry);
   cv::convertMaps(lx, ly, map_lx_, map_ly_, CV_16SC2);
   cv::convertMaps(rx, ry, map_rx_, map_ry_, CV_16SC2);
   // Every raw left pixel's place in the rectified image.
-  std::vector<cv::Point2f> raw(static_cast<std::size_t>(raw_size.area())), rect;
+  std::vector<cv::Point2f> raw(static_cast<std::size_t>(raw_size.area()));
   for (int y = 0; y < raw_size.height; ++y)
     for (int x = 0; x < raw_size.width; ++x) raw[static_cast<std::size_t>(y) * raw_size.width + x] = cv::Point2f(x, y);
-  cv::undistortPoints(raw, rect, ToCv(L.K), DistortionRow(L.distortion), R1, P1k,
-                      cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 1e-6));
+  const std::vector<cv::Point2f> rect = RectifyPoints(raw, false);
   raw_to_rect_ = cv::Mat(raw_size, CV_32FC2);
   std::copy(rect.begin(), rect.end(), raw_to_rect_.ptr<cv::Point2f>(0));
 }
@@ -693,7 +685,7 @@ StereoDepthResult ComputeStereoDepth(const cv::Mat& left, const cv::Mat& right, 
   cv::Mat rl, rr, rl_bgr, region, hl, hr;
   rig.RectifyLeft(gl, &rl);
   rig.RectifyRight(gr, &rr);
-  rig.RectifyLeft(left_bgr, &rl_bgr);
+  if (o.refine) rig.RectifyLeft(left_bgr, &rl_bgr);  // the superpixels' colour image
   const cv::Mat all(left.size(), CV_8U, cv::Scalar(255));
   rig.RectifyLeft(mask.empty() ? all : mask, &region, true);
   cv::Mat source;  // rectified pixels that have a raw pixel behind them

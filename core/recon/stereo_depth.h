@@ -45,8 +45,8 @@ struct StereoDepthOptions {
                                       // bits encode sensor noise, and the match is left to refinement
   // The rows of a real rig's rectified pair disagree by a fraction of a pixel (calibration drift;
   // 0.26 px median, up to 0.8 px, on the UCL laparoscope's board frame), which on near-horizontal
-  // edges becomes pixels of disparity error. Measured per pair from ORB matches (an affine
-  // dy = a + b·x + c·y) and removed from the right image before matching.
+  // edges becomes pixels of disparity error. Measured per pair from corners tracked by
+  // Lucas–Kanade (an affine dy = a + b·x + c·y) and removed from the right image before matching.
   bool correct_rows = true;
   double max_row_offset_px = 3.0;     // matches further off the row are not the rig's drift
   // SGBM (OpenCV's documented penalties P1 = 8·cn·b², P2 = 32·cn·b²).
@@ -143,7 +143,7 @@ inline std::uint64_t CensusBits(const cv::Mat& census, int y, int x) {
 cv::Mat MatchCensus(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min, int d_max, const cv::Rect& roi,
                     const StereoDepthOptions& options);
 // The rows' residual misalignment of a rectified pair (left y − right y ≈ a + b·x + c·y) from
-// ORB matches within max_row_offset_px of the row and inside [d_min, d_max]; zero when fewer
+// corners tracked left → right → left within max_row_offset_px of the row and inside [d_min, d_max]; zero when fewer
 // than 30 matches agree. `matches` receives the inlier count.
 Eigen::Vector3d EstimateRowOffset(const cv::Mat& left_rect, const cv::Mat& right_rect, int d_min, int d_max,
                                   const StereoDepthOptions& options, int* matches);

@@ -20,6 +20,7 @@
 #include "core/geometry/rasterizer.h"
 #include "core/geometry/surface_repair.h"
 #include "core/guide/overlay.h"
+#include "core/io/image_io.h"
 #include "core/io/annotations.h"
 #include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
@@ -413,9 +414,7 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
     char name[48];
     std::snprintf(name, sizeof(name), "check_%06d.png", frame);
     const cv::Mat img = CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, CheckLayers(), support);
-    std::vector<unsigned char> png;
-    cv::imencode(".png", img, png);
-    base::WriteFileAtomic(stage / name, std::string(png.begin(), png.end()));
+    io::WriteImageAtomic(stage / name, img);
   }
 }
 

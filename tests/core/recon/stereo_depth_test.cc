@@ -188,6 +188,55 @@ TEST(StereoDepth, RefinementFillsHolesFromTheirSuperpixelsPlane) {
   EXPECT_LT(worst, 0.1);  // px: holes and outliers replaced by the plane, smoothing keeps it
 }
 
+// The least-squares plane n·x = c through `points`, and the median distance of the points to it.
+struct Plane {
+  Eigen::Vector3d n = Eigen::Vector3d::UnitZ();
+  double c = 0.0, flatness = 0.0;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+};
+Plane FitPlane(const std::vector<Eigen::Vector3d>& points) {
+  Plane p;
+  for (const auto& q : points) p.mean += q / static_cast<double>(points.size());
+  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+  for (const auto& q : points) C += (q - p.mean) * (q - p.mean).transpose();
+  p.n = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(C).eigenvectors().col(0);
+  p.c = p.n.dot(p.mean);
+  std::vector<double> d;
+  for (const auto& q : points) d.push_back(std::abs(p.n.dot(q) - p.c));
+  std::sort(d.begin(), d.end());
+  p.flatness = d[d.size() / 2];
+  return p;
+}
+
+// The convex hull of `pixels` filled, as a mask of `size`.
+template <typename Point>
+cv::Mat HullMask(cv::Size size, const std::vector<Point>& pixels) {
+  std::vector<cv::Point> pts, hull;
+  for (const auto& p : pixels) pts.emplace_back(static_cast<int>(std::lround(p.x)), static_cast<int>(std::lround(p.y)));
+  cv::convexHull(pts, hull);
+  cv::Mat mask = cv::Mat::zeros(size, CV_8U);
+  cv::fillConvexPoly(mask, hull, cv::Scalar(255));
+  return mask;
+}
+
+// The refined census (`o` as given) and plain SGBM on one pair, against a plane.
+struct AgainstPlane {
+  Errors refined, sgbm;
+  StereoDepthResult refined_result;
+};
+AgainstPlane CompareAgainstPlane(const cv::Mat& left, const cv::Mat& right, const io::Calibration& calibration,
+                                 const cv::Mat& mask, StereoDepthOptions o, const Plane& plane) {
+  const StereoRectifier rig(calibration, left.size(), o.height);
+  AgainstPlane a;
+  a.refined_result = ComputeStereoDepth(left, right, rig, mask, o);
+  a.refined = PlaneErrors(a.refined_result.cloud, plane.n, plane.c, a.refined_result.mask_pixels);
+  o.matcher = StereoMatcher::kSgbm;
+  o.refine = false;
+  const StereoDepthResult sgbm = ComputeStereoDepth(left, right, rig, mask, o);
+  a.sgbm = PlaneErrors(sgbm.cloud, plane.n, plane.c, sgbm.mask_pixels);
+  return a;
+}
+
 // Frame 1095 of the UCL laparoscope (undistorted pair, 140 detected corners per eye): the dense
 // depth inside the board against the plane through its triangulated corners (0.13 mm median
 // flatness). This rig's rectified rows disagree by −0.5…+0.8 px across the board, and its edges
@@ -222,41 +271,23 @@ TEST(SharedData, UclBoardFrameRefinedCensusAheadOfSgbm) {
     }
   cv::triangulatePoints(Pl, Pr, l, r, X);
   std::vector<Eigen::Vector3d> corners;
-  Eigen::Vector3d mu = Eigen::Vector3d::Zero();
   for (int i = 0; i < X.cols; ++i) {
     corners.emplace_back(X.at<double>(0, i) / X.at<double>(3, i), X.at<double>(1, i) / X.at<double>(3, i),
                          X.at<double>(2, i) / X.at<double>(3, i));
-    mu += corners.back() / X.cols;
   }
-  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-  for (const auto& q : corners) C += (q - mu) * (q - mu).transpose();
-  const Eigen::Vector3d n = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(C).eigenvectors().col(0);
-  const double c = n.dot(mu);
-  std::vector<double> flat;
-  for (const auto& q : corners) flat.push_back(std::abs(n.dot(q) - c));
-  std::sort(flat.begin(), flat.end());
-  ASSERT_LT(flat[flat.size() / 2], 0.3) << "the triangulated corners are not a plane";
-  // The region: the hull of the left corners.
-  std::vector<cv::Point> pts, hull;
-  for (const auto& p : l) pts.emplace_back(static_cast<int>(std::lround(p.x)), static_cast<int>(std::lround(p.y)));
-  cv::convexHull(pts, hull);
-  cv::Mat mask = cv::Mat::zeros(left.size(), CV_8U);
-  cv::fillConvexPoly(mask, hull, cv::Scalar(255));
+  const Plane plane = FitPlane(corners);
+  ASSERT_LT(plane.flatness, 0.3) << "the triangulated corners are not a plane";
+  const cv::Mat mask = HullMask(left.size(), l);  // the region: the hull of the left corners
   for (int height : {288, 540}) {
-    const StereoRectifier rig(calibration, left.size(), height);
     StereoDepthOptions o;
     o.height = height;
     o.z_min_mm = 80;
     o.z_max_mm = 250;
-    const StereoDepthResult refined = ComputeStereoDepth(left, right, rig, mask, o);
-    const Errors er = PlaneErrors(refined.cloud, n, c, refined.mask_pixels);
-    o.matcher = StereoMatcher::kSgbm;
-    o.refine = false;
-    const StereoDepthResult sgbm = ComputeStereoDepth(left, right, rig, mask, o);
-    const Errors es = PlaneErrors(sgbm.cloud, n, c, sgbm.mask_pixels);
-    std::cout << "[ucl board frame 1095 at " << height << " px, corner plane flat to " << flat[flat.size() / 2]
-              << " mm] census+refine " << er << " (rows corrected by " << refined.row_offset[0] << " px on "
-              << refined.row_matches << " corners) | sgbm " << es << "\n";
+    const AgainstPlane a = CompareAgainstPlane(left, right, calibration, mask, o, plane);
+    const Errors &er = a.refined, &es = a.sgbm;
+    std::cout << "[ucl board frame 1095 at " << height << " px, corner plane flat to " << plane.flatness
+              << " mm] census+refine " << er << " (rows corrected by " << a.refined_result.row_offset[0] << " px on "
+              << a.refined_result.row_matches << " corners) | sgbm " << es << "\n";
     EXPECT_LE(er.median, 1.0);  // calibration-limited (see above); the phantom holds the 0.5 mm target
     EXPECT_GE(er.valid, 0.98);
     EXPECT_LT(er.median, es.median);
@@ -286,31 +317,14 @@ TEST(SharedData, UclInterlacedPairDepthOnTheBoard) {
   const StereoRectifier rig(calibration, left.size(), 0);  // the corners at full resolution
   const auto a = rig.RectifyPoints(dl.pixels, false), b = rig.RectifyPoints(dr.pixels, true);
   std::vector<Eigen::Vector3d> corners;
-  Eigen::Vector3d mu = Eigen::Vector3d::Zero();
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    corners.push_back(rig.Point(a[i].x, a[i].y, a[i].x - b[i].x));
-    mu += corners.back() / static_cast<double>(a.size());
-  }
-  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-  for (const auto& q : corners) C += (q - mu) * (q - mu).transpose();
-  const Eigen::Vector3d n = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(C).eigenvectors().col(0);
-  const double c = n.dot(mu);
-  std::vector<cv::Point> pts, hull;
-  for (const auto& p : dl.pixels) pts.emplace_back(static_cast<int>(std::lround(p.x)), static_cast<int>(std::lround(p.y)));
-  cv::convexHull(pts, hull);
-  cv::Mat mask = cv::Mat::zeros(left.size(), CV_8U);
-  cv::fillConvexPoly(mask, hull, cv::Scalar(255));
+  for (std::size_t i = 0; i < a.size(); ++i) corners.push_back(rig.Point(a[i].x, a[i].y, a[i].x - b[i].x));
+  const Plane plane = FitPlane(corners);
   StereoDepthOptions o;
   o.z_min_mm = 50;  // at the default 288 px: at the full 540 the census windows fall inside single squares
   o.z_max_mm = 200;
-  const StereoRectifier rig2(calibration, left.size(), o.height);
-  const StereoDepthResult refined = ComputeStereoDepth(left, right, rig2, mask, o);
-  const Errors er = PlaneErrors(refined.cloud, n, c, refined.mask_pixels);
-  o.matcher = StereoMatcher::kSgbm;
-  o.refine = false;
-  const StereoDepthResult sgbm = ComputeStereoDepth(left, right, rig2, mask, o);
-  const Errors es = PlaneErrors(sgbm.cloud, n, c, sgbm.mask_pixels);
-  std::cout << "[ucl interlaced board, mean depth " << mu.z() << " mm] census+refine " << er << " | sgbm " << es << "\n";
+  const AgainstPlane against = CompareAgainstPlane(left, right, calibration, HullMask(left.size(), dl.pixels), o, plane);
+  const Errors &er = against.refined, &es = against.sgbm;
+  std::cout << "[ucl interlaced board, mean depth " << plane.mean.z() << " mm] census+refine " << er << " | sgbm " << es << "\n";
   EXPECT_LE(er.median, 1.0);
   EXPECT_GE(er.valid, 0.98);
   EXPECT_LT(er.median, es.median);
