@@ -3,6 +3,8 @@
 add_library(resectar_track STATIC
   hamming.cc hamming.h
   tracker.cc tracker.h
+  roi_tracker.cc roi_tracker.h
+  stereo_roi.cc stereo_roi.h
   live.cc live.h
   replay.cc
   session.cc session.h
