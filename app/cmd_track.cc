@@ -12,6 +12,12 @@ Command TrackCommand() {
       "case folder (registered)", pipeline::RunTrack);
 }
 
+Command RoiTrackCommand() {
+  return CaseCommand<track::RoiCaseOptions>(
+      "roi-track", "RAVEN (seed 001): thin-plate-spline ESM/SCV tracking of a clicked region in both eyes and its point of interest in 3D",
+      "stereo case folder", pipeline::RunRoiTrack);
+}
+
 Command OverlayCommand() {
   return CaseCommand<track::OverlayCaseOptions>(
       "overlay", "AR overlay video and PNG frames of the tracked video, with Tool Access Visualisation rings",

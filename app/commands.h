@@ -29,10 +29,11 @@ Command ReplayCommand();
 Command CalibrateCommand();
 Command HandEyeCommand();
 Command StereoCommand();
+Command RoiTrackCommand();
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
-          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), HandEyeCommand(), StereoCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
+          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), HandEyeCommand(), StereoCommand(), RoiTrackCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
           DemoCommand(),     GuiCommand()};
 }
 

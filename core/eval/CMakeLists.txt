@@ -6,4 +6,4 @@ add_library(resectar_eval STATIC
   surgeon.cc surgeon.h
 )
 target_link_libraries(resectar_eval PUBLIC resectar_base resectar_geometry resectar_io resectar_recon resectar_reg resectar_track resectar_guide
-  PRIVATE opencv_imgproc opencv_imgcodecs)
+  PRIVATE opencv_imgproc opencv_imgcodecs opencv_calib3d)

@@ -15,6 +15,7 @@
 
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
@@ -38,6 +39,7 @@
 #include "core/guide/overlay.h"
 #include "core/io/ports.h"
 #include "core/track/live.h"
+#include "core/track/roi_case.h"
 
 namespace resectar::eval {
 
@@ -601,6 +603,54 @@ namespace {
 // A CalculiX truth (issue 11) is plausible: |J − 1| p95 ≤ 0.05 (nearly incompressible tissue),
 // the solver's relative residual ≤ 1 %, the largest surface displacement within [3, 25] mm
 // (a push too small to matter, or more than tissue takes). Its figures become truth_* metrics.
+// roi-track's point of interest (issue 19 item 3) against the truth: the organ's surface point
+// under the clicked pixel in the reference frame (the ray through the undistorted pixel, first
+// hit on the true intra-operative organ), carried into every later frame by the true live
+// camera poses (the tissue of a phantom's live video is still; the camera moves).
+void EvaluateRoiTrack(const fs::path& case_dir, const io::Calibration& calibration, const geometry::TriMesh& organ,
+                      const std::vector<Eigen::Isometry3d>& live, EvaluateResult* r) {
+  const fs::path meta_path = case_dir / "roi" / "roi.json";
+  const fs::path csv = case_dir / "roi" / "track.csv";
+  if (!fs::exists(meta_path) || !fs::exists(csv)) return;
+  const json meta = ReadTruthJson(meta_path);
+  int frame = 0;
+  Eigen::Vector2d px;
+  try {
+    frame = meta.at("frame").get<int>();
+    px = Eigen::Vector2d(meta.at("point_px").at(0).get<double>(), meta.at("point_px").at(1).get<double>());
+  } catch (const json::exception& e) {
+    throw base::FormatError(meta_path.string(), std::string("field frame or point_px: ") + e.what());
+  }
+  r->inputs.push_back("roi/roi.json");
+  r->inputs.push_back("roi/track.csv");
+  if (frame < 0 || frame >= static_cast<int>(live.size())) {
+    r->problems.push_back("roi/roi.json: frame " + std::to_string(frame) + " has no true live pose");
+    return;
+  }
+  std::vector<cv::Point2d> in{{px.x(), px.y()}}, out;
+  cv::undistortPoints(in, out, io::CameraMatrix(calibration.left), io::DistortionRow(calibration.left));
+  const Eigen::Isometry3d scene_from_camera = live[frame].inverse();
+  Eigen::Vector3d hit;
+  if (!geometry::FirstHit(organ, scene_from_camera.translation(), scene_from_camera * Eigen::Vector3d(out[0].x, out[0].y, 1.0),
+                          &hit)) {
+    r->problems.push_back("roi/roi.json: the point of interest is not on the organ (no truth to compare with)");
+    return;
+  }
+  std::vector<double> errors, depth;
+  int rows = 0;
+  for (const track::RoiTrackRow& row : track::ReadRoiTrack(csv)) {
+    ++rows;
+    if (!row.poi_valid || row.frame < 0 || row.frame >= static_cast<int>(live.size())) continue;
+    const Eigen::Vector3d truth = live[row.frame] * hit;
+    errors.push_back((row.poi_mm - truth).norm());
+    depth.push_back(std::abs(row.poi_mm.z() - truth.z()));
+  }
+  r->metrics["roi_poi_error_mm"] = base::Distribution(errors);
+  r->metrics["roi_poi_depth_error_mm"] = base::Distribution(depth);
+  r->metrics["roi_poi_frames"] = static_cast<int>(errors.size());
+  r->metrics["roi_frames"] = rows;
+}
+
 void CheckFemTruth(const json& truth, const fs::path& truth_path, EvaluateResult* r) {
   if (!truth.is_object() || !truth.contains("deformation") || truth["deformation"].value("model", std::string()) != "fem") return;
   InTruthFile(truth_path, [&] {
@@ -697,6 +747,10 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
       times[row.frame] = row.time_s;
     }
     EvaluateReconstruction(case_dir, calibration.left.K, keyframes, truth("exploration"), times, organ_query, &r);
+  }
+
+  if (calibration.is_stereo() && fs::exists(case_dir / "roi" / "track.csv")) {
+    EvaluateRoiTrack(case_dir, calibration, organ, truth("live"), &r);
   }
 
   // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ

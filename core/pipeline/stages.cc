@@ -107,6 +107,15 @@ StageResult RunTrack(const fs::path& case_dir, const track::TrackCaseOptions& op
   });
 }
 
+StageResult RunRoiTrack(const fs::path& case_dir, const track::RoiCaseOptions& options, const ProgressCallback& progress,
+                        const CancellationToken& cancel) {
+  return RunDeclaredStage({"roi-track", {}, {}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    StageOutcome out = FromResult(track::RunRoiTrack(c.dir, options, p));
+    out.summary = {"track " + (c.dir / "roi" / "track.csv").string(), "grid video and motion plot in " + (c.dir / "roi").string()};
+    return out;
+  });
+}
+
 StageResult RunOverlay(const fs::path& case_dir, const track::OverlayCaseOptions& options,
                        const ProgressCallback& progress, const CancellationToken& cancel) {
   return RunDeclaredStage({"overlay", {},

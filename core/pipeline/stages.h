@@ -20,6 +20,7 @@
 #include "core/recon/reconstruct.h"
 #include "core/reg/register_case.h"
 #include "core/track/live.h"
+#include "core/track/roi_case.h"
 
 namespace resectar::pipeline {
 
@@ -46,6 +47,10 @@ StageResult RunAnnotate(const fs::path& case_dir, const AnnotateOptions& options
                         const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 
 StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions& options,
+                        const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
+// roi-track (issue 19 item 3): a clicked region tracked in both eyes of a stereo case's live
+// video, its point of interest triangulated (track/roi_case.h).
+StageResult RunRoiTrack(const fs::path& case_dir, const track::RoiCaseOptions& options,
                         const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 StageResult RunTrack(const fs::path& case_dir, const track::TrackCaseOptions& options,
                      const ProgressCallback& progress = {}, const CancellationToken& cancel = {});

@@ -5,6 +5,7 @@ add_library(resectar_track STATIC
   tracker.cc tracker.h
   roi_tracker.cc roi_tracker.h
   stereo_roi.cc stereo_roi.h
+  roi_case.cc roi_case.h
   live.cc live.h
   replay.cc
   session.cc session.h

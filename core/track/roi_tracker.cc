@@ -285,6 +285,18 @@ struct RoiTracker::Impl {
     // A slight blur before sampling: bilinear interpolation smooths by an amount that changes with
     // the sub-pixel phase, which the template (sampled on whole pixels) does not share.
     if (options.presmooth > 0.0) cv::GaussianBlur(f, f, cv::Size(), options.presmooth);
+    if (options.shading_sigma > 0.0) {
+      // The scope's light moves with the camera, so the shading across the region changes with
+      // every move, which no global grey-level map (SCV) absorbs: the large-scale brightness is
+      // divided out, leaving the tissue's texture at a common mean of 128.
+      // (Two box filters of the same variance as the Gaussian: O(1) per pixel whatever σ.)
+      cv::Mat low;
+      const int w = 2 * static_cast<int>(std::lround(0.5 * std::sqrt(6.0 * options.shading_sigma * options.shading_sigma + 1.0))) + 1;
+      cv::blur(f, low, cv::Size(w, w), cv::Point(-1, -1), cv::BORDER_REFLECT);
+      cv::blur(low, low, cv::Size(w, w), cv::Point(-1, -1), cv::BORDER_REFLECT);
+      cv::divide(f, low + 1.0f, f, 128.0);
+      cv::min(f, 255.0f, f);  // keeps clear of the saturation test
+    }
     std::vector<cv::Mat> grey;
     cv::buildPyramid(f, grey, static_cast<int>(levels.size()) - 1);
     for (const cv::Mat& lv : grey) {
@@ -704,5 +716,6 @@ const ThinPlateSpline& RoiTracker::spline() const { return impl_->spline; }
 const Eigen::MatrixX2d& RoiTracker::h() const { return impl_->h; }
 const Eigen::MatrixX2d& RoiTracker::h_ref() const { return impl_->h_ref; }
 const RoiTrackerOptions& RoiTracker::options() const { return impl_->options; }
+double RoiTracker::texture() const { return impl_->levels.front().t_std; }
 
 }  // namespace resectar::track

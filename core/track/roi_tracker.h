@@ -95,6 +95,11 @@ struct RoiTrackerOptions {
   int scv_bins = 32;             // joint-histogram bins
   double bending_weight = 2e-4;  // λ, relative to the data term's stiffness (0: none)
   double huber = 1.345;          // Huber threshold in robust standard deviations (0: least squares)
+  // The brightness at this scale is divided out of both images [px] (0: off). The scope's light
+  // moves with the camera, so the shading across the region changes with every move: on the
+  // stereo phantom's live video (roi-track, evaluate) the POI error went from 0.36 / 35.8 mm
+  // (median / max) to 0.22 / 0.44 mm, the ESM no longer sliding along the shading.
+  double shading_sigma = 12.0;
   double presmooth = 0.8;        // Gaussian σ applied to both images before sampling [px]
   double saturation = 250.0;     // grey ≥ this in either image: a highlight, left out
   bool predict = true;           // constant-velocity prediction of h
@@ -146,6 +151,10 @@ class RoiTracker {
   const Eigen::MatrixX2d& h() const;       // the last estimate
   const Eigen::MatrixX2d& h_ref() const;   // the control points in the reference image
   const RoiTrackerOptions& options() const;
+  // The template's grey-level standard deviation at full resolution, after the shading
+  // normalisation: below ~8 the sensor noise is a large part of it and the region drifts or is
+  // given up early (a region on a bare highlight).
+  double texture() const;
 
  private:
   struct Impl;

@@ -32,6 +32,7 @@ bool StereoRoiOptions::Check(std::string* why) const {
   };
   if (!(alarm_non_affine > 0.0)) return fail("the deformation alarm threshold must be > 0");
   if (!(max_epipolar_px > 0.0)) return fail("the triangulation's reprojection limit must be > 0 px");
+  if (!(max_patch_strain > 0.0)) return fail("the patch strain limit must be > 0");
   if (!(z_min_mm > 0.0 && z_max_mm > z_min_mm)) return fail("the depth range must satisfy 0 < min < max");
   return true;
 }
@@ -43,6 +44,32 @@ struct StereoRoiTracker::Impl {
   cv::Mat K[2], D[2], R, T;
   std::unique_ptr<RoiTracker> eye[2];
   StereoRoiFrame reference;
+  std::vector<Eigen::Vector3d> reference_patch;  // the control points in 3D at the reference
+
+  // The control points of both eyes triangulated; false when a pair's rays miss.
+  bool Patch(const StereoRoiFrame& f, std::vector<Eigen::Vector3d>* out) const {
+    out->clear();
+    for (int i = 0; i < f.left.h.rows(); ++i) {
+      double gap = 0;
+      const Eigen::Vector3d X = Triangulate(f.left.h.row(i).transpose(), f.right.h.row(i).transpose(), &gap);
+      if (!(gap <= options.max_epipolar_px)) return false;
+      out->push_back(X);
+    }
+    return true;
+  }
+
+  double Strain(const std::vector<Eigen::Vector3d>& p) const {
+    double s = 0;
+    int n = 0;
+    for (size_t i = 0; i < p.size(); ++i)
+      for (size_t j = i + 1; j < p.size(); ++j) {
+        const double d0 = (reference_patch[i] - reference_patch[j]).norm();
+        if (d0 <= 0) continue;
+        const double e = (p[i] - p[j]).norm() / d0 - 1.0;
+        s += e * e, ++n;
+      }
+    return n ? std::sqrt(s / n) : 0.0;
+  }
 
   // Raw pixel → normalised image coordinates of one eye.
   Eigen::Vector2d Normalise(const Eigen::Vector2d& px, int e) const {
@@ -97,7 +124,16 @@ struct StereoRoiTracker::Impl {
     if (f->left.status != RoiStatus::kLost && f->right.status != RoiStatus::kLost) {
       f->poi_mm = Triangulate(f->poi_left_px, f->poi_right_px, &f->ray_gap_px);
       f->poi_valid = f->ray_gap_px <= options.max_epipolar_px && f->poi_mm.z() > 0.0;
-      f->deformation_alarm = f->non_affine > options.alarm_non_affine;
+      std::vector<Eigen::Vector3d> patch;
+      if (!reference_patch.empty()) {
+        if (Patch(*f, &patch)) {
+          f->patch_strain = Strain(patch);
+          if (f->patch_strain > options.max_patch_strain) f->poi_valid = false;
+        } else {
+          f->poi_valid = false;
+        }
+      }
+      f->deformation_alarm = f->poi_valid && f->non_affine > options.alarm_non_affine;
     }
     if (!f->poi_valid) f->poi_mm.setConstant(std::numeric_limits<double>::quiet_NaN());
   }
@@ -199,7 +235,7 @@ StereoRoiTracker::StereoRoiTracker(const io::Calibration& calibration, const cv:
   m.reference.left.converged = true;
   m.reference.right = rf;
   m.Finish(&m.reference);
-  if (!m.reference.poi_valid) {
+  if (!m.reference.poi_valid || !m.Patch(m.reference, &m.reference_patch)) {
     std::ostringstream s;
     s << "roi-track: the point of interest's rays do not meet (reprojection " << m.reference.ray_gap_px
       << " px): is the calibration that of these images?";

@@ -31,6 +31,10 @@ struct StereoRoiOptions {
   RoiTrackerOptions eye;              // each eye's tracker (size, control points, …)
   double alarm_non_affine = 0.03;     // alarm above this non-affine RMS / region side
   double max_epipolar_px = 3.0;       // a triangulation whose rays miss by more is not used
+  // The control points triangulated from the two eyes must keep their 3D distances to within
+  // this RMS relative change of the reference's: an eye that slid along the epipolar line (which
+  // no ray gap shows) changes every depth, and so the patch's size.
+  double max_patch_strain = 0.08;
   double z_min_mm = 15.0, z_max_mm = 250.0;  // depth range of the initialisation
   bool Check(std::string* why = nullptr) const;
 };
@@ -42,6 +46,7 @@ struct StereoRoiFrame {
   Eigen::Vector2d poi_left_px = Eigen::Vector2d::Zero(), poi_right_px = Eigen::Vector2d::Zero();
   double ray_gap_px = 0.0;            // the triangulation's reprojection error (RMS over both eyes)
   double non_affine = 0.0;            // max over the eyes of non-affine RMS / region side
+  double patch_strain = 0.0;          // RMS relative change of the 3D control points' distances
   bool deformation_alarm = false;
   double ms = 0.0;                    // both eyes and the triangulation
 };

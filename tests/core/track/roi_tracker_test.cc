@@ -192,7 +192,10 @@ TEST(RoiTracker, ConvergenceBasinUnderControlPointPerturbation) {
   Deformation fb = f;
   fb.bump = {3.0, -2.5};
   const cv::Mat cur = Deform(ref, f), curb = Deform(ref, fb);
+  // The ESM core: no shading normalisation (its effect is measured on the sequences below and
+  // on the stereo phantom's live video).
   RoiTrackerOptions small, big;
+  small.shading_sigma = big.shading_sigma = 0.0;
   big.size = 168;
   big.control_points = 16;
   std::printf("σ [px] | 80 px, 4 cp, affine: converged, median region RMS | 168 px, 16 cp, bump\n");
@@ -221,7 +224,8 @@ TEST(RoiTracker, ScvHoldsUnderGainAndGammaWhereSsdFails) {
   int scv_total = 0, ssd_total = 0, trials_total = 0;
   for (auto [gain, gamma] : {std::pair{1.0, 1.0}, {1.3, 1.0}, {0.7, 1.0}, {1.0, 0.7}, {1.2, 1.4}}) {
     const cv::Mat cur = Deform(ref, f, gain, gamma);
-    RoiTrackerOptions rscv, scv, ssd;
+    RoiTrackerOptions rscv, scv, ssd;  // the similarities alone: the shading normalisation off
+    rscv.shading_sigma = scv.shading_sigma = ssd.shading_sigma = 0.0;
     rscv.similarity = RoiTrackerOptions::Similarity::kReverseScv;
     ssd.similarity = RoiTrackerOptions::Similarity::kSsd;
     const Basin a = RunBasin(ref, cur, f, {330, 190}, rscv, 3.0, 15, 9);
@@ -244,11 +248,12 @@ struct SequenceResult {
 
 // 60 frames of affine motion (up to 6 px per frame) with lighting drift, an instrument shaft
 // across a third of the region in frames 20–25 and a blackout in 38–41.
-SequenceResult RunSequence(RoiTrackerOptions::Similarity similarity) {
+SequenceResult RunSequence(RoiTrackerOptions::Similarity similarity, double shading_sigma) {
   const cv::Mat ref = Texture(640, 360, 13);
   const Eigen::Vector2d center(320, 180);
   RoiTrackerOptions o;
   o.similarity = similarity;
+  o.shading_sigma = shading_sigma;
   RoiTracker tracker(ref, center, o);
   SequenceResult res;
   for (int k = 1; k <= 60; ++k) {
@@ -284,18 +289,21 @@ SequenceResult RunSequence(RoiTrackerOptions::Similarity similarity) {
 
 TEST(RoiTracker, TracksASequenceThroughAnOcclusionAndABlackout) {
   using S = RoiTrackerOptions::Similarity;
-  for (S sim : {S::kReverseScv, S::kScv, S::kSsd}) {
-    const SequenceResult r = RunSequence(sim);
-    std::printf("%-11s: %d tracked, %d recovered of 56 visible frames, %d/6 lost under the instrument, "
-                "%d/4 blackout frames lost, worst %.3f px\n",
-                ToString(sim), r.tracked, r.recovered, r.lost_in_occlusion, r.lost_in_blackout, r.worst);
-    EXPECT_EQ(r.lost_in_blackout, 4) << "a black frame must not count as tracked";
-    if (sim != S::kSsd) {  // SSD loses the region to the lighting drift alone
+  const double kDefaultShading = RoiTrackerOptions().shading_sigma;
+  for (double shading : {kDefaultShading, 0.0}) {
+    for (S sim : {S::kReverseScv, S::kScv, S::kSsd}) {
+      const SequenceResult r = RunSequence(sim, shading);
+      std::printf("%-11s shading σ %4.1f: %d tracked, %d recovered of 56 visible frames, %d/6 lost under the instrument, "
+                  "%d/4 blackout frames lost, worst %.3f px\n",
+                  ToString(sim), shading, r.tracked, r.recovered, r.lost_in_occlusion, r.lost_in_blackout, r.worst);
+      EXPECT_EQ(r.lost_in_blackout, 4) << "a black frame must not count as tracked";
+      if (sim == S::kSsd) continue;  // SSD without the normalisation loses the region to the lighting drift
       EXPECT_NE(r.after_blackout, RoiStatus::kLost) << "the first frame after the blackout is found again";
-    }
-    if (sim == S::kReverseScv) {
-      EXPECT_GE(r.tracked + r.recovered, 55) << "the default holds under the instrument";
+      if (sim != S::kReverseScv) continue;
       EXPECT_LT(r.worst, 1.0) << "a frame reported tracked is where the truth is";
+      // The default (shading divided out) gives the frames under the instrument up as lost and
+      // finds the region again after it; without the normalisation the reverse SCV holds through.
+      EXPECT_GE(r.tracked + r.recovered, shading > 0 ? 50 : 55);
     }
   }
 }
