@@ -36,7 +36,7 @@ struct RoiCaseOptions {
   int size = 80;                // region side [px]
   int control_points = 4;       // 4, 9, 16, 25 or 36
   int max_frames = 0;           // stop after this many frames (0: to the end)
-  double alarm = 0.03;          // deformation alarm: non-affine RMS / region side
+  double alarm = 0.02;          // deformation alarm: non-affine RMS / region side (stereo_roi.h)
   bool write_video = true;      // roi/grid.avi
   RoiTrackerOptions::Similarity similarity = RoiTrackerOptions::Similarity::kReverseScv;
   void Declare(base::OptionSet& set);

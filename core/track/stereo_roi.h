@@ -29,7 +29,12 @@ namespace resectar::track {
 
 struct StereoRoiOptions {
   RoiTrackerOptions eye;              // each eye's tracker (size, control points, …)
-  double alarm_non_affine = 0.03;     // alarm above this non-affine RMS / region side
+  // Alarm above this non-affine RMS / region side. Measured: rigid camera motion over the stereo
+  // phantom's organ (perspective alone) reaches 0.013 (4 control points) and 0.011 (9); a 10 px
+  // bump under an 80 px region gives 0.029 with 9 control points but only 0.005 with 4, whose
+  // single non-affine degree of freedom per axis a bump inside the grid hardly moves: choose 9
+  // or more control points when the alarm matters (roi_tracker_test.cc).
+  double alarm_non_affine = 0.02;
   double max_epipolar_px = 3.0;       // a triangulation whose rays miss by more is not used
   // The control points triangulated from the two eyes must keep their 3D distances to within
   // this RMS relative change of the reference's: an eye that slid along the epipolar line (which

@@ -28,9 +28,9 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" && contains help-gui "  gui" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom" \
-  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo"
+  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo" && contains help-roi-track "  roi-track"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 21 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 22 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -131,6 +131,22 @@ check phantom 0 "$resectar" phantom --out "$work/phantom" --deformation-model an
 check phantom-info 0 "$resectar" info "$work/phantom" && contains phantom-video "video.exploration"
 check reconstruct-direct-mono 1 "$resectar" reconstruct --case "$work/phantom" --poses direct \
   && contains reconstruct-direct-mono-msg "--poses direct needs a stereo exploration video"
+check roi-track-mono 1 "$resectar" roi-track --case "$work/phantom" --point 160,90 --size 48 \
+  && contains roi-track-mono-msg "roi-track needs a stereo calibration"
+# roi-track on a small stereo phantom: it runs and writes roi/; a region leaving the image, a
+# malformed point and a frame past the end are refused by name, and roi/ is left as it was.
+check phantom-stereo 0 "$resectar" phantom --out "$work/sphantom" --stereo --deformation-model analytic --width 320 --height 180 \
+  --exploration-s 2 --live-s 2 --fps 5
+check roi-track 0 "$resectar" roi-track --case "$work/sphantom" --point 140,60 --size 48 && contains roi-track-msg "frames from 0"
+if [ -s "$work/sphantom/roi/track.csv" ] && [ -s "$work/sphantom/roi/grid.avi" ] && [ -s "$work/sphantom/roi/motion.png" ] \
+  && grep -qF '"reference_poi_mm"' "$work/sphantom/roi/roi.json"; then pass=$((pass + 1)); else
+  echo "FAIL roi-track outputs missing"; fail=$((fail + 1)); fi
+cp "$work/sphantom/roi/track.csv" "$work/roi_before.csv"
+check roi-track-edge 1 "$resectar" roi-track --case "$work/sphantom" --point 5,5 && contains roi-track-edge-msg "region around it leaves the 320×180 image"
+check roi-track-point 1 "$resectar" roi-track --case "$work/sphantom" --point 5x5 && contains roi-track-point-msg "expected X,Y in pixels"
+check roi-track-frame 1 "$resectar" roi-track --case "$work/sphantom" --point 140,60 --frame 99 && contains roi-track-frame-msg "--frame 99 is past the end"
+if cmp -s "$work/roi_before.csv" "$work/sphantom/roi/track.csv"; then pass=$((pass + 1)); else
+  echo "FAIL roi-track changed roi/ on a refused run"; fail=$((fail + 1)); fi
 check phantom-again 1 "$resectar" phantom --out "$work/phantom"
 # A pre-operative file edited after `phantom` wrote it: prepare warns that it is stale.
 cp "$work/phantom/preop/tumour_01.stl" "$work/phantom/preop/tumour_01.bak"

@@ -86,6 +86,7 @@ TEST(RoiCase, TracksAClickedPointOfTheOrganInBothEyes) {
   EXPECT_LE(err["median"].get<double>(), 0.5) << "issue 19's POI target";
   EXPECT_LE(err["max"].get<double>(), 2.0) << "no frame reported triangulated may be far off (the clinical 5 mm with margin)";
   EXPECT_GE(e.metrics["roi_poi_frames"].get<int>(), e.metrics["roi_frames"].get<int>() / 3) << "tracked while in view";
+  EXPECT_EQ(r.metrics["alarm_frames"].get<int>(), 0) << "the phantom's tissue is still in the live video: no deformation alarm";
 
   // A region that leaves the image, and a mono case: refused, roi/ untouched.
   const fs::file_time_type before = fs::last_write_time(dir / "roi" / "track.csv");

@@ -3,6 +3,7 @@
 // perturbed by σ = 1–10 px, gain/gamma changes with SCV against plain SSD, a region tracked
 // through a sequence with an instrument crossing it and a blackout.
 #include "core/track/roi_tracker.h"
+#include "core/track/stereo_roi.h"
 
 #include <cmath>
 #include <algorithm>
@@ -304,6 +305,43 @@ TEST(RoiTracker, TracksASequenceThroughAnOcclusionAndABlackout) {
       // The default (shading divided out) gives the frames under the instrument up as lost and
       // finds the region again after it; without the normalisation the reverse SCV holds through.
       EXPECT_GE(r.tracked + r.recovered, shading > 0 ? 50 : 55);
+    }
+  }
+}
+
+double StereoAlarmDefault() { return StereoRoiOptions().alarm_non_affine; }
+
+// The deformation alarm's measure: the warp's non-affine part (NonAffineRms of the control
+// points / region side) stays near zero under affine motion and grows with a bump under the
+// region. With 9 control points (the centre one sees the bump); with 4 corner-ish ones a bump
+// inside the grid has no non-affine degree of freedom to show in (reported, not asserted).
+TEST(RoiTracker, NonAffinePartGrowsWithDeformationOnly) {
+  const cv::Mat ref = Texture(640, 360, 14);
+  const Eigen::Vector2d center(320, 180);
+  for (int cps : {9, 4}) {
+    RoiTrackerOptions o;
+    o.control_points = cps;
+    RoiTracker tracker(ref, center, o);
+    double affine_max = 0, bump_at_10 = 0;
+    for (int k = 1; k <= 30; ++k) {
+      Deformation f;
+      f.tx = 0.4 * k, f.ty = -0.2 * k, f.a11 = 1 + 0.002 * k, f.a12 = 0.001 * k;
+      f.bump_center = center, f.bump_sigma = 25;
+      const bool bending = k > 15;
+      // Up to 10 px under the centre: some 1.5 mm at 80 mm, the ring error the guidance allows.
+      if (bending) f.bump = Eigen::Vector2d(0, (k - 15) * 10.0 / 15.0);
+      const RoiFrame fr = tracker.Track(Deform(ref, f, 1.0, 1.0, 1.0, k));
+      ASSERT_NE(fr.status, RoiStatus::kLost) << cps << " control points, frame " << k;
+      const double part = fr.non_affine_px / o.size;
+      if (!bending) affine_max = std::max(affine_max, part);
+      if (k == 30) bump_at_10 = part;
+    }
+    const double alarm = StereoAlarmDefault();
+    std::printf("%d control points: non-affine part under affine motion ≤ %.4f, with a 10 px bump %.4f (alarm at %.3f)\n",
+                cps, affine_max, bump_at_10, alarm);
+    if (cps == 9) {
+      EXPECT_LT(affine_max, 0.005);
+      EXPECT_GT(bump_at_10, alarm) << "the alarm must sound for a 10 px bump under an 80 px region";
     }
   }
 }
