@@ -6,18 +6,26 @@
 #include "core/track/stereo_roi.h"
 
 #include <cmath>
+#include <algorithm>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 
 #include <Eigen/Geometry>
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "core/base/error.h"
+#include "core/calib/import.h"
 #include "core/io/calibration.h"
 #include "core/phantom/stereo_scene.h"
+#include "tests/test_util.h"
 
 namespace resectar::track {
 namespace {
+
+namespace fs = std::filesystem;
 
 // The heart's displacement at time t [mm]: per axis a beat and its first harmonic, scaled to
 // the seed's peak-to-peak amplitudes.
@@ -98,6 +106,63 @@ TEST(StereoRoi, RefusesAMonoCalibrationAndARegionWithoutTexture) {
     EXPECT_NE(std::string(e.what()).find("stereo depth"), std::string::npos) << e.what();
   }
   EXPECT_THROW(StereoRoiTracker(s.calibration, s.left, s.right, {10, 10}, {}), base::InputError);
+}
+
+// Real data: the UCL laparoscope's board frame 1095. A point of interest clicked on each of nine
+// board corners spread over the board: its right-eye position (the initialisation's ESM of the
+// left template in the right image) against the corner detected in the right image, and its
+// triangulation against the corner triangulated from both detections.
+TEST(SharedData, UclBoardCornersAsPointsOfInterest) {
+  RESECTAR_REQUIRE_SHARED(dir, "ucl-stereo-lap-calib");
+  const fs::path e = dir / "frame1095_extras";
+  const io::Calibration calibration = calib::ImportCalibration({e}, {1920, 1080}).calibration;
+  const cv::Mat left = cv::imread((e / "left-1095-undistorted.png").string(), cv::IMREAD_COLOR);
+  const cv::Mat right = cv::imread((e / "right-1095-undistorted.png").string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(left.empty());
+  ASSERT_FALSE(right.empty());
+  auto read_points = [](const fs::path& p) {
+    std::vector<Eigen::Vector2d> v;
+    std::ifstream in(p);
+    for (double x, y; in >> x >> y;) v.emplace_back(x, y);
+    return v;
+  };
+  const auto l = read_points(e / "left-1095-undistorted.png.points.txt");
+  const auto r = read_points(e / "right-1095-undistorted.png.points.txt");
+  ASSERT_EQ(l.size(), 140u);
+  ASSERT_EQ(r.size(), 140u);
+  std::vector<double> px, mm, dz, dx, dy;
+  for (int row : {2, 5, 8})
+    for (int col : {3, 7, 10}) {
+      const int i = row * 14 + col;  // 14 × 10 inner corners
+      StereoRoiOptions o;
+      o.z_min_mm = 50;
+      const StereoRoiTracker t(calibration, left, right, l[i], o);
+      double gap = 0;
+      const Eigen::Vector3d truth = t.Triangulate(l[i], r[i], &gap);
+      const StereoRoiFrame& f = t.reference();
+      px.push_back((f.poi_right_px - r[i]).norm());
+      dx.push_back(f.poi_right_px.x() - r[i].x());
+      dy.push_back(f.poi_right_px.y() - r[i].y());
+      mm.push_back((f.poi_mm - truth).norm());
+      dz.push_back(std::abs(f.poi_mm.z() - truth.z()));
+    }
+  auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  std::printf("UCL board, 9 corners as points of interest: right-eye position off the detected corner median %.3f px "
+              "(max %.3f); 3D off the corners' triangulation median %.3f mm (max %.3f), depth median %.3f mm\n",
+              median(px), *std::max_element(px.begin(), px.end()), median(mm), *std::max_element(mm.begin(), mm.end()),
+              median(dz));
+  std::printf("  right-eye offset median dx %.3f px, dy %.3f px\n", median(dx), median(dy));
+  // Measured 0.53 px (0.50 of it along the rows, the same sign at every corner) and 0.70 mm: the
+  // region match and the corner detections disagree on this rig's disparity by half a pixel, as
+  // the dense matchers do (stereo_depth_test: their disparity at the corners is 0.2–0.4 px off
+  // the corners' own). The synthetic heartbeat test holds the 0.5 mm target.
+  EXPECT_LT(median(px), 0.75);
+  EXPECT_LT(*std::max_element(px.begin(), px.end()), 1.5);
+  EXPECT_LT(std::abs(median(dy)), 0.3) << "across the rows the match agrees with the detections";
+  EXPECT_LT(median(mm), 1.0);
 }
 
 }  // namespace
