@@ -14,6 +14,7 @@ add_library(resectar_ui STATIC
   reconstruct_views.cc
   register_views.cc
   replay_page.cc replay_page.h
+  roi_views.cc
   stage_page.cc stage_page.h
   step_views.h
   view3d.cc view3d.h

@@ -40,7 +40,7 @@ const std::vector<StepInfo>& Steps() {
   static const std::vector<StepInfo> steps = {{"case", "Case"},         {"prepare", "Prepare"},
                                               {"reconstruct", "Reconstruct"}, {"annotate", "Annotate"},
                                               {"ports", "Ports"},             {"register", "Register"}, {"live", "Live AR"},
-                                              {"replay", "Replay"}};
+                                              {"roi-track", "ROI track (stereo)"}, {"replay", "Replay"}};
   return steps;
 }
 
@@ -110,6 +110,9 @@ MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
             };
           });
       AddRegisterViews(sp, plot_, [this] { Refresh(); });
+    } else if (name == "roi-track") {
+      sp = MakeStagePage<track::RoiCaseOptions>("ROI track", pipeline::RunRoiTrack);
+      AddRoiViews(sp);
     } else if (name == "live") {
       live_ = new LivePage;
       live_->on_surgeon_mode = [this](bool on) { steps_->setVisible(!on); };

@@ -8,6 +8,8 @@
 //   Annotate    — Draw: the operator's tools (annotate_editor.h); Annotations: the case's
 //                 annotations drawn on their keyframes, read-only;
 //   Ports       — the case's ports: position, method, 1-σ and views of each (ports_views.cc);
+//   ROI track   — seed 001's tracked region: counts, the deformation alarm, the POI's motion plot
+//                 and the warped grid (roi_views.cc);
 //   Register    — the live convergence plot, the check images as toggled layers, the registered
 //                 organ coloured by residual_mm, the per-term figures, and Accept.
 // Each view re-reads the case after a run and when the case changes; a view whose files are
@@ -31,6 +33,8 @@ void AddPrepareViews(StagePage* page, std::function<void()> case_edited);
 void AddReconstructViews(StagePage* page);
 void AddAnnotateViews(StagePage* page);
 void AddPortsViews(StagePage* page);
+// ROI track (stereo cases): the roi-track result, the alarm, the POI's motion, the warped grid.
+void AddRoiViews(StagePage* page);
 // `accepted` is called after Accept (the window re-checks the Live AR step).
 void AddRegisterViews(StagePage* page, ConvergencePlot* plot, std::function<void()> accepted);
 

@@ -6,6 +6,7 @@
 #include "core/base/file_util.h"
 #include "core/base/report.h"
 #include "core/base/sha256.h"
+#include "core/io/calibration.h"
 #include "core/io/case_manifest.h"
 #include "core/pipeline/stage.h"
 
@@ -52,6 +53,16 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
     return "";
   }
   if (stage == "overlay") return has("tracking/poses.csv") ? "" : "no tracked poses: run track";
+  if (stage == "roi-track") {
+    if (!has(m.live_video) || !has(m.live_video_right)) return "no stereo live video (case.json video.live and video.live_right)";
+    if (!has(m.calibration)) return "no camera calibration (case.json calibration)";
+    try {
+      if (!io::ReadCalibration(case_dir / m.calibration).is_stereo()) return "a mono calibration: ROI tracking needs a stereo one";
+    } catch (const base::Error& e) {
+      return std::string("the calibration cannot be read: ") + e.what();
+    }
+    return "";
+  }
   if (stage == "evaluate") return m.ground_truth.empty() ? "the case has no ground truth (phantoms only)" : "";
   return "unknown stage '" + stage + "'";
 }

@@ -235,7 +235,14 @@ StereoRoiTracker::StereoRoiTracker(const io::Calibration& calibration, const cv:
   m.reference.left.converged = true;
   m.reference.right = rf;
   m.Finish(&m.reference);
-  if (!m.reference.poi_valid || !m.Patch(m.reference, &m.reference_patch)) {
+  if (m.reference.poi_valid && !m.Patch(m.reference, &m.reference_patch)) {
+    std::ostringstream limit;
+    limit << options.max_epipolar_px;
+    throw base::InputError("roi-track: the region's control points do not triangulate (a pair's rays miss by more than " +
+                           limit.str() + " px): the region straddles an occluding edge, or its right-eye match failed; choose a point "
+                           "inside the tissue");
+  }
+  if (!m.reference.poi_valid) {
     std::ostringstream s;
     s << "roi-track: the point of interest's rays do not meet (reprojection " << m.reference.ray_gap_px
       << " px): is the calibration that of these images?";

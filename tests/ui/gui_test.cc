@@ -215,6 +215,8 @@ class GuiTest : public QObject {
     QCOMPARE(QString::fromStdString(w.StepMissing("register")), QString("no model: run Prepare"));
     QVERIFY(!w.StepEnabled("live"));
     QVERIFY(w.StepEnabled("replay"));  // it says when the case has no session yet
+    QVERIFY(!w.StepEnabled("roi-track"));  // a mono case
+    QVERIFY(w.StepMissing("roi-track").find("stereo") != std::string::npos);
     QVERIFY(!w.ShowStep("register"));
     QVERIFY(w.ShowStep("prepare"));
     QVERIFY(!w.OpenCase(c / "preop"));  // not a case: refused, the open case stays
