@@ -36,19 +36,6 @@ void CheckImage(const cv::Mat& image) {
     throw std::invalid_argument("images must be 8-bit grey, BGR or BGRA");
 }
 
-// Bilinear sample of a CV_32F image at (x, y); false outside [0, w−1] × [0, h−1].
-inline bool Sample(const cv::Mat& img, double x, double y, float* value) {
-  if (!(x >= 0.0 && y >= 0.0 && x <= img.cols - 1.0 && y <= img.rows - 1.0)) return false;
-  int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-  if (x0 >= img.cols - 1) x0 = img.cols - 2;
-  if (y0 >= img.rows - 1) y0 = img.rows - 2;
-  const float ax = static_cast<float>(x - x0), ay = static_cast<float>(y - y0);
-  const float* r0 = img.ptr<float>(y0) + x0;
-  const float* r1 = img.ptr<float>(y0 + 1) + x0;
-  *value = (1 - ay) * ((1 - ax) * r0[0] + ax * r0[1]) + ay * ((1 - ax) * r1[0] + ax * r1[1]);
-  return true;
-}
-
 // Bilinear sample of a CV_32FC3 image (grey, ∂x, ∂y) at (x, y); false outside.
 inline bool Sample3(const cv::Mat& img, double x, double y, float out[3]) {
   if (!(x >= 0.0 && y >= 0.0 && x <= img.cols - 1.0 && y <= img.rows - 1.0)) return false;

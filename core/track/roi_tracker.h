@@ -15,6 +15,8 @@
 //   maps), so that control points over weak texture cannot fold the grid;
 // - the SCV map applied the other way round by default (the current image onto the template),
 //   which keeps an instrument crossing the region from dragging the grid (RoiTrackerOptions);
+// - the scope light's shading divided out at 12 px (with it, frames under an instrument are
+//   given up as lost rather than tracked through; RoiTrackerOptions::shading_sigma);
 // - saturated pixels (specular highlights) in either image are left out, and a Huber weight;
 // - constant-velocity prediction, and re-detection (ORB matches of the reference region, a
 //   RANSAC homography) when the normalised residual says the region is lost.
@@ -49,7 +51,7 @@ class ThinPlateSpline {
   void BasisGradient(const Eigen::Vector2d& x, Eigen::RowVectorXd* bx, Eigen::RowVectorXd* by) const;
   Eigen::Vector2d Warp(const Eigen::Vector2d& x, const Eigen::MatrixX2d& h) const;
   // The bending energy of the spline taking c to h, hxᵀ·A·hx + hyᵀ·A·hy (dimensionless; zero for
-  // any affine map). A = the n×n block of K⁻¹ (Bookstein 1989), up to the constant 8π·… of U.
+  // any affine map). A = the n×n block of K⁻¹ (Bookstein 1989), up to a constant factor.
   double BendingEnergy(const Eigen::MatrixX2d& h) const;
   const Eigen::MatrixXd& bending_matrix() const { return bending_; }
 
@@ -86,7 +88,7 @@ struct RoiTrackerOptions {
   //   kScv         the seed's SCV (eq. 2.6): the template replaced by E(I(w) | T);
   //   kReverseScv  ours: the warped current image mapped onto the template, E(T | I(w)) − T.
   // Under gain and gamma changes both SCVs hold equally (SSD fails); with an instrument across a
-  // third of the region only the reverse one holds: the occluding grey level's bin maps to the
+  // third of the region (shading normalisation off) only the reverse one holds: the occluding grey level's bin maps to the
   // mean of the template under it and its slope mutes the occluder's edges, where SCV and SSD
   // see large residuals on strong gradients and lose the region (roi_tracker_test.cc measures
   // both). Both conditional means are estimated as offsets from the identity (roi_tracker.cc).
@@ -103,7 +105,7 @@ struct RoiTrackerOptions {
   double presmooth = 0.8;        // Gaussian σ applied to both images before sampling [px]
   double saturation = 250.0;     // grey ≥ this in either image: a highlight, left out
   bool predict = true;           // constant-velocity prediction of h
-  double lost_residual = 0.5;    // normalised residual (RMS / template std) above which a frame is lost
+  double lost_residual = 0.5;    // normalised residual (RoiFrame::residual) above which a frame is lost
   double min_valid = 0.5;        // fraction of the region's pixels that must be seen and unsaturated
   bool redetect = true;          // ORB re-detection of the reference region when lost
   bool Check(std::string* why = nullptr) const;
@@ -117,7 +119,7 @@ const char* ToString(RoiStatus s);
 struct RoiFrame {
   RoiStatus status = RoiStatus::kLost;
   Eigen::MatrixX2d h;            // control points in the current image [px]
-  double residual = 0.0;         // normalised residual (RMS of I(w) − T̂ over the template's std)
+  double residual = 0.0;         // normalised residual: robust σ of I(w) − T̂ (1.4826 × median |r|) / the template's std
   double valid = 0.0;            // fraction of the region's pixels used
   int iterations = 0;            // at the finest level
   bool converged = false;        // ‖Δh‖ < tolerance at the finest level

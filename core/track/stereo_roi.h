@@ -5,9 +5,10 @@
 // two.
 //
 // Initialisation (ours; the seed matched SURF features across the eyes): the region's depth from
-// the project's stereo module (recon/stereo_depth.h, census + refinement inside the region), a
-// plane fitted to it, the left control points carried along their rays onto the plane and
-// projected into the right eye, then refined by ESM of the left template in the right image.
+// the project's stereo module (recon/stereo_depth.h, census + refinement inside the region), each
+// left control point carried along its ray to the median depth around it (the region's median
+// where it has none) and projected into the right eye, then refined by ESM of the left template
+// in the right image.
 //
 // The deformation alarm: when the warp's non-affine part (NonAffineRms of the control points
 // against the reference, in either eye) exceeds a fraction of the region's side, the tissue is
@@ -17,7 +18,9 @@
 // (distorted), as the cameras record them.
 #pragma once
 
+#include <limits>
 #include <memory>
+#include <string>
 
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
