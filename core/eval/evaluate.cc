@@ -600,9 +600,6 @@ void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
 
 namespace {
 
-// A CalculiX truth (issue 11) is plausible: |J − 1| p95 ≤ 0.05 (nearly incompressible tissue),
-// the solver's relative residual ≤ 1 %, the largest surface displacement within [3, 25] mm
-// (a push too small to matter, or more than tissue takes). Its figures become truth_* metrics.
 // roi-track's point of interest (issue 19 item 3) against the truth: the organ's surface point
 // under the clicked pixel in the reference frame (the ray through the undistorted pixel, first
 // hit on the true intra-operative organ), carried into every later frame by the true live
@@ -651,6 +648,9 @@ void EvaluateRoiTrack(const fs::path& case_dir, const io::Calibration& calibrati
   r->metrics["roi_frames"] = rows;
 }
 
+// A CalculiX truth (issue 11) is plausible: |J − 1| p95 ≤ 0.05 (nearly incompressible tissue),
+// the solver's relative residual ≤ 1 %, the largest surface displacement within [3, 25] mm
+// (a push too small to matter, or more than tissue takes). Its figures become truth_* metrics.
 void CheckFemTruth(const json& truth, const fs::path& truth_path, EvaluateResult* r) {
   if (!truth.is_object() || !truth.contains("deformation") || truth["deformation"].value("model", std::string()) != "fem") return;
   InTruthFile(truth_path, [&] {
