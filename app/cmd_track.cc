@@ -18,6 +18,13 @@ Command RoiTrackCommand() {
       "stereo case folder", pipeline::RunRoiTrack);
 }
 
+Command SafetyVolumeCommand() {
+  return CaseCommand<track::SafetyCaseOptions>(
+      "safety-volume",
+      "EnViSoRS (seed 000): a safety area tracked and reconstructed in a stereo live video, its safety volume and the tool gauge",
+      "stereo case folder", pipeline::RunSafetyVolume);
+}
+
 Command OverlayCommand() {
   return CaseCommand<track::OverlayCaseOptions>(
       "overlay", "AR overlay video and PNG frames of the tracked video, with Tool Access Visualisation rings",

@@ -30,10 +30,11 @@ Command CalibrateCommand();
 Command HandEyeCommand();
 Command StereoCommand();
 Command RoiTrackCommand();
+Command SafetyVolumeCommand();
 
 inline std::vector<Command> CommandTable() {
   return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
-          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), HandEyeCommand(), StereoCommand(), RoiTrackCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
+          RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), HandEyeCommand(), StereoCommand(), RoiTrackCommand(), SafetyVolumeCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
           DemoCommand(),     GuiCommand()};
 }
 

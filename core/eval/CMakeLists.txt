@@ -2,6 +2,7 @@
 add_library(resectar_eval STATIC
   evaluate.cc evaluate.h
   metrics.cc metrics.h
+  safety_truth.cc safety_truth.h
   study.cc study.h
   surgeon.cc surgeon.h
 )

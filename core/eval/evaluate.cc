@@ -40,6 +40,9 @@
 #include "core/io/ports.h"
 #include "core/track/live.h"
 #include "core/track/roi_case.h"
+#include "core/track/safety.h"
+#include "core/track/safety_case.h"
+#include "core/eval/safety_truth.h"
 
 namespace resectar::eval {
 
@@ -648,6 +651,163 @@ void EvaluateRoiTrack(const fs::path& case_dir, const io::Calibration& calibrati
   r->metrics["roi_frames"] = rows;
 }
 
+// The safety volume (issue 19 item 2) against the truth of its area (safety_truth.h), as seed 000
+// §3 measures it: per frame the overlap φ = |SV ∩ GT| / |SV ∪ GT| of the volume's projection with
+// the area's true visible pixels, normalised by the area frame's φ (the volume covers more than the
+// area by design); TP: the area is visible and φ reaches the threshold; FN: visible otherwise;
+// FP: the area is not visible (out of view, blacked out, under 25 % of its drawn size) but a
+// volume is shown. Precision and recall are averaged over thresholds 0, 0.01, …, 1 (the AUC of the
+// seed's curves). The carried surface's distance to the true organ and the gauge's distance
+// against the true tip-to-area distance (when ground_truth/tool_tips.csv exists) complete it.
+void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Calibration& calibration,
+                    const geometry::TriMesh& organ, const geometry::SurfaceQuery& organ_query,
+                    const std::vector<Eigen::Isometry3d>& live, EvaluateResult* r) {
+  const fs::path csv = case_dir / "safety" / "track.csv";
+  const fs::path area_path = case_dir / "safety" / "area.json";
+  const fs::path meta_path = case_dir / "safety" / "safety.json";
+  if (!fs::exists(csv) || !fs::exists(area_path) || !fs::exists(meta_path)) return;
+  const track::SafetyArea area = track::ReadSafetyArea(area_path);
+  const json meta = ReadTruthJson(meta_path);
+  const std::string shape = meta.value("shape", std::string("ellipsoid"));
+  r->inputs.push_back("safety/track.csv");
+  if (area.frame >= static_cast<int>(live.size())) {
+    r->problems.push_back("safety/area.json: frame " + std::to_string(area.frame) + " has no true live pose");
+    return;
+  }
+  const std::map<int, double> visible = fs::exists(gt / "visible_fraction.csv")
+                                            ? ReadVisibility(gt / "visible_fraction.csv", "live")
+                                            : std::map<int, double>{};
+  SafetyTruth truth(organ, calibration);
+  truth.SetArea(area.polygon, live[area.frame]);
+  if (truth.faces().empty()) {
+    r->problems.push_back("safety/area.json: the safety area is not on the organ (no truth to compare with)");
+    return;
+  }
+  const geometry::TriMesh patch = truth.Patch();
+  const geometry::SurfaceQuery patch_query(patch);
+  const cv::Size size(calibration.left.width, calibration.left.height);
+  const cv::Mat K = io::CameraMatrix(calibration.left), D = io::DistortionRow(calibration.left);
+  const int reference_pixels = cv::countNonZero(truth.Mask(live[area.frame]));
+  track::ToolTips tips;
+  if (fs::exists(gt / "tool_tips.csv")) tips = track::ReadToolTips(gt / "tool_tips.csv");
+  std::map<int, std::vector<Eigen::Vector3d>> clouds;  // reconstruction frame → points
+  auto cloud = [&](int frame) -> const std::vector<Eigen::Vector3d>& {
+    auto it = clouds.find(frame);
+    if (it != clouds.end()) return it->second;
+    char name[64];
+    std::snprintf(name, sizeof(name), "frame_%06d.ply", frame);
+    std::vector<Eigen::Vector3d> pts;
+    const fs::path p = case_dir / "safety" / "clouds" / name;
+    if (fs::exists(p)) {
+      const io::PointCloud pc = io::ReadPointCloud(p);
+      for (Eigen::Index i = 0; i < pc.points.rows(); ++i) pts.push_back(pc.points.row(i).transpose());
+    }
+    return clouds.emplace(frame, std::move(pts)).first->second;
+  };
+  struct FrameScore {
+    bool visible = false, shown = false;
+    double phi = 0.0;
+  };
+  std::vector<FrameScore> scores;
+  double phi_reference = 0.0;
+  std::vector<double> surface_error, gauge_error;
+  int rows = 0;
+  for (const track::SafetyTrackRow& row : track::ReadSafetyTrack(csv)) {
+    ++rows;
+    if (row.frame < 0 || row.frame >= static_cast<int>(live.size())) continue;
+    const Eigen::Isometry3d& T = live[row.frame];
+    FrameScore s;
+    auto vis = visible.find(row.frame);
+    const bool blackout = vis != visible.end() && vis->second <= 0.0;
+    const cv::Mat gt_mask = blackout ? cv::Mat::zeros(size, CV_8U) : truth.Mask(T);
+    const int gt_pixels = cv::countNonZero(gt_mask);
+    s.visible = gt_pixels >= 0.25 * reference_pixels && gt_pixels > 0;
+    s.shown = row.volume_frame >= 0;
+    Eigen::Isometry3d current_from_volume(row.current_from_volume);
+    if (s.shown) {
+      cv::Mat sv;
+      if (shape == "offset") {
+        std::vector<cv::Point3f> p3;
+        for (const auto& p : cloud(row.volume_frame)) {
+          const Eigen::Vector3d q = current_from_volume * p;
+          if (q.z() > 1.0) p3.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()), static_cast<float>(q.z()));
+        }
+        sv = cv::Mat::zeros(size, CV_8U);
+        if (!p3.empty()) {
+          std::vector<cv::Point2f> px;
+          cv::projectPoints(p3, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), K, D, px);
+          for (const auto& p : px)
+            if (p.x >= 0 && p.y >= 0 && p.x < size.width && p.y < size.height) cv::circle(sv, p, 3, cv::Scalar(255), cv::FILLED);
+          cv::morphologyEx(sv, sv, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(9, 9)));
+        }
+      } else {
+        sv = track::ProjectEllipsoid(row.centre, row.axes, row.radii, K, D, size);
+      }
+      if (gt_pixels > 0) {
+        cv::Mat inter, uni;
+        cv::bitwise_and(sv, gt_mask, inter);
+        cv::bitwise_or(sv, gt_mask, uni);
+        const int u = cv::countNonZero(uni);
+        s.phi = u > 0 ? static_cast<double>(cv::countNonZero(inter)) / u : 0.0;
+      }
+      // The carried surface against the true organ (every 5th frame, ≤ 300 points).
+      if (s.visible && (row.frame - area.frame) % 5 == 0) {
+        const std::vector<Eigen::Vector3d>& pts = cloud(row.volume_frame);
+        const std::size_t stride = std::max<std::size_t>(1, pts.size() / 300);
+        const Eigen::Isometry3d scene_from_volume = T.inverse() * current_from_volume;
+        for (std::size_t i = 0; i < pts.size(); i += stride) surface_error.push_back(organ_query.Distance(scene_from_volume * pts[i]));
+      }
+      // The gauge against the true distance from each tip to the area's true surface.
+      auto it = tips.find(row.frame);
+      if (it != tips.end()) {
+        for (const auto& [tool, tip] : it->second) {
+          auto measured = row.tools.find(tool);
+          if (measured == row.tools.end()) continue;
+          const double true_distance = patch_query.Distance(T.inverse() * tip);
+          if (true_distance <= 40.0) gauge_error.push_back(std::abs(measured->second.second - true_distance));
+        }
+      }
+    }
+    if (row.frame == area.frame) phi_reference = s.phi;
+    scores.push_back(s);
+  }
+  if (phi_reference <= 0.0) {
+    r->problems.push_back("safety/track.csv: the volume does not overlap the safety area in its own frame");
+    return;
+  }
+  double precision_sum = 0.0, recall_sum = 0.0;
+  constexpr int kSteps = 100;
+  for (int k = 0; k <= kSteps; ++k) {
+    const double threshold = static_cast<double>(k) / kSteps;
+    int tp = 0, fp = 0, fn = 0;
+    for (const FrameScore& s : scores) {
+      if (s.visible) {
+        (s.shown && std::min(1.0, s.phi / phi_reference) >= threshold ? tp : fn) += 1;
+      } else if (s.shown) {
+        ++fp;
+      }
+    }
+    const double w = (k == 0 || k == kSteps) ? 0.5 : 1.0;  // the trapezoid rule
+    precision_sum += w * (tp + fp > 0 ? static_cast<double>(tp) / (tp + fp) : 1.0);
+    recall_sum += w * (tp + fn > 0 ? static_cast<double>(tp) / (tp + fn) : 1.0);
+  }
+  int visible_frames = 0, shown_frames = 0, false_shown = 0;
+  for (const FrameScore& s : scores) {
+    visible_frames += s.visible;
+    shown_frames += s.shown;
+    false_shown += !s.visible && s.shown;
+  }
+  r->metrics["safety_precision"] = precision_sum / kSteps;
+  r->metrics["safety_recall"] = recall_sum / kSteps;
+  r->metrics["safety_reference_overlap"] = phi_reference;
+  r->metrics["safety_frames"] = rows;
+  r->metrics["safety_frames_visible"] = visible_frames;
+  r->metrics["safety_frames_shown"] = shown_frames;
+  r->metrics["safety_frames_shown_not_visible"] = false_shown;
+  r->metrics["safety_volume_error_mm"] = base::Distribution(surface_error);
+  if (!gauge_error.empty()) r->metrics["safety_gauge_error_mm"] = base::Distribution(gauge_error);
+}
+
 // A CalculiX truth (issue 11) is plausible: |J − 1| p95 ≤ 0.05 (nearly incompressible tissue),
 // the solver's relative residual ≤ 1 %, the largest surface displacement within [3, 25] mm
 // (a push too small to matter, or more than tissue takes). Its figures become truth_* metrics.
@@ -751,6 +911,9 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
 
   if (calibration.is_stereo() && fs::exists(case_dir / "roi" / "track.csv")) {
     EvaluateRoiTrack(case_dir, calibration, organ, truth("live"), &r);
+  }
+  if (calibration.is_stereo() && fs::exists(case_dir / "safety" / "track.csv")) {
+    EvaluateSafety(case_dir, gt, calibration, organ, organ_query, truth("live"), &r);
   }
 
   // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ

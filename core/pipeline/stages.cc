@@ -7,6 +7,10 @@
 #include "core/base/report.h"
 #include "core/base/staged_dir.h"
 #include "core/pipeline/stages.h"
+#include "core/eval/safety_truth.h"
+#include "core/io/calibration.h"
+#include "core/io/mesh_io.h"
+#include "core/io/pose_csv.h"
 
 namespace resectar::pipeline {
 
@@ -112,6 +116,47 @@ StageResult RunRoiTrack(const fs::path& case_dir, const track::RoiCaseOptions& o
   return RunDeclaredStage({"roi-track", {}, {}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
     StageOutcome out = FromResult(track::RunRoiTrack(c.dir, options, p));
     out.summary = {"track " + (c.dir / "roi" / "track.csv").string(), "grid video and motion plot in " + (c.dir / "roi").string()};
+    return out;
+  });
+}
+
+namespace {
+
+// The simulated operator's safety area on a phantom: a round tissue patch near the image centre.
+track::SafetyArea SimulatedSafetyArea(const OpenedCase& c, const track::SafetyCaseOptions& options) {
+  if (c.manifest.ground_truth.empty() || !fs::exists(c.dir / c.manifest.ground_truth / "organ.vtp"))
+    throw base::InputError((c.dir / "case.json").string() + ": --simulate needs a phantom's ground truth (ground_truth/organ.vtp)");
+  const fs::path gt = c.dir / c.manifest.ground_truth;
+  const geometry::TriMesh organ = io::ReadMesh(gt / "organ.vtp").mesh;
+  const std::vector<io::PoseRow> live = io::ReadPoseCsv(gt / "live_camera_from_scene.csv");
+  if (options.frame >= static_cast<int>(live.size()))
+    throw base::InputError("--frame " + std::to_string(options.frame) + ": the live video's truth has " +
+                           std::to_string(live.size()) + " frames");
+  eval::SafetyTruth truth(organ, io::ReadCalibration(c.dir / c.manifest.calibration));
+  track::SafetyArea area;
+  area.frame = options.frame;
+  area.polygon = truth.SimulateArea(live[options.frame].camera_from_scene, options.radius_mm);
+  if (area.polygon.size() < 3)
+    throw base::InputError("--simulate: the organ is not in view in live frame " + std::to_string(options.frame));
+  return area;
+}
+
+}  // namespace
+
+StageResult RunSafetyVolume(const fs::path& case_dir, const track::SafetyCaseOptions& options, const ProgressCallback& progress,
+                            const CancellationToken& cancel) {
+  return RunDeclaredStage({"safety-volume", {}, {}}, options, case_dir, progress, cancel, [&](const OpenedCase& c, const base::Progress& p) {
+    track::SafetyCaseOptions o = options;
+    track::SafetyArea area;
+    if (o.simulate) {
+      area = SimulatedSafetyArea(c, o);
+      const fs::path tips = c.dir / c.manifest.ground_truth / "tool_tips.csv";
+      if (o.tool_tips.empty() && !c.manifest.ground_truth.empty() && fs::exists(tips)) o.tool_tips = tips.string();
+    } else {
+      area = track::ReadSafetyArea(o.area);
+    }
+    StageOutcome out = FromResult(track::RunSafetyVolume(c.dir, area, o, p));
+    out.summary = {"track " + (c.dir / "safety" / "track.csv").string(), "overlay video " + (c.dir / "safety" / "overlay.avi").string()};
     return out;
   });
 }

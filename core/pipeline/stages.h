@@ -21,6 +21,7 @@
 #include "core/reg/register_case.h"
 #include "core/track/live.h"
 #include "core/track/roi_case.h"
+#include "core/track/safety_case.h"
 
 namespace resectar::pipeline {
 
@@ -52,6 +53,12 @@ StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions
 // video, its point of interest triangulated (track/roi_case.h).
 StageResult RunRoiTrack(const fs::path& case_dir, const track::RoiCaseOptions& options,
                         const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
+// safety-volume (issue 19 item 2): the EnViSoRS safety area tracked, reconstructed and its
+// volume and gauge computed over a stereo case's live video (track/safety_case.h). With
+// --simulate the area is a phantom's true tissue patch near the image centre of --frame
+// (eval/safety_truth.h) and the tool tips its ground_truth/tool_tips.csv, when it has one.
+StageResult RunSafetyVolume(const fs::path& case_dir, const track::SafetyCaseOptions& options,
+                            const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 StageResult RunTrack(const fs::path& case_dir, const track::TrackCaseOptions& options,
                      const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 StageResult RunOverlay(const fs::path& case_dir, const track::OverlayCaseOptions& options,

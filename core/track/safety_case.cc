@@ -1,0 +1,678 @@
+// `safety-volume` on a stereo case; see safety_case.h.
+#include "core/track/safety_case.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <future>
+#include <memory>
+#include <set>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "core/base/error.h"
+#include "core/base/file_util.h"
+#include "core/base/option_set.h"
+#include "core/base/options.h"
+#include "core/base/report.h"
+#include "core/base/staged_dir.h"
+#include "core/base/stats.h"
+#include "core/io/calibration.h"
+#include "core/io/case_manifest.h"
+#include "core/io/point_cloud.h"
+#include "core/io/video.h"
+#include "core/recon/stereo_depth.h"
+
+namespace resectar::track {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+// ------------------------------------------------------------------ files
+
+SafetyArea ReadSafetyArea(const fs::path& path) {
+  std::ifstream in(path);
+  if (!in) throw base::IoError(path.string(), "cannot be read");
+  json j;
+  try {
+    in >> j;
+  } catch (const json::exception& e) {
+    throw base::FormatError(path.string(), std::string("not JSON: ") + e.what());
+  }
+  SafetyArea a;
+  try {
+    a.frame = j.at("frame").get<int>();
+    for (const json& p : j.at("polygon")) a.polygon.emplace_back(p.at(0).get<double>(), p.at(1).get<double>());
+  } catch (const json::exception& e) {
+    throw base::FormatError(path.string(), std::string("fields frame, polygon [[x, y], …]: ") + e.what());
+  }
+  if (a.frame < 0) throw base::FormatError(path.string(), "frame must be ≥ 0", "frame");
+  if (a.polygon.size() < 3) throw base::FormatError(path.string(), "the polygon needs at least 3 vertices", "polygon");
+  for (const auto& p : a.polygon)
+    if (!p.allFinite()) throw base::FormatError(path.string(), "a vertex is not a finite number", "polygon");
+  return a;
+}
+
+std::string SafetyAreaJson(const SafetyArea& a) {
+  json poly = json::array();
+  for (const auto& p : a.polygon) poly.push_back({p.x(), p.y()});
+  return json{{"frame", a.frame}, {"polygon", poly}, {"pixels", "raw left image of that live-video frame"}}.dump(2) + "\n";
+}
+
+ToolTips ReadToolTips(const fs::path& path) {
+  std::ifstream in(path);
+  if (!in) throw base::IoError(path.string(), "cannot be read");
+  std::string line;
+  if (!std::getline(in, line) || line.rfind("frame,tool,x_mm,y_mm,z_mm", 0) != 0)
+    throw base::FormatError(path.string(), "expected the header frame,tool,x_mm,y_mm,z_mm", "line 1");
+  ToolTips tips;
+  int number = 1;
+  while (std::getline(in, line)) {
+    ++number;
+    if (line.empty()) continue;
+    std::stringstream ss(line);
+    std::string c;
+    std::vector<std::string> cells;
+    while (std::getline(ss, c, ',')) cells.push_back(c);
+    if (cells.size() < 5) throw base::FormatError(path.string(), "expected 5 columns", "line " + std::to_string(number));
+    try {
+      const int frame = std::stoi(cells[0]), tool = std::stoi(cells[1]);
+      const Eigen::Vector3d p(std::stod(cells[2]), std::stod(cells[3]), std::stod(cells[4]));
+      if (!p.allFinite() || frame < 0) throw std::invalid_argument("range");
+      tips[frame].emplace_back(tool, p);
+    } catch (const std::exception&) {
+      throw base::FormatError(path.string(), "not a frame, tool and finite tip", "line " + std::to_string(number));
+    }
+  }
+  return tips;
+}
+
+// ------------------------------------------------------------------ options
+
+void SafetyCaseOptions::Declare(base::OptionSet& set) {
+  set.Path("area", area, "the safety area: area.json with the live-video frame and the polygon in raw left pixels");
+  set.Flag("simulate", simulate, "take the safety area from a phantom's ground truth (a tissue patch near the image centre)");
+  set.Int("frame", frame, "", "with --simulate: the live-video frame the area is drawn on", base::AtLeast(0));
+  set.Double("radius", radius_mm, "mm", "with --simulate: radius of the simulated area's tissue patch", {2.0, 40.0});
+  set.Path("tool-tips", tool_tips, "instrument tips per frame (CSV frame,tool,x_mm,y_mm,z_mm, left camera)");
+  set.Enum("shape", shape,
+           {{VolumeShape::kEllipsoid, "ellipsoid"}, {VolumeShape::kPca, "pca"}, {VolumeShape::kOffset, "offset"}},
+           "the safety volume: ellipsoid (seed 000: camera axes), pca (aligned with the cloud), offset (the surface grown by --offset)");
+  set.Double("offset", offset_mm, "mm", "margin of the offset surface", {0.0, 50.0});
+  set.Double("near", near_mm, "mm", "the gauge's danger distance", {0.0, 100.0});
+  set.Double("far", far_mm, "mm", "the gauge's warning distance", {0.1, 500.0});
+  set.Int("height", height, "px", "reconstruction height (seed 000 §2.3: 288)", {64, 4096});
+  set.Int("reconstruct-every", reconstruct_every, "",
+          "0: reconstruct in a worker thread whenever it is free; N: every N-th frame on the loop (repeatable)", base::AtLeast(0));
+  set.Int("max-frames", max_frames, "", "stop after this many frames (0: to the end)", base::AtLeast(0));
+  set.NoFlag("video", write_video, "do not write safety/overlay.avi");
+}
+
+bool SafetyCaseOptions::Check() const {
+  if (area.empty() == !simulate) return base::internal::OptionCheckFailedWith("give one of --area FILE and --simulate");
+  RESECTAR_CHECK_OPTION(frame >= 0 && radius_mm >= 2.0);
+  RESECTAR_CHECK_OPTION(offset_mm >= 0 && near_mm >= 0 && far_mm > near_mm);
+  RESECTAR_CHECK_OPTION(height >= 64);
+  RESECTAR_CHECK_OPTION(reconstruct_every >= 0 && max_frames >= 0);
+  return true;
+}
+
+namespace {
+
+std::string Fmt(double v, int digits = 3) {
+  if (!std::isfinite(v)) return "";
+  char b[32];
+  std::snprintf(b, sizeof(b), "%.*f", digits, v);
+  return b;
+}
+
+double Ms(std::chrono::steady_clock::time_point a) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - a).count();
+}
+
+// One reconstruction of the area: the volume, and the tracked corners' 3D positions at its frame.
+struct Reconstruction {
+  int frame = -1;
+  std::shared_ptr<const SafetyVolume> volume;
+  std::map<int, Eigen::Vector3d> corners;  // corner id → left camera of `frame` [mm]
+  double ms = 0.0, valid_fraction = 0.0;
+  std::string error;                       // why there is no volume
+};
+
+struct ReconstructionJob {
+  int frame = 0;
+  cv::Mat left, right, mask;
+  std::vector<int> ids;
+  std::vector<cv::Point2f> points;
+  double prior_depth_mm = std::numeric_limits<double>::quiet_NaN();  // AreaSurface::prior_depth_mm
+};
+
+Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRectifier& rectifier,
+                           const recon::StereoDepthOptions& depth_options, const SafetyVolumeOptions& volume_options,
+                           const cv::Mat& K, const cv::Mat& D) {
+  const auto t0 = std::chrono::steady_clock::now();
+  Reconstruction r;
+  r.frame = job.frame;
+  try {
+    // Specular highlights are left out of the area rather than filled: the refinement's planes
+    // filled a highlight inside an area 60–200 mm behind the tissue (its superpixels hold too few
+    // valid disparities), and the volume and gauge must rest on measured tissue only.
+    cv::Mat mask = job.mask.clone();
+    if (depth_options.mask_highlights) mask.setTo(0, recon::HighlightMask(job.left, depth_options));
+    const recon::StereoDepthResult d = recon::ComputeStereoDepth(job.left, job.right, rectifier, mask, depth_options);
+    r.valid_fraction = d.valid_fraction();
+    // The surface on a grid of about 2 px of the matching resolution.
+    const int step = std::max(1, static_cast<int>(std::lround(1.0 / rectifier.scale())));
+    AreaSurface s = SurfaceFromDepth(d.depth, mask, K, D, step);
+    s.prior_depth_mm = job.prior_depth_mm;
+    r.volume = std::make_shared<SafetyVolume>(std::move(s), volume_options);
+    std::vector<cv::Point2f> px;
+    std::vector<int> ids;
+    std::vector<float> z;
+    for (std::size_t i = 0; i < job.points.size(); ++i) {
+      const int x = static_cast<int>(std::lround(job.points[i].x)), y = static_cast<int>(std::lround(job.points[i].y));
+      if (x < 0 || y < 0 || x >= d.depth.cols || y >= d.depth.rows) continue;
+      const float depth = d.depth.at<float>(y, x);
+      if (!(depth > 0)) continue;
+      px.push_back(job.points[i]);
+      ids.push_back(job.ids[i]);
+      z.push_back(depth);
+    }
+    if (!px.empty()) {
+      std::vector<cv::Point2f> n;
+      cv::undistortPoints(px, n, K, D);
+      for (std::size_t i = 0; i < n.size(); ++i) r.corners[ids[i]] = Eigen::Vector3d(n[i].x * z[i], n[i].y * z[i], z[i]);
+    }
+  } catch (const base::Error& e) {
+    r.volume.reset();
+    r.error = e.what();
+  }
+  r.ms = Ms(t0);
+  return r;
+}
+
+// The rigid motion from the reconstruction's frame to the current one: PnP of the corners it
+// placed in 3D against their pixels now. False when fewer than 6 agree.
+bool CarryForward(const Reconstruction& rec, const AreaTrackFrame& f, const cv::Mat& K, const cv::Mat& D,
+                  Eigen::Isometry3d* current_from_volume, int* inliers) {
+  std::vector<cv::Point3f> obj;
+  std::vector<cv::Point2f> img;
+  for (std::size_t i = 0; i < f.ids.size(); ++i) {
+    auto it = rec.corners.find(f.ids[i]);
+    if (it == rec.corners.end()) continue;
+    obj.emplace_back(static_cast<float>(it->second.x()), static_cast<float>(it->second.y()), static_cast<float>(it->second.z()));
+    img.push_back(f.points[i]);
+  }
+  *inliers = 0;
+  if (obj.size() < 6) return false;
+  cv::Mat R0;
+  cv::Vec3d rvec, tvec;
+  Eigen::Matrix3d Rm = current_from_volume->linear();
+  cv::Mat Rcv(3, 3, CV_64F);
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) Rcv.at<double>(r, c) = Rm(r, c);
+  cv::Rodrigues(Rcv, rvec);
+  tvec = cv::Vec3d(current_from_volume->translation().x(), current_from_volume->translation().y(),
+                   current_from_volume->translation().z());
+  std::vector<int> in;
+  if (!cv::solvePnPRansac(obj, img, K, D, rvec, tvec, true, 200, 2.0f, 0.99, in, cv::SOLVEPNP_ITERATIVE)) return false;
+  if (in.size() < 6) return false;
+  cv::Rodrigues(rvec, R0);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) T.linear()(r, c) = R0.at<double>(r, c);
+  T.translation() = Eigen::Vector3d(tvec[0], tvec[1], tvec[2]);
+  if (!T.matrix().allFinite()) return false;
+  *current_from_volume = T;
+  *inliers = static_cast<int>(in.size());
+  return true;
+}
+
+void DrawOutline(cv::Mat* img, const cv::Mat& mask, const cv::Scalar& colour) {
+  std::vector<std::vector<cv::Point>> contours;
+  cv::findContours(mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+  cv::Mat tint = img->clone();
+  cv::drawContours(tint, contours, -1, colour, cv::FILLED);
+  cv::addWeighted(tint, 0.25, *img, 0.75, 0.0, *img);
+  cv::drawContours(*img, contours, -1, colour, 2, cv::LINE_AA);
+}
+
+cv::Scalar LevelColour(const std::string& level) {
+  if (level == "danger") return cv::Scalar(40, 40, 230);
+  if (level == "warning") return cv::Scalar(30, 200, 240);
+  return cv::Scalar(60, 200, 60);
+}
+
+// The gauge (seed 000 Fig. 8): a bar in the top-right corner, fuller as the nearest tool
+// approaches, green / amber / red by band, with the distance.
+void DrawGauge(cv::Mat* img, double distance, double near_mm, double far_mm) {
+  const int w = 22, h = std::max(60, img->rows / 3), x0 = img->cols - w - 14, y0 = 14;
+  cv::rectangle(*img, cv::Rect(x0, y0, w, h), cv::Scalar(30, 30, 30), cv::FILLED);
+  if (std::isfinite(distance)) {
+    const double range = far_mm * 1.5;
+    const double fill = std::clamp(1.0 - distance / range, 0.0, 1.0);
+    const std::string level = GaugeLevel(distance, near_mm, far_mm);
+    const int fh = static_cast<int>(fill * (h - 4));
+    cv::rectangle(*img, cv::Rect(x0 + 2, y0 + h - 2 - fh, w - 4, fh), LevelColour(level), cv::FILLED);
+    char t[32];
+    std::snprintf(t, sizeof(t), "%.1f mm", distance);
+    cv::putText(*img, t, cv::Point(x0 - 78, y0 + 16), cv::FONT_HERSHEY_SIMPLEX, 0.5, LevelColour(level), 2, cv::LINE_AA);
+  }
+  cv::rectangle(*img, cv::Rect(x0, y0, w, h), cv::Scalar(230, 230, 230), 1);
+}
+
+}  // namespace
+
+// ------------------------------------------------------------------ the loop
+
+LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, const SafetyCaseOptions& options,
+                           const base::Progress& progress) {
+  base::CheckOptions(options, "safety-volume");
+  const io::CaseManifest m = io::LoadCase(case_dir);
+  LiveResult result;
+  if (m.calibration.empty()) throw base::InputError((case_dir / "case.json").string() + " names no calibration");
+  const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
+  if (!calibration.is_stereo())
+    throw base::InputError((case_dir / m.calibration).string() + ": safety-volume needs a stereo calibration (this one has one eye)");
+  if (m.live_video.empty() || m.live_video_right.empty())
+    throw base::InputError((case_dir / "case.json").string() +
+                           ": safety-volume needs the live video of both eyes (live_video, live_video_right)");
+  result.inputs = {m.calibration, m.live_video, m.live_video_right};
+  ToolTips tips;
+  if (!options.tool_tips.empty()) {
+    tips = ReadToolTips(options.tool_tips);
+    result.inputs.push_back(options.tool_tips);
+  }
+  std::set<int> tool_ids;
+  for (const auto& [frame, list] : tips)
+    for (const auto& t : list) tool_ids.insert(t.first);
+
+  io::VideoReader left = io::VideoReader::OpenFile(case_dir / m.live_video);
+  io::VideoReader right = io::VideoReader::OpenFile(case_dir / m.live_video_right);
+  const io::VideoInfo info = left.info();
+  if (right.info().width != info.width || right.info().height != info.height)
+    throw base::InputError(m.live_video_right + " is " + std::to_string(right.info().width) + "×" +
+                           std::to_string(right.info().height) + " but " + m.live_video + " is " +
+                           std::to_string(info.width) + "×" + std::to_string(info.height));
+  if (info.frame_count > 0 && area.frame >= info.frame_count)
+    throw base::InputError("the safety area's frame " + std::to_string(area.frame) + " is past the end of " + m.live_video +
+                           " (" + std::to_string(info.frame_count) + " frames)");
+  for (const auto& p : area.polygon)
+    if (p.x() < 0 || p.y() < 0 || p.x() > info.width - 1 || p.y() > info.height - 1)
+      throw base::InputError("the safety area's vertex (" + Fmt(p.x(), 1) + ", " + Fmt(p.y(), 1) + ") lies outside the " +
+                             std::to_string(info.width) + "×" + std::to_string(info.height) + " image");
+  const cv::Size size(info.width, info.height);
+  const cv::Mat K = io::CameraMatrix(calibration.left), D = io::DistortionRow(calibration.left);
+  const cv::Mat KR = io::CameraMatrix(*calibration.right), DR = io::DistortionRow(*calibration.right);
+  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+  right_from_left.linear() = calibration.stereo->right_from_left_R;
+  right_from_left.translation() = calibration.stereo->right_from_left_t;
+  const recon::StereoRectifier rectifier(calibration, size, std::min(options.height, info.height));
+  recon::StereoDepthOptions depth_options;
+  depth_options.height = std::min(options.height, info.height);
+  SafetyVolumeOptions volume_options;
+  volume_options.shape = options.shape;
+  volume_options.offset_mm = options.offset_mm;
+
+  left.Seek(area.frame);
+  right.Seek(area.frame);
+  cv::Mat l, r, gray;
+  if (!left.Read(&l) || !right.Read(&r))
+    throw base::InputError("frame " + std::to_string(area.frame) + " of the live videos could not be read");
+  cv::cvtColor(l, gray, cv::COLOR_BGR2GRAY);
+  progress.Report(0.01, "the safety area: first reconstruction");
+  AreaTracker tracker(gray, area.polygon);
+  AreaTrackFrame f = tracker.Track(gray);  // the reference frame: its own corners, identity
+  f.status = AreaStatus::kTracked;
+  // The first volume before the loop starts (the seed's SA definition step).
+  auto make_job = [&](int frame, const AreaTrackFrame& tf) {
+    ReconstructionJob job;
+    job.frame = frame;
+    job.left = l.clone();
+    job.right = r.clone();
+    job.mask = PolygonMask(tf.polygon, size);
+    job.ids = tf.ids;
+    job.points = tf.points;
+    return job;
+  };
+  Reconstruction current = Reconstruct(make_job(area.frame, f), rectifier, depth_options, volume_options, K, D);
+  // The carried volume's median depth in this frame: the prior of the next reconstruction.
+  auto prior_depth = [&](const Eigen::Isometry3d& current_from_volume) {
+    std::vector<double> zs;
+    const auto& pts = current.volume->surface().points;
+    const std::size_t stride = std::max<std::size_t>(1, pts.size() / 500);
+    for (std::size_t i = 0; i < pts.size(); i += stride) zs.push_back((current_from_volume * pts[i]).z());
+    return zs.empty() ? std::numeric_limits<double>::quiet_NaN() : base::Median(zs);
+  };
+  if (!current.volume)
+    throw base::InputError("the safety area could not be reconstructed at frame " + std::to_string(area.frame) + ": " + current.error);
+  if (current.valid_fraction < 0.5)
+    result.warnings.push_back("only " + Fmt(100 * current.valid_fraction, 0) +
+                              " % of the safety area has a depth at its first frame: the volume may be too small");
+
+  const double fps = info.fps > 0 ? info.fps : 25.0;
+  base::ResultTransaction tx("safety-volume");
+  const fs::path stage = tx.Stage(case_dir / "safety");
+  fs::create_directories(stage / "clouds");
+  std::vector<std::string> clouds;
+  auto save_cloud = [&](const Reconstruction& rec) {
+    io::PointCloud pc;
+    const auto& pts = rec.volume->surface().points;
+    pc.points.resize(static_cast<Eigen::Index>(pts.size()), 3);
+    for (std::size_t i = 0; i < pts.size(); ++i) pc.points.row(static_cast<Eigen::Index>(i)) = pts[i].transpose();
+    char name[64];
+    std::snprintf(name, sizeof(name), "clouds/frame_%06d.ply", rec.frame);
+    io::WritePointCloud(stage / name, pc);
+    clouds.push_back(std::string("safety/") + name);
+  };
+  save_cloud(current);
+  cv::VideoWriter writer;
+  if (options.write_video) {
+    writer.open((stage / "overlay.avi").string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps,
+                cv::Size(2 * info.width, info.height));
+    if (!writer.isOpened()) throw base::IoError((stage / "overlay.avi").string(), "cannot open a Motion JPEG writer");
+  }
+  std::ostringstream csv;
+  csv << "frame,time_s,status,corners,inliers,volume_frame,carry_inliers,centre_x,centre_y,centre_z,radius_a,radius_b,radius_c,"
+         "q_w,q_x,q_y,q_z,r00,r01,r02,r10,r11,r12,r20,r21,r22,t_x,t_y,t_z,nearest_tool,nearest_volume_mm,nearest_surface_mm,gauge";
+  for (int t : tool_ids) csv << ",tool" << t << "_volume_mm,tool" << t << "_surface_mm";
+  csv << ",polygon\n";
+
+  Eigen::Isometry3d current_from_volume = Eigen::Isometry3d::Identity();
+  std::future<Reconstruction> pending;
+  bool busy = false;
+  std::vector<double> loop_ms, recon_ms{current.ms}, valid{current.valid_fraction}, ages, nearest;
+  int frames = 0, counts[3] = {0, 0, 0}, reconstructions = 1, failed_reconstructions = 0, stale_frames = 0, warned = 0,
+      danger = 0;
+  std::string last_recon_error;
+  const std::int64_t total = info.frame_count > 0 ? info.frame_count : -1;
+  const std::int64_t end = options.max_frames > 0 ? area.frame + options.max_frames : total;
+  auto adopt = [&](Reconstruction rec) {
+    if (rec.volume) {
+      current = std::move(rec);
+      current_from_volume = Eigen::Isometry3d::Identity();
+      ++reconstructions;
+      recon_ms.push_back(current.ms);
+      valid.push_back(current.valid_fraction);
+      save_cloud(current);
+      return true;
+    }
+    ++failed_reconstructions;
+    last_recon_error = rec.error;
+    return false;
+  };
+
+  int frame = area.frame;
+  auto t_frame = std::chrono::steady_clock::now();
+  for (;;) {
+    const bool reference = frame == area.frame;
+    if (!reference) {
+      if (end >= 0 && frame >= end) break;
+      t_frame = std::chrono::steady_clock::now();
+      if (!left.Read(&l)) break;
+      if (!right.Read(&r)) {
+        result.warnings.push_back(m.live_video_right + " ends before " + m.live_video + " (at frame " + std::to_string(frame) + ")");
+        break;
+      }
+      cv::cvtColor(l, gray, cv::COLOR_BGR2GRAY);
+      f = tracker.Track(gray);
+    }
+    ++frames;
+    ++counts[static_cast<int>(f.status)];
+    const bool seen = f.status != AreaStatus::kLost;
+    // A finished reconstruction replaces the carried one; a free worker gets this frame.
+    if (!reference && busy && pending.wait_for(std::chrono::seconds(0)) == std::future_status::ready) {
+      busy = false;
+      adopt(pending.get());  // placed at its own frame: carried from there to this one below
+    }
+    int carry_inliers = 0;
+    bool shown = seen;  // a volume is shown: the area is seen and the volume placed in this frame
+    if (seen && !reference) {
+      // Not carried (its corners were lost, e.g. after a re-detection): nothing is shown until
+      // the next reconstruction rather than a volume in the wrong place.
+      if (current.frame != frame && !CarryForward(current, f, K, D, &current_from_volume, &carry_inliers)) {
+        ++stale_frames;
+        shown = false;
+      }
+      const double prior = shown ? prior_depth(current_from_volume) : std::numeric_limits<double>::quiet_NaN();
+      if (options.reconstruct_every > 0) {
+        if ((frame - area.frame) % options.reconstruct_every == 0) {
+          ReconstructionJob job = make_job(frame, f);
+          job.prior_depth_mm = prior;
+          if (adopt(Reconstruct(job, rectifier, depth_options, volume_options, K, D))) shown = true;
+        }
+      } else if (!busy) {
+        ReconstructionJob job = make_job(frame, f);
+        job.prior_depth_mm = prior;
+        pending = std::async(std::launch::async, [job = std::move(job), &rectifier, &depth_options, &volume_options, &K, &D] {
+          return Reconstruct(job, rectifier, depth_options, volume_options, K, D);
+        });
+        busy = true;
+      }
+    }
+    // The volume in this frame, and the tools' distances.
+    const SafetyVolume& vol = *current.volume;
+    const Eigen::Isometry3d volume_from_current = current_from_volume.inverse();
+    std::map<int, std::pair<double, double>> dist;
+    int nearest_tool = -1;
+    double nearest_volume = NAN, nearest_surface = NAN;
+    if (shown) {
+      auto it = tips.find(frame);
+      if (it != tips.end()) {
+        for (const auto& [tool, tip] : it->second) {
+          const Eigen::Vector3d p = volume_from_current * tip;
+          const double dv = vol.DistanceToVolume(p), ds = vol.DistanceToSurface(p);
+          dist[tool] = {dv, ds};
+          if (nearest_tool < 0 || ds < nearest_surface) {
+            nearest_tool = tool;
+            nearest_volume = dv;
+            nearest_surface = ds;
+          }
+        }
+      }
+    }
+    const std::string level = shown && nearest_tool >= 0 ? GaugeLevel(nearest_surface, options.near_mm, options.far_mm) : "";
+    if (level == "warning") ++warned;
+    if (level == "danger") ++danger;
+    if (nearest_tool >= 0) nearest.push_back(nearest_surface);
+    // The row.
+    csv << frame << "," << Fmt(frame / fps, 4) << "," << (reference ? "reference" : ToString(f.status)) << "," << f.corners
+        << "," << f.inliers << ",";
+    if (shown) {
+      const Eigen::Vector3d c = current_from_volume * vol.centre();
+      const Eigen::Matrix3d A = current_from_volume.linear() * vol.axes();
+      const Eigen::Quaterniond q(A);
+      csv << current.frame << "," << carry_inliers << "," << Fmt(c.x()) << "," << Fmt(c.y()) << "," << Fmt(c.z()) << ","
+          << Fmt(vol.radii()(0)) << "," << Fmt(vol.radii()(1)) << "," << Fmt(vol.radii()(2)) << "," << Fmt(q.w(), 6) << ","
+          << Fmt(q.x(), 6) << "," << Fmt(q.y(), 6) << "," << Fmt(q.z(), 6);
+      for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) csv << "," << Fmt(current_from_volume.linear()(i, j), 6);
+      for (int i = 0; i < 3; ++i) csv << "," << Fmt(current_from_volume.translation()(i), 4);
+      ages.push_back(frame - current.frame);
+    } else {
+      csv << ",";
+      for (int i = 0; i < 22; ++i) csv << ",";
+    }
+    csv << "," << (nearest_tool >= 0 ? std::to_string(nearest_tool) : "") << "," << Fmt(nearest_volume) << ","
+        << Fmt(nearest_surface) << "," << level;
+    for (int t : tool_ids) {
+      auto it = dist.find(t);
+      csv << "," << (it != dist.end() ? Fmt(it->second.first) : "") << "," << (it != dist.end() ? Fmt(it->second.second) : "");
+    }
+    csv << ",";
+    for (std::size_t i = 0; i < f.polygon.size(); ++i) csv << (i ? ";" : "") << Fmt(f.polygon[i].x(), 2) << ":" << Fmt(f.polygon[i].y(), 2);
+    csv << "\n";
+    // The overlay: both eyes side by side.
+    if (writer.isOpened()) {
+      cv::Mat both(info.height, 2 * info.width, CV_8UC3);
+      cv::Mat lv = both.colRange(0, info.width), rv = both.colRange(info.width, 2 * info.width);
+      l.copyTo(lv);
+      r.copyTo(rv);
+      if (shown) {
+        const cv::Scalar colour = nearest_tool >= 0 ? LevelColour(level) : cv::Scalar(60, 200, 60);
+        DrawOutline(&lv, ProjectVolume(vol, current_from_volume, K, D, size), colour);
+        DrawOutline(&rv, ProjectVolume(vol, right_from_left * current_from_volume, KR, DR, size), colour);
+      }
+      if (seen) {
+        std::vector<cv::Point> poly;
+        for (const auto& p : f.polygon) poly.emplace_back(static_cast<int>(std::lround(p.x())), static_cast<int>(std::lround(p.y())));
+        cv::polylines(lv, std::vector<std::vector<cv::Point>>{poly}, true, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+      }
+      auto it = tips.find(frame);
+      if (it != tips.end()) {
+        for (const auto& [tool, tip] : it->second) {
+          if (tip.z() <= 1.0) continue;
+          std::vector<cv::Point3f> p3{cv::Point3f(static_cast<float>(tip.x()), static_cast<float>(tip.y()), static_cast<float>(tip.z()))};
+          const Eigen::Vector3d tr = right_from_left * tip;
+          std::vector<cv::Point3f> p3r{cv::Point3f(static_cast<float>(tr.x()), static_cast<float>(tr.y()), static_cast<float>(tr.z()))};
+          std::vector<cv::Point2f> pl, pr;
+          cv::projectPoints(p3, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), K, D, pl);
+          cv::projectPoints(p3r, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), KR, DR, pr);
+          cv::drawMarker(lv, pl[0], cv::Scalar(255, 0, 255), cv::MARKER_CROSS, 14, 2);
+          cv::drawMarker(rv, pr[0], cv::Scalar(255, 0, 255), cv::MARKER_CROSS, 14, 2);
+        }
+      }
+      DrawGauge(&lv, shown ? nearest_surface : NAN, options.near_mm, options.far_mm);
+      DrawGauge(&rv, shown ? nearest_surface : NAN, options.near_mm, options.far_mm);
+      const std::string state = reference ? "reference" : ToString(f.status);
+      cv::putText(lv, "safety area: " + state, cv::Point(12, info.height - 14), cv::FONT_HERSHEY_SIMPLEX, 0.5,
+                  seen ? cv::Scalar(255, 255, 255) : cv::Scalar(60, 60, 230), 1, cv::LINE_AA);
+      writer.write(both);
+    }
+    if (!reference) loop_ms.push_back(Ms(t_frame));
+    if (frames % 10 == 0) {
+      progress.ThrowIfCancelled();
+      const double frac = end > 0 ? static_cast<double>(frame - area.frame) / std::max<std::int64_t>(1, end - area.frame) : 0.5;
+      progress.Report(0.02 + 0.95 * frac, "frame " + std::to_string(frame) + (end > 0 ? " of " + std::to_string(end) : ""));
+    }
+    ++frame;
+  }
+  if (busy) pending.wait();  // its result is not used: the video has ended
+  writer.release();
+  base::WriteFileAtomic(stage / "track.csv", csv.str());
+  base::WriteFileAtomic(stage / "area.json", SafetyAreaJson(area));
+  const double loop_median = loop_ms.empty() ? 0.0 : base::Median(loop_ms);
+  json meta = {{"area_frame", area.frame},
+               {"shape", ToString(options.shape)},
+               {"offset_mm", options.offset_mm},
+               {"gauge_mm", {options.near_mm, options.far_mm}},
+               {"reconstruction_height_px", depth_options.height},
+               {"reconstruct_every", options.reconstruct_every},
+               {"tool_tips", options.tool_tips},
+               {"tools", std::vector<int>(tool_ids.begin(), tool_ids.end())},
+               {"frames", frames},
+               {"reconstructions", reconstructions},
+               {"clouds", clouds},
+               {"calibration", m.calibration},
+               {"videos", {m.live_video, m.live_video_right}},
+               {"frame_convention", "3D in the unrectified left camera of each frame [mm]; pixels raw (distorted)"}};
+  base::WriteFileAtomic(stage / "safety.json", meta.dump(2) + "\n");
+  tx.Commit();
+  for (const char* o : {"safety/track.csv", "safety/area.json", "safety/safety.json"}) result.outputs.push_back(o);
+  if (options.write_video) result.outputs.push_back("safety/overlay.avi");
+  auto& mt = result.metrics;
+  mt["frames"] = frames;
+  mt["frames_tracked"] = counts[0];
+  mt["frames_redetected"] = counts[1];
+  mt["frames_lost"] = counts[2];
+  mt["reconstructions"] = reconstructions;
+  mt["reconstructions_failed"] = failed_reconstructions;
+  mt["frames_not_carried"] = stale_frames;
+  mt["reconstruction_ms"] = base::Distribution(recon_ms);
+  mt["valid_fraction"] = base::Distribution(valid);
+  mt["volume_age_frames"] = base::Distribution(ages);
+  mt["loop_ms"] = base::Distribution(loop_ms);
+  mt["loop_fps"] = loop_median > 0 ? 1000.0 / loop_median : 0.0;
+  mt["nearest_tool_surface_mm"] = base::Distribution(nearest);
+  mt["frames_warning"] = warned;
+  mt["frames_danger"] = danger;
+  result.ok = true;
+  char msg[300];
+  std::snprintf(msg, sizeof(msg),
+                "%d frames from %d: area tracked in %d, re-detected in %d, lost in %d; %d reconstructions (%.0f ms median); "
+                "loop %.1f ms per frame (median, %.0f fps)",
+                frames, area.frame, counts[0], counts[1], counts[2], reconstructions, base::Median(recon_ms), loop_median,
+                loop_median > 0 ? 1000.0 / loop_median : 0.0);
+  result.message = msg;
+  if (failed_reconstructions > 0)
+    result.warnings.push_back(std::to_string(failed_reconstructions) + " reconstructions gave no volume (last: " +
+                              last_recon_error + "); the previous one was carried on");
+  if (danger > 0)
+    result.warnings.push_back("an instrument came within " + Fmt(options.near_mm, 1) + " mm of the safety area in " +
+                              std::to_string(danger) + " frames");
+  progress.Report(1.0, "done");
+  return result;
+}
+
+// ------------------------------------------------------------------ reading back
+
+std::vector<SafetyTrackRow> ReadSafetyTrack(const fs::path& path) {
+  std::ifstream in(path);
+  if (!in) throw base::IoError(path.string(), "cannot be read");
+  std::string line;
+  if (!std::getline(in, line) || line.rfind("frame,time_s,status,corners,inliers,volume_frame", 0) != 0)
+    throw base::FormatError(path.string(), "not a safety-volume table (header)", "line 1");
+  std::vector<std::string> header;
+  {
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) header.push_back(c);
+  }
+  std::vector<std::pair<int, std::size_t>> tool_cols;  // tool id, column of its volume distance
+  for (std::size_t i = 0; i < header.size(); ++i) {
+    const std::string& h = header[i];
+    if (h.rfind("tool", 0) == 0 && h.size() > 14 && h.compare(h.size() - 10, 10, "_volume_mm") == 0)
+      tool_cols.emplace_back(std::stoi(h.substr(4, h.size() - 14)), i);
+  }
+  std::vector<SafetyTrackRow> rows;
+  int number = 1;
+  while (std::getline(in, line)) {
+    ++number;
+    if (line.empty()) continue;
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) cells.push_back(c);
+    if (cells.size() + 1 < header.size())
+      throw base::FormatError(path.string(), "too few columns", "line " + std::to_string(number));
+    cells.resize(header.size());
+    SafetyTrackRow r;
+    try {
+      r.frame = std::stoi(cells[0]);
+      r.status = cells[2];
+      if (!cells[5].empty()) {
+        r.volume_frame = std::stoi(cells[5]);
+        r.centre = Eigen::Vector3d(std::stod(cells[7]), std::stod(cells[8]), std::stod(cells[9]));
+        r.radii = Eigen::Vector3d(std::stod(cells[10]), std::stod(cells[11]), std::stod(cells[12]));
+        r.axes = Eigen::Quaterniond(std::stod(cells[13]), std::stod(cells[14]), std::stod(cells[15]), std::stod(cells[16]))
+                     .normalized()
+                     .toRotationMatrix();
+        for (int i = 0; i < 3; ++i) {
+          for (int j = 0; j < 3; ++j) r.current_from_volume(i, j) = std::stod(cells[17 + 3 * i + j]);
+          r.current_from_volume(i, 3) = std::stod(cells[26 + i]);
+        }
+      }
+      for (const auto& [tool, col] : tool_cols)
+        if (!cells[col].empty()) r.tools[tool] = {std::stod(cells[col]), std::stod(cells[col + 1])};
+      std::stringstream ps(cells.back());
+      std::string v;
+      while (std::getline(ps, v, ';')) {
+        const auto colon = v.find(':');
+        if (colon == std::string::npos) throw std::invalid_argument("vertex");
+        r.polygon.emplace_back(std::stod(v.substr(0, colon)), std::stod(v.substr(colon + 1)));
+      }
+    } catch (const std::exception&) {
+      throw base::FormatError(path.string(), "not a number", "line " + std::to_string(number));
+    }
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+}  // namespace resectar::track
