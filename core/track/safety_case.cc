@@ -8,8 +8,10 @@
 #include <fstream>
 #include <future>
 #include <memory>
+#include <numeric>
 #include <set>
 #include <sstream>
+#include <thread>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
@@ -110,6 +112,7 @@ void SafetyCaseOptions::Declare(base::OptionSet& set) {
   set.Int("height", height, "px", "reconstruction height (seed 000 §2.3: 288)", {64, 4096});
   set.Int("reconstruct-every", reconstruct_every, "",
           "0: reconstruct in a worker thread whenever it is free; N: every N-th frame on the loop (repeatable)", base::AtLeast(0));
+  set.NoFlag("realtime", realtime, "do not pace the video at its frame rate (as a live scope would): run as fast as possible");
   set.Int("max-frames", max_frames, "", "stop after this many frames (0: to the end)", base::AtLeast(0));
   set.NoFlag("video", write_video, "do not write safety/overlay.avi");
 }
@@ -142,6 +145,7 @@ struct Reconstruction {
   std::shared_ptr<const SafetyVolume> volume;
   std::map<int, Eigen::Vector3d> corners;  // corner id → left camera of `frame` [mm]
   double ms = 0.0, valid_fraction = 0.0;
+  double coverage = 0.0;                   // share of the area's pixels the volume's surface covers
   std::string error;                       // why there is no volume
 };
 
@@ -172,6 +176,8 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
     AreaSurface s = SurfaceFromDepth(d.depth, mask, K, D, step);
     s.prior_depth_mm = job.prior_depth_mm;
     r.volume = std::make_shared<SafetyVolume>(std::move(s), volume_options);
+    const int area_pixels = cv::countNonZero(job.mask);
+    r.coverage = area_pixels > 0 ? static_cast<double>(r.volume->surface().points.size()) * step * step / area_pixels : 0.0;
     std::vector<cv::Point2f> px;
     std::vector<int> ids;
     std::vector<float> z;
@@ -197,8 +203,13 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
   return r;
 }
 
-// The rigid motion from the reconstruction's frame to the current one: PnP of the corners it
-// placed in 3D against their pixels now. False when fewer than 6 agree.
+// The rigid motion from the reconstruction's frame to the current one: PnP of the corners it placed in 3D against their pixels now.
+// False when fewer than 6 agree. A 3D–3D fit against the corners triangulated in each frame
+// (Lucas–Kanade into the right image) was measured too: with the phantom's 5 mm baseline at 75 mm
+// a pixel of disparity is 2.5 mm of depth, a quarter of the corners passed a 1 px forward–backward
+// and 2 px ray check, and half of those agreed within 1.5 mm — it failed more often than PnP.
+// PnP on a small, nearly flat area trades rotation against translation, but both keep the
+// corners, and so the area, where the image shows them.
 bool CarryForward(const Reconstruction& rec, const AreaTrackFrame& f, const cv::Mat& K, const cv::Mat& D,
                   Eigen::Isometry3d* current_from_volume, int* inliers) {
   std::vector<cv::Point3f> obj;
@@ -220,9 +231,28 @@ bool CarryForward(const Reconstruction& rec, const AreaTrackFrame& f, const cv::
   cv::Rodrigues(Rcv, rvec);
   tvec = cv::Vec3d(current_from_volume->translation().x(), current_from_volume->translation().y(),
                    current_from_volume->translation().z());
-  std::vector<int> in;
-  if (!cv::solvePnPRansac(obj, img, K, D, rvec, tvec, true, 200, 2.0f, 0.99, in, cv::SOLVEPNP_ITERATIVE)) return false;
-  if (in.size() < 6) return false;
+  // Levenberg–Marquardt from the last frame's motion on the tracker's corners (already checked
+  // forward–backward and against the frame step), then again without those over 3 px. RANSAC's
+  // minimal solvers ignore the guess and, on an area this flat, flipped between the two poses
+  // that explain it (translations jumping 8–28 mm between frames).
+  std::vector<int> in(obj.size());
+  std::iota(in.begin(), in.end(), 0);
+  for (int round = 0; round < 2; ++round) {
+    std::vector<cv::Point3f> o;
+    std::vector<cv::Point2f> p;
+    for (int k : in) {
+      o.push_back(obj[k]);
+      p.push_back(img[k]);
+    }
+    if (o.size() < 6) return false;
+    cv::solvePnPRefineLM(o, p, K, D, rvec, tvec);
+    std::vector<cv::Point2f> proj;
+    cv::projectPoints(obj, rvec, tvec, K, D, proj);
+    in.clear();
+    for (std::size_t k = 0; k < obj.size(); ++k)
+      if (cv::norm(proj[k] - img[k]) < 3.0) in.push_back(static_cast<int>(k));
+  }
+  if (in.size() < 6 || in.size() < obj.size() / 2) return false;
   cv::Rodrigues(rvec, R0);
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   for (int r = 0; r < 3; ++r)
@@ -393,7 +423,15 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   std::string last_recon_error;
   const std::int64_t total = info.frame_count > 0 ? info.frame_count : -1;
   const std::int64_t end = options.max_frames > 0 ? area.frame + options.max_frames : total;
-  auto adopt = [&](Reconstruction rec) {
+  // A reconstruction that covers much less of the area than the carried one (a highlight or an
+  // instrument over it) does not replace it while that one is still carried: its smaller volume
+  // would leave part of the area unprotected.
+  int kept_previous = 0;
+  auto adopt = [&](Reconstruction rec, bool carried) {
+    if (rec.volume && carried && rec.coverage < 0.7 && rec.coverage < 0.9 * current.coverage) {
+      ++kept_previous;
+      return false;
+    }
     if (rec.volume) {
       current = std::move(rec);
       current_from_volume = Eigen::Isometry3d::Identity();
@@ -409,6 +447,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   };
 
   int frame = area.frame;
+  bool shown_last = true;  // the volume was placed in the previous frame
   auto t_frame = std::chrono::steady_clock::now();
   for (;;) {
     const bool reference = frame == area.frame;
@@ -429,7 +468,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
     // A finished reconstruction replaces the carried one; a free worker gets this frame.
     if (!reference && busy && pending.wait_for(std::chrono::seconds(0)) == std::future_status::ready) {
       busy = false;
-      adopt(pending.get());  // placed at its own frame: carried from there to this one below
+      adopt(pending.get(), shown_last);  // placed at its own frame: carried from there to this one below
     }
     int carry_inliers = 0;
     bool shown = seen;  // a volume is shown: the area is seen and the volume placed in this frame
@@ -445,7 +484,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
         if ((frame - area.frame) % options.reconstruct_every == 0) {
           ReconstructionJob job = make_job(frame, f);
           job.prior_depth_mm = prior;
-          if (adopt(Reconstruct(job, rectifier, depth_options, volume_options, K, D))) shown = true;
+          if (adopt(Reconstruct(job, rectifier, depth_options, volume_options, K, D), shown_last && shown)) shown = true;
         }
       } else if (!busy) {
         ReconstructionJob job = make_job(frame, f);
@@ -545,7 +584,10 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
                   seen ? cv::Scalar(255, 255, 255) : cv::Scalar(60, 60, 230), 1, cv::LINE_AA);
       writer.write(both);
     }
+    shown_last = shown;
     if (!reference) loop_ms.push_back(Ms(t_frame));
+    // Paced as a live feed: the next frame arrives one frame interval after this one did.
+    if (options.realtime && !reference) std::this_thread::sleep_until(t_frame + std::chrono::microseconds(static_cast<long>(1e6 / fps)));
     if (frames % 10 == 0) {
       progress.ThrowIfCancelled();
       const double frac = end > 0 ? static_cast<double>(frame - area.frame) / std::max<std::int64_t>(1, end - area.frame) : 0.5;
@@ -564,6 +606,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
                {"gauge_mm", {options.near_mm, options.far_mm}},
                {"reconstruction_height_px", depth_options.height},
                {"reconstruct_every", options.reconstruct_every},
+               {"realtime", options.realtime},
                {"tool_tips", options.tool_tips},
                {"tools", std::vector<int>(tool_ids.begin(), tool_ids.end())},
                {"frames", frames},
@@ -584,6 +627,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   mt["reconstructions"] = reconstructions;
   mt["reconstructions_failed"] = failed_reconstructions;
   mt["frames_not_carried"] = stale_frames;
+  mt["reconstructions_not_adopted"] = kept_previous;
   mt["reconstruction_ms"] = base::Distribution(recon_ms);
   mt["valid_fraction"] = base::Distribution(valid);
   mt["volume_age_frames"] = base::Distribution(ages);

@@ -72,6 +72,10 @@ struct SafetyCaseOptions {
   // reconstruction then depends on the machine's speed). N > 0: reconstruct every N-th tracked
   // frame on the loop's thread (repeatable runs, for tests and comparisons).
   int reconstruct_every = 0;
+  // Frames at the video's rate, as a live scope delivers them (the worker then lands a
+  // reconstruction every frame or two); off: as fast as the loop goes, so that from a file a
+  // reconstruction spans many frames and the carried volume ages accordingly.
+  bool realtime = true;
   int max_frames = 0;            // stop after this many frames (0: to the end)
   bool write_video = true;
   void Declare(base::OptionSet& set);
