@@ -750,6 +750,7 @@ void WritePorts(const fs::path& path, const Eigen::Isometry3d& T0, const std::ar
 // What the videos recorded, for the ground truth.
 struct Recording {
   std::string exploration_poses, live_poses, visibility;  // the CSV files' text
+  std::string tool_tips;  // stereo: the instruments' tips per live frame (left camera), else empty
   int exploration_frames = 0, live_frames = 0;
   LiveEvents events;
 };
@@ -773,6 +774,7 @@ void WriteGroundTruth(const fs::path& gt, const PhantomOptions& o, const PreopMo
   base::WriteFileAtomic(gt / "exploration_camera_from_scene.csv", rec.exploration_poses);
   base::WriteFileAtomic(gt / "live_camera_from_scene.csv", rec.live_poses);
   base::WriteFileAtomic(gt / "visible_fraction.csv", rec.visibility);
+  if (!rec.tool_tips.empty()) base::WriteFileAtomic(gt / "tool_tips.csv", rec.tool_tips);
   // The organ with each vertex's pre-operative position: the correspondence a simulated
   // operator uses to pick model points (annotate --simulate), and that evaluate can use.
   {
@@ -1022,6 +1024,31 @@ class PhantomCamera {
     return img;
   }
 
+  // An instrument (a closed mesh in the scene frame) drawn over the last rendered view where it
+  // is nearer than the scene: brushed steel lit by the scope's light (Lambert and a Blinn
+  // highlight). `mask`, when given, gets its pixels (255).
+  void DrawTool(cv::Mat* img, const TriMesh& tool, const Eigen::Isometry3d& camera_from_scene,
+                const geometry::PinholeCamera& camera, cv::Mat* mask) {
+    geometry::Rasterize(tool, camera_from_scene, camera, &tool_buffers_);
+    for (int y = 0; y < tool_buffers_.height; ++y)
+      for (int x = 0; x < tool_buffers_.width; ++x) {
+        const std::size_t i = tool_buffers_.index(x, y);
+        const int f = tool_buffers_.face[i];
+        if (f < 0 || !(tool_buffers_.depth[i] < buffers_.depth[i])) continue;
+        const Eigen::Vector3d a = camera_from_scene * tool.V.row(tool.F(f, 0)).transpose();
+        const Eigen::Vector3d b = camera_from_scene * tool.V.row(tool.F(f, 1)).transpose();
+        const Eigen::Vector3d c = camera_from_scene * tool.V.row(tool.F(f, 2)).transpose();
+        const Eigen::Vector3d n = (b - a).cross(c - a).normalized();
+        const Eigen::Vector3d v = -((a + b + c) / 3.0).normalized();
+        const double lambert = std::abs(n.dot(v));
+        const double spec = std::pow(lambert, 30.0);
+        const double g = std::clamp(60.0 + 120.0 * lambert + 70.0 * spec, 0.0, 255.0);
+        img->at<cv::Vec3b>(y, x) = cv::Vec3b(static_cast<unsigned char>(g), static_cast<unsigned char>(g * 0.98),
+                                             static_cast<unsigned char>(g * 0.95));
+        if (mask) mask->at<unsigned char>(y, x) = 255;
+      }
+  }
+
   // The share of the camera-facing organ samples seen in the last rendered view (left eye),
   // inside the field stop and not under `occluder` (non-zero pixels).
   double VisibleFraction(const Eigen::Isometry3d& T, const cv::Mat& occluder) const {
@@ -1051,7 +1078,7 @@ class PhantomCamera {
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> samples_;  // position, normal
   std::vector<cv::Mat> noise_fields_;
   geometry::ShadingOptions shading_;
-  geometry::RenderBuffers buffers_;
+  geometry::RenderBuffers buffers_, tool_buffers_;
 };
 
 // video/<name>.avi (and <name>_right.avi for stereo): Motion JPEG at the phantom's rate.
@@ -1108,12 +1135,88 @@ void RecordExploration(const fs::path& out, const PhantomOptions& o, const std::
   }
 }
 
+// A laparoscopic instrument as a closed mesh: a 5 mm shaft from `tip` towards `port`, `length`
+// long, its conical jaw ending at the tip. Split into 10 mm rings so that the rasteriser (which
+// skips triangles crossing the near plane) loses only the part next to the lens.
+TriMesh ToolMesh(const Eigen::Vector3d& tip, const Eigen::Vector3d& port, double length = 140.0) {
+  constexpr int kSides = 16;
+  constexpr double kRadius = 2.5, kJaw = 4.0;
+  const Eigen::Vector3d axis = (port - tip).normalized();
+  const Eigen::Vector3d u = axis.unitOrthogonal(), v = axis.cross(u);
+  std::vector<Eigen::Vector3d> V{tip};
+  std::vector<Eigen::Vector3i> F;
+  const int rings = 1 + static_cast<int>(std::ceil((length - kJaw) / 10.0));
+  for (int r = 0; r < rings; ++r) {
+    const double d = std::min(length, kJaw + 10.0 * r);
+    for (int k = 0; k < kSides; ++k) {
+      const double a = 2 * kPi * k / kSides;
+      V.push_back(tip + d * axis + kRadius * (std::cos(a) * u + std::sin(a) * v));
+    }
+  }
+  for (int k = 0; k < kSides; ++k) F.emplace_back(0, 1 + (k + 1) % kSides, 1 + k);
+  for (int r = 0; r + 1 < rings; ++r)
+    for (int k = 0; k < kSides; ++k) {
+      const int a = 1 + r * kSides + k, b = 1 + r * kSides + (k + 1) % kSides;
+      F.emplace_back(a, b, b + kSides);
+      F.emplace_back(a, b + kSides, a + kSides);
+    }
+  V.push_back(tip + length * axis);
+  const int end = static_cast<int>(V.size()) - 1, last = 1 + (rings - 1) * kSides;
+  for (int k = 0; k < kSides; ++k) F.emplace_back(end, last + k, last + (k + 1) % kSides);
+  TriMesh m;
+  m.V.resize(static_cast<Eigen::Index>(V.size()), 3);
+  for (std::size_t i = 0; i < V.size(); ++i) m.V.row(static_cast<Eigen::Index>(i)) = V[i].transpose();
+  m.F.resize(static_cast<Eigen::Index>(F.size()), 3);
+  for (std::size_t i = 0; i < F.size(); ++i) m.F.row(static_cast<Eigen::Index>(i)) = F[i].transpose();
+  return m;
+}
+
+// The stereo phantom's instruments (issue 19 item 4): each enters from its port while it is
+// "on" (the windows of the mono phantom's drawn shafts), its tip hovering over the organ's top
+// near the centre and dipping to 1 mm of the surface and back to 35 mm, at its own rate.
+struct ToolPath {
+  Eigen::Vector3d target, normal, port;
+  double rate = 1.5;
+};
+
+std::vector<ToolPath> MakeToolPaths(const TriMesh& organ, const Eigen::Vector3d& centre, const Eigen::Isometry3d& T0) {
+  const Eigen::MatrixX3d normals = geometry::VertexNormals(organ);
+  const std::array<Eigen::Vector3d, 2> ports = PortsInScene(centre);
+  // Where the first live frame's optical axis meets the organ (the tissue the scope looks at,
+  // where a simulated safety area lies), or the organ's top.
+  const Eigen::Isometry3d scene_from_camera = T0.inverse();
+  Eigen::Vector3d aim = centre + Eigen::Vector3d(0, 0, 200);
+  Eigen::Vector3d hit;
+  if (geometry::FirstHit(organ, scene_from_camera.translation(), scene_from_camera * Eigen::Vector3d(0, 0, 100), &hit)) aim = hit;
+  std::vector<ToolPath> paths;
+  for (int k = 0; k < 2; ++k) {
+    // The organ vertex nearest the aim point, 6 mm to either side along the camera's x axis.
+    const Eigen::Vector3d p = aim + (k == 0 ? -6.0 : 6.0) * scene_from_camera.linear().col(0);
+    Eigen::Index best = 0;
+    (organ.V.rowwise() - p.transpose()).rowwise().squaredNorm().minCoeff(&best);
+    paths.push_back({organ.V.row(best).transpose(), normals.row(best).transpose().normalized(), ports[k], 1.5 + k});
+  }
+  return paths;
+}
+
+bool ToolOn(int k, double s) { return k == 0 ? (s > 0.08 && s < 0.38) : (s > 0.25 && s < 0.66); }
+
+Eigen::Vector3d ToolTip(const ToolPath& p, double s) {
+  const double d = 1.0 + 17.0 * (1.0 + std::cos(2 * kPi * p.rate * s));  // 1 … 35 mm off the surface
+  return p.target + d * p.normal;
+}
+
 // The live video: tool shafts moving in and out, the organ out of view for a while, a
-// lens-cleaning blackout; its truth poses and visible fractions appended.
+// lens-cleaning blackout; its truth poses and visible fractions appended. With --stereo the
+// shafts are 3D instruments (ToolMesh) drawn in both eyes, their tips written to `tips`
+// (frame,tool,x_mm,y_mm,z_mm in the left camera of the frame).
 void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<Eye>& eyes, PhantomCamera& camera,
-                const LiveEvents& events, const Eigen::Vector3d& centre, int frames, const base::Progress& progress,
-                std::ostringstream* poses, std::ostringstream* visibility) {
+                const LiveEvents& events, const Eigen::Vector3d& centre, const TriMesh& organ, int frames,
+                const base::Progress& progress, std::ostringstream* poses, std::ostringstream* visibility,
+                std::ostringstream* tips) {
   std::vector<cv::VideoWriter> writers = OpenVideoWriters(out, "live", o);
+  const std::vector<ToolPath> paths =
+      o.stereo ? MakeToolPaths(organ, centre, LivePose(0.0, o.live_s, events, centre)) : std::vector<ToolPath>{};
   for (int i = 0; i < frames; ++i) {
     progress.Report(static_cast<double>(i) / frames, "live video");
     progress.ThrowIfCancelled();
@@ -1124,9 +1227,20 @@ void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<
     for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
       const Eye& eye = eyes[e];
       cv::Mat img = camera.Render(eye.from_left * T, eye.pinhole);
+      for (std::size_t k = 0; k < paths.size(); ++k) {
+        if (!ToolOn(static_cast<int>(k), s) || o.occlusion <= 0) continue;
+        const Eigen::Vector3d tip = ToolTip(paths[k], s);
+        camera.DrawTool(&img, ToolMesh(tip, paths[k].port), eye.from_left * T, eye.pinhole, e == 0 ? &occluder : nullptr);
+        if (e == 0) {
+          const Eigen::Vector3d t = T * tip;
+          char row[160];
+          std::snprintf(row, sizeof(row), "%d,%d,%.4f,%.4f,%.4f\n", i, static_cast<int>(k) + 1, t.x(), t.y(), t.z());
+          *tips << row;
+        }
+      }
       // Tool shafts from the image border, moving in and out (drawn in the pinhole image).
-      for (int k = 0; k < 2; ++k) {
-        const double on = k == 0 ? (s > 0.08 && s < 0.38) : (s > 0.25 && s < 0.66);
+      for (int k = 0; k < 2 && paths.empty(); ++k) {
+        const double on = ToolOn(k, s);
         if (!on || o.occlusion <= 0) continue;
         const double reach = 0.5 + 0.25 * std::sin(2 * kPi * (1.5 + k) * s);
         const cv::Point2d from(k == 0 ? -40.0 : o.width + 40.0, o.height * (k == 0 ? 0.85 : 0.2));
@@ -1235,10 +1349,12 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   // ---- Live video: tools, the organ out of view, a lens-cleaning blackout.
   const int n_live = static_cast<int>(std::lround(o.live_s * o.fps));
   const LiveEvents events{0.42 * o.live_s, 0.50 * o.live_s, 0.72 * o.live_s, 0.77 * o.live_s};
-  std::ostringstream live_poses;
+  std::ostringstream live_poses, tool_tips;
   live_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
+  tool_tips << "frame,tool,x_mm,y_mm,z_mm\n";
   if (!o.preop_only) {
-    RecordLive(out, o, eyes, camera, events, centre, n_live, progress.Sub(0.6, 0.97), &live_poses, &visibility);
+    RecordLive(out, o, eyes, camera, events, centre, organ_scene, n_live, progress.Sub(0.6, 0.97), &live_poses, &visibility,
+               &tool_tips);
   }
   manifest.exploration_video = "video/exploration.avi";
   manifest.live_video = "video/live.avi";
@@ -1257,7 +1373,8 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   manifest.ground_truth = "ground_truth";
   if (!o.preop_only) {
     progress.Report(0.97, "ground truth");
-    const Recording rec{explore_poses.str(), live_poses.str(), visibility.str(), n_explore, n_live, events};
+    const Recording rec{explore_poses.str(), live_poses.str(), visibility.str(), o.stereo ? tool_tips.str() : std::string(),
+                        n_explore, n_live, events};
     WriteGroundTruth(out / "ground_truth", o, model, intraop, rec, port_scene, progress);
   }
   base::WriteFileAtomic(out / "phantom.json", o.ToJson().dump(2) + "\n");
