@@ -39,6 +39,7 @@ add_executable(resectar_unit_tests
   core/track/roi_tracker_test.cc
   core/track/stereo_roi_test.cc
   core/track/roi_case_test.cc
+  core/track/safety_test.cc
   core/recon/port_estimate_test.cc
   core/recon/reconstruct_test.cc
   core/recon/stereo_depth_test.cc

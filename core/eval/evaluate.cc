@@ -768,7 +768,6 @@ void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Cali
         }
       }
     }
-    if (getenv("DBG_SAFE")) fprintf(stderr, "%d vis %d shown %d phi %.3f gt %d\n", row.frame, s.visible, s.shown, s.phi, gt_pixels);
     if (row.frame == area.frame) phi_reference = s.phi;
     scores.push_back(s);
   }
