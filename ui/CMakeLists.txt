@@ -15,6 +15,7 @@ add_library(resectar_ui STATIC
   register_views.cc
   replay_page.cc replay_page.h
   roi_views.cc
+  safety_views.cc
   stage_page.cc stage_page.h
   step_views.h
   view3d.cc view3d.h

@@ -18,7 +18,7 @@ namespace resectar::ui {
 
 void GuiOptions::Declare(base::OptionSet& set) {
   set.Positional("case", case_dir, "case folder to open", /*required=*/false);
-  set.String("step", step, "open this step: case, prepare, reconstruct, annotate, ports, register, live, roi-track, replay");
+  set.String("step", step, "open this step: case, prepare, reconstruct, annotate, ports, register, live, roi-track, safety-volume, replay");
   set.String("view", view, "with --step: show this view of the step (its tab title, e.g. \"Check images\")");
   set.Int("frame", frame, "", "with --step live: track and show this live-video frame (-1: none)", {-1, 1e9});
   set.Path("screenshot", screenshot, "save a PNG of the window once it is drawn");
@@ -28,7 +28,7 @@ void GuiOptions::Declare(base::OptionSet& set) {
 bool GuiOptions::Check() const {
   bool known = false;
   for (const auto& s : Steps()) known = known || step == s.name;
-  RESECTAR_CHECK_OPTION_MSG(known, "--step: must be one of case, prepare, reconstruct, annotate, ports, register, live, roi-track, replay");
+  RESECTAR_CHECK_OPTION_MSG(known, "--step: must be one of case, prepare, reconstruct, annotate, ports, register, live, roi-track, safety-volume, replay");
   return true;
 }
 

@@ -40,7 +40,8 @@ const std::vector<StepInfo>& Steps() {
   static const std::vector<StepInfo> steps = {{"case", "Case"},         {"prepare", "Prepare"},
                                               {"reconstruct", "Reconstruct"}, {"annotate", "Annotate"},
                                               {"ports", "Ports"},             {"register", "Register"}, {"live", "Live AR"},
-                                              {"roi-track", "ROI track (stereo)"}, {"replay", "Replay"}};
+                                              {"roi-track", "ROI track (stereo)"},
+                                              {"safety-volume", "Safety volume (stereo)"}, {"replay", "Replay"}};
   return steps;
 }
 
@@ -113,6 +114,9 @@ MainWindow::MainWindow(QWidget* parent) : QMainWindow(parent) {
     } else if (name == "roi-track") {
       sp = MakeStagePage<track::RoiCaseOptions>("ROI track", pipeline::RunRoiTrack);
       AddRoiViews(sp);
+    } else if (name == "safety-volume") {
+      sp = MakeStagePage<track::SafetyCaseOptions>("Safety volume", pipeline::RunSafetyVolume);
+      AddSafetyViews(sp);
     } else if (name == "live") {
       live_ = new LivePage;
       live_->on_surgeon_mode = [this](bool on) { steps_->setVisible(!on); };

@@ -9,6 +9,7 @@
 //                 annotations drawn on their keyframes, read-only;
 //   Ports       — the case's ports: position, method, 1-σ and views of each (ports_views.cc);
 //   ROI track   — seed 001's tracked region: counts, the deformation alarm, the POI's motion plot
+//   Safety volume — seed 000's safety area: counts, the gauge's nearest approach, both eyes
 //                 and the warped grid (roi_views.cc);
 //   Register    — the live convergence plot, the check images as toggled layers, the registered
 //                 organ coloured by residual_mm, the per-term figures, and Accept.
@@ -35,6 +36,9 @@ void AddAnnotateViews(StagePage* page);
 void AddPortsViews(StagePage* page);
 // ROI track (stereo cases): the roi-track result, the alarm, the POI's motion, the warped grid.
 void AddRoiViews(StagePage* page);
+// Safety volume (stereo cases): the safety-volume result — counts, the gauge's nearest approach
+// (amber in the warning band, red below it) and both eyes at that frame.
+void AddSafetyViews(StagePage* page);
 // `accepted` is called after Accept (the window re-checks the Live AR step).
 void AddRegisterViews(StagePage* page, ConvergencePlot* plot, std::function<void()> accepted);
 

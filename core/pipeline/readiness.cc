@@ -53,11 +53,12 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
     return "";
   }
   if (stage == "overlay") return has("tracking/poses.csv") ? "" : "no tracked poses: run track";
-  if (stage == "roi-track") {
+  if (stage == "roi-track" || stage == "safety-volume") {
     if (!has(m.live_video) || !has(m.live_video_right)) return "no stereo live video (case.json video.live and video.live_right)";
     if (!has(m.calibration)) return "no camera calibration (case.json calibration)";
     try {
-      if (!io::ReadCalibration(case_dir / m.calibration).is_stereo()) return "a mono calibration: ROI tracking needs a stereo one";
+      if (!io::ReadCalibration(case_dir / m.calibration).is_stereo()) return stage == "roi-track" ? "a mono calibration: ROI tracking needs a stereo one"
+                                                                              : "a mono calibration: the safety volume needs a stereo one";
     } catch (const base::Error& e) {
       return std::string("the calibration cannot be read: ") + e.what();
     }

@@ -28,7 +28,7 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" && contains help-gui "  gui" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom" \
-  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo" && contains help-roi-track "  roi-track"
+  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo" && contains help-roi-track "  roi-track" && contains help-safety-volume "  safety-volume"
 # Only working commands are listed.
 if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 22 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
@@ -147,6 +147,26 @@ check roi-track-point 1 "$resectar" roi-track --case "$work/sphantom" --point 5x
 check roi-track-frame 1 "$resectar" roi-track --case "$work/sphantom" --point 140,60 --frame 99 && contains roi-track-frame-msg "--frame 99 is past the end"
 if cmp -s "$work/roi_before.csv" "$work/sphantom/roi/track.csv"; then pass=$((pass + 1)); else
   echo "FAIL roi-track changed roi/ on a refused run"; fail=$((fail + 1)); fi
+# safety-volume: refused on a mono case; on the stereo phantom with --simulate it writes safety/
+# and evaluate scores it; no area, a missing area file and an area off the image are refused by
+# name, and safety/ is left as it was.
+check safety-mono 1 "$resectar" safety-volume --case "$work/phantom" --simulate \
+  && contains safety-mono-msg "safety-volume needs a stereo calibration"
+check safety 0 "$resectar" safety-volume --case "$work/sphantom" --simulate && contains safety-msg "reconstructions"
+if [ -s "$work/sphantom/safety/track.csv" ] && [ -s "$work/sphantom/safety/overlay.avi" ] && [ -s "$work/sphantom/safety/area.json" ] \
+  && grep -qF '"reconstructions"' "$work/sphantom/safety/safety.json" && grep -q "^0,0.0000,reference" "$work/sphantom/safety/track.csv"; then
+  pass=$((pass + 1)); else echo "FAIL safety-volume outputs missing"; fail=$((fail + 1)); fi
+check safety-eval 0 "$resectar" evaluate --case "$work/sphantom"
+if grep -qF '"safety_precision"' "$work/sphantom/reports/evaluate.json"; then pass=$((pass + 1)); else
+  echo "FAIL evaluate has no safety_precision"; fail=$((fail + 1)); fi
+cp "$work/sphantom/safety/track.csv" "$work/safety_before.csv"
+check safety-none 1 "$resectar" safety-volume --case "$work/sphantom" && contains safety-none-msg "give one of --area FILE and --simulate"
+check safety-missing 1 "$resectar" safety-volume --case "$work/sphantom" --area "$work/no_area.json" && contains safety-missing-msg "no_area.json"
+printf '{"frame": 0, "polygon": [[10, 10], [900, 10], [10, 90]]}' > "$work/area_off.json"
+check safety-off 1 "$resectar" safety-volume --case "$work/sphantom" --area "$work/area_off.json" \
+  && contains safety-off-msg "lies outside the 320×180 image"
+if cmp -s "$work/safety_before.csv" "$work/sphantom/safety/track.csv"; then pass=$((pass + 1)); else
+  echo "FAIL safety-volume changed safety/ on a refused run"; fail=$((fail + 1)); fi
 check phantom-again 1 "$resectar" phantom --out "$work/phantom"
 # A pre-operative file edited after `phantom` wrote it: prepare warns that it is stale.
 cp "$work/phantom/preop/tumour_01.stl" "$work/phantom/preop/tumour_01.bak"

@@ -217,6 +217,8 @@ class GuiTest : public QObject {
     QVERIFY(w.StepEnabled("replay"));  // it says when the case has no session yet
     QVERIFY(!w.StepEnabled("roi-track"));  // a mono case
     QVERIFY(w.StepMissing("roi-track").find("stereo") != std::string::npos);
+    QVERIFY(!w.StepEnabled("safety-volume"));  // a mono case
+    QVERIFY(w.StepMissing("safety-volume").find("stereo") != std::string::npos);
     QVERIFY(!w.ShowStep("register"));
     QVERIFY(w.ShowStep("prepare"));
     QVERIFY(!w.OpenCase(c / "preop"));  // not a case: refused, the open case stays
