@@ -207,6 +207,23 @@ bool AreaTracker::Redetect(const cv::Mat& gray, Eigen::Matrix3d* H, int* inliers
   return true;
 }
 
+void AreaTracker::DropCorners(const std::vector<int>& drop) {
+  if (drop.empty()) return;
+  std::vector<int> sorted = drop;
+  std::sort(sorted.begin(), sorted.end());
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < ids_.size(); ++i) {
+    if (std::binary_search(sorted.begin(), sorted.end(), ids_[i])) continue;
+    points_[k] = points_[i];
+    reference_points_[k] = reference_points_[i];
+    ids_[k] = ids_[i];
+    ++k;
+  }
+  points_.resize(k);
+  reference_points_.resize(k);
+  ids_.resize(k);
+}
+
 AreaTrackFrame AreaTracker::Track(const cv::Mat& gray) {
   AreaTrackFrame f;
   bool ok = false;
@@ -216,7 +233,12 @@ AreaTrackFrame AreaTracker::Track(const cv::Mat& gray) {
     std::vector<float> err;
     const cv::Size window(options_.klt_window, options_.klt_window);
     const cv::TermCriteria term(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01);
-    cv::calcOpticalFlowPyrLK(previous_, gray, points_, next, st1, err, window, options_.klt_levels, term);
+    // Each corner starts where the last frame step would take it (constant velocity): the scope's
+    // fast pans move the area further per frame than the pyramid's reach from a standing start.
+    next.reserve(points_.size());
+    for (const cv::Point2f& p : points_) next.push_back(Apply(last_step_, p));
+    cv::calcOpticalFlowPyrLK(previous_, gray, points_, next, st1, err, window, options_.klt_levels, term,
+                             cv::OPTFLOW_USE_INITIAL_FLOW);
     cv::calcOpticalFlowPyrLK(gray, previous_, next, back, st2, err, window, options_.klt_levels, term);
     std::vector<cv::Point2f> kept, kept_prev, kept_ref;
     std::vector<int> kept_ids;
@@ -243,6 +265,7 @@ AreaTrackFrame AreaTracker::Track(const cv::Mat& gray) {
         for (int r = 0; r < 2; ++r)
           for (int c = 0; c < 3; ++c) step(r, c) = A.at<double>(r, c);
         Eigen::Matrix3d H = step * H_;
+        last_step_ = step;
         H /= H(2, 2);
         const int n = cv::countNonZero(inlier_mask);
         if (Accept(H, n, static_cast<int>(kept.size()))) {
@@ -278,6 +301,7 @@ AreaTrackFrame AreaTracker::Track(const cv::Mat& gray) {
       lost_ = false;
       H_ = H;
       f.status = AreaStatus::kRedetected;
+      last_step_ = Eigen::Matrix3d::Identity();
       f.inliers = n;
       points_.clear();
       reference_points_.clear();
@@ -286,6 +310,7 @@ AreaTrackFrame AreaTracker::Track(const cv::Mat& gray) {
       f.corners = static_cast<int>(points_.size());
     } else {
       lost_ = true;
+      last_step_ = Eigen::Matrix3d::Identity();
       points_.clear();
       reference_points_.clear();
       ids_.clear();

@@ -74,6 +74,9 @@ class AreaTracker {
   // min_inliers corners).
   AreaTracker(const cv::Mat& gray, const std::vector<Eigen::Vector2d>& polygon, const AreaTrackerOptions& options = {});
   AreaTrackFrame Track(const cv::Mat& gray);
+  // Stops tracking these corners (found off the tissue by a reconstruction: on an instrument over
+  // the area, whose motion would otherwise drag the area with it).
+  void DropCorners(const std::vector<int>& ids);
   const std::vector<Eigen::Vector2d>& reference_polygon() const { return reference_polygon_; }
   int models() const { return static_cast<int>(models_.size()); }
 
@@ -97,6 +100,7 @@ class AreaTracker {
   int next_id_ = 0;
   bool lost_ = false;
   Eigen::Matrix3d H_ = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d last_step_ = Eigen::Matrix3d::Identity();  // the last frame step (constant-velocity prediction)
   std::vector<Model> models_;
   int confident_run_ = 0;
 };

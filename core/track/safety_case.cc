@@ -143,7 +143,8 @@ double Ms(std::chrono::steady_clock::time_point a) {
 struct Reconstruction {
   int frame = -1;
   std::shared_ptr<const SafetyVolume> volume;
-  std::map<int, Eigen::Vector3d> corners;  // corner id → left camera of `frame` [mm]
+  std::map<int, Eigen::Vector3d> corners;  // corner id → left camera of `frame` [mm], on the tissue
+  std::vector<int> off_surface;            // corners more than 2 mm off the area's surface (instruments)
   double ms = 0.0, valid_fraction = 0.0;
   double coverage = 0.0;                   // share of the area's pixels the volume's surface covers
   std::string error;                       // why there is no volume
@@ -154,6 +155,7 @@ struct ReconstructionJob {
   cv::Mat left, right, mask;
   std::vector<int> ids;
   std::vector<cv::Point2f> points;
+  std::vector<Eigen::Vector2d> polygon;  // the area in this frame (raw left px, may leave the image)
   double prior_depth_mm = std::numeric_limits<double>::quiet_NaN();  // AreaSurface::prior_depth_mm
 };
 
@@ -176,7 +178,12 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
     AreaSurface s = SurfaceFromDepth(d.depth, mask, K, D, step);
     s.prior_depth_mm = job.prior_depth_mm;
     r.volume = std::make_shared<SafetyVolume>(std::move(s), volume_options);
-    const int area_pixels = cv::countNonZero(job.mask);
+    // Against the whole polygon, the part outside the image included: an area leaving the view
+    // gives a reconstruction of its visible part only, which must not replace the whole one (a
+    // tip over the unseen part then read 5–22 mm for a true 1 mm).
+    std::vector<cv::Point2f> poly;
+    for (const auto& p : job.polygon) poly.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
+    const double area_pixels = poly.size() >= 3 ? std::abs(cv::contourArea(poly)) : cv::countNonZero(job.mask);
     r.coverage = area_pixels > 0 ? static_cast<double>(r.volume->surface().points.size()) * step * step / area_pixels : 0.0;
     std::vector<cv::Point2f> px;
     std::vector<int> ids;
@@ -193,7 +200,14 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
     if (!px.empty()) {
       std::vector<cv::Point2f> n;
       cv::undistortPoints(px, n, K, D);
-      for (std::size_t i = 0; i < n.size(); ++i) r.corners[ids[i]] = Eigen::Vector3d(n[i].x * z[i], n[i].y * z[i], z[i]);
+      for (std::size_t i = 0; i < n.size(); ++i) {
+        const Eigen::Vector3d p(n[i].x * z[i], n[i].y * z[i], z[i]);
+        if (r.volume->DistanceToSurface(p) > 2.0) {
+          r.off_surface.push_back(ids[i]);
+        } else {
+          r.corners[ids[i]] = p;
+        }
+      }
     }
   } catch (const base::Error& e) {
     r.volume.reset();
@@ -367,6 +381,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
     job.left = l.clone();
     job.right = r.clone();
     job.mask = PolygonMask(tf.polygon, size);
+    job.polygon = tf.polygon;
     job.ids = tf.ids;
     job.points = tf.points;
     return job;
@@ -426,13 +441,15 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   // A reconstruction that covers much less of the area than the carried one (a highlight or an
   // instrument over it) does not replace it while that one is still carried: its smaller volume
   // would leave part of the area unprotected.
-  int kept_previous = 0;
+  int kept_previous = 0, dropped_corners = 0;
   auto adopt = [&](Reconstruction rec, bool carried) {
     if (rec.volume && carried && rec.coverage < 0.7 && rec.coverage < 0.9 * current.coverage) {
       ++kept_previous;
       return false;
     }
     if (rec.volume) {
+      tracker.DropCorners(rec.off_surface);
+      dropped_corners += static_cast<int>(rec.off_surface.size());
       current = std::move(rec);
       current_from_volume = Eigen::Isometry3d::Identity();
       ++reconstructions;
@@ -628,6 +645,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   mt["reconstructions_failed"] = failed_reconstructions;
   mt["frames_not_carried"] = stale_frames;
   mt["reconstructions_not_adopted"] = kept_previous;
+  mt["corners_dropped_off_surface"] = dropped_corners;
   mt["reconstruction_ms"] = base::Distribution(recon_ms);
   mt["valid_fraction"] = base::Distribution(valid);
   mt["volume_age_frames"] = base::Distribution(ages);
