@@ -30,7 +30,7 @@ check help 0 "$resectar" help && contains help-info "  info" && contains help-de
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom" \
   && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo" && contains help-roi-track "  roi-track" && contains help-safety-volume "  safety-volume"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 22 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 23 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
