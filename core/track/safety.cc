@@ -42,6 +42,14 @@ Eigen::Matrix3d ToEigen(const cv::Mat& H) {
 // a whole phantom frame and none in a 90 px area), small patches for small areas.
 cv::Ptr<cv::ORB> Orb(int features) { return cv::ORB::create(features, 1.2f, 4, 15, 0, 2, cv::ORB::HARRIS_SCORE, 15, 7); }
 
+// Contrast-limited histogram equalisation before ORB: weakly textured tissue (a darker capsule,
+// faint vessels) gave too few distinctive corners to find the area again after a loss.
+cv::Mat Enhance(const cv::Mat& gray) {
+  cv::Mat out;
+  cv::createCLAHE(2.0, cv::Size(8, 8))->apply(gray, out);
+  return out;
+}
+
 double SignedArea(const std::vector<Eigen::Vector2d>& polygon) {
   double a = 0.0;
   for (std::size_t i = 0; i < polygon.size(); ++i) {
@@ -145,7 +153,7 @@ AreaTracker::Model AreaTracker::MakeModel(const cv::Mat& gray, const Eigen::Matr
   const int grow = std::max(15, static_cast<int>(std::sqrt(std::abs(reference_area_) / 3.14159)));
   cv::dilate(mask, mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * grow + 1, 2 * grow + 1)));
   cv::Ptr<cv::ORB> orb = Orb(options_.orb_features / 2);
-  orb->detectAndCompute(gray, mask, m.keypoints, m.descriptors);
+  orb->detectAndCompute(Enhance(gray), mask, m.keypoints, m.descriptors);
   const Eigen::Matrix3d Hinv = H.inverse();
   for (const cv::KeyPoint& k : m.keypoints) m.reference.push_back(Apply(Hinv, k.pt));
   return m;
@@ -174,7 +182,7 @@ bool AreaTracker::Redetect(const cv::Mat& gray, Eigen::Matrix3d* H, int* inliers
   cv::Ptr<cv::ORB> orb = Orb(options_.orb_features);
   std::vector<cv::KeyPoint> keypoints;
   cv::Mat descriptors;
-  orb->detectAndCompute(gray, cv::noArray(), keypoints, descriptors);
+  orb->detectAndCompute(Enhance(gray), cv::noArray(), keypoints, descriptors);
   if (descriptors.rows < options_.min_redetect_inliers) return false;
   cv::BFMatcher matcher(cv::NORM_HAMMING);
   int best = 0;
