@@ -173,14 +173,14 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
     if (depth_options.mask_highlights) mask.setTo(0, recon::HighlightMask(job.left, depth_options));
     const recon::StereoDepthResult d = recon::ComputeStereoDepth(job.left, job.right, rectifier, mask, depth_options);
     r.valid_fraction = d.valid_fraction();
-    // The surface on a grid of about 2 px of the matching resolution.
+    // The surface on a grid of one matching-resolution pixel (in raw pixels).
     const int step = std::max(1, static_cast<int>(std::lround(1.0 / rectifier.scale())));
     AreaSurface s = SurfaceFromDepth(d.depth, mask, K, D, step);
     s.prior_depth_mm = job.prior_depth_mm;
     r.volume = std::make_shared<SafetyVolume>(std::move(s), volume_options);
     // Against the whole polygon, the part outside the image included: an area leaving the view
-    // gives a reconstruction of its visible part only, which must not replace the whole one (a
-    // tip over the unseen part then read 5–22 mm for a true 1 mm).
+    // gives a reconstruction of its visible part only, which then does not replace the fuller
+    // carried one (the coverage rule in RunSafetyVolume).
     std::vector<cv::Point2f> poly;
     for (const auto& p : job.polygon) poly.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()));
     const double area_pixels = poly.size() >= 3 ? std::abs(cv::contourArea(poly)) : cv::countNonZero(job.mask);

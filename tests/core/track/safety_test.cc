@@ -227,8 +227,9 @@ TEST(SafetyCase, TracksReconstructsAndGaugesTheAreaOnAStereoPhantom) {
   const eval::EvaluateResult e = eval::RunEvaluate(dir, {});
   const auto& m = e.metrics;
   ASSERT_TRUE(m.contains("safety_precision")) << m.dump();
-  // Measured 0.99 / 0.89–0.94 / 0.49 mm / 1.5 mm (seed 000: precision 0.898, recall 0.932; the
-  // clinical requirement it cites, < 5 mm); the bounds leave room for other machines' decoders.
+  // Measured 1.00 / 0.96 / 0.46 mm / 0.98 mm on this phantom (seed 000: precision 0.898, recall
+  // 0.932; the clinical requirement it cites, < 5 mm); the bounds leave room for other machines'
+  // decoders.
   EXPECT_GE(m["safety_precision"].get<double>(), 0.95);
   EXPECT_GE(m["safety_recall"].get<double>(), 0.85);
   EXPECT_LE(m["safety_volume_error_mm"]["median"].get<double>(), 1.0);
