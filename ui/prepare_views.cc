@@ -20,6 +20,7 @@
 #include "core/base/file_util.h"
 #include "core/io/case_manifest.h"
 #include "core/io/label_volume.h"
+#include "core/io/video.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
 #include "ui/step_views.h"
@@ -267,6 +268,16 @@ class MarginEditor : public QGroupBox {
 };
 
 }  // namespace
+
+QImage VideoFrameAt(const fs::path& path, std::int64_t index) {
+  if (!fs::exists(path)) return QImage();
+  io::VideoReader video = io::VideoReader::OpenFile(path);
+  const std::int64_t n = video.info().frame_count;
+  const std::int64_t at = index < 0 || (n > 0 && index >= n) ? std::max<std::int64_t>(0, n - 1) : index;
+  if (at > 0) video.Seek(at);
+  cv::Mat img;
+  return video.Read(&img) ? ToQImage(img) : QImage();
+}
 
 QWidget* CaptionedView(QLabel* caption, QWidget* view, QWidget* extra) {
   auto* w = new QWidget;

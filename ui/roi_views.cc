@@ -11,7 +11,6 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/base/file_util.h"
-#include "core/io/video.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
 #include "ui/step_views.h"
@@ -67,14 +66,7 @@ void AddRoiViews(StagePage* page) {
       caption->setText(text);
       const cv::Mat png = cv::imread((dir / "motion.png").string(), cv::IMREAD_COLOR);
       if (!png.empty()) plot->setPixmap(QPixmap::fromImage(ToQImage(png)).scaledToHeight(260, Qt::SmoothTransformation));
-      if (fs::exists(dir / "grid.avi")) {
-        io::VideoReader video = io::VideoReader::OpenFile(dir / "grid.avi");
-        const std::int64_t n = video.info().frame_count;
-        const std::int64_t at = first >= 0 ? first - start : std::max<std::int64_t>(0, n - 1);
-        if (at > 0) video.Seek(std::min(at, n - 1));
-        cv::Mat img;
-        if (video.Read(&img)) frame->SetFrame(ToQImage(img));
-      }
+      frame->SetFrame(VideoFrameAt(dir / "grid.avi", first >= 0 ? first - start : -1));
     } catch (const std::exception& e) {
       caption->setText(QString("roi/ cannot be read: ") + e.what());
     }

@@ -11,7 +11,6 @@
 #include <nlohmann/json.hpp>
 
 #include "core/base/file_util.h"
-#include "core/io/video.h"
 #include "core/track/safety_case.h"
 #include "ui/live_page.h"
 #include "ui/stage_page.h"
@@ -76,14 +75,7 @@ void AddSafetyViews(StagePage* page) {
         text += "<br>No instrument tips were given: the gauge is off.";
       }
       caption->setText(text);
-      if (fs::exists(dir / "overlay.avi")) {
-        io::VideoReader video = io::VideoReader::OpenFile(dir / "overlay.avi");
-        const std::int64_t n = video.info().frame_count;
-        const std::int64_t at = nearest_row >= 0 ? nearest_row : std::max<std::int64_t>(0, n - 1);
-        if (at > 0) video.Seek(std::min(at, n - 1));
-        cv::Mat img;
-        if (video.Read(&img)) frame->SetFrame(ToQImage(img));
-      }
+      frame->SetFrame(VideoFrameAt(dir / "overlay.avi", nearest_row));
     } catch (const std::exception& e) {
       caption->setText(QString("safety/ cannot be read: ") + e.what());
     }

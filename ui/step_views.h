@@ -22,6 +22,8 @@
 class QLabel;
 class QWidget;
 
+#include <QImage>
+
 namespace resectar::ui {
 
 class StagePage;
@@ -29,6 +31,10 @@ class ConvergencePlot;
 
 // A view under its caption (word-wrapped), with an optional control at the caption's right.
 QWidget* CaptionedView(QLabel* caption, QWidget* view, QWidget* extra = nullptr);
+
+// Frame `index` of a video a step wrote (< 0 or past the end: its last frame); a null image when
+// the file is missing or the frame cannot be read. Throws base::Error for a file that does not open.
+QImage VideoFrameAt(const std::filesystem::path& video, std::int64_t index);
 
 void AddPrepareViews(StagePage* page, std::function<void()> case_edited);
 void AddReconstructViews(StagePage* page);

@@ -1,5 +1,6 @@
 // `roi-track` on a stereo case; see roi_case.h.
 #include "core/track/roi_case.h"
+#include "core/track/stereo_live.h"
 
 #include <algorithm>
 #include <chrono>
@@ -151,35 +152,21 @@ cv::Mat MotionPlot(const std::vector<double>& t, const std::vector<Eigen::Vector
 LiveResult RunRoiTrack(const fs::path& case_dir, const RoiCaseOptions& options, const base::Progress& progress) {
   base::CheckOptions(options, "roi-track");
   const Eigen::Vector2d poi = options.Point();
-  const io::CaseManifest m = io::LoadCase(case_dir);
+  StereoLive in = OpenStereoLive(case_dir, "roi-track", options.frame, "--frame " + std::to_string(options.frame));
+  const io::CaseManifest& m = in.manifest;
+  const io::Calibration& calibration = in.calibration;
+  io::VideoReader& left = in.left;
+  io::VideoReader& right = in.right;
+  const io::VideoInfo info = in.info;
   LiveResult result;
-  if (m.calibration.empty()) throw base::InputError((case_dir / "case.json").string() + " names no calibration");
-  const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
-  if (!calibration.is_stereo())
-    throw base::InputError((case_dir / m.calibration).string() + ": roi-track needs a stereo calibration (this one has one eye)");
-  if (m.live_video.empty() || m.live_video_right.empty())
-    throw base::InputError((case_dir / "case.json").string() + ": roi-track needs the live video of both eyes (live_video, live_video_right)");
   result.inputs = {m.calibration, m.live_video, m.live_video_right};
-  io::VideoReader left = io::VideoReader::OpenFile(case_dir / m.live_video);
-  io::VideoReader right = io::VideoReader::OpenFile(case_dir / m.live_video_right);
-  const io::VideoInfo info = left.info();
-  if (right.info().width != info.width || right.info().height != info.height)
-    throw base::InputError(m.live_video_right + " is " + std::to_string(right.info().width) + "×" +
-                           std::to_string(right.info().height) + " but " + m.live_video + " is " +
-                           std::to_string(info.width) + "×" + std::to_string(info.height));
-  if (info.frame_count > 0 && options.frame >= info.frame_count)
-    throw base::InputError("--frame " + std::to_string(options.frame) + " is past the end of " + m.live_video + " (" +
-                           std::to_string(info.frame_count) + " frames)");
   const double half = options.size / 2.0;
   if (poi.x() - half < 0 || poi.y() - half < 0 || poi.x() + half > info.width - 1 || poi.y() + half > info.height - 1)
     throw base::InputError("--point " + options.point + ": the " + std::to_string(options.size) +
                            " px region around it leaves the " + std::to_string(info.width) + "×" +
                            std::to_string(info.height) + " image");
-  left.Seek(options.frame);
-  right.Seek(options.frame);
   cv::Mat l, r;
-  if (!left.Read(&l) || !right.Read(&r))
-    throw base::InputError("frame " + std::to_string(options.frame) + " of the live videos could not be read");
+  ReadStereoFrame(&in, options.frame, &l, &r);
   progress.Report(0.01, "initialising the region in both eyes");
   StereoRoiOptions so;
   so.eye.size = options.size;

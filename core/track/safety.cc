@@ -554,11 +554,6 @@ cv::Mat HullMask(const std::vector<Eigen::Vector3d>& pts, const cv::Mat& K, cons
 
 }  // namespace
 
-std::vector<Eigen::Vector3d> SafetyVolume::BoundarySamples() const {
-  if (options_.shape == VolumeShape::kOffset) return surface_.points;
-  return EllipsoidSamples(centre_, axes_, radii_);
-}
-
 cv::Mat ProjectEllipsoid(const Eigen::Vector3d& centre, const Eigen::Matrix3d& axes, const Eigen::Vector3d& radii,
                          const cv::Mat& K, const cv::Mat& distortion, cv::Size size) {
   return HullMask(EllipsoidSamples(centre, axes, radii), K, distortion, size);

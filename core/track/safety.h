@@ -168,8 +168,6 @@ class SafetyVolume {
   double DistanceToVolume(const Eigen::Vector3d& p) const;
   double DistanceToSurface(const Eigen::Vector3d& p) const;
   int outliers() const { return outliers_; }  // points dropped as stereo outliers
-  // Points on the volume's boundary (for drawing and projected areas), in its frame.
-  std::vector<Eigen::Vector3d> BoundarySamples() const;
 
  private:
   SafetyVolumeOptions options_;

@@ -1,5 +1,6 @@
 // `safety-volume` on a stereo case; see safety_case.h.
 #include "core/track/safety_case.h"
+#include "core/track/stereo_live.h"
 
 #include <algorithm>
 #include <chrono>
@@ -318,15 +319,14 @@ void DrawGauge(cv::Mat* img, double distance, double near_mm, double far_mm) {
 LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, const SafetyCaseOptions& options,
                            const base::Progress& progress) {
   base::CheckOptions(options, "safety-volume");
-  const io::CaseManifest m = io::LoadCase(case_dir);
+  StereoLive in = OpenStereoLive(case_dir, "safety-volume", area.frame,
+                                 "the safety area's frame " + std::to_string(area.frame));
+  const io::CaseManifest& m = in.manifest;
+  const io::Calibration& calibration = in.calibration;
+  io::VideoReader& left = in.left;
+  io::VideoReader& right = in.right;
+  const io::VideoInfo info = in.info;
   LiveResult result;
-  if (m.calibration.empty()) throw base::InputError((case_dir / "case.json").string() + " names no calibration");
-  const io::Calibration calibration = io::ReadCalibration(case_dir / m.calibration);
-  if (!calibration.is_stereo())
-    throw base::InputError((case_dir / m.calibration).string() + ": safety-volume needs a stereo calibration (this one has one eye)");
-  if (m.live_video.empty() || m.live_video_right.empty())
-    throw base::InputError((case_dir / "case.json").string() +
-                           ": safety-volume needs the live video of both eyes (live_video, live_video_right)");
   result.inputs = {m.calibration, m.live_video, m.live_video_right};
   ToolTips tips;
   if (!options.tool_tips.empty()) {
@@ -337,16 +337,6 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   for (const auto& [frame, list] : tips)
     for (const auto& t : list) tool_ids.insert(t.first);
 
-  io::VideoReader left = io::VideoReader::OpenFile(case_dir / m.live_video);
-  io::VideoReader right = io::VideoReader::OpenFile(case_dir / m.live_video_right);
-  const io::VideoInfo info = left.info();
-  if (right.info().width != info.width || right.info().height != info.height)
-    throw base::InputError(m.live_video_right + " is " + std::to_string(right.info().width) + "×" +
-                           std::to_string(right.info().height) + " but " + m.live_video + " is " +
-                           std::to_string(info.width) + "×" + std::to_string(info.height));
-  if (info.frame_count > 0 && area.frame >= info.frame_count)
-    throw base::InputError("the safety area's frame " + std::to_string(area.frame) + " is past the end of " + m.live_video +
-                           " (" + std::to_string(info.frame_count) + " frames)");
   for (const auto& p : area.polygon)
     if (p.x() < 0 || p.y() < 0 || p.x() > info.width - 1 || p.y() > info.height - 1)
       throw base::InputError("the safety area's vertex (" + Fmt(p.x(), 1) + ", " + Fmt(p.y(), 1) + ") lies outside the " +
@@ -364,11 +354,8 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   volume_options.shape = options.shape;
   volume_options.offset_mm = options.offset_mm;
 
-  left.Seek(area.frame);
-  right.Seek(area.frame);
   cv::Mat l, r, gray;
-  if (!left.Read(&l) || !right.Read(&r))
-    throw base::InputError("frame " + std::to_string(area.frame) + " of the live videos could not be read");
+  ReadStereoFrame(&in, area.frame, &l, &r);
   cv::cvtColor(l, gray, cv::COLOR_BGR2GRAY);
   progress.Report(0.01, "the safety area: first reconstruction");
   AreaTracker tracker(gray, area.polygon);
@@ -496,16 +483,16 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
         ++stale_frames;
         shown = false;
       }
-      const double prior = shown ? prior_depth(current_from_volume) : std::numeric_limits<double>::quiet_NaN();
+      auto prior = [&] { return shown ? prior_depth(current_from_volume) : std::numeric_limits<double>::quiet_NaN(); };
       if (options.reconstruct_every > 0) {
         if ((frame - area.frame) % options.reconstruct_every == 0) {
           ReconstructionJob job = make_job(frame, f);
-          job.prior_depth_mm = prior;
+          job.prior_depth_mm = prior();
           if (adopt(Reconstruct(job, rectifier, depth_options, volume_options, K, D), shown_last && shown)) shown = true;
         }
       } else if (!busy) {
         ReconstructionJob job = make_job(frame, f);
-        job.prior_depth_mm = prior;
+        job.prior_depth_mm = prior();
         pending = std::async(std::launch::async, [job = std::move(job), &rectifier, &depth_options, &volume_options, &K, &D] {
           return Reconstruct(job, rectifier, depth_options, volume_options, K, D);
         });

@@ -18,6 +18,7 @@
 #include "core/io/pose_csv.h"
 #include "core/phantom/phantom.h"
 #include "core/track/safety_case.h"
+#include "tests/core/track/live_stereo_phantom.h"
 
 namespace resectar::track {
 namespace {
@@ -28,14 +29,7 @@ const fs::path& Case() {
   static const fs::path dir = [] {
     const fs::path d = fs::temp_directory_path() / ("resectar-bench-safety-" + std::to_string(::getpid()));
     fs::remove_all(d);
-    phantom::PhantomOptions o;
-    o.deformation_model = phantom::PhantomOptions::DeformationModel::kAnalytic;
-    o.stereo = true;
-    o.width = 512;
-    o.height = 288;
-    o.exploration_s = 2.0;
-    o.live_s = 8.0;
-    phantom::GeneratePhantom(d, o);
+    phantom::GeneratePhantom(d, test::LiveStereoPhantom(512, 288));
     return d;
   }();
   return dir;

@@ -21,6 +21,7 @@
 #include "core/io/pose_csv.h"
 #include "core/io/video.h"
 #include "core/phantom/phantom.h"
+#include "tests/core/track/live_stereo_phantom.h"
 #include "tests/test_util.h"
 
 namespace resectar::track {
@@ -31,13 +32,7 @@ namespace fs = std::filesystem;
 TEST(RoiCase, TracksAClickedPointOfTheOrganInBothEyes) {
   const test::TempDir tmp;
   const fs::path dir = tmp / "case";
-  phantom::PhantomOptions o;
-  o.deformation_model = phantom::PhantomOptions::DeformationModel::kAnalytic;
-  o.stereo = true;
-  o.width = 640;
-  o.height = 360;
-  o.exploration_s = 2.0;
-  o.live_s = 8.0;
+  const phantom::PhantomOptions o = test::LiveStereoPhantom();
   phantom::GeneratePhantom(dir, o);
   // The click, as an operator makes it: on visible tissue detail well inside the organ — of the
   // points of live frame 0 at least 80 px inside the organ's true silhouette, the one whose

@@ -22,6 +22,7 @@
 #include "core/eval/safety_truth.h"
 #include "core/phantom/phantom.h"
 #include "core/track/safety_case.h"
+#include "tests/core/track/live_stereo_phantom.h"
 #include "tests/test_util.h"
 
 namespace resectar::track {
@@ -197,14 +198,7 @@ TEST(SafetyFiles, MalformedAreaAndToolTipsNameTheFile) {
 TEST(SafetyCase, TracksReconstructsAndGaugesTheAreaOnAStereoPhantom) {
   const test::TempDir tmp;
   const fs::path dir = tmp / "case";
-  phantom::PhantomOptions o;
-  o.deformation_model = phantom::PhantomOptions::DeformationModel::kAnalytic;
-  o.stereo = true;
-  o.width = 640;
-  o.height = 360;
-  o.exploration_s = 2.0;
-  o.live_s = 8.0;
-  phantom::GeneratePhantom(dir, o);
+  phantom::GeneratePhantom(dir, test::LiveStereoPhantom());
   ASSERT_TRUE(fs::exists(dir / "ground_truth" / "tool_tips.csv"));
   // The operator's area: the true tissue patch (8 mm) nearest the image centre of frame 0.
   const io::Calibration cal = io::ReadCalibration(dir / "calibration" / "camera.yml");
