@@ -153,7 +153,7 @@ set_tests_properties(ports_from_shafts PROPERTIES TIMEOUT 300 FIXTURES_REQUIRED 
 # and Redo, cancels, Run all, the Live AR view and fps, and one screenshot per step (written to
 # build/screenshots; docs/ holds copies for the README).
 add_test(NAME gui_live COMMAND xvfb-run -a -s "-screen 0 1920x1080x24" $<TARGET_FILE:resectar_gui_tests>
-         LiveShowsTheOverlayRenderersPixels NoOverlayWhenUnsure RegisterThroughTheGuiGivesTheCliRegistration
+         LiveShowsTheOverlayRenderersPixels LiveShowsTheStereoLayers NoOverlayWhenUnsure RegisterThroughTheGuiGivesTheCliRegistration
          CancelDuringReconstructKeepsTheReconstruction RunAllOnTheDemoCase CheckImageLayersToggle LiveFpsAgainstHeadless
          ScreenshotsOfEveryStep)
 set_tests_properties(gui_live PROPERTIES LABELS gui TIMEOUT 900 FIXTURES_REQUIRED demo_case

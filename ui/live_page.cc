@@ -26,6 +26,7 @@
 #include "core/io/ports.h"
 #include "core/io/video.h"
 #include "core/track/live.h"
+#include "core/track/safety_layer.h"
 #include "ui/options_form.h"
 
 namespace resectar::ui {
@@ -78,6 +79,9 @@ struct LivePage::Session {
   std::string live_video;    // case-relative
   guide::OverlayOptions overlay;  // the renderer's
   double fps = 0.0;               // the source's (0: unknown)
+  // The stereo layers the case has (safety-volume's, roi-track's alarm), drawn over its own
+  // live video as the layer controls ask.
+  track::GuidanceLayers layers;
 };
 
 // Format_RGB32 is the raster backing store's own format: painting it needs no conversion on the
@@ -94,7 +98,8 @@ namespace {
 constexpr int kDisplayHz = 60;  // a monitor's rate: frames beyond it are not painted
 
 LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer, const io::CameraIntrinsics& camera,
-                       const cv::Mat& frame, int index, const std::vector<track::SessionMarker>& markers) {
+                       const cv::Mat& frame, int index, const std::vector<track::SessionMarker>& markers,
+                       const track::GuidanceLayers* layers, const guide::OverlayOptions& overlay) {
   const auto t0 = std::chrono::steady_clock::now();
   LiveFrame f;
   f.captured = t0;
@@ -107,6 +112,8 @@ LiveFrame TrackAndDraw(track::Tracker& tracker, guide::OverlayRenderer& renderer
   renderer.Draw(&f.composited, f.tracked.camera_from_reference, st);
   // The surgeon's marker dots, as `replay` draws them (track/session.h).
   if (st.confident) track::DrawSessionMarkers(&f.composited, camera, f.tracked.camera_from_reference, markers, index);
+  // The safety layer and the deformation alarm: what the stereo commands recorded for this frame.
+  if (layers) layers->Draw(index, &f.composited, nullptr, overlay.safety, overlay.deformation_alarm);
   f.latency_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return f;
 }
@@ -228,6 +235,8 @@ void LivePage::SetCase(const fs::path& case_dir) {
     // no ports to offer: the rings are every port's (the overlay says why it draws none)
   }
   layers_form_->SetChoices("port", ports);
+  // The safety layer is on when the case has a safety-volume result to show.
+  if (auto* box = layers_form_->findChild<QCheckBox*>("option-safety")) box->setChecked(track::SafetyLayer::Available(case_dir));
 }
 
 void LivePage::SetMissing(const std::string& missing) {
@@ -242,6 +251,7 @@ void LivePage::EnsureSession() {
   track::FeatureDatabase db = track::BuildCaseDatabase(case_dir_, s->live, {});
   s->tracker = std::make_unique<track::Tracker>(std::move(db), s->live.camera);
   s->live_video = io::LoadCase(case_dir_).live_video;
+  s->layers = track::GuidanceLayers(case_dir_, true, true);
   session_ = std::move(s);
   UpdateRenderer();
 }
@@ -409,7 +419,8 @@ LiveFrame LivePage::ShowFrame(int index) {
   if (!video.Read(&frame)) throw base::InputError("frame " + std::to_string(index) + " is past the end of the live video");
   session_->tracker->Reset();
   UpdateRenderer();
-  LiveFrame f = TrackAndDraw(*session_->tracker, *session_->renderer, session_->live.camera, frame, index, {});
+  LiveFrame f = TrackAndDraw(*session_->tracker, *session_->renderer, session_->live.camera, frame, index, {}, &session_->layers,
+                             session_->overlay);
   Present(f, 0.0);
   return f;
 }
@@ -442,6 +453,8 @@ void LivePage::Loop(LiveSource source) {
                                                                                                : fs::path(source.file));
     session_->tracker->Reset();
     const double file_fps = video.is_device() ? 0.0 : video.info().fps;
+    // The stereo layers belong to the case's own live video's frames.
+    const bool case_video = source.device < 0 && (source.file.empty() || track::IsCaseLiveVideo(case_dir_, io::LoadCase(case_dir_), source.file));
     session_->fps = video.info().fps;
     cv::Mat frame;
     int index = 0;
@@ -486,7 +499,8 @@ void LivePage::Loop(LiveSource source) {
         markers = markers_;
       }
       auto f = std::make_unique<LiveFrame>(
-          TrackAndDraw(*session_->tracker, *session_->renderer, session_->live.camera, frame, index, markers));
+          TrackAndDraw(*session_->tracker, *session_->renderer, session_->live.camera, frame, index, markers,
+                       case_video ? &session_->layers : nullptr, session_->overlay));
       if (recorder) {
         if (source.device >= 0) recorder->AddSourceFrame(frame);  // the raw frame (TrackAndDraw drew on a copy)
         const double wall = recorder->Elapsed();

@@ -75,6 +75,10 @@ struct OverlayOptions {
   bool tumours = true;              // the blended tumours (TB)
   bool rings = true;                // the guidance rings (TAV)
   std::string port;                // draw this port's rings; empty: every port's
+  // The stereo results' layers (issue 19), drawn by core/track (safety_layer.h GuidanceLayers)
+  // on the case's own live video, not by OverlayRenderer.
+  bool safety = false;              // safety-volume's safety area, volume and distance gauge
+  bool deformation_alarm = true;    // roi-track's "tissue deforming - re-register" banner
   bool Check() const;
 };
 

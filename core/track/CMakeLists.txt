@@ -8,6 +8,7 @@ add_library(resectar_track STATIC
   roi_case.cc roi_case.h
   safety.cc safety.h
   safety_case.cc safety_case.h
+  safety_layer.cc safety_layer.h
   stereo_live.cc stereo_live.h
   live.cc live.h
   replay.cc

@@ -12,6 +12,7 @@
 #include <deque>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <mutex>
 #include <set>
 #include <sstream>
@@ -33,6 +34,7 @@
 #include "core/io/video.h"
 #include "core/base/sha256.h"
 #include "core/recon/reconstruct.h"
+#include "core/track/safety_layer.h"
 #include "core/track/session.h"
 #include "core/reg/register_case.h"
 
@@ -51,6 +53,10 @@ void DeclareOverlayOptions(base::OptionSet& set, guide::OverlayOptions& o) {
   set.NoFlag("legend", o.legend, "do not draw the legend");
   set.NoFlag("tumours", o.tumours, "do not draw the blended tumours");
   set.NoFlag("rings", o.rings, "do not draw the guidance rings (tumour blending only)");
+  set.Flag("safety", o.safety,
+           "draw safety-volume's safety layer (safety/: the area, its volume, the distance gauge); `overlay` then "
+           "shows both eyes of a stereo case side by side");
+  set.NoFlag("alarm", o.deformation_alarm, "do not draw roi-track's deformation alarm (roi/)");
 }
 
 void TrackCaseOptions::Declare(base::OptionSet& set) {
@@ -378,6 +384,14 @@ TrackSource ReadTrackSource(const fs::path& case_dir) {
   }
 }
 
+bool IsCaseLiveVideo(const fs::path& case_dir, const io::CaseManifest& m, const fs::path& video) {
+  if (m.live_video.empty()) return false;
+  std::error_code ec;
+  const fs::path a = fs::weakly_canonical(video.is_absolute() ? video : fs::absolute(video), ec);
+  const fs::path b = fs::weakly_canonical(fs::absolute(case_dir / m.live_video), ec);
+  return !ec && a == b;
+}
+
 LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, const base::Progress& progress) {
   base::CheckOptions(options, "track");
   const io::CaseManifest m = io::LoadCase(case_dir);
@@ -407,6 +421,14 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
                            std::to_string(live.camera.height) + " images");
   }
   result.inputs.push_back(source_name);
+  // The stereo layers over the case's own live video (their frames are its frames).
+  const bool case_video = options.camera < 0 && IsCaseLiveVideo(case_dir, m, options.video.empty() ? case_dir / m.live_video : fs::path(options.video));
+  GuidanceLayers layers;
+  if (case_video && options.composite) {
+    layers = GuidanceLayers(case_dir, options.overlay.safety, options.overlay.deformation_alarm, options.overlay.safety);
+  } else if (options.overlay.safety && options.composite) {
+    result.warnings.push_back("--safety: the safety layer belongs to the case's live video; it is not drawn over " + source_name);
+  }
   progress.Report(0.02, "building the feature database");
   const auto t_db = Clock::now();
   FeatureDatabase db = BuildCaseDatabase(case_dir, live, options.database, &result.inputs);
@@ -502,6 +524,7 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
         st.confident = tr.status == TrackStatus::kTracking;
         st.text = StatusText(tr);
         renderer.Draw(&item.image, tr.camera_from_reference, st);
+        layers.Draw(item.frame, &item.image);
       }
       const auto done = Clock::now();
       t_last = done;
@@ -623,21 +646,54 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
 LiveResult RunOverlay(const fs::path& case_dir, const OverlayCaseOptions& options, const base::Progress& progress) {
   base::CheckOptions(options, "overlay");
   LiveResult result;
-  progress.Report(0.0, "reading the registration and the tracked poses");
-  LiveCase live = LoadLiveCase(case_dir);
-  result.inputs = live.inputs;
-  result.warnings = live.warnings;
-  const TrackSource source = ReadTrackSource(case_dir);
-  if (source.video.rfind("camera:", 0) == 0) {
-    throw base::InputError("the tracked poses are of a camera stream (" + source.video +
-                           "), which was not recorded: there is no video to overlay");
+  const io::CaseManifest m = io::LoadCase(case_dir);
+  // The AR model needs the registration and the tracked poses; --safety alone draws the safety
+  // layer over the case's live video without them.
+  const bool safety_only = options.overlay.safety && !fs::exists(case_dir / "tracking" / "poses.csv");
+  progress.Report(0.0, safety_only ? "reading the safety layer" : "reading the registration and the tracked poses");
+  LiveCase live;
+  std::vector<TrackedFrame> poses;
+  TrackSource source;
+  if (safety_only) {
+    if (m.live_video.empty()) throw base::InputError((case_dir / "case.json").string() + " names no live video");
+    source.video = m.live_video;
+    result.warnings.push_back("no tracked poses (tracking/poses.csv): the safety layer only, without the registered model");
+  } else {
+    live = LoadLiveCase(case_dir);
+    result.inputs = live.inputs;
+    result.warnings = live.warnings;
+    source = ReadTrackSource(case_dir);
+    if (source.video.rfind("camera:", 0) == 0) {
+      throw base::InputError("the tracked poses are of a camera stream (" + source.video +
+                             "), which was not recorded: there is no video to overlay");
+    }
+    poses = ReadTrackedPoses(case_dir / "tracking" / "poses.csv");
+    result.inputs.push_back("tracking/poses.csv");
   }
-  const std::vector<TrackedFrame> poses = ReadTrackedPoses(case_dir / "tracking" / "poses.csv");
-  result.inputs.push_back("tracking/poses.csv");
   const fs::path video_path = fs::path(source.video).is_absolute() ? fs::path(source.video) : case_dir / source.video;
   io::VideoReader video = io::VideoReader::OpenFile(video_path);
   result.inputs.push_back(source.video);
   const io::VideoInfo info = video.info();
+  // The stereo layers: over the case's own live video only (they are indexed by its frames).
+  const bool case_video = IsCaseLiveVideo(case_dir, m, video_path);
+  if (options.overlay.safety && !case_video) {
+    throw base::InputError("--safety: the tracked video " + source.video + " is not the case's live video (" + m.live_video +
+                           "), whose frames the safety layer belongs to");
+  }
+  const GuidanceLayers layers =
+      case_video ? GuidanceLayers(case_dir, options.overlay.safety, options.overlay.deformation_alarm, true) : GuidanceLayers();
+  if (layers.safety()) result.inputs.push_back("safety/track.csv");
+  if (layers.alarm()) result.inputs.push_back("roi/track.csv");
+  // Both eyes side by side when the safety layer is drawn on a stereo case.
+  std::optional<io::VideoReader> right_video;
+  io::Calibration calibration;
+  if (options.overlay.safety) {
+    calibration = io::ReadCalibration(case_dir / m.calibration);
+    if (calibration.right && calibration.stereo && !m.live_video_right.empty()) {
+      right_video.emplace(io::VideoReader::OpenFile(case_dir / m.live_video_right));
+      result.inputs.push_back(m.live_video_right);
+    }
+  }
   std::map<int, const TrackedFrame*> by_frame;
   for (const TrackedFrame& f : poses) by_frame[f.frame] = &f;
   for (int f : options.frames) {
@@ -646,44 +702,69 @@ LiveResult RunOverlay(const fs::path& case_dir, const OverlayCaseOptions& option
                              std::to_string(info.frame_count) + " frames)");
     }
   }
-  guide::OverlayRenderer renderer(live.scene, live.camera, options.overlay);
+  std::unique_ptr<guide::OverlayRenderer> renderer, right_renderer;
+  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+  if (!safety_only) {
+    renderer = std::make_unique<guide::OverlayRenderer>(live.scene, live.camera, options.overlay);
+    if (right_video) {
+      right_renderer = std::make_unique<guide::OverlayRenderer>(live.scene, *calibration.right, options.overlay);
+      right_from_left.linear() = calibration.stereo->right_from_left_R;
+      right_from_left.translation() = calibration.stereo->right_from_left_t;
+    }
+  }
   base::ResultTransaction tx("overlay");
   const fs::path stage = tx.Stage(case_dir / "overlay");
   std::error_code ec;
+  const double fps = source.fps > 0 ? source.fps : info.fps > 0 ? info.fps : 25.0;
   cv::VideoWriter writer;
+  const cv::Size out_size(right_video ? 2 * info.width : info.width, info.height);
   if (options.write_video) {
-    writer.open((stage / "overlay.avi").string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), source.fps > 0 ? source.fps : 25.0,
-                cv::Size(info.width, info.height));
+    writer.open((stage / "overlay.avi").string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps, out_size);
     if (!writer.isOpened()) throw base::IoError((stage / "overlay.avi").string(), "cannot open a Motion JPEG writer");
   }
   const std::set<int> pngs(options.frames.begin(), options.frames.end());
-  cv::Mat frame;
-  int index = 0, drawn = 0, written_png = 0;
+  cv::Mat frame, right_frame, both;
+  int index = 0, drawn = 0, written_png = 0, safety_frames = 0, alarm_frames = 0;
   const int n = static_cast<int>(info.frame_count > 0 ? info.frame_count : poses.size());
   while (video.Read(&frame)) {
-    const auto it = by_frame.find(index);
-    guide::OverlayStatus st;
-    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-    if (it == by_frame.end()) {
-      st.text = "frame not tracked (dropped)";
-    } else {
-      TrackResult tr;
-      tr.status = it->second->status;
-      tr.inliers = it->second->inliers;
-      tr.organ_inliers = it->second->organ_inliers;
-      tr.matches = it->second->matches;
-      tr.reprojection_px = it->second->reprojection_px;
-      st.confident = tr.status == TrackStatus::kTracking;
-      st.text = StatusText(tr);
-      T = it->second->camera_from_reference;
+    if (right_video && !right_video->Read(&right_frame)) {
+      result.warnings.push_back(m.live_video_right + " ends before " + source.video + " (at frame " + std::to_string(index) + ")");
+      break;
     }
-    drawn += st.confident;
-    renderer.Draw(&frame, T, st);
-    if (writer.isOpened()) writer.write(frame);
+    if (renderer) {
+      const auto it = by_frame.find(index);
+      guide::OverlayStatus st;
+      Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+      if (it == by_frame.end()) {
+        st.text = "frame not tracked (dropped)";
+      } else {
+        TrackResult tr;
+        tr.status = it->second->status;
+        tr.inliers = it->second->inliers;
+        tr.organ_inliers = it->second->organ_inliers;
+        tr.matches = it->second->matches;
+        tr.reprojection_px = it->second->reprojection_px;
+        st.confident = tr.status == TrackStatus::kTracking;
+        st.text = StatusText(tr);
+        T = it->second->camera_from_reference;
+      }
+      drawn += st.confident;
+      renderer->Draw(&frame, T, st);
+      if (right_renderer) right_renderer->Draw(&right_frame, right_from_left * T, st);
+    }
+    layers.Draw(index, &frame, right_video ? &right_frame : nullptr);
+    if (layers.safety() && index >= layers.safety()->first_frame() && index <= layers.safety()->last_frame()) ++safety_frames;
+    if (layers.alarm() && layers.alarm()->Raised(index)) ++alarm_frames;
+    const cv::Mat* out = &frame;
+    if (right_video) {
+      cv::hconcat(frame, right_frame, both);
+      out = &both;
+    }
+    if (writer.isOpened()) writer.write(*out);
     if (pngs.count(index) || (options.every > 0 && index % options.every == 0)) {
       char name[48];
       std::snprintf(name, sizeof(name), "frame_%06d.png", index);
-      if (!cv::imwrite((stage / name).string(), frame)) throw base::IoError((stage / name).string(), "cannot write the PNG");
+      if (!cv::imwrite((stage / name).string(), *out)) throw base::IoError((stage / name).string(), "cannot write the PNG");
       ++written_png;
     }
     ++index;
@@ -693,8 +774,10 @@ LiveResult RunOverlay(const fs::path& case_dir, const OverlayCaseOptions& option
     }
   }
   writer.release();
-  base::WriteFileAtomic(stage / "rings.json",
-                        guide::RingsToJson(live.scene.rings, live.scene.tumours, "reference (scaled SfM world)").dump(1) + "\n");
+  if (!safety_only) {
+    base::WriteFileAtomic(stage / "rings.json",
+                          guide::RingsToJson(live.scene.rings, live.scene.tumours, "reference (scaled SfM world)").dump(1) + "\n");
+  }
   // The finished overlay replaces an earlier one only now.
   tx.Commit();
   const fs::path out = case_dir / "overlay";
@@ -706,8 +789,15 @@ LiveResult RunOverlay(const fs::path& case_dir, const OverlayCaseOptions& option
   result.metrics["frames_with_overlay"] = drawn;
   result.metrics["png_frames"] = written_png;
   result.metrics["rings"] = static_cast<int>(live.scene.rings.size());
+  result.metrics["eyes"] = right_video ? 2 : 1;
+  if (layers.safety()) result.metrics["frames_with_safety_layer"] = safety_frames;
+  if (layers.alarm()) result.metrics["frames_with_deformation_alarm"] = alarm_frames;
   result.ok = true;
-  result.message = std::to_string(index) + " frames, the model drawn in " + std::to_string(drawn);
+  result.message = std::to_string(index) + " frames" + (safety_only ? std::string() : ", the model drawn in " + std::to_string(drawn));
+  if (layers.safety()) result.message += ", the safety layer in " + std::to_string(safety_frames);
+  if (right_video) result.message += " (both eyes)";
+  if (alarm_frames > 0)
+    result.warnings.push_back("the deformation alarm (roi-track) is raised in " + std::to_string(alarm_frames) + " frames: re-register");
   progress.Report(1.0, "done");
   return result;
 }

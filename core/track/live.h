@@ -20,6 +20,7 @@
 #include "core/base/progress.h"
 #include "core/guide/overlay.h"
 #include "core/io/calibration.h"
+#include "core/io/case_manifest.h"
 #include "core/track/tracker.h"
 
 namespace resectar::base {
@@ -92,6 +93,10 @@ std::vector<TrackedFrame> ReadTrackedPoses(const std::filesystem::path& path);
 
 // The video tracked (tracking/source.json): a path (case-relative when inside the case) or
 // "camera:N".
+// Whether `video` is the case's own live video (manifest.live_video): the stereo layers
+// (safety_layer.h) are indexed by its frames and drawn over it only.
+bool IsCaseLiveVideo(const std::filesystem::path& case_dir, const io::CaseManifest& manifest, const std::filesystem::path& video);
+
 struct TrackSource {
   std::string video;
   int frame_count = 0;

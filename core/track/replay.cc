@@ -22,6 +22,7 @@
 #include "core/base/stats.h"
 #include "core/io/video.h"
 #include "core/track/live.h"
+#include "core/track/safety_layer.h"
 #include "core/track/session.h"
 
 namespace resectar::track {
@@ -135,6 +136,7 @@ struct SessionPlayer::Impl {
   std::unique_ptr<guide::OverlayRenderer> renderer;
   json renderer_settings;
   bool camera = false;
+  GuidanceLayers layers;  // the stereo layers, when the source is the case's live video
 };
 
 SessionPlayer::SessionPlayer(const fs::path& session_dir) : impl_(std::make_unique<Impl>()) {
@@ -164,6 +166,7 @@ SessionPlayer::SessionPlayer(const fs::path& session_dir) : impl_(std::make_uniq
       throw base::InputError(im.video_path.string() + ": the video is not the one recorded (its SHA-256 differs from session.json's)");
     }
   }
+  if (!im.camera && IsCaseLiveVideo(case_dir, io::LoadCase(case_dir), im.video_path)) im.layers = GuidanceLayers(case_dir, true, true);
   im.video = std::make_unique<io::VideoReader>(io::VideoReader::OpenFile(im.video_path));
   const io::VideoInfo& info = im.video->info();
   if (info.width != im.live.camera.width || info.height != im.live.camera.height) {
@@ -213,6 +216,7 @@ cv::Mat SessionPlayer::Render(std::size_t row, ReplayVisualisation v, const Repl
   st.text = StatusText(f.AsTrackResult());
   im.renderer->Draw(&frame, f.camera_from_reference, st);
   if (st.confident && layers.markers) DrawSessionMarkers(&frame, im.live.camera, f.camera_from_reference, im.s.markers, f.frame);
+  im.layers.Draw(f.frame, &frame, nullptr, settings.safety, settings.deformation_alarm);
   return frame;
 }
 

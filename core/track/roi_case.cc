@@ -313,7 +313,7 @@ std::vector<RoiTrackRow> ReadRoiTrack(const fs::path& path) {
     std::stringstream ss(line);
     std::string c;
     while (std::getline(ss, c, ',')) cells.push_back(c);
-    if (cells.size() < 7) throw base::FormatError(path.string(), "too few columns", "line " + std::to_string(number));
+    if (cells.size() < 17) throw base::FormatError(path.string(), "too few columns", "line " + std::to_string(number));
     RoiTrackRow r;
     try {
       r.frame = std::stoi(cells[0]);
@@ -322,6 +322,8 @@ std::vector<RoiTrackRow> ReadRoiTrack(const fs::path& path) {
       r.status_right = cells[3];
       r.poi_valid = !cells[4].empty() && !cells[5].empty() && !cells[6].empty();
       if (r.poi_valid) r.poi_mm = Eigen::Vector3d(std::stod(cells[4]), std::stod(cells[5]), std::stod(cells[6]));
+      if (!cells[15].empty()) r.non_affine = std::stod(cells[15]);
+      r.alarm = cells[16] == "1";
     } catch (const std::exception&) {
       throw base::FormatError(path.string(), "not a number", "line " + std::to_string(number));
     }

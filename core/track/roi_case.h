@@ -55,6 +55,8 @@ struct RoiTrackRow {
   std::string status_left, status_right;
   bool poi_valid = false;
   Eigen::Vector3d poi_mm = Eigen::Vector3d::Zero();
+  double non_affine = 0.0;  // the warp's non-affine part (fraction of the region's side)
+  bool alarm = false;       // the deformation alarm
 };
 // Throws base::FormatError naming the file and the line.
 std::vector<RoiTrackRow> ReadRoiTrack(const std::filesystem::path& csv);

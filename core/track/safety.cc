@@ -591,10 +591,15 @@ cv::Mat ProjectVolume(const SafetyVolume& volume, const Eigen::Isometry3d& eye_f
   if (volume.shape() != VolumeShape::kOffset)
     return ProjectEllipsoid(eye_from_volume * volume.centre(), eye_from_volume.linear() * volume.axes(), volume.radii(), K,
                             distortion, size);
+  return ProjectOffsetSurface(volume.surface(), volume.offset_mm(), eye_from_volume, K, distortion, size);
+}
+
+cv::Mat ProjectOffsetSurface(const AreaSurface& surface, double offset_mm, const Eigen::Isometry3d& eye_from_volume,
+                             const cv::Mat& K, const cv::Mat& distortion, cv::Size size) {
   cv::Mat mask = cv::Mat::zeros(size, CV_8U);
   std::vector<cv::Point3f> in_front;
   std::vector<float> depth;
-  for (const Eigen::Vector3d& p : volume.surface().points) {
+  for (const Eigen::Vector3d& p : surface.points) {
     const Eigen::Vector3d q = eye_from_volume * p;
     if (q.z() <= 1.0) continue;
     in_front.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()), static_cast<float>(q.z()));
@@ -605,12 +610,12 @@ cv::Mat ProjectVolume(const SafetyVolume& volume, const Eigen::Isometry3d& eye_f
   cv::projectPoints(in_front, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), K, distortion, px);
   // The offset surface: the reconstructed surface's triangles filled, grown by the margin's
   // image size at the surface's median depth.
-  const geometry::TriMesh& m = volume.surface().mesh;
-  std::vector<int> slot(volume.surface().points.size(), -1);
+  const geometry::TriMesh& m = surface.mesh;
+  std::vector<int> slot(surface.points.size(), -1);
   {
     int k = 0;
-    for (std::size_t i = 0; i < volume.surface().points.size(); ++i) {
-      if ((eye_from_volume * volume.surface().points[i]).z() > 1.0) slot[i] = k++;
+    for (std::size_t i = 0; i < surface.points.size(); ++i) {
+      if ((eye_from_volume * surface.points[i]).z() > 1.0) slot[i] = k++;
     }
   }
   for (Eigen::Index f = 0; f < m.F.rows(); ++f) {
@@ -627,7 +632,7 @@ cv::Mat ProjectVolume(const SafetyVolume& volume, const Eigen::Isometry3d& eye_f
       mask.at<unsigned char>(static_cast<int>(p.y), static_cast<int>(p.x)) = 255;
   }
   std::nth_element(depth.begin(), depth.begin() + depth.size() / 2, depth.end());
-  const double r = K.at<double>(0, 0) * volume.offset_mm() / std::max(1.0f, depth[depth.size() / 2]);
+  const double r = K.at<double>(0, 0) * offset_mm / std::max(1.0f, depth[depth.size() / 2]);
   const int k = std::max(1, static_cast<int>(std::lround(r)));
   cv::dilate(mask, mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * k + 1, 2 * k + 1)));
   return mask;

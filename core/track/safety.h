@@ -187,6 +187,12 @@ double DistanceToEllipsoid(const Eigen::Vector3d& radii, const Eigen::Vector3d& 
 cv::Mat ProjectVolume(const SafetyVolume& volume, const Eigen::Isometry3d& eye_from_volume, const cv::Mat& K,
                       const cv::Mat& distortion, cv::Size size);
 
+// The offset shape's image area: the surface's triangles (and points) filled, grown by the
+// margin's image size at the surface's median depth. A surface without triangles (a saved
+// cloud) is filled from its points alone.
+cv::Mat ProjectOffsetSurface(const AreaSurface& surface, double offset_mm, const Eigen::Isometry3d& eye_from_volume,
+                             const cv::Mat& K, const cv::Mat& distortion, cv::Size size);
+
 // The image area of the ellipsoid {centre + axes·diag(radii)·u : |u| ≤ 1} given in an eye's
 // camera frame (convex: the hull of its boundary's projected samples).
 cv::Mat ProjectEllipsoid(const Eigen::Vector3d& centre, const Eigen::Matrix3d& axes, const Eigen::Vector3d& radii,

@@ -1,5 +1,6 @@
 // `safety-volume` on a stereo case; see safety_case.h.
 #include "core/track/safety_case.h"
+#include "core/track/safety_layer.h"
 #include "core/track/stereo_live.h"
 
 #include <algorithm>
@@ -279,39 +280,6 @@ bool CarryForward(const Reconstruction& rec, const AreaTrackFrame& f, const cv::
   return true;
 }
 
-void DrawOutline(cv::Mat* img, const cv::Mat& mask, const cv::Scalar& colour) {
-  std::vector<std::vector<cv::Point>> contours;
-  cv::findContours(mask.clone(), contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
-  cv::Mat tint = img->clone();
-  cv::drawContours(tint, contours, -1, colour, cv::FILLED);
-  cv::addWeighted(tint, 0.25, *img, 0.75, 0.0, *img);
-  cv::drawContours(*img, contours, -1, colour, 2, cv::LINE_AA);
-}
-
-cv::Scalar LevelColour(const std::string& level) {
-  if (level == "danger") return cv::Scalar(40, 40, 230);
-  if (level == "warning") return cv::Scalar(30, 200, 240);
-  return cv::Scalar(60, 200, 60);
-}
-
-// The gauge (seed 000 Fig. 8): a bar in the top-right corner, fuller as the nearest tool
-// approaches, green / amber / red by band, with the distance.
-void DrawGauge(cv::Mat* img, double distance, double near_mm, double far_mm) {
-  const int w = 22, h = std::max(60, img->rows / 3), x0 = img->cols - w - 14, y0 = 14;
-  cv::rectangle(*img, cv::Rect(x0, y0, w, h), cv::Scalar(30, 30, 30), cv::FILLED);
-  if (std::isfinite(distance)) {
-    const double range = far_mm * 1.5;
-    const double fill = std::clamp(1.0 - distance / range, 0.0, 1.0);
-    const std::string level = GaugeLevel(distance, near_mm, far_mm);
-    const int fh = static_cast<int>(fill * (h - 4));
-    cv::rectangle(*img, cv::Rect(x0 + 2, y0 + h - 2 - fh, w - 4, fh), LevelColour(level), cv::FILLED);
-    char t[32];
-    std::snprintf(t, sizeof(t), "%.1f mm", distance);
-    cv::putText(*img, t, cv::Point(x0 - 78, y0 + 16), cv::FONT_HERSHEY_SIMPLEX, 0.5, LevelColour(level), 2, cv::LINE_AA);
-  }
-  cv::rectangle(*img, cv::Rect(x0, y0, w, h), cv::Scalar(230, 230, 230), 1);
-}
-
 }  // namespace
 
 // ------------------------------------------------------------------ the loop
@@ -557,35 +525,23 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
       cv::Mat lv = both.colRange(0, info.width), rv = both.colRange(info.width, 2 * info.width);
       l.copyTo(lv);
       r.copyTo(rv);
+      SafetyEyeDrawing dl, dr;
+      dl.distance_mm = dr.distance_mm = shown ? nearest_surface : NAN;
       if (shown) {
-        const cv::Scalar colour = nearest_tool >= 0 ? LevelColour(level) : cv::Scalar(60, 200, 60);
-        DrawOutline(&lv, ProjectVolume(vol, current_from_volume, K, D, size), colour);
-        DrawOutline(&rv, ProjectVolume(vol, right_from_left * current_from_volume, KR, DR, size), colour);
+        dl.volume = ProjectVolume(vol, current_from_volume, K, D, size);
+        dr.volume = ProjectVolume(vol, right_from_left * current_from_volume, KR, DR, size);
       }
-      if (seen) {
-        std::vector<cv::Point> poly;
-        for (const auto& p : f.polygon) poly.emplace_back(static_cast<int>(std::lround(p.x())), static_cast<int>(std::lround(p.y())));
-        cv::polylines(lv, std::vector<std::vector<cv::Point>>{poly}, true, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-      }
-      auto it = tips.find(frame);
-      if (it != tips.end()) {
+      if (seen) dl.polygon = f.polygon;
+      if (auto it = tips.find(frame); it != tips.end()) {
         for (const auto& [tool, tip] : it->second) {
-          if (tip.z() <= 1.0) continue;
-          std::vector<cv::Point3f> p3{cv::Point3f(static_cast<float>(tip.x()), static_cast<float>(tip.y()), static_cast<float>(tip.z()))};
-          const Eigen::Vector3d tr = right_from_left * tip;
-          std::vector<cv::Point3f> p3r{cv::Point3f(static_cast<float>(tr.x()), static_cast<float>(tr.y()), static_cast<float>(tr.z()))};
-          std::vector<cv::Point2f> pl, pr;
-          cv::projectPoints(p3, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), K, D, pl);
-          cv::projectPoints(p3r, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), KR, DR, pr);
-          cv::drawMarker(lv, pl[0], cv::Scalar(255, 0, 255), cv::MARKER_CROSS, 14, 2);
-          cv::drawMarker(rv, pr[0], cv::Scalar(255, 0, 255), cv::MARKER_CROSS, 14, 2);
+          dl.tips.push_back(tip);
+          dr.tips.push_back(right_from_left * tip);
         }
       }
-      DrawGauge(&lv, shown ? nearest_surface : NAN, options.near_mm, options.far_mm);
-      DrawGauge(&rv, shown ? nearest_surface : NAN, options.near_mm, options.far_mm);
-      const std::string state = reference ? "reference" : ToString(f.status);
-      cv::putText(lv, "safety area: " + state, cv::Point(12, info.height - 14), cv::FONT_HERSHEY_SIMPLEX, 0.5,
-                  seen ? cv::Scalar(255, 255, 255) : cv::Scalar(60, 60, 230), 1, cv::LINE_AA);
+      dl.caption = "safety area: " + std::string(reference ? "reference" : ToString(f.status));
+      dl.caption_alert = !seen;
+      DrawSafetyEye(&lv, dl, K, D, options.near_mm, options.far_mm);
+      DrawSafetyEye(&rv, dr, KR, DR, options.near_mm, options.far_mm);
       writer.write(both);
     }
     shown_last = shown;
@@ -603,6 +559,16 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   writer.release();
   base::WriteFileAtomic(stage / "track.csv", csv.str());
   base::WriteFileAtomic(stage / "area.json", SafetyAreaJson(area));
+  // The tips of the frames run, so that safety/ alone can be drawn again (`overlay --safety`).
+  if (!tips.empty()) {
+    std::ostringstream t;
+    t << "frame,tool,x_mm,y_mm,z_mm\n";
+    for (const auto& [tf, list] : tips) {
+      if (tf < area.frame || tf >= frame) continue;
+      for (const auto& [tool, p] : list) t << tf << "," << tool << "," << Fmt(p.x(), 4) << "," << Fmt(p.y(), 4) << "," << Fmt(p.z(), 4) << "\n";
+    }
+    base::WriteFileAtomic(stage / "tool_tips.csv", t.str());
+  }
   const double loop_median = loop_ms.empty() ? 0.0 : base::Median(loop_ms);
   json meta = {{"area_frame", area.frame},
                {"shape", ToString(options.shape)},
@@ -622,6 +588,7 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
   base::WriteFileAtomic(stage / "safety.json", meta.dump(2) + "\n");
   tx.Commit();
   for (const char* o : {"safety/track.csv", "safety/area.json", "safety/safety.json"}) result.outputs.push_back(o);
+  if (!tips.empty()) result.outputs.push_back("safety/tool_tips.csv");
   if (options.write_video) result.outputs.push_back("safety/overlay.avi");
   auto& mt = result.metrics;
   mt["frames"] = frames;

@@ -137,6 +137,9 @@ json OverlaySettingsJson(const guide::OverlayOptions& o) {
 
 guide::OverlayOptions OverlaySettingsFromJson(const json& j, const std::string& source) {
   guide::OverlayOptions o;
+  // Sessions recorded before the stereo layers existed did not draw them.
+  o.safety = false;
+  o.deformation_alarm = false;
   base::OptionSet set("overlay");
   DeclareOverlayOptions(set, o);
   try {
@@ -309,7 +312,9 @@ SessionHeader NewSessionHeader(const fs::path& case_dir, const guide::OverlayOpt
   h.version = base::Version();
   h.overlay = OverlaySettingsJson(overlay);
   const io::CaseManifest m = io::LoadCase(case_dir);
-  std::vector<std::string> files = {"registration/result.json", "registration/organ.vtp", "registration/rings.json", "ports.json"};
+  // The stereo layers' results too (safety_layer.h): a layer drawn in the session is drawn from them.
+  std::vector<std::string> files = {"registration/result.json", "registration/organ.vtp", "registration/rings.json", "ports.json",
+                                    "safety/track.csv", "roi/track.csv"};
   for (std::size_t i = 0; i < m.tumours.size(); ++i) {
     files.push_back("registration/" + io::StructureFileName("tumour", i));
     files.push_back("registration/" + io::StructureFileName("margin", i));

@@ -167,6 +167,11 @@ check safety-off 1 "$resectar" safety-volume --case "$work/sphantom" --area "$wo
   && contains safety-off-msg "lies outside the 320×180 image"
 if cmp -s "$work/safety_before.csv" "$work/sphantom/safety/track.csv"; then pass=$((pass + 1)); else
   echo "FAIL safety-volume changed safety/ on a refused run"; fail=$((fail + 1)); fi
+# overlay --safety on the stereo phantom (not registered): the safety layer alone, both eyes.
+check overlay-safety 0 "$resectar" overlay --case "$work/sphantom" --safety --frames 5 --no-video \
+  && contains overlay-safety-msg "the safety layer in" && contains overlay-safety-eyes "(both eyes)"
+if [ -s "$work/sphantom/overlay/frame_000005.png" ] && grep -qF '"eyes": 2' "$work/sphantom/reports/overlay.json"; then
+  pass=$((pass + 1)); else echo "FAIL overlay --safety outputs"; fail=$((fail + 1)); fi
 check phantom-again 1 "$resectar" phantom --out "$work/phantom"
 # A pre-operative file edited after `phantom` wrote it: prepare warns that it is stale.
 cp "$work/phantom/preop/tumour_01.stl" "$work/phantom/preop/tumour_01.bak"
@@ -312,6 +317,7 @@ if [ "$(head -1 "$work/demo/tracking/poses.csv" | cut -d, -f1-3)" = "frame,time_
 before_ov=$(sha256sum <"$work/demo/overlay/overlay.avi")
 check overlay-bad-frame 1 "$resectar" overlay --case "$work/demo" --frames 5000 && contains overlay-bad-frame-msg "past the end"
 check overlay-bad-frames 2 "$resectar" overlay --case "$work/demo" --frames 1,x && contains overlay-bad-frames-msg '--frames: "x" is not a whole number'
+check overlay-safety-none 1 "$resectar" overlay --case "$work/demo" --safety && contains overlay-safety-none-msg "safety/track.csv: missing"
 if [ "$before_ov" = "$(sha256sum <"$work/demo/overlay/overlay.avi")" ]; then pass=$((pass + 1)); else
   echo "FAIL a refused overlay replaced overlay/overlay.avi"; fail=$((fail + 1)); fi
 before_poses=$(sha256sum <"$work/demo/tracking/poses.csv")

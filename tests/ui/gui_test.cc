@@ -38,6 +38,7 @@
 #include "core/recon/keyframes.h"
 #include "core/reg/register_case.h"
 #include "core/pipeline/stages.h"
+#include "core/track/safety_layer.h"
 #include "core/track/tracker.h"
 #include "ui/calibration_dialog.h"
 #include "ui/convergence_plot.h"
@@ -364,6 +365,67 @@ class GuiTest : public QObject {
     const QImage img3 = w.Live()->view()->frame();
     QCOMPARE(Differing(img3, expected_left, 3), 0);
     QVERIFY(Differing(img3, img2, 3) > 50);  // the right port's rings are gone
+  }
+
+  // The stereo layers on the Live AR view (issue 19): with a safety-volume result and a raised
+  // deformation alarm in the case (written here for one frame), the view shows the renderer's
+  // frame with GuidanceLayers' drawing on top — the safety layer on by default when the case has
+  // one, off at its check box.
+  void LiveShowsTheStereoLayers() {
+    const QByteArray demo = qgetenv("RESECTAR_DEMO_CASE");
+    if (demo.isEmpty()) QSKIP("RESECTAR_DEMO_CASE is not set (the gui_live test sets it)");
+    QTemporaryDir tmp;
+    const fs::path c = CopyCase(demo.toStdString(), fs::path(tmp.path().toStdString()) / "case");
+    const int f = ColdTrackedFrame(c);
+    {
+      fs::create_directories(c / "safety");
+      std::string header = "frame,time_s,status,corners,inliers,volume_frame,carry_inliers,centre_x,centre_y,centre_z,"
+                           "radius_a,radius_b,radius_c,q_w,q_x,q_y,q_z,r00,r01,r02,r10,r11,r12,r20,r21,r22,t_x,t_y,t_z,"
+                           "nearest_tool,nearest_volume_mm,nearest_surface_mm,gauge,tool1_volume_mm,tool1_surface_mm,polygon\n";
+      const std::string row = std::to_string(f) + ",0,tracked,40,40," + std::to_string(f) +
+                              ",40,0,0,80,12,12,4,1,0,0,0,1,0,0,0,1,0,0,0,1,0,0,0,1,0.5,1.0,danger,0.5,1.0,"
+                              "600:320;680:320;680:400;600:400\n";
+      resectar::base::WriteFileAtomic(c / "safety" / "track.csv", header + row);
+      resectar::base::WriteFileAtomic(c / "safety" / "safety.json",
+                                      R"({"shape": "ellipsoid", "offset_mm": 2.0, "gauge_mm": [2.0, 20.0]})");
+      fs::create_directories(c / "roi");
+      resectar::base::WriteFileAtomic(
+          c / "roi" / "track.csv",
+          "frame,time_s,status_left,status_right,poi_x_mm,poi_y_mm,poi_z_mm,poi_left_u,poi_left_v,poi_right_u,poi_right_v,"
+          "residual_left,residual_right,iterations_left,iterations_right,non_affine,alarm,patch_strain\n" +
+              std::to_string(f) + ",0,tracked,tracked,1,2,60,100,100,90,100,0.1,0.1,3,3,0.03,1,0.01\n");
+    }
+    MainWindow w;
+    QVERIFY(w.OpenCase(c));
+    w.findChild<QPushButton*>("accept")->click();
+    QVERIFY(w.ShowStep("live"));
+    auto* safety = w.Live()->findChild<QCheckBox*>("option-safety");
+    QVERIFY(safety && safety->isChecked());
+    auto* alarm = w.Live()->findChild<QCheckBox*>("option-alarm");
+    QVERIFY(alarm && alarm->isChecked());
+    const auto shown = w.Live()->ShowFrame(f);
+    QCOMPARE(shown.tracked.status, resectar::track::TrackStatus::kTracking);
+    const auto live = resectar::track::LoadLiveCase(c);
+    resectar::guide::OverlayRenderer renderer(live.scene, live.camera);
+    auto video = resectar::io::VideoReader::OpenFile(c / resectar::io::LoadCase(c).live_video);
+    video.Seek(f);
+    cv::Mat frame;
+    QVERIFY(video.Read(&frame));
+    cv::Mat plain = frame.clone();
+    renderer.Draw(&plain, shown.tracked.camera_from_reference, {true, resectar::track::StatusText(shown.tracked)});
+    cv::Mat expected = plain.clone();
+    const resectar::track::GuidanceLayers layers(c, true, true);
+    layers.Draw(f, &expected);
+    QCOMPARE(Differing(w.Live()->view()->frame(), expected, 3), 0);
+    QVERIFY(Differing(w.Live()->view()->frame(), plain, 3) > 1000);  // the banner, the tinted volume, the gauge
+    // The volume's centre (0, 0, 80) mm is tinted red: a tool 1 mm away is in the danger band.
+    const QColor centre = w.Live()->view()->frame().pixelColor(static_cast<int>(live.camera.cx()), static_cast<int>(live.camera.cy()));
+    QVERIFY2(centre.red() > centre.green() + 20, qPrintable(QString("centre %1,%2").arg(centre.red()).arg(centre.green())));
+    // Both layers off: the renderer's frame alone.
+    safety->setChecked(false);
+    alarm->setChecked(false);
+    w.Live()->ShowFrame(f);
+    QCOMPARE(Differing(w.Live()->view()->frame(), plain, 3), 0);
   }
 
   // A frame without a confident pose (the lens-cleaning blackout) shows no model: the centre of

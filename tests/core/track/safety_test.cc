@@ -6,10 +6,13 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <random>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
@@ -22,6 +25,7 @@
 #include "core/eval/safety_truth.h"
 #include "core/phantom/phantom.h"
 #include "core/track/safety_case.h"
+#include "core/track/safety_layer.h"
 #include "tests/core/track/live_stereo_phantom.h"
 #include "tests/test_util.h"
 
@@ -231,12 +235,103 @@ TEST(SafetyCase, TracksReconstructsAndGaugesTheAreaOnAStereoPhantom) {
   EXPECT_LE(m["safety_gauge_error_mm"]["median"].get<double>(), 2.0);
   // The area is not shown where it is not visible (out of view, blackout) more than once.
   EXPECT_LE(m["safety_frames_shown_not_visible"].get<int>(), 2);
+  // The layer read back from safety/ (overlay --safety, the Live AR step) draws what the loop
+  // showed: over a frame in the danger band, both eyes are tinted red at the volume's centre.
+  SafetyLayer layer(dir);
+  EXPECT_EQ(layer.first_frame(), 0);
+  EXPECT_EQ(layer.last_frame(), r.metrics["frames"].get<int>() - 1);
+  std::map<int, SafetyTrackRow> rows;
+  for (const SafetyTrackRow& row : ReadSafetyTrack(dir / "safety" / "track.csv")) rows[row.frame] = row;
+  int danger = -1;
+  for (const auto& [f, row] : rows) {
+    if (layer.Level(f) == "danger") {
+      danger = f;
+      break;
+    }
+  }
+  ASSERT_GE(danger, 0);
+  EXPECT_LT(layer.Distance(danger), 2.0);
+  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+  right_from_left.linear() = cal.stereo->right_from_left_R;
+  right_from_left.translation() = cal.stereo->right_from_left_t;
+  const cv::Mat grey(360, 640, CV_8UC3, cv::Scalar(128, 128, 128));
+  cv::Mat left = grey.clone(), right = grey.clone();
+  ASSERT_TRUE(layer.Draw(danger, &left, &right));
+  auto red_at = [](const cv::Mat& img, const Eigen::Vector3d& p, const io::CameraIntrinsics& cam) {
+    std::vector<cv::Point2f> px;
+    cv::projectPoints(std::vector<cv::Point3f>{cv::Point3f(p.x(), p.y(), p.z())}, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0),
+                      io::CameraMatrix(cam), io::DistortionRow(cam), px);
+    const cv::Vec3b c = img.at<cv::Vec3b>(cv::Point(px[0]));
+    return c[2] > c[1] + 20;
+  };
+  EXPECT_TRUE(red_at(left, rows[danger].centre, cal.left));
+  EXPECT_TRUE(red_at(right, right_from_left * rows[danger].centre, *cal.right));
+  cv::Mat untouched = grey.clone();
+  EXPECT_FALSE(layer.Draw(10000, &untouched));
+  EXPECT_EQ(cv::norm(untouched, grey, cv::NORM_INF), 0.0);
+  // `overlay --safety` on the case, which has no registration: the safety layer alone, both
+  // eyes side by side.
+  OverlayCaseOptions oo;
+  oo.overlay.safety = true;
+  oo.frames = {danger};
+  oo.write_video = false;
+  const LiveResult ov = RunOverlay(dir, oo);
+  ASSERT_TRUE(ov.ok) << ov.message;
+  EXPECT_EQ(ov.metrics["eyes"].get<int>(), 2);
+  char png[64];
+  std::snprintf(png, sizeof(png), "frame_%06d.png", danger);
+  const cv::Mat shown = cv::imread((dir / "overlay" / png).string());
+  EXPECT_EQ(shown.cols, 1280);
+  EXPECT_EQ(shown.rows, 360);
   // A second run replaces safety/ as a whole; a bad area leaves it as it was.
   const std::string before = base::ReadFileBytes(dir / "safety" / "track.csv");
   SafetyArea off = area;
   for (auto& p : off.polygon) p.x() += 5000;
   EXPECT_THROW(RunSafetyVolume(dir, off, so), base::InputError);
   EXPECT_EQ(base::ReadFileBytes(dir / "safety" / "track.csv"), before);
+}
+
+// roi-track's deformation alarm, read back from roi/track.csv: the banner on the alarmed
+// frames only, and not when the layer is switched off.
+TEST(GuidanceLayers, DeformationAlarmBannerOnTheAlarmedFramesOnly) {
+  const test::TempDir tmp;
+  fs::create_directories(tmp / "roi");
+  std::string csv =
+      "frame,time_s,status_left,status_right,poi_x_mm,poi_y_mm,poi_z_mm,poi_left_u,poi_left_v,poi_right_u,poi_right_v,"
+      "residual_left,residual_right,iterations_left,iterations_right,non_affine,alarm,patch_strain\n";
+  for (int f = 0; f < 6; ++f) {
+    const bool alarm = f == 3 || f == 4;
+    csv += std::to_string(f) + "," + std::to_string(f / 15.0) + ",tracked,tracked,1,2,60,100,100,90,100,0.1,0.1,3,3," +
+           (alarm ? "0.031" : "0.004") + "," + (alarm ? "1" : "0") + ",0.01\n";
+  }
+  base::WriteFileAtomic(tmp / "roi" / "track.csv", csv);
+  ASSERT_TRUE(DeformationAlarm::Available(tmp.path()));
+  const DeformationAlarm alarm(tmp.path());
+  EXPECT_EQ(alarm.raised_frames(), 2);
+  double non_affine = 0.0;
+  EXPECT_TRUE(alarm.Raised(3, &non_affine));
+  EXPECT_NEAR(non_affine, 0.031, 1e-9);
+  EXPECT_FALSE(alarm.Raised(2));
+  const GuidanceLayers layers(tmp.path(), /*safety=*/false, /*deformation_alarm=*/true);
+  ASSERT_TRUE(layers.alarm());
+  const cv::Mat grey(360, 640, CV_8UC3, cv::Scalar(128, 128, 128));
+  for (int f : {2, 3}) {
+    cv::Mat img = grey.clone();
+    layers.Draw(f, &img);
+    // The banner is orange across the top: B low, R high at its left end.
+    const cv::Vec3b c = img.at<cv::Vec3b>(2, 2);
+    EXPECT_EQ(f == 3, c[2] > 200 && c[0] < 100) << "frame " << f;
+  }
+  cv::Mat off = grey.clone();
+  layers.Draw(3, &off, nullptr, true, /*alarm=*/false);
+  EXPECT_EQ(cv::norm(off, grey, cv::NORM_INF), 0.0);
+  // --safety on a case without a safety-volume result is refused by name.
+  try {
+    GuidanceLayers(tmp.path(), true, true, /*require_safety=*/true);
+    ADD_FAILURE() << "no error";
+  } catch (const base::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("safety/track.csv"), std::string::npos) << e.what();
+  }
 }
 
 TEST(SafetyCase, RefusesAMonoCase) {
