@@ -32,6 +32,7 @@
 #include "core/io/mesh_io.h"
 #include "core/io/point_cloud.h"
 #include "core/io/pose_csv.h"
+#include "core/io/tissue_motion.h"
 #include "core/recon/reconstruct.h"
 #include "core/reg/register.h"
 #include "core/reg/register_case.h"
@@ -607,8 +608,8 @@ namespace {
 // under the clicked pixel in the reference frame (the ray through the undistorted pixel, first
 // hit on the true intra-operative organ), carried into every later frame by the true live
 // camera poses (the tissue of a phantom's live video is still; the camera moves).
-void EvaluateRoiTrack(const fs::path& case_dir, const io::Calibration& calibration, const geometry::TriMesh& organ,
-                      const std::vector<Eigen::Isometry3d>& live, EvaluateResult* r) {
+void EvaluateRoiTrack(const fs::path& case_dir, const io::Calibration& calibration, const geometry::TriMesh& rest_organ,
+                      const io::TissueMotion& motion, const std::vector<Eigen::Isometry3d>& live, EvaluateResult* r) {
   const fs::path meta_path = case_dir / "roi" / "roi.json";
   const fs::path csv = case_dir / "roi" / "track.csv";
   if (!fs::exists(meta_path) || !fs::exists(csv)) return;
@@ -630,18 +631,22 @@ void EvaluateRoiTrack(const fs::path& case_dir, const io::Calibration& calibrati
   std::vector<cv::Point2d> in{{px.x(), px.y()}}, out;
   cv::undistortPoints(in, out, io::CameraMatrix(calibration.left), io::DistortionRow(calibration.left));
   const Eigen::Isometry3d scene_from_camera = live[frame].inverse();
+  // The organ as it is in the click's frame (a moving phantom's tissue moves under the camera).
+  geometry::TriMesh organ = rest_organ;
+  organ.V = motion.Moved(rest_organ.V, frame);
   Eigen::Vector3d hit;
   if (!geometry::FirstHit(organ, scene_from_camera.translation(), scene_from_camera * Eigen::Vector3d(out[0].x, out[0].y, 1.0),
                           &hit)) {
     r->problems.push_back("roi/roi.json: the point of interest is not on the organ (no truth to compare with)");
     return;
   }
+  const Eigen::Vector3d material = motion.Rest(hit, frame);
   std::vector<double> errors, depth;
   int rows = 0;
   for (const track::RoiTrackRow& row : track::ReadRoiTrack(csv)) {
     ++rows;
     if (!row.poi_valid || row.frame < 0 || row.frame >= static_cast<int>(live.size())) continue;
-    const Eigen::Vector3d truth = live[row.frame] * hit;
+    const Eigen::Vector3d truth = live[row.frame] * motion.Moved(material, row.frame);
     errors.push_back((row.poi_mm - truth).norm());
     depth.push_back(std::abs(row.poi_mm.z() - truth.z()));
   }
@@ -660,8 +665,8 @@ void EvaluateRoiTrack(const fs::path& case_dir, const io::Calibration& calibrati
 // seed's curves). The carried surface's distance to the true organ and the gauge's distance
 // against the true tip-to-area distance (when ground_truth/tool_tips.csv exists) complete it.
 void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Calibration& calibration,
-                    const geometry::TriMesh& organ, const geometry::SurfaceQuery& organ_query,
-                    const std::vector<Eigen::Isometry3d>& live, EvaluateResult* r) {
+                    const geometry::TriMesh& organ, const geometry::SurfaceQuery& rest_organ_query,
+                    const io::TissueMotion& motion, const std::vector<Eigen::Isometry3d>& live, EvaluateResult* r) {
   const fs::path csv = case_dir / "safety" / "track.csv";
   const fs::path area_path = case_dir / "safety" / "area.json";
   const fs::path meta_path = case_dir / "safety" / "safety.json";
@@ -678,13 +683,19 @@ void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Cali
                                             ? ReadVisibility(gt / "visible_fraction.csv", "live")
                                             : std::map<int, double>{};
   SafetyTruth truth(organ, calibration);
+  // A moving phantom: the organ as it is in each frame asked for (the area's faces are the
+  // material patch the operator drew on).
+  auto move_to = [&](int frame) {
+    if (motion.moving()) truth.SetShape(motion.Moved(organ.V, frame));
+  };
+  move_to(area.frame);
   truth.SetArea(area.polygon, live[area.frame]);
   if (truth.faces().empty()) {
     r->problems.push_back("safety/area.json: the safety area is not on the organ (no truth to compare with)");
     return;
   }
   const geometry::TriMesh patch = truth.Patch();
-  const geometry::SurfaceQuery patch_query(patch);
+  const geometry::SurfaceQuery rest_patch_query(patch);
   const cv::Size size(calibration.left.width, calibration.left.height);
   const cv::Mat K = io::CameraMatrix(calibration.left), D = io::DistortionRow(calibration.left);
   const int reference_pixels = cv::countNonZero(truth.Mask(live[area.frame]));
@@ -719,7 +730,24 @@ void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Cali
     FrameScore s;
     auto vis = visible.find(row.frame);
     const bool blackout = vis != visible.end() && vis->second <= 0.0;
+    move_to(row.frame);
     const cv::Mat gt_mask = blackout ? cv::Mat::zeros(size, CV_8U) : truth.Mask(T);
+    // The true surfaces of this frame.
+    std::unique_ptr<geometry::SurfaceQuery> moved_organ, moved_patch;
+    auto organ_query = [&]() -> const geometry::SurfaceQuery& {
+      if (!motion.moving()) return rest_organ_query;
+      if (!moved_organ) {
+        geometry::TriMesh m = organ;
+        m.V = motion.Moved(organ.V, row.frame);
+        moved_organ = std::make_unique<geometry::SurfaceQuery>(m);
+      }
+      return *moved_organ;
+    };
+    auto patch_query = [&]() -> const geometry::SurfaceQuery& {
+      if (!motion.moving()) return rest_patch_query;
+      if (!moved_patch) moved_patch = std::make_unique<geometry::SurfaceQuery>(truth.Patch());
+      return *moved_patch;
+    };
     const int gt_pixels = cv::countNonZero(gt_mask);
     s.visible = gt_pixels >= 0.25 * reference_pixels && gt_pixels > 0;
     s.shown = row.volume_frame >= 0;
@@ -755,7 +783,7 @@ void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Cali
         const std::vector<Eigen::Vector3d>& pts = cloud(row.volume_frame);
         const std::size_t stride = std::max<std::size_t>(1, pts.size() / 300);
         const Eigen::Isometry3d scene_from_volume = T.inverse() * current_from_volume;
-        for (std::size_t i = 0; i < pts.size(); i += stride) surface_error.push_back(organ_query.Distance(scene_from_volume * pts[i]));
+        for (std::size_t i = 0; i < pts.size(); i += stride) surface_error.push_back(organ_query().Distance(scene_from_volume * pts[i]));
       }
       // The gauge against the true distance from each tip to the area's true surface.
       auto it = tips.find(row.frame);
@@ -763,7 +791,7 @@ void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Cali
         for (const auto& [tool, tip] : it->second) {
           auto measured = row.tools.find(tool);
           if (measured == row.tools.end()) continue;
-          const double true_distance = patch_query.Distance(T.inverse() * tip);
+          const double true_distance = patch_query().Distance(T.inverse() * tip);
           if (true_distance <= 40.0) gauge_error.push_back(std::abs(measured->second.second - true_distance));
         }
       }
@@ -909,11 +937,17 @@ EvaluateResult RunEvaluate(const fs::path& case_dir, const EvaluateOptions& opti
     EvaluateReconstruction(case_dir, calibration.left.K, keyframes, truth("exploration"), times, organ_query, &r);
   }
 
+  // A moving phantom's periodic tissue motion (issue 19 item 4): the stereo seeds' truth moves with it.
+  const io::TissueMotion motion = io::ReadCaseTissueMotion(gt);
+  if (motion.moving()) {
+    r.inputs.push_back(m.ground_truth + "/tissue_motion.json");
+    metrics["tissue_motion"] = io::ToString(motion.kind);
+  }
   if (calibration.is_stereo() && fs::exists(case_dir / "roi" / "track.csv")) {
-    EvaluateRoiTrack(case_dir, calibration, organ, truth("live"), &r);
+    EvaluateRoiTrack(case_dir, calibration, organ, motion, truth("live"), &r);
   }
   if (calibration.is_stereo() && fs::exists(case_dir / "safety" / "track.csv")) {
-    EvaluateSafety(case_dir, gt, calibration, organ, organ_query, truth("live"), &r);
+    EvaluateSafety(case_dir, gt, calibration, organ, organ_query, motion, truth("live"), &r);
   }
 
   // ---- Registration (when the case has one), and its rigid baseline: the tumours and the organ

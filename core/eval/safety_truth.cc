@@ -1,6 +1,8 @@
 // The truth of a safety area on a phantom; see safety_truth.h.
 #include "core/eval/safety_truth.h"
 
+#include <stdexcept>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -16,6 +18,11 @@ SafetyTruth::SafetyTruth(const geometry::TriMesh& organ, const io::Calibration& 
     : organ_(organ), calibration_(calibration), pinhole_(io::ToPinhole(calibration.left)) {
   lens_ = std::make_unique<geometry::LensDistortion>(calibration.left.K, calibration.left.distortion, calibration.left.width,
                                                      calibration.left.height);
+}
+
+void SafetyTruth::SetShape(const Eigen::MatrixX3d& vertices) {
+  if (vertices.rows() != organ_.V.rows()) throw std::invalid_argument("SafetyTruth::SetShape: vertex count differs");
+  organ_.V = vertices;
 }
 
 SafetyTruth::~SafetyTruth() = default;

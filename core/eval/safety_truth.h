@@ -32,6 +32,9 @@ class SafetyTruth {
   // `organ` is the true intra-operative organ in the scene frame; `calibration` the case's.
   SafetyTruth(const geometry::TriMesh& organ, const io::Calibration& calibration);
   ~SafetyTruth();
+  // The organ's vertices where a moving phantom has them in the frame about to be asked for
+  // (io/tissue_motion.h); the faces, and the area's faces, stay.
+  void SetShape(const Eigen::MatrixX3d& vertices);
 
   // The organ faces whose centre is seen inside `polygon` (raw left px) from camera_from_scene.
   void SetArea(const std::vector<Eigen::Vector2d>& polygon, const Eigen::Isometry3d& camera_from_scene);
@@ -47,7 +50,7 @@ class SafetyTruth {
   std::vector<Eigen::Vector2d> SimulateArea(const Eigen::Isometry3d& camera_from_scene, double radius_mm);
 
  private:
-  const geometry::TriMesh& organ_;
+  geometry::TriMesh organ_;  // a copy: SetShape moves it
   io::Calibration calibration_;
   geometry::PinholeCamera pinhole_;
   std::unique_ptr<geometry::LensDistortion> lens_;

@@ -92,6 +92,13 @@ cv::Mat LensDistortion::Apply(const cv::Mat& pinhole) const {
   return out;
 }
 
+cv::Mat LensDistortion::ApplyNearest(const cv::Mat& pinhole) const {
+  if (identity_) return pinhole.clone();
+  cv::Mat out;
+  cv::remap(pinhole, out, map_, cv::noArray(), cv::INTER_NEAREST, cv::BORDER_CONSTANT);
+  return out;
+}
+
 cv::Mat ApplyLensDistortion(const cv::Mat& pinhole, const Eigen::Matrix3d& K, const Eigen::VectorXd& dist) {
   return LensDistortion(K, dist, pinhole.cols, pinhole.rows).Apply(pinhole);
 }

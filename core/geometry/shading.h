@@ -47,6 +47,8 @@ class LensDistortion {
  public:
   LensDistortion(const Eigen::Matrix3d& K, const Eigen::VectorXd& distortion, int width, int height);
   cv::Mat Apply(const cv::Mat& pinhole_image) const;
+  // Nearest-neighbour: for images whose values must not blend across edges (depth, labels).
+  cv::Mat ApplyNearest(const cv::Mat& pinhole_image) const;
 
  private:
   cv::Mat map_;  // CV_32FC2: source position in the pinhole image of each output pixel

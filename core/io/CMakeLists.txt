@@ -17,6 +17,7 @@ add_library(resectar_io STATIC
   parse_util.cc parse_util.h
   ply.cc ply.h
   pose_csv.cc pose_csv.h
+  tissue_motion.cc tissue_motion.h
   ports.cc ports.h
   point_cloud.cc point_cloud.h
   tet_mesh_io.cc tet_mesh_io.h

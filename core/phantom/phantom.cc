@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include <Eigen/Dense>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
@@ -64,6 +65,17 @@ void PhantomOptions::Declare(base::OptionSet& set) {
   set.Flag("label-volume", label_volume, "also write preop/labels.nii.gz");
   set.Flag("stereo", stereo, "add a right camera and right-eye videos");
   set.Double("baseline", stereo_baseline_mm, "mm", "stereo baseline", {1, 20});
+  set.Enum("motion", motion,
+           {{io::TissueMotion::Kind::kNone, "none"}, {io::TissueMotion::Kind::kHeartbeat, "heartbeat"},
+            {io::TissueMotion::Kind::kBreathing, "breathing"}},
+           "periodic tissue motion in the live video: a local heartbeat (seed 001's calf-heart trajectory) or "
+           "breathing (the organ sliding and lifting); truth in ground_truth/tissue_motion.json");
+  set.Double("motion-amplitude", motion_amplitude_mm, "mm",
+             "peak to peak of the motion (0: 10.4 mm heartbeat, 8 mm breathing)", {0, 40});
+  set.Double("motion-rate", motion_rate_hz, "1/s", "beats or breaths per second (0: 1.2 heartbeat, 0.25 breathing)",
+             {0, 5});
+  set.Flag("depth-maps", depth_maps,
+           "also write the left eye's true depth per live frame (ground_truth/depth/live_NNNNNN.png, 16-bit, 0.01 mm)");
   set.Double("background-detail", background_detail, "",
              "texture contrast of the surroundings (0 = featureless, 1 = full): the share of reconstructed points "
              "off the organ",
@@ -92,6 +104,7 @@ bool PhantomOptions::Check() const {
   RESECTAR_CHECK_OPTION(stereo_baseline_mm >= 1 && stereo_baseline_mm <= 20);
   RESECTAR_CHECK_OPTION(background_detail >= 0 && background_detail <= 1);
   RESECTAR_CHECK_OPTION(tools >= 0 && tools <= 2);
+  RESECTAR_CHECK_OPTION(motion_amplitude_mm >= 0 && motion_amplitude_mm <= 40 && motion_rate_hz >= 0 && motion_rate_hz <= 5);
   RESECTAR_CHECK_OPTION(fem_element_mm >= 2 && fem_element_mm <= 20);
   RESECTAR_CHECK_OPTION_MSG(young_min_kpa > 0 && young_min_kpa <= young_max_kpa, "--young-min must not exceed --young-max");
   return true;
@@ -113,6 +126,10 @@ json PhantomOptions::ToJson() const {
     j["fem"] = {{"tools", tools}, {"element_mm", fem_element_mm}, {"young_kpa", {young_min_kpa, young_max_kpa}}};
   }
   if (calibration_captures > 0) j["calibration_captures"] = calibration_captures;
+  // Only when asked for: the phantoms written before these options keep their bytes.
+  if (motion != io::TissueMotion::Kind::kNone)
+    j["motion"] = {{"kind", io::ToString(motion)}, {"amplitude_mm", motion_amplitude_mm}, {"rate_hz", motion_rate_hz}};
+  if (depth_maps) j["depth_maps"] = true;
   if (!builtin) j["organ_is_file"] = true;  // the file itself is not part of the case's options
   return j;
 }
@@ -182,6 +199,17 @@ PhantomOptions PhantomOptions::FromJson(const json& j, const std::string& source
   get("stereo_baseline_mm", o.stereo_baseline_mm);
   get("background_detail", o.background_detail);
   get("calibration_captures", o.calibration_captures);
+  if (j.contains("motion")) {
+    try {
+      const json& m = j.at("motion");
+      o.motion = io::ParseTissueMotionKind(m.at("kind").get<std::string>());
+      o.motion_amplitude_mm = m.value("amplitude_mm", 0.0);
+      o.motion_rate_hz = m.value("rate_hz", 0.0);
+    } catch (const std::exception& e) {
+      throw base::FormatError(source, std::string("is not a motion: ") + e.what(), "field 'motion'");
+    }
+  }
+  get("depth_maps", o.depth_maps);
   if (!o.Check()) {
     throw base::FormatError(source, "holds invalid phantom options: " + base::LastOptionFailure());
   }
@@ -973,7 +1001,7 @@ class PhantomCamera {
  public:
   PhantomCamera(const PhantomOptions& o, const TriMesh& scene, geometry::AlbedoFn albedo, const TriMesh& organ_scene,
                 const geometry::PinholeCamera& pinhole)
-      : o_(o), scene_(scene), albedo_(std::move(albedo)), pinhole_(pinhole), cvrng_(o.seed) {
+      : o_(o), scene_(&scene), albedo_(std::move(albedo)), pinhole_(pinhole), cvrng_(o.seed) {
     // The scope's circular field stop, as in real laparoscopic images.
     cv::Mat field_stop(o.height, o.width, CV_32F);
     const double r = 0.58 * o.width, soft = 0.02 * o.width;
@@ -985,9 +1013,8 @@ class PhantomCamera {
     cv::merge(std::vector<cv::Mat>{field_stop, field_stop, field_stop}, field_stop3_);
     // Organ sample points for the visible fraction.
     const Eigen::MatrixX3d n = geometry::VertexNormals(organ_scene);
-    for (Eigen::Index i = 0; i < organ_scene.V.rows(); i += 5) {
-      samples_.emplace_back(organ_scene.V.row(i).transpose(), n.row(i).transpose());
-    }
+    // (The scene's first vertices are the organ's: WithTray appends the tray.)
+    for (Eigen::Index i = 0; i < organ_scene.V.rows(); i += 5) samples_.emplace_back(i, n.row(i).transpose());
     // Sensor noise: a few pre-drawn noise fields, one per frame shifted by a random offset, so
     // that noise is cheap and still changes every frame.
     if (o.noise_sigma > 0) {
@@ -1001,10 +1028,25 @@ class PhantomCamera {
     shading_.reference_distance_mm = 120.0;
   }
 
-  // The shaded pinhole image; leaves this view's depth buffer for VisibleFraction.
+  // The scene to render from now on (a moving phantom's organ in this frame: same faces, the
+  // vertices moved); `scene` must outlive the renders.
+  void SetScene(const TriMesh& scene) { scene_ = &scene; }
+
+  // The shaded pinhole image; leaves this view's depth buffer for VisibleFraction and Depth.
   cv::Mat Render(const Eigen::Isometry3d& camera_from_scene, const geometry::PinholeCamera& camera) {
-    geometry::Rasterize(scene_, camera_from_scene, camera, &buffers_);
-    return geometry::ShadeImage(scene_, camera_from_scene, camera, buffers_, albedo_, shading_);
+    geometry::Rasterize(*scene_, camera_from_scene, camera, &buffers_);
+    depth_ = cv::Mat(buffers_.height, buffers_.width, CV_32F, buffers_.depth.data()).clone();
+    return geometry::ShadeImage(*scene_, camera_from_scene, camera, buffers_, albedo_, shading_);
+  }
+
+  // The last rendered view's depth, instruments included, as the scope records it (raw pixels):
+  // CV_16U in units of 0.01 mm, 0 where there is nothing or it is beyond 655 mm.
+  cv::Mat Depth(const geometry::LensDistortion& lens) const {
+    cv::Mat z = depth_.clone();
+    z.setTo(0.0f, ~(z < 655.0f));  // +inf (empty) and far away
+    cv::Mat out;
+    lens.ApplyNearest(z).convertTo(out, CV_16U, 100.0);
+    return out;
   }
 
   // What the scope records of a pinhole image (black during a lens-cleaning blackout).
@@ -1035,6 +1077,7 @@ class PhantomCamera {
         const std::size_t i = tool_buffers_.index(x, y);
         const int f = tool_buffers_.face[i];
         if (f < 0 || !(tool_buffers_.depth[i] < buffers_.depth[i])) continue;
+        if (!depth_.empty()) depth_.at<float>(y, x) = std::min(depth_.at<float>(y, x), tool_buffers_.depth[i]);
         const Eigen::Vector3d a = camera_from_scene * tool.V.row(tool.F(f, 0)).transpose();
         const Eigen::Vector3d b = camera_from_scene * tool.V.row(tool.F(f, 1)).transpose();
         const Eigen::Vector3d c = camera_from_scene * tool.V.row(tool.F(f, 2)).transpose();
@@ -1053,8 +1096,8 @@ class PhantomCamera {
   // inside the field stop and not under `occluder` (non-zero pixels).
   double VisibleFraction(const Eigen::Isometry3d& T, const cv::Mat& occluder) const {
     int facing = 0, seen = 0;
-    for (const auto& [p, n] : samples_) {
-      const Eigen::Vector3d pc = T * p;
+    for (const auto& [v, n] : samples_) {
+      const Eigen::Vector3d pc = T * Eigen::Vector3d(scene_->V.row(v).transpose());
       if (pc.z() <= 1.0 || (T.linear() * n).dot(-pc) <= 0) continue;
       ++facing;
       const Eigen::Vector2d px = pinhole_.Project(pc);
@@ -1070,15 +1113,16 @@ class PhantomCamera {
 
  private:
   const PhantomOptions& o_;
-  const TriMesh& scene_;
+  const TriMesh* scene_;
   geometry::AlbedoFn albedo_;
   geometry::PinholeCamera pinhole_;
   cv::RNG cvrng_;
   cv::Mat field_stop3_;
-  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> samples_;  // position, normal
+  std::vector<std::pair<Eigen::Index, Eigen::Vector3d>> samples_;  // organ vertex, its normal (rest)
   std::vector<cv::Mat> noise_fields_;
   geometry::ShadingOptions shading_;
   geometry::RenderBuffers buffers_, tool_buffers_;
+  cv::Mat depth_;  // CV_32F, the last view's z [mm] (+inf: empty), instruments drawn since included
 };
 
 // video/<name>.avi (and <name>_right.avi for stereo): Motion JPEG at the phantom's rate.
@@ -1210,26 +1254,35 @@ Eigen::Vector3d ToolTip(const ToolPath& p, double s) {
 // lens-cleaning blackout; its truth poses and visible fractions appended. With --stereo the
 // shafts are 3D instruments (ToolMesh) drawn in both eyes, their tips written to `tips`
 // (frame,tool,x_mm,y_mm,z_mm in the left camera of the frame).
+// With a tissue motion (io/tissue_motion.h) the organ's vertices (the scene's first) move every
+// frame, and the instruments' targets with the tissue under them. With --depth-maps the left
+// eye's true depth goes to ground_truth/depth/.
 void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<Eye>& eyes, PhantomCamera& camera,
-                const LiveEvents& events, const Eigen::Vector3d& centre, const TriMesh& organ, int frames,
-                const base::Progress& progress, std::ostringstream* poses, std::ostringstream* visibility,
-                std::ostringstream* tips) {
+                const LiveEvents& events, const Eigen::Vector3d& centre, const TriMesh& organ, const TriMesh& scene,
+                const io::TissueMotion& motion, int frames, const base::Progress& progress, std::ostringstream* poses,
+                std::ostringstream* visibility, std::ostringstream* tips) {
   std::vector<cv::VideoWriter> writers = OpenVideoWriters(out, "live", o);
   const std::vector<ToolPath> paths =
       o.stereo ? MakeToolPaths(organ, centre, LivePose(0.0, o.live_s, events, centre)) : std::vector<ToolPath>{};
+  TriMesh moved = scene;
+  if (o.depth_maps) fs::create_directories(out / "ground_truth" / "depth");
   for (int i = 0; i < frames; ++i) {
     progress.Report(static_cast<double>(i) / frames, "live video");
     progress.ThrowIfCancelled();
     const double t = i / o.fps, s = t / o.live_s;
     const Eigen::Isometry3d T = LivePose(t, o.live_s, events, centre);
     const bool blackout = t >= events.blackout_start && t < events.blackout_end;
+    if (motion.moving()) {
+      moved.V.topRows(organ.V.rows()) = motion.Moved(organ.V, i);
+      camera.SetScene(moved);
+    }
     cv::Mat occluder = cv::Mat::zeros(o.height, o.width, CV_8U);
     for (int e = static_cast<int>(eyes.size()) - 1; e >= 0; --e) {
       const Eye& eye = eyes[e];
       cv::Mat img = camera.Render(eye.from_left * T, eye.pinhole);
       for (std::size_t k = 0; k < paths.size(); ++k) {
         if (!ToolOn(static_cast<int>(k), s) || o.occlusion <= 0) continue;
-        const Eigen::Vector3d tip = ToolTip(paths[k], s);
+        const Eigen::Vector3d tip = ToolTip(paths[k], s) + (motion.Moved(paths[k].target, i) - paths[k].target);
         camera.DrawTool(&img, ToolMesh(tip, paths[k].port), eye.from_left * T, eye.pinhole, e == 0 ? &occluder : nullptr);
         if (e == 0) {
           const Eigen::Vector3d t = T * tip;
@@ -1252,6 +1305,12 @@ void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<
         cv::line(img, from + shift, to + shift, cv::Scalar(95, 100, 105), thick, cv::LINE_AA);
         cv::line(img, from + shift + cv::Point2d(0, -0.2 * thick), to + shift + cv::Point2d(0, -0.2 * thick),
                  cv::Scalar(190, 195, 200), thick / 5, cv::LINE_AA);
+      }
+      if (e == 0 && o.depth_maps) {
+        char name[48];
+        std::snprintf(name, sizeof(name), "live_%06d.png", i);
+        const fs::path p = out / "ground_truth" / "depth" / name;
+        if (!cv::imwrite(p.string(), camera.Depth(*eye.lens))) throw base::IoError(p.string(), "cannot write the depth map");
       }
       writers[e].write(camera.Finish(img, blackout, *eye.lens));
     }
@@ -1352,9 +1411,31 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   std::ostringstream live_poses, tool_tips;
   live_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
   tool_tips << "frame,tool,x_mm,y_mm,z_mm\n";
+  // Periodic tissue motion (issue 19 item 4): about the tissue the scope looks at in live frame 0.
+  io::TissueMotion motion;
+  if (o.motion != io::TissueMotion::Kind::kNone) {
+    motion.kind = o.motion;
+    motion.amplitude_mm = o.motion_amplitude_mm > 0 ? o.motion_amplitude_mm : io::TissueMotion::DefaultAmplitude(o.motion);
+    motion.rate_hz = o.motion_rate_hz > 0 ? o.motion_rate_hz : io::TissueMotion::DefaultRate(o.motion);
+    motion.fps = o.fps;
+    const Eigen::Isometry3d scene_from_camera = LivePose(0.0, o.live_s, events, centre).inverse();
+    motion.centre = centre + Eigen::Vector3d(0, 0, 200);
+    Eigen::Vector3d hit;
+    if (geometry::FirstHit(organ_scene, scene_from_camera.translation(), scene_from_camera * Eigen::Vector3d(0, 0, 100), &hit))
+      motion.centre = hit;
+    motion.sigma_mm = 25.0;
+    motion.z_low = organ_scene.V.col(2).minCoeff();
+    motion.z_high = organ_scene.V.col(2).maxCoeff();
+    for (int i = 0; i < n_live; ++i) motion.path.push_back(io::TissueMotion::Path(motion.kind, motion.amplitude_mm, motion.rate_hz, i / o.fps));
+  }
   if (!o.preop_only) {
-    RecordLive(out, o, eyes, camera, events, centre, organ_scene, n_live, progress.Sub(0.6, 0.97), &live_poses, &visibility,
-               &tool_tips);
+    RecordLive(out, o, eyes, camera, events, centre, organ_scene, scene, motion, n_live, progress.Sub(0.6, 0.97), &live_poses,
+               &visibility, &tool_tips);
+    camera.SetScene(scene);
+    if (motion.moving()) {
+      fs::create_directories(out / "ground_truth");
+      io::WriteTissueMotion(out / "ground_truth" / "tissue_motion.json", motion);
+    }
   }
   manifest.exploration_video = "video/exploration.avi";
   manifest.live_video = "video/live.avi";

@@ -10,6 +10,7 @@
 #include <filesystem>
 
 #include "core/io/calibration.h"
+#include "core/io/tissue_motion.h"
 #include <string>
 #include <vector>
 
@@ -53,6 +54,16 @@ struct PhantomOptions {
   bool label_volume = false;       // also write preop/labels.nii.gz
   bool stereo = false;             // add a right camera and right-eye videos
   double stereo_baseline_mm = 5.0;  // [mm]
+  // Periodic tissue motion in the live video (issue 19 item 4; io/tissue_motion.h): none, a
+  // heartbeat (seed 001's calf-heart trajectory, a local beating region) or breathing (the organ
+  // sliding and lifting). Amplitude and rate 0: the kind's defaults (10.4 mm at 1.2 Hz; 8 mm at
+  // 0.25 Hz). The truth: ground_truth/tissue_motion.json.
+  io::TissueMotion::Kind motion = io::TissueMotion::Kind::kNone;
+  double motion_amplitude_mm = 0.0;
+  double motion_rate_hz = 0.0;
+  // Also write the left eye's true depth per live frame: ground_truth/depth/live_NNNNNN.png,
+  // 16-bit, z in the left camera in units of 0.01 mm per raw pixel (0: none, or beyond 655 mm).
+  bool depth_maps = false;
   // Texture contrast of the surroundings (tray, fat, neighbouring tissue), 0 = featureless:
   // sets the share of reconstructed and tracked points that lie off the organ.
   double background_detail = 1.0;

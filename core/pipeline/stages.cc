@@ -11,6 +11,7 @@
 #include "core/io/calibration.h"
 #include "core/io/mesh_io.h"
 #include "core/io/pose_csv.h"
+#include "core/io/tissue_motion.h"
 
 namespace resectar::pipeline {
 
@@ -133,6 +134,8 @@ track::SafetyArea SimulatedSafetyArea(const OpenedCase& c, const track::SafetyCa
     throw base::InputError("--frame " + std::to_string(options.frame) + ": the live video's truth has " +
                            std::to_string(live.size()) + " frames");
   eval::SafetyTruth truth(organ, io::ReadCalibration(c.dir / c.manifest.calibration));
+  const io::TissueMotion motion = io::ReadCaseTissueMotion(gt);  // the organ as it is in that frame
+  if (motion.moving()) truth.SetShape(motion.Moved(organ.V, options.frame));
   track::SafetyArea area;
   area.frame = options.frame;
   area.polygon = truth.SimulateArea(live[options.frame].camera_from_scene, options.radius_mm);

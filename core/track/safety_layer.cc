@@ -81,7 +81,8 @@ void DrawSafetyEye(cv::Mat* img, const SafetyEyeDrawing& d, const cv::Mat& K, co
   }
   DrawGauge(img, d.distance_mm, near_mm, far_mm);
   if (!d.caption.empty())
-    cv::putText(*img, d.caption, cv::Point(12, img->rows - 14), cv::FONT_HERSHEY_SIMPLEX, 0.5,
+    // Above the AR view's status line (bottom left).
+    cv::putText(*img, d.caption, cv::Point(12, img->rows - 44), cv::FONT_HERSHEY_SIMPLEX, 0.5,
                 d.caption_alert ? cv::Scalar(60, 60, 230) : cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
 }
 

@@ -137,6 +137,7 @@ check roi-track-mono 1 "$resectar" roi-track --case "$work/phantom" --point 160,
 # malformed point and a frame past the end are refused by name, and roi/ is left as it was.
 check phantom-stereo 0 "$resectar" phantom --out "$work/sphantom" --stereo --deformation-model analytic --width 320 --height 180 \
   --exploration-s 2 --live-s 2 --fps 5
+check phantom-motion-bad 2 "$resectar" phantom --out "$work/bad_motion" --stereo --motion wobble && contains phantom-motion-bad-msg "wobble"
 check roi-track 0 "$resectar" roi-track --case "$work/sphantom" --point 140,60 --size 48 && contains roi-track-msg "frames from 0"
 if [ -s "$work/sphantom/roi/track.csv" ] && [ -s "$work/sphantom/roi/grid.avi" ] && [ -s "$work/sphantom/roi/motion.png" ] \
   && grep -qF '"reference_poi_mm"' "$work/sphantom/roi/roi.json"; then pass=$((pass + 1)); else

@@ -1,7 +1,10 @@
+#include <cstdio>
 #include <fstream>
 #include <sstream>
 
 #include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <nlohmann/json.hpp>
 
@@ -16,6 +19,7 @@
 #include "core/io/video.h"
 #include "core/geometry/rasterizer.h"
 #include "core/io/pose_csv.h"
+#include "core/io/tissue_motion.h"
 #include "core/phantom/annotate_sim.h"
 #include "core/phantom/phantom.h"
 #include "core/prep/prepare.h"
@@ -342,6 +346,77 @@ TEST(Phantom, RefusesANonEmptyFolderAndBadOptions) {
   PhantomOptions o = Small();
   o.num_tumours = 9;
   EXPECT_THROW(GeneratePhantom(dir / "new", o), base::InputError);
+}
+
+}  // namespace
+}  // namespace resectar::phantom
+
+// Periodic tissue motion and the true depth maps (issue 19 item 4): the heartbeat's path has the
+// seed's peak-to-peak amplitude and starts at rest; each live frame's depth map is the moved
+// organ's depth along the pixels' rays (not the resting organ's).
+namespace resectar::phantom {
+namespace {
+
+TEST(Phantom, HeartbeatMovesTheTissueAndTheDepthMapsFollowIt) {
+  const TempDir tmp;
+  const fs::path dir = tmp / "case";
+  PhantomOptions o;
+  o.deformation_model = PhantomOptions::DeformationModel::kAnalytic;
+  o.stereo = true;
+  o.width = 320;
+  o.height = 180;
+  o.exploration_s = 2.0;
+  o.live_s = 2.0;
+  o.motion = io::TissueMotion::Kind::kHeartbeat;
+  o.depth_maps = true;
+  GeneratePhantom(dir, o);
+  const io::TissueMotion motion = io::ReadCaseTissueMotion(dir / "ground_truth");
+  ASSERT_TRUE(motion.moving());
+  ASSERT_EQ(motion.path.size(), 30u);
+  EXPECT_EQ(motion.path[0].norm(), 0.0);
+  // 2.4 beats at 15 fps: the sampled x path spans the 10.4 mm peak to peak within a sample's step.
+  double lo = 1e9, hi = -1e9;
+  for (const auto& u : motion.path) {
+    lo = std::min(lo, u.x());
+    hi = std::max(hi, u.x());
+  }
+  EXPECT_NEAR(hi - lo, 10.4, 1.5);
+  // The JSON round trip of phantom.json keeps the motion.
+  EXPECT_EQ(PhantomOptions::FromJson(o.ToJson(), "phantom.json").motion, io::TissueMotion::Kind::kHeartbeat);
+
+  const io::Calibration cal = io::ReadCalibration(dir / "calibration" / "camera.yml");
+  const geometry::TriMesh rest = io::ReadMesh(dir / "ground_truth" / "organ.vtp").mesh;
+  const auto live = io::ReadPoseCsv(dir / "ground_truth" / "live_camera_from_scene.csv");
+  const int frame = 3;  // near the first beat's peak, before the instruments come in
+  ASSERT_GT(motion.path[frame].norm(), 3.0);
+  geometry::TriMesh moved = rest;
+  moved.V = motion.Moved(rest.V, frame);
+  const cv::Mat depth = cv::imread((dir / "ground_truth" / "depth" / "live_000003.png").string(), cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(depth.type(), CV_16U);
+  ASSERT_EQ(depth.cols, 320);
+  const Eigen::Isometry3d scene_from_camera = live[frame].camera_from_scene.inverse();
+  int compared = 0, agree = 0, moved_apart = 0;
+  for (int y = 10; y < 170; y += 8)
+    for (int x = 10; x < 310; x += 8) {
+      const double z = depth.at<unsigned short>(y, x) / 100.0;
+      if (z <= 0) continue;
+      std::vector<cv::Point2d> in{{static_cast<double>(x), static_cast<double>(y)}}, out;
+      cv::undistortPoints(in, out, io::CameraMatrix(cal.left), io::DistortionRow(cal.left));
+      const Eigen::Vector3d dir_scene = scene_from_camera.linear() * Eigen::Vector3d(out[0].x, out[0].y, 1.0);
+      Eigen::Vector3d hit, hit_rest;
+      if (!geometry::FirstHit(moved, scene_from_camera.translation(), scene_from_camera.translation() + dir_scene, &hit)) continue;
+      const double z_true = (live[frame].camera_from_scene * hit).z();
+      if (std::abs(z_true - z) > 5.0) continue;  // a silhouette pixel's neighbour: not comparable
+      ++compared;
+      agree += std::abs(z_true - z) < 0.3;
+      if (geometry::FirstHit(rest, scene_from_camera.translation(), scene_from_camera.translation() + dir_scene, &hit_rest))
+        moved_apart += std::abs((live[frame].camera_from_scene * hit_rest).z() - z) > 1.0;
+    }
+  std::printf("heartbeat frame %d: |u| %.2f mm; depth map within 0.3 mm of the moved organ at %d of %d pixels, "
+              "> 1 mm from the resting organ at %d\n", frame, motion.path[frame].norm(), agree, compared, moved_apart);
+  ASSERT_GT(compared, 100);
+  EXPECT_GE(agree, 0.95 * compared) << agree << " of " << compared;  // 0.01 mm units, 0.3 mm: the mesh's rasterisation
+  EXPECT_GT(moved_apart, 20);  // the tissue moved: the resting organ is elsewhere
 }
 
 }  // namespace

@@ -20,6 +20,7 @@
 #include "core/io/mesh_io.h"
 #include "core/io/pose_csv.h"
 #include "core/io/video.h"
+#include "core/io/tissue_motion.h"
 #include "core/phantom/phantom.h"
 #include "tests/core/track/live_stereo_phantom.h"
 #include "tests/test_util.h"
@@ -29,11 +30,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-TEST(RoiCase, TracksAClickedPointOfTheOrganInBothEyes) {
-  const test::TempDir tmp;
-  const fs::path dir = tmp / "case";
-  const phantom::PhantomOptions o = test::LiveStereoPhantom();
-  phantom::GeneratePhantom(dir, o);
+// The click, as an operator makes it (see the first test).
+cv::Point OperatorClick(const fs::path& dir, const phantom::PhantomOptions& o) {
   // The click, as an operator makes it: on visible tissue detail well inside the organ — of the
   // points of live frame 0 at least 80 px inside the organ's true silhouette, the one whose
   // 80 px region, clear of the specular highlight, has the most corner-like detail.
@@ -49,7 +47,7 @@ TEST(RoiCase, TracksAClickedPointOfTheOrganInBothEyes) {
   cv::erode(inside, inside, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(161, 161)));
   io::VideoReader video = io::VideoReader::OpenFile(dir / "video" / "live.avi");
   cv::Mat frame0, grey;
-  ASSERT_TRUE(video.Read(&frame0));
+  EXPECT_TRUE(video.Read(&frame0));
   cv::cvtColor(frame0, grey, cv::COLOR_BGR2GRAY);
   cv::Mat corners;  // Shi–Tomasi response: vessels and spots, not shading
   cv::cornerMinEigenVal(grey, corners, 5);
@@ -65,7 +63,19 @@ TEST(RoiCase, TracksAClickedPointOfTheOrganInBothEyes) {
       const double score = cv::mean(corners(cv::Rect(x - 40, y - 40, 80, 80)))[0];
       if (score > best) best = score, click = cv::Point(x, y);
     }
-  ASSERT_GT(best, 0) << "the organ must fill a region in frame 0";
+  EXPECT_GT(best, 0) << "the organ must fill a region in frame 0";
+  return click;
+}
+
+TEST(RoiCase, TracksAClickedPointOfTheOrganInBothEyes) {
+  const test::TempDir tmp;
+  const fs::path dir = tmp / "case";
+  const phantom::PhantomOptions o = test::LiveStereoPhantom();
+  phantom::GeneratePhantom(dir, o);
+  // The click, as an operator makes it: on visible tissue detail well inside the organ — of the
+  // points of live frame 0 at least 80 px inside the organ's true silhouette, the one whose
+  // 80 px region, clear of the specular highlight, has the most corner-like detail.
+  const cv::Point click = OperatorClick(dir, o);
   RoiCaseOptions ro;
   ro.point = std::to_string(click.x) + "," + std::to_string(click.y);
   const LiveResult r = RunRoiTrack(dir, ro);
@@ -91,6 +101,36 @@ TEST(RoiCase, TracksAClickedPointOfTheOrganInBothEyes) {
   bad.point = "5;5";
   EXPECT_THROW(RunRoiTrack(dir, bad), base::InputError);
   EXPECT_EQ(fs::last_write_time(dir / "roi" / "track.csv"), before);
+}
+
+
+// The same on a beating phantom (issue 19's ROI target on a 10-heartbeat-like trajectory at the
+// live rate, seed 001 §3.3.2): the tissue under the click moves 10.4 × 7.8 × 8.0 mm peak to peak
+// at 72 bpm while the camera pans; evaluate's truth moves with it (ground_truth/tissue_motion.json).
+TEST(RoiCase, TracksAPointOfBeatingTissue) {
+  const test::TempDir tmp;
+  const fs::path dir = tmp / "case";
+  phantom::PhantomOptions o = test::LiveStereoPhantom();
+  o.motion = io::TissueMotion::Kind::kHeartbeat;
+  phantom::GeneratePhantom(dir, o);
+  RoiCaseOptions ro;
+  const cv::Point click = OperatorClick(dir, o);
+  ro.point = std::to_string(click.x) + "," + std::to_string(click.y);
+  const LiveResult r = RunRoiTrack(dir, ro);
+  ASSERT_TRUE(r.ok) << r.message;
+  std::printf("roi-track on the beating phantom at %s: %s\n", ro.point.c_str(), r.message.c_str());
+  const eval::EvaluateResult e = eval::RunEvaluate(dir, {});
+  ASSERT_EQ(e.metrics["tissue_motion"], "heartbeat");
+  ASSERT_TRUE(e.metrics.contains("roi_poi_error_mm")) << e.metrics.dump();
+  const auto& err = e.metrics["roi_poi_error_mm"];
+  std::printf("POI error on the beating phantom: median %.3f, p95 %.3f, max %.3f mm over %d of %d frames\n",
+              err["median"].get<double>(), err["p95"].get<double>(), err["max"].get<double>(),
+              e.metrics["roi_poi_frames"].get<int>(), e.metrics["roi_frames"].get<int>());
+  EXPECT_LE(err["median"].get<double>(), 0.5) << "issue 19's POI target";
+  EXPECT_LE(err["max"].get<double>(), 2.0);
+  // Measured 38 of 120 frames (the still phantom: 60): the beat plus the pan loses the left eye
+  // more often; a quarter is the floor.
+  EXPECT_GE(e.metrics["roi_poi_frames"].get<int>(), e.metrics["roi_frames"].get<int>() / 4) << "tracked while in view";
 }
 
 }  // namespace

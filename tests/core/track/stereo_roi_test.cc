@@ -19,6 +19,7 @@
 #include "core/base/error.h"
 #include "core/calib/import.h"
 #include "core/io/calibration.h"
+#include "core/io/tissue_motion.h"
 #include "core/phantom/stereo_scene.h"
 #include "tests/test_util.h"
 
@@ -27,17 +28,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// The heart's displacement at time t [mm]: per axis a beat and its first harmonic, scaled to
-// the seed's peak-to-peak amplitudes.
+// The heart's displacement at time t [mm] (io/tissue_motion.h, the phantom's --motion heartbeat):
+// per axis a beat and its first harmonic, the seed's 10.4 × 7.8 × 8.0 mm peak to peak, 72 bpm.
 Eigen::Vector3d Heartbeat(double t) {
-  const double w = 2 * M_PI * 72.0 / 60.0;
-  const Eigen::Vector3d amp(10.4, 7.8, 8.0), phase(0.0, 1.1, 2.3);
-  Eigen::Vector3d p;
-  for (int i = 0; i < 3; ++i) {
-    // sin + 0.35·sin(2·) has peak-to-peak ≈ 2 × 1.12; normalised to amp.
-    p(i) = 0.5 * amp(i) * (std::sin(w * t + phase(i)) + 0.35 * std::sin(2 * w * t + 2 * phase(i) + 0.7)) / 1.12;
-  }
-  return p;
+  return io::TissueMotion::Path(io::TissueMotion::Kind::kHeartbeat, 10.4, 1.2, t);
 }
 
 TEST(StereoRoi, TracksThePointOfInterestThroughTenHeartbeats) {
