@@ -331,8 +331,6 @@ AreaTrackFrame AreaTracker::Track(const cv::Mat& gray) {
     f.polygon = MapPolygon(H_, reference_polygon_);
     f.ids = ids_;
     f.points = points_;
-    f.reference_points.reserve(reference_points_.size());
-    for (const cv::Point2f& p : reference_points_) f.reference_points.emplace_back(p.x, p.y);
   }
   return f;
 }

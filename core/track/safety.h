@@ -65,7 +65,6 @@ struct AreaTrackFrame {
   // The tracked corners of this frame: their ids and pixels (for carrying the cloud, §2.3).
   std::vector<int> ids;
   std::vector<cv::Point2f> points;
-  std::vector<Eigen::Vector2d> reference_points;  // … and where each is in the reference frame
 };
 
 class AreaTracker {

@@ -146,9 +146,6 @@ struct Reconstruction {
   int frame = -1;
   std::shared_ptr<const SafetyVolume> volume;
   std::map<int, Eigen::Vector3d> corners;  // corner id → left camera of `frame` [mm], on the tissue
-  // The same corners by their reference-frame pixel: after a re-detection (new corner ids) the
-  // re-detected map H puts them in the current image, which carries the volume across it.
-  std::vector<std::pair<Eigen::Vector2d, Eigen::Vector3d>> anchors;
   std::vector<int> off_surface;            // corners more than 2 mm off the area's surface (instruments)
   double ms = 0.0, valid_fraction = 0.0;
   double coverage = 0.0;                   // share of the area's pixels the volume's surface covers
@@ -160,7 +157,6 @@ struct ReconstructionJob {
   cv::Mat left, right, mask;
   std::vector<int> ids;
   std::vector<cv::Point2f> points;
-  std::vector<Eigen::Vector2d> reference_points;
   std::vector<Eigen::Vector2d> polygon;  // the area in this frame (raw left px, may leave the image)
   double prior_depth_mm = std::numeric_limits<double>::quiet_NaN();  // AreaSurface::prior_depth_mm
 };
@@ -194,7 +190,6 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
     std::vector<cv::Point2f> px;
     std::vector<int> ids;
     std::vector<float> z;
-    std::vector<Eigen::Vector2d> refs;
     for (std::size_t i = 0; i < job.points.size(); ++i) {
       const int x = static_cast<int>(std::lround(job.points[i].x)), y = static_cast<int>(std::lround(job.points[i].y));
       if (x < 0 || y < 0 || x >= d.depth.cols || y >= d.depth.rows) continue;
@@ -203,7 +198,6 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
       px.push_back(job.points[i]);
       ids.push_back(job.ids[i]);
       z.push_back(depth);
-      refs.push_back(i < job.reference_points.size() ? job.reference_points[i] : Eigen::Vector2d::Constant(NAN));
     }
     if (!px.empty()) {
       std::vector<cv::Point2f> n;
@@ -214,7 +208,6 @@ Reconstruction Reconstruct(const ReconstructionJob& job, const recon::StereoRect
           r.off_surface.push_back(ids[i]);
         } else {
           r.corners[ids[i]] = p;
-          if (refs[i].allFinite()) r.anchors.emplace_back(refs[i], p);
         }
       }
     }
@@ -244,34 +237,16 @@ bool CarryForward(const Reconstruction& rec, const AreaTrackFrame& f, const cv::
     img.push_back(f.points[i]);
   }
   *inliers = 0;
+  if (obj.size() < 6) return false;
   cv::Mat R0;
   cv::Vec3d rvec, tvec;
-  double trim_px = 3.0;
-  if (obj.size() < 6 && f.status == AreaStatus::kRedetected) {
-    // Re-detected: new corner ids. The reconstruction's corners go where the re-detected map puts
-    // their reference pixels (a homography of a curved area: a few px off, hence the wider
-    // trimming), and the motion is solved afresh — the last one is from before the loss.
-    obj.clear();
-    img.clear();
-    for (const auto& [ref, p] : rec.anchors) {
-      const Eigen::Vector3d q = f.H * ref.homogeneous();
-      if (!(std::abs(q.z()) > 1e-9)) continue;
-      obj.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()));
-      img.emplace_back(static_cast<float>(q.x() / q.z()), static_cast<float>(q.y() / q.z()));
-    }
-    if (obj.size() < 6) return false;
-    if (!cv::solvePnP(obj, img, K, D, rvec, tvec, false, cv::SOLVEPNP_SQPNP)) return false;
-    trim_px = 5.0;
-  } else {
-    if (obj.size() < 6) return false;
-    Eigen::Matrix3d Rm = current_from_volume->linear();
-    cv::Mat Rcv(3, 3, CV_64F);
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) Rcv.at<double>(r, c) = Rm(r, c);
-    cv::Rodrigues(Rcv, rvec);
-    tvec = cv::Vec3d(current_from_volume->translation().x(), current_from_volume->translation().y(),
-                     current_from_volume->translation().z());
-  }
+  Eigen::Matrix3d Rm = current_from_volume->linear();
+  cv::Mat Rcv(3, 3, CV_64F);
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) Rcv.at<double>(r, c) = Rm(r, c);
+  cv::Rodrigues(Rcv, rvec);
+  tvec = cv::Vec3d(current_from_volume->translation().x(), current_from_volume->translation().y(),
+                   current_from_volume->translation().z());
   // Levenberg–Marquardt from the last frame's motion on the tracker's corners (already checked
   // forward–backward and against the frame step), then again without those over 3 px. RANSAC's
   // minimal solvers ignore the guess and, on an area this flat, flipped between the two poses
@@ -291,7 +266,7 @@ bool CarryForward(const Reconstruction& rec, const AreaTrackFrame& f, const cv::
     cv::projectPoints(obj, rvec, tvec, K, D, proj);
     in.clear();
     for (std::size_t k = 0; k < obj.size(); ++k)
-      if (cv::norm(proj[k] - img[k]) < trim_px) in.push_back(static_cast<int>(k));
+      if (cv::norm(proj[k] - img[k]) < 3.0) in.push_back(static_cast<int>(k));
   }
   if (in.size() < 6 || in.size() < obj.size() / 2) return false;
   cv::Rodrigues(rvec, R0);
@@ -364,7 +339,6 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
     job.polygon = tf.polygon;
     job.ids = tf.ids;
     job.points = tf.points;
-    job.reference_points = tf.reference_points;
     return job;
   };
   Reconstruction current = Reconstruct(make_job(area.frame, f), rectifier, depth_options, volume_options, K, D);
