@@ -76,6 +76,10 @@ void PhantomOptions::Declare(base::OptionSet& set) {
              {0, 5});
   set.Flag("depth-maps", depth_maps,
            "also write the left eye's true depth per live frame (ground_truth/depth/live_NNNNNN.png, 16-bit, 0.01 mm)");
+  set.Flag("area-masks", area_masks,
+           "also write a safety area's true mask per live frame (ground_truth/safety_area/live_NNNNNN.png): the 8 mm "
+           "tissue patch where live frame 0's optical axis meets the organ, as the scope sees it (instruments over it "
+           "left out)");
   set.Double("background-detail", background_detail, "",
              "texture contrast of the surroundings (0 = featureless, 1 = full): the share of reconstructed points "
              "off the organ",
@@ -130,6 +134,7 @@ json PhantomOptions::ToJson() const {
   if (motion != io::TissueMotion::Kind::kNone)
     j["motion"] = {{"kind", io::ToString(motion)}, {"amplitude_mm", motion_amplitude_mm}, {"rate_hz", motion_rate_hz}};
   if (depth_maps) j["depth_maps"] = true;
+  if (area_masks) j["area_masks"] = true;
   if (!builtin) j["organ_is_file"] = true;  // the file itself is not part of the case's options
   return j;
 }
@@ -210,6 +215,7 @@ PhantomOptions PhantomOptions::FromJson(const json& j, const std::string& source
     }
   }
   get("depth_maps", o.depth_maps);
+  get("area_masks", o.area_masks);
   if (!o.Check()) {
     throw base::FormatError(source, "holds invalid phantom options: " + base::LastOptionFailure());
   }
@@ -1066,6 +1072,19 @@ class PhantomCamera {
     return img;
   }
 
+  // The last rendered view's pixels of the given scene faces (`faces[f]` non-zero) not under
+  // `occluder` (pinhole pixels), as the scope records them: CV_8U, 255.
+  cv::Mat FaceMask(const std::vector<unsigned char>& faces, const cv::Mat& occluder, const geometry::LensDistortion& lens) const {
+    cv::Mat m(buffers_.height, buffers_.width, CV_8U, cv::Scalar(0));
+    for (int y = 0; y < buffers_.height; ++y)
+      for (int x = 0; x < buffers_.width; ++x) {
+        const int f = buffers_.face[buffers_.index(x, y)];
+        if (f >= 0 && f < static_cast<int>(faces.size()) && faces[f] && !(occluder.at<unsigned char>(y, x)))
+          m.at<unsigned char>(y, x) = 255;
+      }
+    return lens.ApplyNearest(m);
+  }
+
   // An instrument (a closed mesh in the scene frame) drawn over the last rendered view where it
   // is nearer than the scene: brushed steel lit by the scope's light (Lambert and a Blinn
   // highlight). `mask`, when given, gets its pixels (255).
@@ -1223,15 +1242,20 @@ struct ToolPath {
   double rate = 1.5;
 };
 
+// Where the first live frame's optical axis meets the organ (the tissue the scope looks at,
+// where a simulated safety area lies), or above the organ's centre.
+Eigen::Vector3d LiveAim(const TriMesh& organ, const Eigen::Vector3d& centre, const Eigen::Isometry3d& T0) {
+  const Eigen::Isometry3d scene_from_camera = T0.inverse();
+  Eigen::Vector3d hit;
+  if (geometry::FirstHit(organ, scene_from_camera.translation(), scene_from_camera * Eigen::Vector3d(0, 0, 100), &hit)) return hit;
+  return centre + Eigen::Vector3d(0, 0, 200);
+}
+
 std::vector<ToolPath> MakeToolPaths(const TriMesh& organ, const Eigen::Vector3d& centre, const Eigen::Isometry3d& T0) {
   const Eigen::MatrixX3d normals = geometry::VertexNormals(organ);
   const std::array<Eigen::Vector3d, 2> ports = PortsInScene(centre);
-  // Where the first live frame's optical axis meets the organ (the tissue the scope looks at,
-  // where a simulated safety area lies), or the organ's top.
   const Eigen::Isometry3d scene_from_camera = T0.inverse();
-  Eigen::Vector3d aim = centre + Eigen::Vector3d(0, 0, 200);
-  Eigen::Vector3d hit;
-  if (geometry::FirstHit(organ, scene_from_camera.translation(), scene_from_camera * Eigen::Vector3d(0, 0, 100), &hit)) aim = hit;
+  const Eigen::Vector3d aim = LiveAim(organ, centre, T0);
   std::vector<ToolPath> paths;
   for (int k = 0; k < 2; ++k) {
     // The organ vertex nearest the aim point, 6 mm to either side along the camera's x axis.
@@ -1257,6 +1281,8 @@ Eigen::Vector3d ToolTip(const ToolPath& p, double s) {
 // With a tissue motion (io/tissue_motion.h) the organ's vertices (the scene's first) move every
 // frame, and the instruments' targets with the tissue under them. With --depth-maps the left
 // eye's true depth goes to ground_truth/depth/.
+constexpr double kAreaRadiusMm = 8.0;  // --area-masks: the true safety area's radius
+
 void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<Eye>& eyes, PhantomCamera& camera,
                 const LiveEvents& events, const Eigen::Vector3d& centre, const TriMesh& organ, const TriMesh& scene,
                 const io::TissueMotion& motion, int frames, const base::Progress& progress, std::ostringstream* poses,
@@ -1266,6 +1292,18 @@ void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<
       o.stereo ? MakeToolPaths(organ, centre, LivePose(0.0, o.live_s, events, centre)) : std::vector<ToolPath>{};
   TriMesh moved = scene;
   if (o.depth_maps) fs::create_directories(out / "ground_truth" / "depth");
+  // --area-masks: the tissue patch of kAreaRadiusMm about where live frame 0's optical axis
+  // meets the organ (material faces: it moves and deforms with the tissue).
+  std::vector<unsigned char> patch;
+  if (o.area_masks) {
+    fs::create_directories(out / "ground_truth" / "safety_area");
+    const Eigen::Vector3d aim = LiveAim(organ, centre, LivePose(0.0, o.live_s, events, centre));
+    patch.assign(static_cast<std::size_t>(organ.F.rows()), 0);
+    for (Eigen::Index f = 0; f < organ.F.rows(); ++f) {
+      const Eigen::Vector3d c = (organ.V.row(organ.F(f, 0)) + organ.V.row(organ.F(f, 1)) + organ.V.row(organ.F(f, 2))).transpose() / 3.0;
+      patch[f] = (c - aim).norm() <= kAreaRadiusMm;
+    }
+  }
   for (int i = 0; i < frames; ++i) {
     progress.Report(static_cast<double>(i) / frames, "live video");
     progress.ThrowIfCancelled();
@@ -1311,6 +1349,13 @@ void RecordLive(const fs::path& out, const PhantomOptions& o, const std::vector<
         std::snprintf(name, sizeof(name), "live_%06d.png", i);
         const fs::path p = out / "ground_truth" / "depth" / name;
         if (!cv::imwrite(p.string(), camera.Depth(*eye.lens))) throw base::IoError(p.string(), "cannot write the depth map");
+      }
+      if (e == 0 && o.area_masks) {
+        char name[48];
+        std::snprintf(name, sizeof(name), "live_%06d.png", i);
+        const fs::path p = out / "ground_truth" / "safety_area" / name;
+        const cv::Mat mask = blackout ? cv::Mat::zeros(o.height, o.width, CV_8U) : camera.FaceMask(patch, occluder, *eye.lens);
+        if (!cv::imwrite(p.string(), mask)) throw base::IoError(p.string(), "cannot write the safety-area mask");
       }
       writers[e].write(camera.Finish(img, blackout, *eye.lens));
     }
@@ -1418,11 +1463,7 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
     motion.amplitude_mm = o.motion_amplitude_mm > 0 ? o.motion_amplitude_mm : io::TissueMotion::DefaultAmplitude(o.motion);
     motion.rate_hz = o.motion_rate_hz > 0 ? o.motion_rate_hz : io::TissueMotion::DefaultRate(o.motion);
     motion.fps = o.fps;
-    const Eigen::Isometry3d scene_from_camera = LivePose(0.0, o.live_s, events, centre).inverse();
-    motion.centre = centre + Eigen::Vector3d(0, 0, 200);
-    Eigen::Vector3d hit;
-    if (geometry::FirstHit(organ_scene, scene_from_camera.translation(), scene_from_camera * Eigen::Vector3d(0, 0, 100), &hit))
-      motion.centre = hit;
+    motion.centre = LiveAim(organ_scene, centre, LivePose(0.0, o.live_s, events, centre));
     motion.sigma_mm = 25.0;
     motion.z_low = organ_scene.V.col(2).minCoeff();
     motion.z_high = organ_scene.V.col(2).maxCoeff();

@@ -64,6 +64,10 @@ struct PhantomOptions {
   // Also write the left eye's true depth per live frame: ground_truth/depth/live_NNNNNN.png,
   // 16-bit, z in the left camera in units of 0.01 mm per raw pixel (0: none, or beyond 655 mm).
   bool depth_maps = false;
+  // Also write a safety area's true mask per live frame: ground_truth/safety_area/live_NNNNNN.png
+  // (8-bit, 255 inside), the 8 mm tissue patch where live frame 0's optical axis meets the organ,
+  // moving with the tissue, instruments over it left out, empty in the blackout.
+  bool area_masks = false;
   // Texture contrast of the surroundings (tray, fat, neighbouring tissue), 0 = featureless:
   // sets the share of reconstructed and tracked points that lie off the organ.
   double background_detail = 1.0;

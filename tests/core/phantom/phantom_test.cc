@@ -369,6 +369,7 @@ TEST(Phantom, HeartbeatMovesTheTissueAndTheDepthMapsFollowIt) {
   o.live_s = 2.0;
   o.motion = io::TissueMotion::Kind::kHeartbeat;
   o.depth_maps = true;
+  o.area_masks = true;
   GeneratePhantom(dir, o);
   const io::TissueMotion motion = io::ReadCaseTissueMotion(dir / "ground_truth");
   ASSERT_TRUE(motion.moving());
@@ -417,6 +418,27 @@ TEST(Phantom, HeartbeatMovesTheTissueAndTheDepthMapsFollowIt) {
   ASSERT_GT(compared, 100);
   EXPECT_GE(agree, 0.95 * compared) << agree << " of " << compared;  // 0.01 mm units, 0.3 mm: the mesh's rasterisation
   EXPECT_GT(moved_apart, 20);  // the tissue moved: the resting organ is elsewhere
+
+  // The safety area's true mask: the 8 mm patch about where frame 0's optical axis meets the organ
+  // (the motion's centre), following the tissue; empty in the lens-cleaning blackout (22–23).
+  auto mask_at = [&](int f) {
+    char name[48];
+    std::snprintf(name, sizeof(name), "live_%06d.png", f);
+    return cv::imread((dir / "ground_truth" / "safety_area" / name).string(), cv::IMREAD_GRAYSCALE);
+  };
+  for (int f : {0, 3}) {
+    const cv::Mat mask = mask_at(f);
+    ASSERT_FALSE(mask.empty());
+    const Eigen::Vector3d c = live[f].camera_from_scene * motion.Moved(motion.centre, f);
+    std::vector<cv::Point2f> px;
+    cv::projectPoints(std::vector<cv::Point3f>{cv::Point3f(c.x(), c.y(), c.z())}, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0),
+                      io::CameraMatrix(cal.left), io::DistortionRow(cal.left), px);
+    EXPECT_EQ(mask.at<unsigned char>(cv::Point(px[0])), 255) << "frame " << f;
+    // About π (8 mm)² seen at ~75 mm: a disc of ~30 px radius at this size, not the whole organ.
+    EXPECT_GT(cv::countNonZero(mask), 500) << "frame " << f;
+    EXPECT_LT(cv::countNonZero(mask), 8000) << "frame " << f;
+  }
+  EXPECT_EQ(cv::countNonZero(mask_at(22)), 0);
 }
 
 }  // namespace
