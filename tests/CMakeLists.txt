@@ -53,6 +53,7 @@ add_executable(resectar_unit_tests
   fem/grid_model_test.cc
   fem/stvk_test.cc
   test_util.cc test_util.h
+  ucl_frame.cc ucl_frame.h
 )
 target_include_directories(resectar_unit_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(resectar_unit_tests PRIVATE

@@ -14,6 +14,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "core/base/error.h"
+#include "core/base/format.h"
 #include "core/base/file_util.h"
 #include "core/base/option_set.h"
 #include "core/base/options.h"
@@ -49,8 +50,7 @@ void RoiCaseOptions::Declare(base::OptionSet& set) {
 bool RoiCaseOptions::Check() const {
   RESECTAR_CHECK_OPTION(frame >= 0);
   RESECTAR_CHECK_OPTION(size >= 16 && size <= 512);
-  const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(control_points))));
-  if (k * k != control_points || k < 2 || k > 6)
+  if (!IsSquareGridCount(control_points))
     return base::internal::OptionCheckFailedWith("--control-points: must be 4, 9, 16, 25 or 36");
   RESECTAR_CHECK_OPTION(max_frames >= 0);
   RESECTAR_CHECK_OPTION(alarm > 0.0 && alarm <= 1.0);
@@ -69,12 +69,7 @@ Eigen::Vector2d RoiCaseOptions::Point() const {
 
 namespace {
 
-std::string Fmt(double v, int digits = 4) {
-  if (!std::isfinite(v)) return "";
-  char b[32];
-  std::snprintf(b, sizeof(b), "%.*f", digits, v);
-  return b;
-}
+std::string Fmt(double v, int digits = 4) { return base::FixedOrEmpty(v, digits); }
 
 // The left eye with the warped region grid, the POI and the state.
 void DrawFrame(cv::Mat* image, const StereoRoiTracker& tracker, const StereoRoiFrame& f, int size, double alarm) {

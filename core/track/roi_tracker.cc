@@ -143,9 +143,14 @@ double NonAffineRms(const std::vector<Eigen::Vector2d>& c, const Eigen::MatrixX2
   return std::sqrt(r.squaredNorm() / n);
 }
 
+bool IsSquareGridCount(int n) {
+  const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(std::max(n, 0)))));
+  return k * k == n && k >= 2 && k <= 6;
+}
+
 std::vector<Eigen::Vector2d> GridControlPoints(const Eigen::Vector2d& center, double size, int n) {
   const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(n))));
-  if (k * k != n || k < 2 || k > 6)
+  if (!IsSquareGridCount(n))
     throw std::invalid_argument("control points must be 4, 9, 16, 25 or 36 (a square grid), not " + std::to_string(n));
   std::vector<Eigen::Vector2d> c;
   const double inset = size / 8.0, span = size - 2.0 * inset;
@@ -164,8 +169,7 @@ bool RoiTrackerOptions::Check(std::string* why) const {
     return false;
   };
   if (size < 16 || size > 512) return fail("size must be 16–512 px");
-  const int k = static_cast<int>(std::lround(std::sqrt(static_cast<double>(control_points))));
-  if (k * k != control_points || k < 2 || k > 6) return fail("control points must be 4, 9, 16, 25 or 36");
+  if (!IsSquareGridCount(control_points)) return fail("control points must be 4, 9, 16, 25 or 36");
   if (levels < 1 || levels > 5) return fail("levels must be 1–5");
   if (max_iterations < 1 || max_iterations > 500) return fail("max iterations must be 1–500");
   if (!(tolerance_px > 0.0)) return fail("tolerance must be > 0 px");

@@ -70,6 +70,9 @@ double TpsKernel(double r);
 // rigid or affine motion explains (the deformation alarm's measure).
 double NonAffineRms(const std::vector<Eigen::Vector2d>& c, const Eigen::MatrixX2d& h);
 
+// Whether n control points make a k×k grid the tracker takes: 4, 9, 16, 25 or 36.
+bool IsSquareGridCount(int n);
+
 // Control points on a k×k grid over the square region of side `size` around `center`, inset by
 // one eighth of the side (k = sqrt(n)); throws std::invalid_argument unless n is 4, 9, 16, 25 or 36.
 std::vector<Eigen::Vector2d> GridControlPoints(const Eigen::Vector2d& center, double size, int n);

@@ -21,6 +21,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "core/base/error.h"
+#include "core/base/format.h"
 #include "core/base/file_util.h"
 #include "core/base/option_set.h"
 #include "core/base/options.h"
@@ -130,12 +131,7 @@ bool SafetyCaseOptions::Check() const {
 
 namespace {
 
-std::string Fmt(double v, int digits = 3) {
-  if (!std::isfinite(v)) return "";
-  char b[32];
-  std::snprintf(b, sizeof(b), "%.*f", digits, v);
-  return b;
-}
+std::string Fmt(double v, int digits = 3) { return base::FixedOrEmpty(v, digits); }
 
 double Ms(std::chrono::steady_clock::time_point a) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - a).count();

@@ -21,6 +21,7 @@
 #include "core/phantom/stereo_scene.h"
 #include "core/recon/stereo_depth.h"
 #include "tests/test_util.h"
+#include "tests/ucl_frame.h"
 
 namespace resectar::recon {
 namespace {
@@ -243,20 +244,19 @@ AgainstPlane CompareAgainstPlane(const cv::Mat& left, const cv::Mat& right, cons
 // run 38° from the rows, so every matcher carries ~0.3 px of disparity error (0.4 mm) here.
 TEST(SharedData, UclBoardFrameRefinedCensusAheadOfSgbm) {
   RESECTAR_REQUIRE_SHARED(dir, "ucl-stereo-lap-calib");
-  const fs::path e = dir / "frame1095_extras";
-  const io::Calibration calibration = calib::ImportCalibration({e}, {1920, 1080}).calibration;
-  const cv::Mat left = cv::imread((e / "left-1095-undistorted.png").string(), cv::IMREAD_COLOR);
-  const cv::Mat right = cv::imread((e / "right-1095-undistorted.png").string(), cv::IMREAD_COLOR);
+  const test::UclFrame1095 ucl = test::LoadUclFrame1095(dir);
+  const io::Calibration& calibration = ucl.calibration;
+  const cv::Mat& left = ucl.left;
+  const cv::Mat& right = ucl.right;
   ASSERT_FALSE(left.empty());
   ASSERT_FALSE(right.empty());
-  auto read_points = [](const fs::path& p) {
-    std::vector<cv::Point2d> v;
-    std::ifstream in(p);
-    for (double x, y; in >> x >> y;) v.emplace_back(x, y);
-    return v;
+  auto as_cv = [](const std::vector<Eigen::Vector2d>& v) {
+    std::vector<cv::Point2d> out;
+    for (const auto& p : v) out.emplace_back(p.x(), p.y());
+    return out;
   };
-  const auto l = read_points(e / "left-1095-undistorted.png.points.txt");
-  const auto r = read_points(e / "right-1095-undistorted.png.points.txt");
+  const auto l = as_cv(ucl.left_corners);
+  const auto r = as_cv(ucl.right_corners);
   ASSERT_EQ(l.size(), 140u);
   ASSERT_EQ(r.size(), 140u);
   // The reference: the corners triangulated with the same calibration, and their plane.

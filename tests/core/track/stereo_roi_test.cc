@@ -22,6 +22,7 @@
 #include "core/io/tissue_motion.h"
 #include "core/phantom/stereo_scene.h"
 #include "tests/test_util.h"
+#include "tests/ucl_frame.h"
 
 namespace resectar::track {
 namespace {
@@ -108,20 +109,14 @@ TEST(StereoRoi, RefusesAMonoCalibrationAndARegionWithoutTexture) {
 // triangulation against the corner triangulated from both detections.
 TEST(SharedData, UclBoardCornersAsPointsOfInterest) {
   RESECTAR_REQUIRE_SHARED(dir, "ucl-stereo-lap-calib");
-  const fs::path e = dir / "frame1095_extras";
-  const io::Calibration calibration = calib::ImportCalibration({e}, {1920, 1080}).calibration;
-  const cv::Mat left = cv::imread((e / "left-1095-undistorted.png").string(), cv::IMREAD_COLOR);
-  const cv::Mat right = cv::imread((e / "right-1095-undistorted.png").string(), cv::IMREAD_COLOR);
+  const test::UclFrame1095 ucl = test::LoadUclFrame1095(dir);
+  const io::Calibration& calibration = ucl.calibration;
+  const cv::Mat& left = ucl.left;
+  const cv::Mat& right = ucl.right;
   ASSERT_FALSE(left.empty());
   ASSERT_FALSE(right.empty());
-  auto read_points = [](const fs::path& p) {
-    std::vector<Eigen::Vector2d> v;
-    std::ifstream in(p);
-    for (double x, y; in >> x >> y;) v.emplace_back(x, y);
-    return v;
-  };
-  const auto l = read_points(e / "left-1095-undistorted.png.points.txt");
-  const auto r = read_points(e / "right-1095-undistorted.png.points.txt");
+  const auto& l = ucl.left_corners;
+  const auto& r = ucl.right_corners;
   ASSERT_EQ(l.size(), 140u);
   ASSERT_EQ(r.size(), 140u);
   std::vector<double> px, mm, dz, dx, dy;
