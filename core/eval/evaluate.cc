@@ -214,6 +214,7 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
   int visible_frames = 0, visible_confident = 0, hidden_frames = 0, hidden_confident = 0, confident = 0, wrong = 0;
   std::vector<double> rot, trans, ring_mm, ring_px, pose_ring_mm, pose_ring_px;
   int wrong_pose = 0;
+  std::vector<json> worst;  // per confident frame, the tracker's own ring shift and its evidence
   std::vector<Eigen::Isometry3d> traj_est, traj_truth;  // the confident frames' tracked poses
   std::vector<double> traj_times;
   std::map<std::string, std::vector<double>> cut_view, cut_ring;
@@ -244,6 +245,7 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
     rot.push_back(Eigen::AngleAxisd(T.linear() * true_camera_from_reference.linear().transpose()).angle() * 180.0 / M_PI);
     trans.push_back((T.translation() - true_camera_from_reference.translation()).norm());
     bool frame_wrong = false, pose_wrong = false;
+    double frame_shift_px = 0.0, frame_shift_mm = 0.0;
     for (const guide::OverlayRing& ring : rings) {
       if (ring.ring.loops.empty()) continue;
       // The tracker's own share: the same registered ring under the tracked pose and under the
@@ -266,6 +268,8 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
         pose_ring_mm.push_back(mm);
         if (!pa.empty()) pose_ring_px.push_back(px);
         if (mm > 5.0 || px > 20.0) pose_wrong = true;
+        frame_shift_px = std::max(frame_shift_px, px);
+        frame_shift_mm = std::max(frame_shift_mm, mm);
       }
       const auto tr = std::find_if(truth_rings.begin(), truth_rings.end(), [&](const TruthRing& t) {
         return t.tumour == names[ring.tumour] && t.port == ring.port;
@@ -289,6 +293,10 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
     }
     wrong += frame_wrong;
     wrong_pose += pose_wrong;
+    worst.push_back({{"frame", f.frame}, {"ring_shift_px", frame_shift_px}, {"ring_shift_mm", frame_shift_mm},
+                     {"rotation_error_deg", rot.back()}, {"translation_error_mm", trans.back()}, {"inliers", f.inliers},
+                     {"organ_inliers", f.organ_inliers}, {"ransac_inliers", f.ransac_inliers},
+                     {"reprojection_px", f.reprojection_px}, {"pose_sigma_px", f.pose_sigma_px}});
     // The cut along the viewing ray against the ring's guidance (core paper §2.5, Fig. 3), every
     // few confident frames: a tool from the port entering where the camera's ray through the
     // blended tumour's centre meets the organ, or at the ring's centre; how far each line passes
@@ -332,6 +340,12 @@ void EvaluateTracking(const fs::path& case_dir, const io::CaseManifest& m, const
   // The same with the registration's error taken out: rings moved by the tracking error alone.
   metrics["tracking_pose_wrong_rate"] = confident ? static_cast<double>(wrong_pose) / confident : 0.0;
   metrics["tracking_ring_shift_mm"] = base::Distribution(pose_ring_mm);
+  // The confident frames whose pose moved the rings most: where to look when a pose was wrong.
+  std::sort(worst.begin(), worst.end(), [](const json& a, const json& b) {
+    return a["ring_shift_px"].get<double>() > b["ring_shift_px"].get<double>();
+  });
+  if (worst.size() > 5) worst.resize(5);
+  metrics["tracking_worst_frames"] = worst;
   metrics["tracking_ring_shift_px"] = base::Distribution(pose_ring_px);
   metrics["tracking_rotation_error_deg"] = base::Distribution(rot);
   metrics["tracking_translation_error_mm"] = base::Distribution(trans);

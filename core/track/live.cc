@@ -11,6 +11,7 @@
 #include <atomic>
 #include <deque>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <optional>
 #include <mutex>
@@ -82,6 +83,8 @@ void TrackCaseOptions::Declare(base::OptionSet& set) {
   set.Double("ransac-px", tracker.ransac_px, "px", "RANSAC inlier threshold", {0.1, 50});
   set.Int("min-inliers", tracker.min_guided_inliers, "", "inliers after guided matching needed for a confident pose",
           base::AtLeast(0));
+  set.Double("max-pose-sigma-px", tracker.max_pose_sigma_px, "px",
+             "the pose's standard deviation at the organ allowed for a confident pose", {0.01, 1e9});
   set.Int("min-organ-inliers", tracker.min_organ_inliers, "", "of them, on the organ", base::AtLeast(0));
   set.Double("min-inlier-ratio", tracker.min_inlier_ratio, "",
              "RANSAC inliers / first matches needed for a confident pose", {0, 1});
@@ -291,7 +294,7 @@ class FrameQueue {
 void WritePosesCsv(const fs::path& path, const std::vector<TrackedFrame>& rows) {
   std::ostringstream o;
   o << "frame,time_s,status,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz,inliers,reprojection_px,ransac_inliers,"
-       "organ_inliers,matches,latency_ms\n";
+       "organ_inliers,matches,latency_ms,pose_sigma_px\n";
   char buf[64];
   for (const TrackedFrame& r : rows) {
     o << r.frame << ',';
@@ -307,8 +310,8 @@ void WritePosesCsv(const fs::path& path, const std::vector<TrackedFrame>& rows) 
       std::snprintf(buf, sizeof(buf), ",%.17g", r.camera_from_reference.translation()[a]);
       o << buf;
     }
-    std::snprintf(buf, sizeof(buf), ",%d,%.17g,%d,%d,%d,%.3f\n", r.inliers, r.reprojection_px, r.ransac_inliers,
-                  r.organ_inliers, r.matches, r.latency_ms);
+    std::snprintf(buf, sizeof(buf), ",%d,%.17g,%d,%d,%d,%.3f,%.4g\n", r.inliers, r.reprojection_px, r.ransac_inliers,
+                  r.organ_inliers, r.matches, r.latency_ms, std::isfinite(r.pose_sigma_px) ? r.pose_sigma_px : -1.0);
     o << buf;
   }
   base::WriteFileAtomic(path, o.str());
@@ -363,6 +366,9 @@ std::vector<TrackedFrame> ReadTrackedPoses(const fs::path& path) {
       if (io::internal::ParseInt64(cells[18], &iv)) r.organ_inliers = static_cast<int>(iv);
       if (io::internal::ParseInt64(cells[19], &iv)) r.matches = static_cast<int>(iv);
       if (io::internal::ParseDouble(cells[20], &dv)) r.latency_ms = dv;
+    }
+    if (cells.size() >= 22 && io::internal::ParseDouble(cells[21], &dv)) {
+      r.pose_sigma_px = dv < 0 ? std::numeric_limits<double>::infinity() : dv;
     }
     rows.push_back(r);
   }
@@ -549,6 +555,7 @@ LiveResult RunTrack(const fs::path& case_dir, const TrackCaseOptions& options, c
       row.organ_inliers = tr.organ_inliers;
       row.matches = tr.matches;
       row.reprojection_px = tr.reprojection_px;
+      row.pose_sigma_px = tr.pose_sigma_px;
       row.latency_ms = latency.back();
       rows.push_back(row);
       if (recorder) {

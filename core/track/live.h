@@ -87,6 +87,7 @@ struct TrackedFrame {
   Eigen::Isometry3d camera_from_reference = Eigen::Isometry3d::Identity();
   int inliers = 0, ransac_inliers = 0, organ_inliers = 0, matches = 0;
   double reprojection_px = 0.0, latency_ms = 0.0;
+  double pose_sigma_px = 0.0;  // TrackResult::pose_sigma_px (∞ when not computed; 0 in files written before it)
 };
 // Throws base::IoError / FormatError naming the file and line.
 std::vector<TrackedFrame> ReadTrackedPoses(const std::filesystem::path& path);

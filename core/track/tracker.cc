@@ -9,6 +9,8 @@
 #include <thread>
 #include <unordered_map>
 
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -131,6 +133,42 @@ std::vector<cv::Ptr<cv::ORB>> MakeOrbs(int n, int stripes) {
 }
 
 }  // namespace
+
+double PoseSigmaPx(const Eigen::Isometry3d& T, const std::vector<Eigen::Vector3d>& inliers, const Eigen::Matrix3d& K,
+                   double rms_px, const Eigen::Vector3d& point) {
+  const double fx = K(0, 0), fy = K(1, 1);
+  const auto jacobian = [&](const Eigen::Vector3d& Xc, Eigen::Matrix<double, 2, 6>* J) {
+    const double iz = 1.0 / Xc.z(), iz2 = iz * iz;
+    Eigen::Matrix<double, 2, 3> dp;
+    dp << fx * iz, 0, -fx * Xc.x() * iz2, 0, fy * iz, -fy * Xc.y() * iz2;
+    Eigen::Matrix<double, 3, 6> dX;
+    dX.leftCols<3>().setIdentity();
+    dX.rightCols<3>() << 0, Xc.z(), -Xc.y(), -Xc.z(), 0, Xc.x(), Xc.y(), -Xc.x(), 0;  // -[Xc]×
+    *J = dp * dX;
+  };
+  const double inf = std::numeric_limits<double>::infinity();
+  const Eigen::Vector3d c = T * point;
+  if (inliers.size() < 3 || c.z() <= 1e-6) return inf;
+  Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+  for (const Eigen::Vector3d& X : inliers) {
+    const Eigen::Vector3d Xc = T * X;
+    if (Xc.z() <= 1e-6) continue;
+    Eigen::Matrix<double, 2, 6> J;
+    jacobian(Xc, &J);
+    H += J.transpose() * J;
+  }
+  const double sigma = std::max(rms_px, 0.5);
+  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(H);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || ldlt.vectorD().minCoeff() <= 1e-9 * ldlt.vectorD().maxCoeff()) {
+    return inf;
+  }
+  Eigen::Matrix<double, 2, 6> Jc;
+  jacobian(c, &Jc);
+  const Eigen::Matrix<double, 6, 2> X = ldlt.solve(Jc.transpose());
+  const Eigen::Matrix2d S = sigma * sigma * (Jc * X);
+  const double worst = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(S).eigenvalues().maxCoeff();
+  return worst > 0 && std::isfinite(worst) ? std::sqrt(worst) : inf;
+}
 
 FeatureDatabase BuildFeatureDatabase(const std::vector<DatabaseView>& views, const Eigen::Matrix3d& K,
                                      const geometry::TriMesh& organ, const std::vector<Eigen::Vector3d>& background,
@@ -377,6 +415,7 @@ std::vector<std::pair<int, int>> Guided(const FeatureDatabase& db, const FrameFe
   return out;
 }
 
+
 }  // namespace
 
 FrameFeatures Tracker::Detect(const cv::Mat& bgr) const {
@@ -514,10 +553,34 @@ TrackResult Tracker::Match(const FrameFeatures& fr) {
     for (int i : d2) out->organ_inliers += db_.on_organ[i];
     out->reprojection_px = std::sqrt(sum / proj.size());
     out->camera_from_reference = FromCv(rvec, tvec);
+    {
+      // At the middle of the organ as this pose shows it: the database's organ points in view.
+      std::vector<Eigen::Vector3d> pts;
+      for (int i : d2) pts.push_back(db_.points[i]);
+      Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+      int n = 0;
+      const Eigen::Matrix3f R = out->camera_from_reference.linear().cast<float>();
+      const Eigen::Vector3f t = out->camera_from_reference.translation().cast<float>();
+      for (int i = 0; i < db_.size(); ++i) {
+        if (!db_.on_organ[i]) continue;
+        const Eigen::Vector3f p = R * db_.points_f[i] + t;
+        if (p.z() <= 1e-3f) continue;
+        const double u = camera_.K(0, 0) * p.x() / p.z() + camera_.K(0, 2), v = camera_.K(1, 1) * p.y() / p.z() + camera_.K(1, 2);
+        if (u < 0 || v < 0 || u >= camera_.width || v >= camera_.height) continue;
+        centre += db_.points[i];
+        ++n;
+      }
+      if (n == 0) {
+        for (const Eigen::Vector3d& p : pts) centre += p;
+        n = static_cast<int>(pts.size());
+      }
+      out->pose_sigma_px = PoseSigmaPx(out->camera_from_reference, pts, camera_.K, out->reprojection_px, centre / std::max(n, 1));
+    }
     const bool confident = out->ransac_inliers >= options_.min_inliers && out->inlier_ratio >= options_.min_inlier_ratio &&
                            out->inliers >= options_.min_guided_inliers &&
                            out->reprojection_px <= options_.max_reprojection_px &&
-                           out->organ_inliers >= options_.min_organ_inliers;
+                           out->organ_inliers >= options_.min_organ_inliers &&
+                           out->pose_sigma_px <= options_.max_pose_sigma_px;
     out->status = confident ? TrackStatus::kTracking : TrackStatus::kLowConfidence;
     return true;
   };

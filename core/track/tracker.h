@@ -20,9 +20,12 @@
 // frame clears it (recovery needs the global path, as the paper's per-frame detection).
 //
 // Measured on the sample case's live video (1280×720, 300 frames; `resectar track`, 2 cores):
-// 97.6–98.8 % of the frames where the organ is visible tracked with confidence (two demo runs),
-// none while it is hidden, rotation error p95 0.17° (max 1.1°); on two other phantoms (seeds
-// 2, 3) 95 % and 98 %, with rotation errors ≤ 0.9°.
+// the analytic sample gave 97.6–98.8 % of the frames where the organ is visible tracked with
+// confidence; the CalculiX sample (since issue 11) 73–80 % over 10 runs of its pipeline (COLMAP
+// varies between runs), because its live video spends 70 frames on a side of the organ the
+// exploration never saw (≥ 30° and 70 mm from every exploration camera); none while hidden,
+// rotation error p95 0.19°, ring shift from the tracking alone ≤ 7.4 px. On two other
+// analytic phantoms (seeds 2, 3) 95 % and 98 %, with rotation errors ≤ 0.9°.
 #pragma once
 
 #include <memory>
@@ -96,9 +99,17 @@ struct TrackerOptions {
   // confident pose off by more than 0.6° or 0.9 mm on either phantom measured.
   int min_inliers = 6;               // RANSAC inliers among the global matches
   double min_inlier_ratio = 0.05;
-  int min_guided_inliers = 100;      // inliers after guided matching
+  // 130 rather than 100: on the sample (10 runs of its pipeline) the confident poses with 100–129
+  // inliers were the ones whose rings strayed most (up to 16.7 px and 1.3 mm from where the
+  // true pose puts them, the limit of `evaluate`'s wrong pose being 20 px or 5 mm), all in the
+  // views the exploration never saw; at 130 the worst is 7.4 px, success 0.73–0.80 of the
+  // visible frames instead of 0.76–0.82.
+  int min_guided_inliers = 130;      // inliers after guided matching
   double max_reprojection_px = 2.0;  // RMS over the final inliers
   int min_organ_inliers = 20;        // of the final inliers, on the organ (a pose from the surroundings alone is not enough)
+  // PoseSigmaPx of the final inliers: measured 0.16 median, 0.29 at most over the sample's
+  // confident frames; a safety net for degenerate inlier sets, not a gate that trims the sample.
+  double max_pose_sigma_px = 1.0;
   bool Check() const;
 };
 
@@ -110,6 +121,7 @@ struct TrackResult {
   int inliers = 0, organ_inliers = 0;  // after guided matching and refinement
   double inlier_ratio = 0.0;           // RANSAC inliers / global matches
   double reprojection_px = 0.0;        // RMS over the final inliers
+  double pose_sigma_px = 0.0;          // the pose's uncertainty at the organ inliers' centroid [px, 1σ, worst direction]
   bool from_prior = false;             // found by the prior path
 };
 
@@ -126,6 +138,16 @@ struct FrameFeatures {
   std::vector<int> cell_start, cell_keypoints;
   std::vector<float> cell_xy;
 };
+
+// The pose's uncertainty where the guidance is drawn: the inliers' reprojection Jacobian with
+// respect to a left se(3) perturbation of camera_from_reference gives the information matrix
+// H = Σ JᵀJ / σ² (σ: their RMS `rms_px`, at least 0.5 px); returned is the standard deviation
+// [px] of the projection of `point` (reference frame; the tracker passes the middle of the
+// organ's database points in view) under H⁻¹, along its worst image direction; ∞ when H is
+// singular or `point` is behind the camera. Inliers packed into one corner of the image fit
+// to 2 px and still leave the organ's overlay across the image free to slide; this says so.
+double PoseSigmaPx(const Eigen::Isometry3d& camera_from_reference, const std::vector<Eigen::Vector3d>& inliers,
+                   const Eigen::Matrix3d& K, double rms_px, const Eigen::Vector3d& point);
 
 class Tracker {
  public:

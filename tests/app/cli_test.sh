@@ -305,11 +305,18 @@ if python3 -c "import json, sys; k = json.load(open('$work/demo/annotations/cont
 # where the organ is visible tracked with confidence — COLMAP poses 10 of its 13 keyframes, and the
 # close-ups after the organ comes back into view lack database views; the analytic sample gave
 # 0.97): at least 60 %, no confident pose on a hidden organ and none wrong.
+demo_tracking=$(python3 -c "
+import json
+m = json.load(open('$work/demo/reports/evaluate.json'))['metrics']
+print('success %.3f, confident while hidden %.3f, pose wrong %.3f (ring shift max %.1f px), keyframes posed %d, tumour error median %.2f mm' % (
+    m['tracking_success_rate'], m['tracking_confident_hidden_rate'], m['tracking_pose_wrong_rate'],
+    m['tracking_ring_shift_px']['max'], m['keyframes_posed'], m['tumour_tre_mm']['median']))")
+echo "demo tracking: $demo_tracking"
 if python3 -c "
 import json, sys
 m = json.load(open('$work/demo/reports/evaluate.json'))['metrics']
 sys.exit(0 if m['tracking_success_rate'] >= 0.6 and m['tracking_confident_hidden_rate'] == 0 and m['tracking_pose_wrong_rate'] == 0 else 1)"; then
-  pass=$((pass + 1)); else echo "FAIL demo: tracking success or hidden rate"; fail=$((fail + 1)); fi
+  pass=$((pass + 1)); else echo "FAIL demo: tracking success or hidden rate: $demo_tracking"; fail=$((fail + 1)); fi
 # poses.csv: a header and one row per live frame with a status.
 if [ "$(head -1 "$work/demo/tracking/poses.csv" | cut -d, -f1-3)" = "frame,time_s,status" ] \
    && [ "$(tail -n +2 "$work/demo/tracking/poses.csv" | wc -l)" -eq 300 ]; then pass=$((pass + 1)); else

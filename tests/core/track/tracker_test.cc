@@ -36,6 +36,31 @@ cv::Mat Undistorted(const cv::Mat& img, const io::CameraIntrinsics& c) {
   return out;
 }
 
+// The pose's uncertainty at the organ: 150 inliers spread over a 60 mm organ at 100 mm give a
+// fraction of a pixel at its middle; the same count packed into a 4 mm patch in one corner of
+// the image leave the rotation/translation trade-off free, and the organ's middle across the
+// image uncertain by more than the 1 px the tracker allows.
+TEST(Tracker, PoseSigmaSaysWhenTheInliersCannotHoldTheOrgan) {
+  const Eigen::Matrix3d K = (Eigen::Matrix3d() << 900, 0, 640, 0, 900, 360, 0, 0, 1).finished();
+  const Eigen::Isometry3d T = Eigen::Isometry3d(Eigen::Translation3d(0, 0, 100));
+  std::srand(7);
+  auto uniform = [] { return std::rand() / static_cast<double>(RAND_MAX) - 0.5; };
+  std::vector<Eigen::Vector3d> spread, packed;
+  for (int i = 0; i < 150; ++i) {
+    spread.emplace_back(60 * uniform(), 40 * uniform(), 10 * uniform());
+    packed.emplace_back(-30 + 4 * uniform(), -20 + 4 * uniform(), 2 * uniform());
+  }
+  const Eigen::Vector3d middle(0, 0, 0);
+  const double good = PoseSigmaPx(T, spread, K, 1.5, middle);
+  const double bad = PoseSigmaPx(T, packed, K, 1.5, middle);
+  std::printf("pose sigma at the organ's middle: spread inliers %.3f px, packed %.3f px\n", good, bad);
+  EXPECT_LT(good, 0.3);
+  EXPECT_GT(bad, 1.0);
+  // Two points leave H singular, and a point behind the camera has no image position.
+  EXPECT_FALSE(std::isfinite(PoseSigmaPx(T, {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(1, 0, 0)}, K, 1.0, middle)));
+  EXPECT_FALSE(std::isfinite(PoseSigmaPx(T, spread, K, 1.0, Eigen::Vector3d(0, 0, -200))));
+}
+
 TEST(Tracker, FollowsTheOrganAndRecoversAfterTheBlackout) {
   const test::TempDir tmp;
   const fs::path dir = tmp / "case";
