@@ -6,6 +6,8 @@
 #include <limits>
 
 #include <Eigen/Dense>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
@@ -72,7 +74,7 @@ struct LevelPoints {
 bool DirectOdometryOptions::Check() const {
   return levels >= 1 && levels <= 6 && iterations >= 1 && min_gradient >= 0 && max_points >= 50 && huber > 0 &&
          keyframe_visible > 0 && keyframe_visible < 1 && keyframe_motion > 0 && keyframe_rotation_deg > 0 && max_rms > 0 &&
-         depth.Check();
+         features >= 50 && feature_min_inliers >= 6 && feature_check_px > 0 && depth.Check();
 }
 
 struct DirectOdometry::Impl {
@@ -88,11 +90,20 @@ struct DirectOdometry::Impl {
   Eigen::Isometry3d prev_from_world = Eigen::Isometry3d::Identity(), velocity = Eigen::Isometry3d::Identity();
   double alpha = 1.0, beta = 0.0;  // brightness: I_kf ≈ α·I_cur + β
   int frames = 0;
+  // The feature start: the keyframe's ORB features with their stereo depth (rectified keyframe
+  // camera), matched in each frame; PnP gives a start the photometric minimum cannot run away
+  // from, and a check on the photometric result.
+  cv::Ptr<cv::ORB> orb;
+  cv::Mat kf_descriptors;
+  std::vector<cv::Point3f> kf_features;
+  cv::Mat rect8;  // the current frame's rectified grey image (Pyramid)
+  int feature_starts = 0;  // frames whose pose came from the feature start
 
   Impl(const io::Calibration& c, cv::Size size, const DirectOdometryOptions& options)
       : o(options), rig(c, size, options.depth.height) {
     if (!o.Check()) throw base::InputError("direct odometry: invalid options");
     cam0 = {rig.fx(), rig.fy(), rig.cx(), rig.cy()};
+    if (o.feature_start) orb = cv::ORB::create(o.features, 1.2f, 4, 15, 0, 2, cv::ORB::HARRIS_SCORE, 15, 7);
     cv::Mat source;
     rig.RectifyLeft(cv::Mat(size, CV_8U, cv::Scalar(255)), &source, true);
     cv::erode(source, source, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
@@ -106,7 +117,7 @@ struct DirectOdometry::Impl {
     }
   }
 
-  std::vector<cv::Mat> Pyramid(const cv::Mat& left) const {
+  std::vector<cv::Mat> Pyramid(const cv::Mat& left) {
     cv::Mat grey, rect, f;
     if (left.channels() == 3) {
       cv::cvtColor(left, grey, cv::COLOR_BGR2GRAY);
@@ -114,6 +125,7 @@ struct DirectOdometry::Impl {
       grey = left;
     }
     rig.RectifyLeft(grey, &rect);
+    rect8 = rect;
     rect.convertTo(f, CV_32F);
     if (o.normalise_lighting) {
       // The scope's own light falls off with distance and the lens vignettes: both are smooth
@@ -200,6 +212,28 @@ struct DirectOdometry::Impl {
     if (!depths.empty()) {
       std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
       kf_median_depth = depths[depths.size() / 2];
+    }
+    kf_features.clear();
+    kf_descriptors = cv::Mat();
+    if (orb) {
+      std::vector<cv::KeyPoint> kps;
+      cv::Mat desc;
+      orb->detectAndCompute(rect8, valid[0], kps, desc);
+      std::vector<int> keep;
+      for (std::size_t i = 0; i < kps.size(); ++i) {
+        const int x = std::clamp(static_cast<int>(std::lround(kps[i].pt.x)), 0, d.disparity.cols - 1);
+        const int y = std::clamp(static_cast<int>(std::lround(kps[i].pt.y)), 0, d.disparity.rows - 1);
+        const float disp = d.disparity.at<float>(y, x);
+        if (!std::isfinite(disp) || !std::isfinite(d.disparity_raw.at<float>(y, x)) || disp - rig.disparity_offset() <= 0.5) {
+          continue;
+        }
+        const double Z = fB / (disp - rig.disparity_offset());
+        kf_features.emplace_back(static_cast<float>((kps[i].pt.x - cam0.cx) * Z / cam0.fx),
+                                 static_cast<float>((kps[i].pt.y - cam0.cy) * Z / cam0.fy), static_cast<float>(Z));
+        keep.push_back(static_cast<int>(i));
+      }
+      kf_descriptors.create(static_cast<int>(keep.size()), 32, CV_8U);
+      for (std::size_t i = 0; i < keep.size(); ++i) desc.row(keep[i]).copyTo(kf_descriptors.row(static_cast<int>(i)));
     }
     kf_from_world = from_world;
     alpha = 1.0;
@@ -330,6 +364,70 @@ struct DirectOdometry::Impl {
     return final_cost;
   }
 
+  // current_from_keyframe by PnP of the keyframe's features matched in the current frame
+  // (ratio test, RANSAC at 2 px); false when fewer than `feature_min_inliers` agree. `object`
+  // and `image` receive the inliers, to check another pose against them.
+  bool FeaturePose(Eigen::Isometry3d* T, std::vector<cv::Point3f>* object, std::vector<cv::Point2f>* image) {
+    if (!orb || kf_features.size() < 12) return false;
+    std::vector<cv::KeyPoint> kps;
+    cv::Mat desc;
+    orb->detectAndCompute(rect8, valid[0], kps, desc);
+    if (kps.size() < 12) return false;
+    cv::BFMatcher matcher(cv::NORM_HAMMING);
+    std::vector<std::vector<cv::DMatch>> knn;
+    matcher.knnMatch(desc, kf_descriptors, knn, 2);
+    std::vector<cv::Point3f> obj;
+    std::vector<cv::Point2f> img;
+    for (const auto& m : knn) {
+      if (m.size() < 2 || m[0].distance > 0.8f * m[1].distance || m[0].distance > 64) continue;
+      obj.push_back(kf_features[m[0].trainIdx]);
+      img.push_back(kps[m[0].queryIdx].pt);
+    }
+    if (static_cast<int>(obj.size()) < o.feature_min_inliers) return false;
+    const cv::Mat K = (cv::Mat_<double>(3, 3) << cam0.fx, 0, cam0.cx, 0, cam0.fy, cam0.cy, 0, 0, 1);
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    try {
+      if (!cv::solvePnPRansac(obj, img, K, cv::noArray(), rvec, tvec, false, 200, 2.0f, 0.999, inliers, cv::SOLVEPNP_AP3P)) {
+        return false;
+      }
+    } catch (const cv::Exception&) {
+      return false;
+    }
+    if (static_cast<int>(inliers.size()) < o.feature_min_inliers) return false;
+    object->clear();
+    image->clear();
+    for (int i : inliers) {
+      object->push_back(obj[i]);
+      image->push_back(img[i]);
+    }
+    cv::solvePnPRefineLM(*object, *image, K, cv::noArray(), rvec, tvec);
+    cv::Mat R;
+    cv::Rodrigues(rvec, R);
+    Eigen::Isometry3d P = Eigen::Isometry3d::Identity();
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) P.linear()(r, c) = R.at<double>(r, c);
+      P.translation()[r] = tvec.at<double>(r);
+    }
+    *T = P;
+    return true;
+  }
+
+  // RMS reprojection [px] of the feature inliers under current_from_keyframe T.
+  double FeatureRms(const Eigen::Isometry3d& T, const std::vector<cv::Point3f>& object,
+                    const std::vector<cv::Point2f>& image) const {
+    double sum = 0;
+    int n = 0;
+    for (std::size_t i = 0; i < object.size(); ++i) {
+      const Eigen::Vector3d q = T * Eigen::Vector3d(object[i].x, object[i].y, object[i].z);
+      if (q.z() <= 1e-6) return std::numeric_limits<double>::infinity();
+      const double du = cam0.fx * q.x() / q.z() + cam0.cx - image[i].x, dv = cam0.fy * q.y() / q.z() + cam0.cy - image[i].y;
+      sum += du * du + dv * dv;
+      ++n;
+    }
+    return n ? std::sqrt(sum / n) : std::numeric_limits<double>::infinity();
+  }
+
   std::vector<double> es_, abs_;
   std::vector<Vec8, Eigen::aligned_allocator<Vec8>> Js_;
 };
@@ -338,6 +436,7 @@ DirectOdometry::DirectOdometry(const io::Calibration& calibration, cv::Size raw_
     : impl_(std::make_unique<Impl>(calibration, raw_size, options)) {}
 DirectOdometry::~DirectOdometry() = default;
 const StereoRectifier& DirectOdometry::rectifier() const { return impl_->rig; }
+int DirectOdometry::feature_starts() const { return impl_->feature_starts; }
 
 OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
   Impl& m = *impl_;
@@ -357,6 +456,7 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
     int used = 0;
     const double a0 = m.alpha, b0 = m.beta;
     const double cost = m.Align(pyr, &T, &rms, &used, &visible);
+    double best_cost = cost;
     if (m.frames > 1) {
       const double a1 = m.alpha, b1 = m.beta;
       m.alpha = a0;
@@ -366,6 +466,7 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
       int used2 = 0;
       const double cost2 = m.Align(pyr, &T2, &rms2, &used2, &visible2);
       if (cost2 < cost) {
+        best_cost = cost2;
         T = T2;
         rms = rms2;
         visible = visible2;
@@ -373,6 +474,36 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
       } else {
         m.alpha = a1;
         m.beta = b1;
+      }
+    }
+    // The feature start: when the keyframe's features place the frame elsewhere than the
+    // photometric result (their reprojection under it over `feature_check_px`), align from
+    // the features' pose too, and keep whichever of the two agrees with the features, the
+    // lower photometric cost deciding between two that both do.
+    Eigen::Isometry3d Tf;
+    std::vector<cv::Point3f> fobj;
+    std::vector<cv::Point2f> fimg;
+    if (m.o.feature_start && m.FeaturePose(&Tf, &fobj, &fimg)) {
+      const double base_rms = m.FeatureRms(Tf, fobj, fimg);
+      const double photometric_rms = m.FeatureRms(T, fobj, fimg);
+      if (photometric_rms > m.o.feature_check_px + base_rms) {
+        const double a1 = m.alpha, b1 = m.beta;
+        Eigen::Isometry3d T3 = Tf;
+        double rms3 = 0, visible3 = 0;
+        int used3 = 0;
+        const double cost3 = m.Align(pyr, &T3, &rms3, &used3, &visible3);
+        const double feature3 = m.FeatureRms(T3, fobj, fimg);
+        const bool agrees3 = feature3 <= m.o.feature_check_px + base_rms;
+        if (agrees3 || (feature3 < photometric_rms && cost3 < best_cost)) {
+          T = T3;
+          rms = rms3;
+          visible = visible3;
+          used = used3;
+          ++m.feature_starts;
+        } else {
+          m.alpha = a1;
+          m.beta = b1;
+        }
       }
     }
     out.rms = rms;
@@ -383,6 +514,9 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
     out.tracked = used >= 50 && rms <= m.o.max_rms && T.matrix().allFinite() &&
                   T.translation().norm() < 0.5 * m.kf_median_depth && jump_deg < 30.0;
     cur_from_world = out.tracked ? T * m.kf_from_world : m.prev_from_world;
+    // Back onto SO(3): the velocity's inverse assumes an orthonormal rotation, and its error
+    // would otherwise grow by a factor each frame (1e-15 to 1e-3 in 40 frames, measured).
+    cur_from_world.linear() = Eigen::Quaterniond(cur_from_world.linear()).normalized().toRotationMatrix();
     const Eigen::Isometry3d from_kf = cur_from_world * m.kf_from_world.inverse();
     const double angle = Eigen::AngleAxisd(from_kf.linear()).angle() * 180.0 / M_PI;
     if (!out.tracked || visible < m.o.keyframe_visible || from_kf.translation().norm() > m.o.keyframe_motion * m.kf_median_depth ||

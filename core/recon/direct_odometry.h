@@ -7,6 +7,14 @@
 // large-scale brightness (the scope's light and the lens's vignetting, which move with the
 // camera, not the tissue) is divided out first.
 //
+// Our addition, the feature start: the keyframe's ORB features lifted by its stereo depth are
+// matched in every frame and PnP (RANSAC, then LM) gives a pose; when the photometric result
+// puts those features more than feature_check_px beyond PnP's own RMS, the alignment runs again
+// from the PnP pose and the one that agrees with the features is kept. On the default stereo
+// phantom's exploration (640×360, 360 frames, up to 2°/frame in view of the organ) the
+// photometric starts alone drift to APE mean 9.1 mm, with the feature start 3.9 mm (it decides
+// 8 frames); on a rendered sweep in 9 frames 8.7 mm against 0.08 mm.
+//
 // Hand-written rather than OpenCV's rgbd::RgbdOdometry, which needs a depth map for every frame
 // (a stereo match per frame: 70–120 ms at 640×360 on two cores) and has no brightness model; the
 // comparison the issue asks for is not measured yet.
@@ -40,6 +48,14 @@ struct DirectOdometryOptions {
   bool normalise_lighting = true;    // divide out the image's large-scale brightness (light, vignetting)
   double lighting_scale = 0.08;      // its Gaussian σ as a fraction of the image height
   double smoothing = 0.8;            // Gaussian σ [px] before the pyramid: texture finer than this aliases
+  // The feature start: ORB features of the keyframe with their stereo depth, matched in each
+  // frame, PnP; when the photometric pose puts their inliers more than `feature_check_px` off
+  // (beyond PnP's own RMS), the alignment runs again from the PnP pose and the pose that agrees
+  // with the features is kept. false: the photometric starts alone (seed 002's form).
+  bool feature_start = true;
+  int features = 1000;               // ORB features per frame
+  int feature_min_inliers = 30;      // PnP inliers for a feature pose
+  double feature_check_px = 3.0;
   StereoDepthOptions depth;          // the keyframes' stereo depth
   bool Check() const;
 };
@@ -62,6 +78,7 @@ class DirectOdometry {
   // Tracks the next stereo pair (raw, as recorded; 8-bit BGR or grey).
   OdometryFrame Track(const cv::Mat& left, const cv::Mat& right);
   const StereoRectifier& rectifier() const;
+  int feature_starts() const;  // frames so far whose pose came from the feature start
 
  private:
   struct Impl;

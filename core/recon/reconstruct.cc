@@ -12,6 +12,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/base/error.h"
+#include "core/base/log.h"
 #include "core/base/file_util.h"
 #include "core/base/options.h"
 #include "core/io/calibration.h"
@@ -38,6 +39,10 @@ void ReconstructOptions::Declare(base::OptionSet& set) {
   set.Enum("poses", poses, {{PoseSource::kSfm, "sfm"}, {PoseSource::kDirect, "direct"}},
            "sfm: COLMAP on the keyframes; direct: binocular direct odometry over every frame (stereo videos)");
   set.Int("keyframes", keyframes.intervals, "", "keyframe intervals N (§2.3)", {2, 500});
+  set.NoFlag("odometry-features", odometry.feature_start,
+             "--poses direct: photometric starts only (no ORB + PnP start and check)");
+  set.Double("odometry-feature-check", odometry.feature_check_px, "px",
+             "--poses direct: realign from the features' pose when the photometric one puts them this far off", {0.1, 100});
   set.Enum("stereo", stereo,
            {{StereoMode::kAuto, "auto"}, {StereoMode::kOff, "off"}, {StereoMode::kSideBySide, "side-by-side"},
             {StereoMode::kInterlaced, "interlaced"}},
@@ -252,6 +257,10 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
       progress.Sub(0.0, 0.6), [&](int, const cv::Mat& left, const cv::Mat& right) {
         if (!odometry) odometry = std::make_unique<DirectOdometry>(calibration, left.size(), o.odometry);
         frames.push_back(odometry->Track(left, right));
+        const OdometryFrame& f = frames.back();
+        const Eigen::Vector3d c = f.camera_from_world.inverse().translation();
+        base::LogDebug() << "odometry: frame " << frames.size() - 1 << (f.tracked ? " tracked" : " LOST") << (f.keyframe ? " keyframe" : "")
+                         << ", rms " << f.rms << ", " << f.points << " px, centre " << c.x() << " " << c.y() << " " << c.z();
       });
   const double t_odometry = Seconds(t0);
   int lost = 0, odometry_keyframes = 0;
@@ -266,6 +275,7 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
   mt["odometry_frames"] = static_cast<int>(frames.size());
   mt["odometry_lost"] = lost;
   mt["odometry_keyframes"] = odometry_keyframes;
+  mt["odometry_feature_starts"] = odometry ? odometry->feature_starts() : 0;
   mt["odometry_ms_per_frame"] = frames.empty() ? 0.0 : ms / frames.size();
   if (frames.empty() || lost * 2 > static_cast<int>(frames.size())) {
     result.message = video.string() + ": the direct odometry lost " + std::to_string(lost) + " of " +

@@ -1,6 +1,7 @@
 // Binocular direct odometry (issue 18 item 4) on rendered stereo views with known poses (the
 // tissue sheet of phantom/stereo_scene.h at 640×360, with its noise, sheen and vignetting).
 //
+#include <algorithm>
 #include <cmath>
 #include <iostream>
 #include <memory>
@@ -59,7 +60,7 @@ struct SweepResult {
 };
 
 // The sweep in n frames over the sheet of texture seed `seed`.
-SweepResult Sweep(int n, std::uint32_t seed) {
+SweepResult Sweep(int n, std::uint32_t seed, const DirectOdometryOptions& options = {}, double* worst_orthonormality = nullptr) {
   std::vector<Eigen::Isometry3d> truth, estimate;
   std::vector<double> times;
   std::unique_ptr<DirectOdometry> odometry;
@@ -69,8 +70,12 @@ SweepResult Sweep(int n, std::uint32_t seed) {
     so.seed = seed;
     so.left_from_default = SweepPose(i, n);
     const phantom::StereoScene scene = phantom::RenderStereoScene(so);
-    if (!odometry) odometry = std::make_unique<DirectOdometry>(scene.calibration, scene.left.size());
+    if (!odometry) odometry = std::make_unique<DirectOdometry>(scene.calibration, scene.left.size(), options);
     const OdometryFrame f = odometry->Track(scene.left, scene.right);
+    if (worst_orthonormality) {
+      const Eigen::Matrix3d R = f.camera_from_world.linear();
+      *worst_orthonormality = std::max(*worst_orthonormality, (R.transpose() * R - Eigen::Matrix3d::Identity()).norm());
+    }
     truth.push_back(so.left_from_default * SweepPose(0, n).inverse());  // world = the first camera
     estimate.push_back(f.camera_from_world);
     times.push_back(i / 15.0);
@@ -97,6 +102,26 @@ TEST(DirectOdometry, TracksARenderedStereoSweepWithinTheSeedsAccuracy) {
     EXPECT_LE(r.te.ape_mean_mm, 0.6);
     EXPECT_LE(r.te.ape_max_mm, 1.5);
   }
+}
+
+// The same sweep in 9 frames (3.8 mm and up to 1.9° per frame, the default phantom's fastest
+// sweeps in view of the organ): the feature start (ORB + PnP on the keyframe's stereo depth,
+// and the check of the photometric pose against those features) against the photometric
+// starts alone. And every pose stays a rotation: before the re-orthonormalisation the error
+// of Rᵀ·R grew from 1e-15 to 1e-3 in 40 frames through the velocity's inverse.
+TEST(DirectOdometry, AFastSweepWithAndWithoutTheFeatureStart) {
+  DirectOdometryOptions photometric;
+  photometric.feature_start = false;
+  double worst = 0;
+  const SweepResult with = Sweep(9, 1, {}, &worst);
+  const SweepResult without = Sweep(9, 1, photometric);
+  std::cout << "[direct odometry, 9 frames] with the feature start: APE mean " << with.te.ape_mean_mm << " mm, max "
+            << with.te.ape_max_mm << ", " << with.lost << " lost; photometric alone: APE mean " << without.te.ape_mean_mm
+            << " mm, max " << without.te.ape_max_mm << ", " << without.lost << " lost; worst |RᵀR − I| " << worst << "\n";
+  EXPECT_EQ(with.lost, 0);
+  EXPECT_LE(with.te.ape_mean_mm, 0.6);  // measured 0.08 mm (photometric alone 8.7 mm)
+  EXPECT_LE(with.te.ape_mean_mm, without.te.ape_mean_mm + 0.05);
+  EXPECT_LT(worst, 1e-9);
 }
 
 }  // namespace
