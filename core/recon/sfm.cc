@@ -95,7 +95,8 @@ SfmResult RunColmapSfm(const fs::path& workspace, const fs::path& image_dir, con
     p.cancel = progress.token();
     // Debian's colmap is a Qt program even for its command-line steps; without a display it
     // needs Qt's offscreen platform (a user's own QT_QPA_PLATFORM is kept).
-    p.environment = {{"QT_QPA_PLATFORM", "offscreen"}};
+    // Its glog files go into the workspace, beside the database, instead of littering /tmp.
+    p.environment = {{"QT_QPA_PLATFORM", "offscreen"}, {"GLOG_log_dir", workspace.string()}};
     int registered = 0;
     p.on_line = [&](const std::string& line) {
       if (log_line) log_line("colmap " + step.name + ": " + line);
