@@ -719,15 +719,7 @@ void EvaluateSafety(const fs::path& case_dir, const fs::path& gt, const io::Cali
   auto cloud = [&](int frame) -> const std::vector<Eigen::Vector3d>& {
     auto it = clouds.find(frame);
     if (it != clouds.end()) return it->second;
-    char name[64];
-    std::snprintf(name, sizeof(name), "frame_%06d.ply", frame);
-    std::vector<Eigen::Vector3d> pts;
-    const fs::path p = case_dir / "safety" / "clouds" / name;
-    if (fs::exists(p)) {
-      const io::PointCloud pc = io::ReadPointCloud(p);
-      for (Eigen::Index i = 0; i < pc.points.rows(); ++i) pts.push_back(pc.points.row(i).transpose());
-    }
-    return clouds.emplace(frame, std::move(pts)).first->second;
+    return clouds.emplace(frame, track::ReadSafetyCloud(case_dir, frame)).first->second;
   };
   struct FrameScore {
     bool visible = false, shown = false;

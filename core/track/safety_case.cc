@@ -362,10 +362,9 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
     const auto& pts = rec.volume->surface().points;
     pc.points.resize(static_cast<Eigen::Index>(pts.size()), 3);
     for (std::size_t i = 0; i < pts.size(); ++i) pc.points.row(static_cast<Eigen::Index>(i)) = pts[i].transpose();
-    char name[64];
-    std::snprintf(name, sizeof(name), "clouds/frame_%06d.ply", rec.frame);
-    io::WritePointCloud(stage / name, pc);
-    clouds.push_back(std::string("safety/") + name);
+    const std::string name = SafetyCloudPath(rec.frame);  // safety/clouds/…
+    io::WritePointCloud(stage / fs::path(name).lexically_relative("safety"), pc);
+    clouds.push_back(name);
   };
   save_cloud(current);
   cv::VideoWriter writer;
@@ -623,6 +622,22 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
 }
 
 // ------------------------------------------------------------------ reading back
+
+std::string SafetyCloudPath(int frame) {
+  char name[64];
+  std::snprintf(name, sizeof(name), "safety/clouds/frame_%06d.ply", frame);
+  return name;
+}
+
+std::vector<Eigen::Vector3d> ReadSafetyCloud(const fs::path& case_dir, int frame) {
+  std::vector<Eigen::Vector3d> pts;
+  const fs::path p = case_dir / SafetyCloudPath(frame);
+  if (!fs::exists(p)) return pts;
+  const io::PointCloud pc = io::ReadPointCloud(p);
+  pts.reserve(static_cast<std::size_t>(pc.points.rows()));
+  for (Eigen::Index i = 0; i < pc.points.rows(); ++i) pts.push_back(pc.points.row(i).transpose());
+  return pts;
+}
 
 std::vector<SafetyTrackRow> ReadSafetyTrack(const fs::path& path) {
   std::ifstream in(path);

@@ -98,4 +98,10 @@ struct SafetyTrackRow {
 };
 std::vector<SafetyTrackRow> ReadSafetyTrack(const std::filesystem::path& csv);
 
+// safety/clouds/frame_NNNNNN.ply, the reconstruction of frame N, relative to the case.
+std::string SafetyCloudPath(int frame);
+// Its points [mm, the left camera of frame N]; empty when the case has no such file. Throws
+// base::Error for a file that cannot be read.
+std::vector<Eigen::Vector3d> ReadSafetyCloud(const std::filesystem::path& case_dir, int frame);
+
 }  // namespace resectar::track

@@ -117,14 +117,8 @@ struct SafetyLayer::Impl {
     auto it = clouds.find(frame);
     if (it != clouds.end()) return it->second;
     if (clouds.size() >= 2) clouds.erase(clouds.begin());
-    char name[64];
-    std::snprintf(name, sizeof(name), "frame_%06d.ply", frame);
     AreaSurface s;
-    const fs::path p = dir / "clouds" / name;
-    if (fs::exists(p)) {
-      const io::PointCloud pc = io::ReadPointCloud(p);
-      for (Eigen::Index i = 0; i < pc.points.rows(); ++i) s.points.push_back(pc.points.row(i).transpose());
-    }
+    s.points = ReadSafetyCloud(dir.parent_path(), frame);
     return clouds.emplace(frame, std::move(s)).first->second;
   }
 
