@@ -415,7 +415,6 @@ std::vector<std::pair<int, int>> Guided(const FeatureDatabase& db, const FrameFe
   return out;
 }
 
-
 }  // namespace
 
 FrameFeatures Tracker::Detect(const cv::Mat& bgr) const {
