@@ -371,13 +371,7 @@ DirectionCheck CheckStereoDirection(const Pattern& pattern, const std::vector<St
     if (obj.size() < 6) continue;
     cv::Mat rvec, tvec;
     if (!cv::solvePnP(obj, pl, K1, D1, rvec, tvec)) continue;
-    cv::Mat Rb;
-    cv::Rodrigues(rvec, Rb);
-    Eigen::Isometry3d left_from_board = Eigen::Isometry3d::Identity();
-    for (int a = 0; a < 3; ++a) {
-      for (int b = 0; b < 3; ++b) left_from_board.linear()(a, b) = Rb.at<double>(a, b);
-      left_from_board.translation()[a] = tvec.at<double>(a);
-    }
+    const Eigen::Isometry3d left_from_board = io::PoseFromRodrigues(rvec, tvec);
     for (int k = 0; k < 2; ++k) {
       const Eigen::Isometry3d right_from_board = candidates[k] * left_from_board;
       std::vector<cv::Point3f> in_right;

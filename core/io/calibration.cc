@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
 
@@ -22,6 +23,17 @@ cv::Mat DistortionRow(const CameraIntrinsics& c) {
   cv::Mat D(1, static_cast<int>(c.distortion.size()), CV_64F);
   for (int i = 0; i < D.cols; ++i) D.at<double>(0, i) = c.distortion[i];
   return D;
+}
+
+Eigen::Isometry3d PoseFromRodrigues(const cv::Mat& rvec, const cv::Mat& tvec) {
+  cv::Mat R;
+  cv::Rodrigues(rvec, R);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  for (int a = 0; a < 3; ++a) {
+    for (int c = 0; c < 3; ++c) T.linear()(a, c) = R.at<double>(a, c);
+    T.translation()[a] = tvec.at<double>(a);
+  }
+  return T;
 }
 
 geometry::PinholeCamera ToPinhole(const CameraIntrinsics& c) {

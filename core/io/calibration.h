@@ -12,6 +12,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <opencv2/core.hpp>
 
 #include "core/geometry/rasterizer.h"
@@ -53,6 +54,8 @@ geometry::PinholeCamera ToPinhole(const CameraIntrinsics& camera);
 // The camera matrix (3×3) and distortion row (1×N) as OpenCV's functions take them.
 cv::Mat CameraMatrix(const CameraIntrinsics& camera);
 cv::Mat DistortionRow(const CameraIntrinsics& camera);
+// The pose OpenCV's PnP returns (Rodrigues rvec, tvec; CV_64F 3×1) as camera_from_object.
+Eigen::Isometry3d PoseFromRodrigues(const cv::Mat& rvec, const cv::Mat& tvec);
 
 // Reads .yml/.yaml/.xml; throws IoError / FormatError naming the file and the field.
 Calibration ReadCalibration(const std::filesystem::path& path);

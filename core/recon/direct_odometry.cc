@@ -97,6 +97,10 @@ struct DirectOdometry::Impl {
   cv::Mat kf_descriptors;
   std::vector<cv::Point3f> kf_features;
   cv::Mat rect8;  // the current frame's rectified grey image (Pyramid)
+  // Its ORB features, detected once (by FeaturePose or MakeKeyframe, whichever runs first).
+  bool rect8_detected = false;
+  std::vector<cv::KeyPoint> rect8_keypoints;
+  cv::Mat rect8_descriptors;
   int feature_starts = 0;  // frames whose pose came from the feature start
 
   Impl(const io::Calibration& c, cv::Size size, const DirectOdometryOptions& options)
@@ -126,6 +130,7 @@ struct DirectOdometry::Impl {
     }
     rig.RectifyLeft(grey, &rect);
     rect8 = rect;
+    rect8_detected = false;
     rect.convertTo(f, CV_32F);
     if (o.normalise_lighting) {
       // The scope's own light falls off with distance and the lens vignettes: both are smooth
@@ -216,9 +221,9 @@ struct DirectOdometry::Impl {
     kf_features.clear();
     kf_descriptors = cv::Mat();
     if (orb) {
-      std::vector<cv::KeyPoint> kps;
-      cv::Mat desc;
-      orb->detectAndCompute(rect8, valid[0], kps, desc);
+      DetectCurrent();
+      const std::vector<cv::KeyPoint>& kps = rect8_keypoints;
+      const cv::Mat& desc = rect8_descriptors;
       std::vector<int> keep;
       for (std::size_t i = 0; i < kps.size(); ++i) {
         const int x = std::clamp(static_cast<int>(std::lround(kps[i].pt.x)), 0, d.disparity.cols - 1);
@@ -364,14 +369,20 @@ struct DirectOdometry::Impl {
     return final_cost;
   }
 
+  void DetectCurrent() {
+    if (rect8_detected) return;
+    orb->detectAndCompute(rect8, valid[0], rect8_keypoints, rect8_descriptors);
+    rect8_detected = true;
+  }
+
   // current_from_keyframe by PnP of the keyframe's features matched in the current frame
   // (ratio test, RANSAC at 2 px); false when fewer than `feature_min_inliers` agree. `object`
   // and `image` receive the inliers, to check another pose against them.
   bool FeaturePose(Eigen::Isometry3d* T, std::vector<cv::Point3f>* object, std::vector<cv::Point2f>* image) {
     if (!orb || kf_features.size() < 12) return false;
-    std::vector<cv::KeyPoint> kps;
-    cv::Mat desc;
-    orb->detectAndCompute(rect8, valid[0], kps, desc);
+    DetectCurrent();
+    const std::vector<cv::KeyPoint>& kps = rect8_keypoints;
+    const cv::Mat& desc = rect8_descriptors;
     if (kps.size() < 12) return false;
     cv::BFMatcher matcher(cv::NORM_HAMMING);
     std::vector<std::vector<cv::DMatch>> knn;
@@ -402,14 +413,7 @@ struct DirectOdometry::Impl {
       image->push_back(img[i]);
     }
     cv::solvePnPRefineLM(*object, *image, K, cv::noArray(), rvec, tvec);
-    cv::Mat R;
-    cv::Rodrigues(rvec, R);
-    Eigen::Isometry3d P = Eigen::Isometry3d::Identity();
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) P.linear()(r, c) = R.at<double>(r, c);
-      P.translation()[r] = tvec.at<double>(r);
-    }
-    *T = P;
+    *T = io::PoseFromRodrigues(rvec, tvec);
     return true;
   }
 

@@ -9,6 +9,7 @@
 #include "core/base/error.h"
 #include "core/base/options.h"
 #include "core/geometry/rasterizer.h"
+#include "core/io/calibration.h"
 
 namespace resectar::reg {
 
@@ -45,12 +46,7 @@ InitResult SolveInitialPose(const io::InitAnnotations& pairs, const Eigen::Matri
     r.message = "PnP found no pose for these correspondences (degenerate: points on a line or repeated?)";
     return r;
   }
-  cv::Mat R;
-  cv::Rodrigues(rvec, R);
-  for (int a = 0; a < 3; ++a) {
-    for (int b = 0; b < 3; ++b) r.camera_from_model.linear()(a, b) = R.at<double>(a, b);
-    r.camera_from_model.translation()[a] = tvec.at<double>(a);
-  }
+  r.camera_from_model = io::PoseFromRodrigues(rvec, tvec);
   std::vector<cv::Point2d> projected;
   cv::projectPoints(object, rvec, tvec, Kc, cv::noArray(), projected);
   double sum = 0.0;

@@ -275,16 +275,7 @@ struct Tracker::Impl {
 
 namespace {
 
-Eigen::Isometry3d FromCv(const cv::Mat& rvec, const cv::Mat& tvec) {
-  cv::Mat R;
-  cv::Rodrigues(rvec, R);
-  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  for (int a = 0; a < 3; ++a) {
-    for (int c = 0; c < 3; ++c) T.linear()(a, c) = R.at<double>(a, c);
-    T.translation()[a] = tvec.at<double>(a);
-  }
-  return T;
-}
+Eigen::Isometry3d FromCv(const cv::Mat& rvec, const cv::Mat& tvec) { return io::PoseFromRodrigues(rvec, tvec); }
 
 void ToCvPose(const Eigen::Isometry3d& T, cv::Mat* rvec, cv::Mat* tvec) {
   cv::Mat R(3, 3, CV_64F);
