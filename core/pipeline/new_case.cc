@@ -32,7 +32,9 @@ void NewCaseOptions::Declare(base::OptionSet& set) {
   set.String("space", space, "the frame of the pre-operative files: RAS or LPS (empty: as the files declare)");
   set.Path("calibration", calibration, "the laparoscope's calibration (OpenCV yml/xml)", true);
   set.Path("exploration", exploration, "the exploration video", true);
+  set.Path("exploration-right", exploration_right, "the exploration video's right eye, a separate file (stereo)");
   set.Path("live", live, "the live video (or --camera)");
+  set.Path("live-right", live_right, "the live video's right eye, a separate file (stereo)");
   set.Int("camera", camera, "", "live camera device /dev/videoN instead of --live (-1: none)", {-1, 255});
   set.Path("ports", ports, "ports.json: the incision ports measured in the laparoscope frame");
   set.String("name", name, "the case's name (default: the folder's name)");
@@ -50,6 +52,7 @@ bool NewCaseOptions::Check() const {
   RESECTAR_CHECK_OPTION_MSG(space.empty() || space == "RAS" || space == "LPS", "--space must be RAS or LPS");
   RESECTAR_CHECK_OPTION_MSG(live.empty() || camera < 0, "give the live video as --live FILE or --camera N, not both");
   RESECTAR_CHECK_OPTION_MSG(!live.empty() || camera >= 0, "a live video is needed: --live FILE or --camera N");
+  RESECTAR_CHECK_OPTION_MSG(live_right.empty() || !live.empty(), "--live-right goes with --live FILE (a camera device is one eye)");
   RESECTAR_CHECK_OPTION_MSG(margin_mm >= 0 && margin_mm <= 30, "--margin must be in [0, 30] mm");
   return true;
 }
@@ -238,14 +241,39 @@ StageResult RunNewCase(const NewCaseOptions& options, const base::ProgressCallba
       files.push_back({video, rel + KeptExtension(video)});
       return std::make_pair(rel + KeptExtension(video), info);
     };
+    // A right eye in its own file: a stereo calibration, the left's size, and a left that is one eye.
+    auto check_right = [&](const std::string& path, const char* what, const std::string& rel, const io::VideoInfo& left,
+                           const std::string& left_path) {
+      const fs::path video = source(path, what);
+      if (!cal.is_stereo())
+        throw base::InputError(video.string() + ": a right-eye video needs a stereo calibration; " +
+                               calibration.filename().string() + " has one eye");
+      if (left.width != cw)
+        throw base::InputError(video.string() + ": " + left_path + " is side by side (both eyes), so there is no separate right eye");
+      const io::VideoInfo info = io::VideoReader::OpenFile(video).info();
+      if (info.width != left.width || info.height != left.height)
+        throw base::InputError(video.string() + ": the " + what + " is " + std::to_string(info.width) + "×" +
+                               std::to_string(info.height) + " px, the left eye's " + left_path + " " +
+                               std::to_string(left.width) + "×" + std::to_string(left.height) + " px");
+      if (info.frame_count > 0 && left.frame_count > 0 && info.frame_count != left.frame_count)
+        result.warnings.push_back(video.filename().string() + ": " + std::to_string(info.frame_count) + " frames, the left eye " +
+                                  std::to_string(left.frame_count) + ": the eyes are paired by frame number, so check they start together");
+      files.push_back({video, rel + KeptExtension(video)});
+      return rel + KeptExtension(video);
+    };
     const auto [exploration_rel, exploration] = check_video(options.exploration, "exploration video", "video/exploration");
     m.exploration_video = exploration_rel;
+    if (!options.exploration_right.empty())
+      m.exploration_video_right = check_right(options.exploration_right, "exploration video's right eye", "video/exploration_right",
+                                              exploration, options.exploration);
     inputs["exploration"] = {{"size_px", {exploration.width, exploration.height}}, {"fps", exploration.fps},
                              {"frames", exploration.frame_count}};
     if (!options.live.empty()) {
       const auto [live_rel, live] = check_video(options.live, "live video", "video/live");
       m.live_video = live_rel;
       inputs["live"] = {{"size_px", {live.width, live.height}}, {"fps", live.fps}, {"frames", live.frame_count}};
+      if (!options.live_right.empty())
+        m.live_video_right = check_right(options.live_right, "live video's right eye", "video/live_right", live, options.live);
     } else {
       m.extra["live_camera"] = options.camera;  // track --camera N
       inputs["live"] = {{"camera", options.camera}};

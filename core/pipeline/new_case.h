@@ -9,7 +9,10 @@
 //    probably not in mm (a mesh in metres is 0.11 "mm" across), unless no_units_check;
 //  - the space: --space RAS|LPS must agree with what a file declares (STL SPACE= header, NIfTI);
 //  - every video opens and decodes, and has the calibration's image size (or twice its width,
-//    side-by-side stereo, with a stereo calibration);
+//    side-by-side stereo, with a stereo calibration); a stereo laparoscope's right eye may come
+//    as its own file (--exploration-right, --live-right), which needs a stereo calibration and a
+//    one-eye left video of the same size, and is warned about when its frame count differs from
+//    the left's;
 //  - ports.json by its reader, its frame inside the exploration video.
 //
 // Files are copied (default) or symbolically linked into the case's usual places (preop/,
@@ -35,7 +38,9 @@ struct NewCaseOptions {
   std::string space;                 // "", "RAS" or "LPS": the pre-operative files' frame
   std::string calibration;
   std::string exploration;           // exploration video
+  std::string exploration_right;     // its right eye, a frame-synchronous file (stereo, optional)
   std::string live;                  // live video, or
+  std::string live_right;            // its right eye (stereo, optional; needs --live)
   int camera = -1;                   // a live camera device /dev/videoN (recorded for track)
   std::string ports;                 // ports.json (optional)
   std::string name;                  // case name (default: the folder's name)

@@ -7,6 +7,7 @@
 #include "core/base/report.h"
 #include "core/base/sha256.h"
 #include "core/io/calibration.h"
+#include "core/io/video.h"
 #include "core/io/case_manifest.h"
 #include "core/pipeline/stage.h"
 
@@ -54,13 +55,20 @@ std::string MissingInputs(const std::string& stage, const fs::path& case_dir) {
   }
   if (stage == "overlay") return has("tracking/poses.csv") ? "" : "no tracked poses: run track";
   if (stage == "roi-track" || stage == "safety-volume") {
-    if (!has(m.live_video) || !has(m.live_video_right)) return "no stereo live video (case.json video.live and video.live_right)";
+    if (!has(m.live_video)) return "no stereo live video (case.json video.live and video.live_right)";
     if (!has(m.calibration)) return "no camera calibration (case.json calibration)";
     try {
-      if (!io::ReadCalibration(case_dir / m.calibration).is_stereo()) return stage == "roi-track" ? "a mono calibration: ROI tracking needs a stereo one"
-                                                                              : "a mono calibration: the safety volume needs a stereo one";
+      const io::Calibration cal = io::ReadCalibration(case_dir / m.calibration);
+      if (!cal.is_stereo()) return stage == "roi-track" ? "a mono calibration: ROI tracking needs a stereo one"
+                                                        : "a mono calibration: the safety volume needs a stereo one";
+      if (!has(m.live_video_right)) {
+        // One side-by-side video (twice the calibration's width) holds both eyes.
+        const io::VideoInfo info = io::VideoReader::OpenFile(case_dir / m.live_video).info();
+        if (info.width != 2 * cal.left.width || info.height != cal.left.height)
+          return "no stereo live video (case.json video.live_right, or a side-by-side video.live)";
+      }
     } catch (const base::Error& e) {
-      return std::string("the calibration cannot be read: ") + e.what();
+      return std::string("the calibration or the live video cannot be read: ") + e.what();
     }
     return "";
   }

@@ -150,11 +150,9 @@ LiveResult RunRoiTrack(const fs::path& case_dir, const RoiCaseOptions& options, 
   StereoLive in = OpenStereoLive(case_dir, "roi-track", options.frame, "--frame " + std::to_string(options.frame));
   const io::CaseManifest& m = in.manifest;
   const io::Calibration& calibration = in.calibration;
-  io::VideoReader& left = in.left;
-  io::VideoReader& right = in.right;
   const io::VideoInfo info = in.info;
   LiveResult result;
-  result.inputs = {m.calibration, m.live_video, m.live_video_right};
+  result.inputs = in.Files();
   const double half = options.size / 2.0;
   if (poi.x() - half < 0 || poi.y() - half < 0 || poi.x() + half > info.width - 1 || poi.y() + half > info.height - 1)
     throw base::InputError("--point " + options.point + ": the " + std::to_string(options.size) +
@@ -216,8 +214,9 @@ LiveResult RunRoiTrack(const fs::path& case_dir, const RoiCaseOptions& options, 
   const std::int64_t end = options.max_frames > 0 ? options.frame + options.max_frames : total;
   int frame = options.frame + 1;
   for (; end < 0 || frame < end; ++frame) {
-    if (!left.Read(&l)) break;
-    if (!right.Read(&r)) {
+    const StereoLive::Read read = in.Next(&l, &r);
+    if (read == StereoLive::Read::kEnd) break;
+    if (read == StereoLive::Read::kRightEnded) {
       result.warnings.push_back(m.live_video_right + " ends before " + m.live_video + " (at frame " + std::to_string(frame) + ")");
       break;
     }
@@ -317,6 +316,8 @@ std::vector<RoiTrackRow> ReadRoiTrack(const fs::path& path) {
       r.status_right = cells[3];
       r.poi_valid = !cells[4].empty() && !cells[5].empty() && !cells[6].empty();
       if (r.poi_valid) r.poi_mm = Eigen::Vector3d(std::stod(cells[4]), std::stod(cells[5]), std::stod(cells[6]));
+      if (!cells[7].empty() && !cells[8].empty()) r.poi_left_px = Eigen::Vector2d(std::stod(cells[7]), std::stod(cells[8]));
+      if (!cells[9].empty() && !cells[10].empty()) r.poi_right_px = Eigen::Vector2d(std::stod(cells[9]), std::stod(cells[10]));
       if (!cells[15].empty()) r.non_affine = std::stod(cells[15]);
       r.alarm = cells[16] == "1";
     } catch (const std::exception&) {

@@ -55,6 +55,7 @@ struct RoiTrackRow {
   std::string status_left, status_right;
   bool poi_valid = false;
   Eigen::Vector3d poi_mm = Eigen::Vector3d::Zero();
+  Eigen::Vector2d poi_left_px = Eigen::Vector2d::Zero(), poi_right_px = Eigen::Vector2d::Zero();  // raw px
   double non_affine = 0.0;  // the warp's non-affine part (fraction of the region's side)
   bool alarm = false;       // the deformation alarm
 };

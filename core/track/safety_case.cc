@@ -287,11 +287,9 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
                                  "the safety area's frame " + std::to_string(area.frame));
   const io::CaseManifest& m = in.manifest;
   const io::Calibration& calibration = in.calibration;
-  io::VideoReader& left = in.left;
-  io::VideoReader& right = in.right;
   const io::VideoInfo info = in.info;
   LiveResult result;
-  result.inputs = {m.calibration, m.live_video, m.live_video_right};
+  result.inputs = in.Files();
   ToolTips tips;
   if (!options.tool_tips.empty()) {
     tips = ReadToolTips(options.tool_tips);
@@ -421,8 +419,9 @@ LiveResult RunSafetyVolume(const fs::path& case_dir, const SafetyArea& area, con
     if (!reference) {
       if (end >= 0 && frame >= end) break;
       t_frame = std::chrono::steady_clock::now();
-      if (!left.Read(&l)) break;
-      if (!right.Read(&r)) {
+      const StereoLive::Read read = in.Next(&l, &r);
+      if (read == StereoLive::Read::kEnd) break;
+      if (read == StereoLive::Read::kRightEnded) {
         result.warnings.push_back(m.live_video_right + " ends before " + m.live_video + " (at frame " + std::to_string(frame) + ")");
         break;
       }

@@ -1,10 +1,14 @@
 // The live input of a stereo case, as `roi-track` and `safety-volume` open it: the case's stereo
-// calibration and both eyes' live videos, checked against each other and positioned at a start
-// frame, with the messages a user gets when the case lacks one of them.
+// calibration and both eyes' live videos — two frame-synchronous files (video.live and
+// video.live_right), or one side-by-side video twice the calibration's width, as `new-case`
+// accepts it — checked against each other and positioned at a start frame, with the messages a
+// user gets when the case lacks one of them.
 #pragma once
 
 #include <filesystem>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -17,8 +21,17 @@ namespace resectar::track {
 struct StereoLive {
   io::CaseManifest manifest;
   io::Calibration calibration;
-  io::VideoReader left, right;
-  io::VideoInfo info;  // the left video's
+  io::VideoReader left;
+  std::optional<io::VideoReader> right;  // none for a side-by-side video
+  io::VideoInfo info;           // one eye's: the left video's (half its width when side by side)
+  bool side_by_side = false;
+
+  enum class Read { kFrame, kEnd, kRightEnded };
+  // The next frame of both eyes (raw). kEnd at the end of the left (or the side-by-side) video;
+  // kRightEnded when the right eye's file ends first.
+  Read Next(cv::Mat* left_eye, cv::Mat* right_eye);
+  // The files the input came from, for a result's inputs.
+  std::vector<std::string> Files() const;
 };
 
 // Opens the case's stereo live input for `command`. Throws base::InputError naming the file and

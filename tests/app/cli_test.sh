@@ -145,6 +145,17 @@ if [ -s "$work/sphantom/roi/track.csv" ] && [ -s "$work/sphantom/roi/grid.avi" ]
 cp "$work/sphantom/roi/track.csv" "$work/roi_before.csv"
 check roi-track-edge 1 "$resectar" roi-track --case "$work/sphantom" --point 5,5 && contains roi-track-edge-msg "region around it leaves the 320×180 image"
 check roi-track-point 1 "$resectar" roi-track --case "$work/sphantom" --point 5x5 && contains roi-track-point-msg "expected X,Y in pixels"
+# new-case from a stereo laparoscope's files, the right eyes as their own videos: roi-track runs
+# on the new case; a right eye with a mono calibration is refused by name.
+sp="$work/sphantom"
+check new-case-stereo 0 "$resectar" new-case --out "$work/stereo_mine" --organ "$sp/preop/organ.stl" \
+  --calibration "$sp/calibration/camera.yml" --exploration "$sp/video/exploration.avi" \
+  --exploration-right "$sp/video/exploration_right.avi" --live "$sp/video/live.avi" --live-right "$sp/video/live_right.avi"
+check new-case-stereo-roi 0 "$resectar" roi-track --case "$work/stereo_mine" --point 140,60 --size 48 --max-frames 4 --no-video
+check new-case-right-mono 1 "$resectar" new-case --out "$work/mono_right" --organ "$sp/preop/organ.stl" \
+  --calibration "$work/phantom/calibration/camera.yml" --exploration "$work/phantom/video/exploration.avi" \
+  --live "$work/phantom/video/live.avi" --live-right "$work/phantom/video/live.avi" \
+  && contains new-case-right-mono-msg "a right-eye video needs a stereo calibration"
 check roi-track-frame 1 "$resectar" roi-track --case "$work/sphantom" --point 140,60 --frame 99 && contains roi-track-frame-msg "--frame 99 is past the end"
 if cmp -s "$work/roi_before.csv" "$work/sphantom/roi/track.csv"; then pass=$((pass + 1)); else
   echo "FAIL roi-track changed roi/ on a refused run"; fail=$((fail + 1)); fi
