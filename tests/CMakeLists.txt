@@ -61,7 +61,7 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 target_link_libraries(resectar_unit_tests PRIVATE resectar_pipeline resectar_calib resectar_track resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
-  opencv_videoio opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_shape VTK::IOImage VTK::CommonCore Ceres::ceres GTest::gtest GTest::gtest_main)
+  opencv_videoio opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_shape opencv_rgbd VTK::IOImage VTK::CommonCore Ceres::ceres GTest::gtest GTest::gtest_main)
 # The timeout only guards against hangs: the end-to-end tests (phantom + COLMAP) take 60–100 s
 # when two heavy tests share the 2 cores (120 s timed out once under load).
 gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 400)

@@ -9,10 +9,15 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/rgbd.hpp>
 
 #include "core/eval/metrics.h"
+#include "core/io/calibration.h"
 #include "core/phantom/stereo_scene.h"
 #include "core/recon/direct_odometry.h"
+#include "core/recon/stereo_depth.h"
 
 namespace resectar::recon {
 namespace {
@@ -122,6 +127,84 @@ TEST(DirectOdometry, AFastSweepWithAndWithoutTheFeatureStart) {
   EXPECT_LE(with.te.ape_mean_mm, 0.6);  // measured 0.08 mm (photometric alone 8.7 mm)
   EXPECT_LE(with.te.ape_mean_mm, without.te.ape_mean_mm + 0.05);
   EXPECT_LT(worst, 1e-9);
+}
+
+
+// Issue 18 item 4 asks for OpenCV's rgbd::RgbdOdometry or our Gauss–Newton, whichever does
+// better, measured on the same input: the 36- and 9-frame sweeps, each frame's depth from the
+// same stereo module (undistorted with the image, so OpenCV's pinhole model holds), OpenCV's
+// odometries frame to frame from the constant-velocity guess (photometric, ICP, and both), depth
+// range 15–250 mm and up to 30 mm / 15° per frame. Ours must be ahead of each.
+TEST(DirectOdometry, AheadOfOpenCvsRgbdOdometries) {
+  for (const int n : {36, 9}) {
+    std::vector<Eigen::Isometry3d> truth;
+    std::vector<double> times;
+    std::vector<std::vector<Eigen::Isometry3d>> estimates(3);
+    std::vector<int> failures(3, 0);
+    std::vector<cv::Ptr<cv::rgbd::Odometry>> odometries;
+    std::vector<cv::Mat> last_rt(3, cv::Mat::eye(4, 4, CV_64F));
+    std::vector<Eigen::Isometry3d> pose(3, Eigen::Isometry3d::Identity());
+    cv::Mat map1, map2, previous_gray, previous_depth;
+    std::unique_ptr<StereoRectifier> rectifier;
+    for (int i = 0; i < n; ++i) {
+      phantom::StereoSceneOptions so;
+      so.seed = 1;
+      so.left_from_default = SweepPose(i, n);
+      const phantom::StereoScene scene = phantom::RenderStereoScene(so);
+      const cv::Mat K = io::CameraMatrix(scene.calibration.left), D = io::DistortionRow(scene.calibration.left);
+      if (!rectifier) {
+        rectifier = std::make_unique<StereoRectifier>(scene.calibration, scene.left.size(), 288);
+        cv::initUndistortRectifyMap(K, D, cv::Mat(), K, scene.left.size(), CV_32FC1, map1, map2);
+        // mm, not OpenCV's metres: depth 15–250 mm, correspondences within 10 mm in depth.
+        const float z_min = 15, z_max = 250, dz = 10;
+        auto limit = [](auto o) {
+          o->setMaxTranslation(30.0);
+          o->setMaxRotation(15.0);
+          return o;
+        };
+        odometries.push_back(limit(cv::rgbd::RgbdOdometry::create(K, z_min, z_max, dz)));
+        odometries.push_back(limit(cv::rgbd::ICPOdometry::create(K, z_min, z_max, dz)));
+        odometries.push_back(limit(cv::rgbd::RgbdICPOdometry::create(K, z_min, z_max, dz)));
+      }
+      const StereoDepthResult d = ComputeStereoDepth(scene.left, scene.right, *rectifier, cv::Mat(), StereoDepthOptions());
+      cv::Mat gray, undistorted, depth;
+      cv::cvtColor(scene.left, gray, cv::COLOR_BGR2GRAY);
+      cv::remap(gray, undistorted, map1, map2, cv::INTER_LINEAR);
+      cv::remap(d.depth, depth, map1, map2, cv::INTER_NEAREST);
+      depth.setTo(std::numeric_limits<float>::quiet_NaN(), depth <= 0);
+      truth.push_back(so.left_from_default * SweepPose(0, n).inverse());
+      times.push_back(i / 15.0);
+      for (int k = 0; k < 3; ++k) {
+        if (i > 0) {
+          cv::Mat rt;
+          // Rt maps the source frame's points into the destination's: current_from_previous.
+          if (odometries[k]->compute(previous_gray, previous_depth, cv::Mat(), undistorted, depth, cv::Mat(), rt, last_rt[k])) {
+            last_rt[k] = rt;
+          } else {
+            ++failures[k];  // keeps the constant-velocity guess, as ours keeps its prediction
+          }
+          Eigen::Matrix4d m;
+          for (int r = 0; r < 4; ++r)
+            for (int c = 0; c < 4; ++c) m(r, c) = last_rt[k].at<double>(r, c);
+          pose[k] = Eigen::Isometry3d(m) * pose[k];
+        }
+        estimates[k].push_back(pose[k]);
+      }
+      previous_gray = undistorted;
+      previous_depth = depth;
+    }
+    const SweepResult ours = Sweep(n, 1);
+    std::cout << "[odometry, " << n << "-frame sweep] ours APE mean " << ours.te.ape_mean_mm << " mm (max "
+              << ours.te.ape_max_mm << ")";
+    const char* names[] = {"RgbdOdometry", "ICPOdometry", "RgbdICPOdometry"};
+    for (int k = 0; k < 3; ++k) {
+      const eval::metrics::TrajectoryError te = eval::metrics::CompareTrajectories(estimates[k], truth, times, false);
+      std::cout << " | " << names[k] << " " << te.ape_mean_mm << " mm (max " << te.ape_max_mm << ", " << failures[k]
+                << " failed)";
+      EXPECT_LT(ours.te.ape_mean_mm, te.ape_mean_mm) << names[k] << ", " << n << " frames";
+    }
+    std::cout << "\n";
+  }
 }
 
 }  // namespace
