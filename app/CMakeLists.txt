@@ -15,6 +15,7 @@ add_executable(resectar
   cmd_phantom.cc
   cmd_prepare.cc
   cmd_reconstruct.cc
+  cmd_localize.cc
   cmd_register.cc
   cmd_stereo.cc
   cmd_track.cc

@@ -17,6 +17,7 @@ Command PhantomCommand();
 Command EvaluateCommand();
 Command AnnotateCommand();
 Command ReconstructCommand();
+Command LocalizeCommand();
 Command RegisterCommand();
 Command TrackCommand();
 Command OverlayCommand();
@@ -33,7 +34,7 @@ Command RoiTrackCommand();
 Command SafetyVolumeCommand();
 
 inline std::vector<Command> CommandTable() {
-  return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), AnnotateCommand(), PortsCommand(),
+  return {InfoCommand(),     NewCaseCommand(), PhantomCommand(), PrepareCommand(), ReconstructCommand(), LocalizeCommand(), AnnotateCommand(), PortsCommand(),
           RegisterCommand(), TrackCommand(),   OverlayCommand(), ReplayCommand(), CalibrateCommand(), HandEyeCommand(), StereoCommand(), RoiTrackCommand(), SafetyVolumeCommand(), FemCommand(),         EvaluateCommand(), StudyCommand(), SimulateStudyCommand(),
           DemoCommand(),     GuiCommand()};
 }

@@ -585,6 +585,36 @@ void EvaluateReconstruction(const fs::path& case_dir, const Eigen::Matrix3d& K,
       metrics["odometry_frames_tracked"] = static_cast<int>(est.size());
     }
   }
+  // The coloured lesion (localize, issue 18 item 6): its triangulated centre against the true
+  // one, through the same similarity alignment of the keyframe cameras.
+  const fs::path lesion_path = case_dir / "lesion" / "lesion.json";
+  const fs::path truth_path = case_dir / "ground_truth" / "truth.json";
+  const json truth_json = fs::exists(lesion_path) && fs::exists(truth_path)
+                              ? json::parse(base::ReadFileBytes(truth_path), nullptr, false)
+                              : json();
+  if (n >= 3 && truth_json.is_object() && truth_json.contains("lesion")) {
+    const json lj = json::parse(base::ReadFileBytes(lesion_path), nullptr, false);
+    if (!lj.is_object() || !lj.contains("centre_world") || lj["centre_world"].size() != 3) {
+      r.problems.push_back(lesion_path.string() + ": no centre_world");
+    } else {
+      const Eigen::Matrix4d scene_from_sfm = metrics::FitSimilarity(sfm_c.leftCols(n), true_c.leftCols(n)).Matrix();
+      const Eigen::Vector3d c(lj["centre_world"][0].get<double>(), lj["centre_world"][1].get<double>(), lj["centre_world"][2].get<double>());
+      const auto& t = truth_json["lesion"]["centre_mm"];
+      const Eigen::Vector3d truth(t[0].get<double>(), t[1].get<double>(), t[2].get<double>());
+      metrics["lesion_error_mm"] = ((scene_from_sfm * c.homogeneous()).head<3>() - truth).norm();
+      // In each keyframe's camera, the estimate through its own pose (scaled by the alignment's
+      // scale), the truth through the true pose: the error guidance would see, free of the
+      // global alignment's.
+      const double scale = std::cbrt(scene_from_sfm.topLeftCorner<3, 3>().determinant());
+      std::vector<double> in_cameras;
+      for (const auto& k : keyframes) {
+        if (k.frame < 0 || k.frame >= static_cast<int>(exploration.size())) continue;
+        in_cameras.push_back((scale * (k.camera_from_world * c) - exploration[k.frame] * truth).norm());
+      }
+      if (!in_cameras.empty()) metrics["lesion_error_keyframes_mm"] = base::Distribution(in_cameras);
+      r.inputs.push_back("lesion/lesion.json");
+    }
+  }
   const fs::path cloud_path = case_dir / "cloud" / "dense.ply";
   if (n >= 3 && fs::exists(cloud_path)) {
     const Eigen::Matrix4d scene_from_sfm = metrics::FitSimilarity(sfm_c.leftCols(n), true_c.leftCols(n)).Matrix();

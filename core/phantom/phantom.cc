@@ -80,6 +80,10 @@ void PhantomOptions::Declare(base::OptionSet& set) {
            "also write a safety area's true mask per live frame (ground_truth/safety_area/live_NNNNNN.png): the 8 mm "
            "tissue patch where live frame 0's optical axis meets the organ, as the scope sees it (instruments over it "
            "left out)");
+  set.Double("lesion", lesion_radius_mm, "mm",
+             "also paint a blue dye mark of this radius on the organ where the middle exploration frame looks "
+             "(a coloured lesion for `localize`; its true centre in ground_truth/truth.json); 0: none",
+             {0, 15});
   set.Double("background-detail", background_detail, "",
              "texture contrast of the surroundings (0 = featureless, 1 = full): the share of reconstructed points "
              "off the organ",
@@ -106,6 +110,7 @@ bool PhantomOptions::Check() const {
   RESECTAR_CHECK_OPTION(fov_deg > 20 && fov_deg < 120);
   RESECTAR_CHECK_OPTION(noise_sigma >= 0 && noise_sigma <= 30 && occlusion >= 0 && occlusion <= 1);
   RESECTAR_CHECK_OPTION(stereo_baseline_mm >= 1 && stereo_baseline_mm <= 20);
+  RESECTAR_CHECK_OPTION(lesion_radius_mm >= 0 && lesion_radius_mm <= 15);
   RESECTAR_CHECK_OPTION(background_detail >= 0 && background_detail <= 1);
   RESECTAR_CHECK_OPTION(tools >= 0 && tools <= 2);
   RESECTAR_CHECK_OPTION(motion_amplitude_mm >= 0 && motion_amplitude_mm <= 40 && motion_rate_hz >= 0 && motion_rate_hz <= 5);
@@ -135,6 +140,7 @@ json PhantomOptions::ToJson() const {
     j["motion"] = {{"kind", io::ToString(motion)}, {"amplitude_mm", motion_amplitude_mm}, {"rate_hz", motion_rate_hz}};
   if (depth_maps) j["depth_maps"] = true;
   if (area_masks) j["area_masks"] = true;
+  if (lesion_radius_mm > 0) j["lesion_radius_mm"] = lesion_radius_mm;
   if (!builtin) j["organ_is_file"] = true;  // the file itself is not part of the case's options
   return j;
 }
@@ -216,6 +222,7 @@ PhantomOptions PhantomOptions::FromJson(const json& j, const std::string& source
   }
   get("depth_maps", o.depth_maps);
   get("area_masks", o.area_masks);
+  get("lesion_radius_mm", o.lesion_radius_mm);
   if (!o.Check()) {
     throw base::FormatError(source, "holds invalid phantom options: " + base::LastOptionFailure());
   }
@@ -357,6 +364,9 @@ struct Texture {
     return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy;
   }
 };
+
+// The coloured lesion's dye (linear RGB albedo): a methylene-blue mark, far from the tissue's reds.
+const Eigen::Vector3f kLesionColour(0.10f, 0.24f, 0.62f);
 
 // Capsule of the organ: colour variation, a vessel network (ridged noise), fine speckle.
 Texture OrganTexture(std::uint32_t seed) {
@@ -787,6 +797,7 @@ struct Recording {
   std::string tool_tips;  // stereo: the instruments' tips per live frame (left camera), else empty
   int exploration_frames = 0, live_frames = 0;
   LiveEvents events;
+  nlohmann::json lesion;  // the coloured lesion's truth (null: none)
 };
 
 // ground_truth/: the camera trajectories, the visible fractions, the intra-operative organ (with
@@ -852,6 +863,7 @@ void WriteGroundTruth(const fs::path& gt, const PhantomOptions& o, const PreopMo
                 {"live_events_s", {{"out_of_view", {rec.events.out_of_view_start, rec.events.out_of_view_end}},
                                    {"blackout", {rec.events.blackout_start, rec.events.blackout_end}}}},
                 {"videos", {{"exploration", {{"frames", rec.exploration_frames}, {"fps", o.fps}}}, {"live", {{"frames", rec.live_frames}, {"fps", o.fps}}}}}};
+  if (!rec.lesion.is_null()) truth["lesion"] = rec.lesion;
   base::WriteFileAtomic(gt / "truth.json", truth.dump(2) + "\n");
   // The true guidance rings (DESIGN.md §4) of each tumour's margin from each port, on the true
   // intra-operative shapes; the other tumours are the structures a tool must not cross.
@@ -1402,6 +1414,10 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
     detail[i] = static_cast<float>(std::clamp(0.5 + 1.6 * mask, 0.15, 1.0));
   }
   const Eigen::Vector3f smooth_colour(0.50f, 0.15f, 0.13f);
+  struct {
+    double radius = 0;                                   // 0: no lesion
+    Eigen::Vector3d material = Eigen::Vector3d::Zero();  // its centre, pre-operative coordinates
+  } lesion;
   const geometry::AlbedoFn albedo = [&](int f, const Eigen::Vector3d& w, const Eigen::Vector3d& p) -> Eigen::Vector3f {
     if (f >= organ_faces) {
       const Eigen::Vector3f b = background_tex.Sample(p.x() + 400.0, p.y() + 400.0);
@@ -1423,7 +1439,12 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
     if (a.y() > 0.08) tex += static_cast<float>(a.y()) * organ_tex.Sample(m.x() + 200, m.z() + 300);
     if (a.z() > 0.08) tex += static_cast<float>(a.z()) * organ_tex.Sample(m.x() + 300, m.y() + 200);
     tex /= static_cast<float>((a.x() > 0.08 ? a.x() : 0) + (a.y() > 0.08 ? a.y() : 0) + (a.z() > 0.08 ? a.z() : 0));
-    return tex * d + smooth_colour * (1 - d);
+    const Eigen::Vector3f c = tex * d + smooth_colour * (1 - d);
+    if (lesion.radius <= 0) return c;
+    // The dye mark: in material coordinates, so it moves with the tissue; a 0.4 mm soft edge,
+    // the capsule's texture showing through a little.
+    const double cover = std::clamp((lesion.radius - (m - lesion.material).norm()) / 0.4 + 0.5, 0.0, 1.0);
+    return c * static_cast<float>(1 - 0.85 * cover) + kLesionColour * static_cast<float>(0.85 * cover);
   };
 
   // ---- Camera.
@@ -1444,6 +1465,23 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   // ---- Exploration video.
   const int n_explore = static_cast<int>(std::lround(o.exploration_s * o.fps));
   const double phase = std::uniform_real_distribution<double>(-kPi, kPi)(rng);
+  nlohmann::json lesion_truth;
+  if (o.lesion_radius_mm > 0) {
+    // The organ vertex where the middle exploration frame's optical axis meets the organ.
+    const Eigen::Isometry3d T = ExplorationPose(ExplorationTau(0.5 * o.exploration_s, o.exploration_s), o.exploration_s, phase, centre);
+    const Eigen::Vector3d aim = LiveAim(organ_scene, centre, T);
+    Eigen::Index v = 0;
+    (organ_scene.V.rowwise() - aim.transpose()).rowwise().squaredNorm().minCoeff(&v);
+    lesion.radius = o.lesion_radius_mm;
+    lesion.material = organ.V.row(v).transpose();
+    const Eigen::Vector3d at = organ_scene.V.row(v).transpose();
+    lesion_truth = {{"centre_mm", {at.x(), at.y(), at.z()}},
+                    {"centre_preop_mm", {lesion.material.x(), lesion.material.y(), lesion.material.z()}},
+                    {"radius_mm", o.lesion_radius_mm},
+                    {"colour_rgb", {kLesionColour.x(), kLesionColour.y(), kLesionColour.z()}},
+                    {"vertex", static_cast<int>(v)},
+                    {"frame", "scene (exploration); a dye mark on the organ's surface, moving with it"}};
+  }
   std::ostringstream explore_poses, visibility;
   explore_poses << "frame,time_s,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx,ty,tz\n";
   visibility << "video,frame,visible_fraction\n";
@@ -1496,7 +1534,7 @@ PhantomResult GeneratePhantomInto(const fs::path& out, const PhantomOptions& o, 
   if (!o.preop_only) {
     progress.Report(0.97, "ground truth");
     const Recording rec{explore_poses.str(), live_poses.str(), visibility.str(), o.stereo ? tool_tips.str() : std::string(),
-                        n_explore, n_live, events};
+                        n_explore, n_live, events, lesion_truth};
     WriteGroundTruth(out / "ground_truth", o, model, intraop, rec, port_scene, progress);
   }
   base::WriteFileAtomic(out / "phantom.json", o.ToJson().dump(2) + "\n");

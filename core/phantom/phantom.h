@@ -68,6 +68,10 @@ struct PhantomOptions {
   // (8-bit, 255 inside), the 8 mm tissue patch where live frame 0's optical axis meets the organ,
   // moving with the tissue, instruments over it left out, empty in the blackout.
   bool area_masks = false;
+  // A coloured lesion (issue 18 item 6, seed 002 §4.3): a blue dye mark of this radius on the
+  // organ's surface where the middle exploration frame's optical axis meets it, moving with the
+  // tissue; its true centre in ground_truth/truth.json "lesion". 0: none.
+  double lesion_radius_mm = 0.0;
   // Texture contrast of the surroundings (tray, fat, neighbouring tissue), 0 = featureless:
   // sets the share of reconstructed and tracked points that lie off the organ.
   double background_detail = 1.0;

@@ -80,6 +80,25 @@ StageResult RunReconstruct(const fs::path& case_dir, const recon::ReconstructOpt
   });
 }
 
+StageResult RunLocalize(const fs::path& case_dir, const recon::LocalizeOptions& options, const ProgressCallback& progress,
+                        const CancellationToken& cancel) {
+  return RunDeclaredStage({"localize", {}, {"keyframes/keyframes.json"}}, options, case_dir, progress, cancel,
+                          [&](const OpenedCase& c, const base::Progress& p) {
+    const recon::LocalizeResult r = recon::RunLocalize(c.dir, options, p);
+    StageOutcome out = FromResult(r);
+    if (r.ok) {
+      const auto& m = r.metrics;
+      out.summary = {"seen in " + Num(m["views_found"]) + " keyframes, " + Num(m["views_used"]) + " used, rays " +
+                         Num(m["triangulation_angle_deg"]) + "° apart, reprojection " + Num(m["reprojection_rms_px"]) + " px",
+                     m.contains("centre_reference_mm") ? "centre " + m["centre_reference_mm"].dump() + " mm (reference frame, scale from " +
+                                                             m["scale_source"].get<std::string>() + ")"
+                                                       : "centre " + m["centre_world"].dump() + " (SfM units: no scale yet)",
+                     "check image " + (c.dir / "lesion" / "check.png").string()};
+    }
+    return out;
+  });
+}
+
 StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions& options, const ProgressCallback& progress,
                         const CancellationToken& cancel) {
   const StageSpec spec{

@@ -17,6 +17,7 @@
 #include "core/pipeline/stage.h"
 #include "core/track/session.h"
 #include "core/prep/prepare.h"
+#include "core/recon/lesion.h"
 #include "core/recon/reconstruct.h"
 #include "core/reg/register_case.h"
 #include "core/track/live.h"
@@ -47,6 +48,10 @@ struct AnnotateOptions {
 StageResult RunAnnotate(const fs::path& case_dir, const AnnotateOptions& options,
                         const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 
+// localize (issue 18 item 6, seed 002 §4.3): a coloured lesion segmented in the posed keyframes,
+// triangulated, placed in the reference frame (recon/lesion.h).
+StageResult RunLocalize(const fs::path& case_dir, const recon::LocalizeOptions& options,
+                        const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions& options,
                         const ProgressCallback& progress = {}, const CancellationToken& cancel = {});
 // roi-track (issue 19 item 3): a clicked region tracked in both eyes of a stereo case's live

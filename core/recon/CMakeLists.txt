@@ -4,6 +4,7 @@ add_library(resectar_recon STATIC
   dense.cc dense.h
   direct_odometry.cc direct_odometry.h
   keyframes.cc keyframes.h
+  lesion.cc lesion.h
   port_estimate.cc port_estimate.h
   reconstruct.cc reconstruct.h
   sfm.cc sfm.h

@@ -28,9 +28,9 @@ contains() {  # contains NAME TEXT : the last check's output contains TEXT
 
 check help 0 "$resectar" help && contains help-info "  info" && contains help-demo "  demo" && contains help-gui "  gui" \
   && contains help-fem "  fem" && contains help-prepare "  prepare" && contains help-phantom "  phantom" \
-  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo" && contains help-roi-track "  roi-track" && contains help-safety-volume "  safety-volume"
+  && contains help-new-case "  new-case" && contains help-ports "  ports" && contains help-study "  study" && contains help-replay "  replay" && contains help-simulate-study "  simulate-study" && contains help-calibrate "  calibrate" && contains help-handeye "  handeye" && contains help-stereo "  stereo" && contains help-roi-track "  roi-track" && contains help-safety-volume "  safety-volume" && contains help-localize "  localize"
 # Only working commands are listed.
-if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 23 ]; then pass=$((pass + 1)); else
+if [ "$(grep -cE '^  [a-z-]+ ' "$work/log")" -eq 24 ]; then pass=$((pass + 1)); else
   echo "FAIL help lists other commands:"; cat "$work/log"; fail=$((fail + 1)); fi
 check no-command 2 "$resectar"
 check version 0 "$resectar" --version && contains version "resectar 0."
@@ -129,6 +129,8 @@ if [ ! -e "$work/broken/model" ] && grep -qF '"status": "failed"' "$work/broken/
 check phantom 0 "$resectar" phantom --out "$work/phantom" --deformation-model analytic --width 320 --height 180 --exploration-s 3 --live-s 3 --fps 5 \
   && contains phantom-out "exploration"
 check phantom-info 0 "$resectar" info "$work/phantom" && contains phantom-video "video.exploration"
+check localize-no-keyframes 1 "$resectar" localize --case "$work/phantom" && contains localize-no-keyframes-msg "localize needs posed keyframes"
+check localize-bad-colour 1 "$resectar" localize --case "$work/phantom" --colour purple && contains localize-bad-colour-msg "expected blue, green or hsv"
 check reconstruct-direct-mono 1 "$resectar" reconstruct --case "$work/phantom" --poses direct \
   && contains reconstruct-direct-mono-msg "--poses direct needs a stereo exploration video"
 check roi-track-mono 1 "$resectar" roi-track --case "$work/phantom" --point 160,90 --size 48 \
