@@ -94,8 +94,10 @@ std::vector<double> PoseFeature(const calib::Pattern& pattern, const calib::Dete
 // Views of a video: candidates spread over the video, the blurred ones (below half the median
 // sharpness) rejected, the pattern detected, then up to max_views picked by farthest-point
 // sampling in pose space, starting from the view that covers most of the image.
-std::vector<ViewRecord> ViewsFromVideo(const fs::path& path, const calib::Pattern& pattern, int max_views, cv::Size* size,
-                                       const base::Progress& p, std::vector<std::string>* summary) {
+// With `stereo` every frame holds both eyes side by side (left half, right half): sharpness,
+// the picker and the size are the left eye's, and the pattern is detected in both halves.
+std::vector<ViewRecord> ViewsFromVideo(const fs::path& path, const calib::Pattern& pattern, int max_views, bool stereo,
+                                       cv::Size* size, const base::Progress& p, std::vector<std::string>* summary) {
   io::VideoReader probe = io::VideoReader::OpenFile(path);
   const std::int64_t frames = probe.info().frame_count;
   const std::int64_t stride = std::max<std::int64_t>(1, frames > 0 ? frames / 240 : 1);
@@ -103,10 +105,14 @@ std::vector<ViewRecord> ViewsFromVideo(const fs::path& path, const calib::Patter
   std::vector<double> sharp;
   {
     io::VideoReader video = io::VideoReader::OpenFile(path);
-    cv::Mat frame;
-    for (std::int64_t i = 0; video.Read(&frame); ++i) {
+    if (stereo && video.info().width % 2)
+      throw base::InputError(path.string() + ": --stereo reads a side-by-side video (both eyes in one frame), but its width " +
+                             std::to_string(video.info().width) + " is odd");
+    cv::Mat both, frame;
+    for (std::int64_t i = 0; video.Read(&both); ++i) {
       if (i % stride) continue;
       p.ThrowIfCancelled();
+      frame = stereo ? both.colRange(0, both.cols / 2) : both;
       *size = frame.size();
       index.push_back(i);
       sharp.push_back(Sharpness(frame));
@@ -122,10 +128,12 @@ std::vector<ViewRecord> ViewsFromVideo(const fs::path& path, const calib::Patter
   int blurred = 0;
   {
     io::VideoReader video = io::VideoReader::OpenFile(path);
-    cv::Mat frame;
+    cv::Mat both, frame, right;
     std::size_t k = 0;
-    for (std::int64_t i = 0; k < index.size() && video.Read(&frame); ++i) {
+    for (std::int64_t i = 0; k < index.size() && video.Read(&both); ++i) {
       if (i != index[k]) continue;
+      frame = stereo ? both.colRange(0, both.cols / 2) : both;
+      if (stereo) right = both.colRange(both.cols / 2, both.cols);
       p.ThrowIfCancelled();
       if (sharp[k] < 0.5 * median) {
         ++blurred;
@@ -134,9 +142,13 @@ std::vector<ViewRecord> ViewsFromVideo(const fs::path& path, const calib::Patter
       }
       p.Report(0.3 + 0.5 * k / index.size(), "detecting the pattern (frame " + std::to_string(i) + ")");
       ViewRecord v;
-      v.name = "frame " + std::to_string(i);
+      v.name = "frame " + std::to_string(i) + (stereo ? " left" : "");
       v.left = calib::Detect(pattern, frame);
-      if (v.left.found) {
+      if (stereo && v.left.found) {
+        v.right_name = "frame " + std::to_string(i) + " right";
+        v.right = calib::Detect(pattern, right, calib::BoardXDirection(pattern, v.left));
+      }
+      if (v.left.found && (!stereo || v.right.found)) {
         features.push_back(PoseFeature(pattern, v.left, frame.size()));
         candidates.push_back(v);
       }
@@ -144,7 +156,8 @@ std::vector<ViewRecord> ViewsFromVideo(const fs::path& path, const calib::Patter
     }
   }
   summary->push_back(std::to_string(index.size()) + " candidate frames (every " + std::to_string(stride) + "th), " +
-                     std::to_string(blurred) + " rejected as blurred, the pattern found in " + std::to_string(candidates.size()));
+                     std::to_string(blurred) + " rejected as blurred, the pattern found in " + std::to_string(candidates.size()) +
+                     (stereo ? " (in both eyes)" : ""));
   if (static_cast<int>(candidates.size()) <= max_views) return candidates;
   std::vector<int> chosen;
   int first = 0;
@@ -288,7 +301,7 @@ void CalibrateOptions::Declare(base::OptionSet& set) {
   set.String("pattern", pattern,
              "chessboard:COLSxROWS:SQUARE_MM (inner corners) | charuco:COLSxROWS:SQUARE_MM:MARKER_MM:DICT[:legacy] (squares) | "
              "dots:COLSxROWS:PITCH_MM");
-  set.Flag("stereo", stereo, "calibrate a stereo pair (left/ and right/ views)");
+  set.Flag("stereo", stereo, "calibrate a stereo pair (DIR/left/ and DIR/right/ views, or a side-by-side --video)");
   set.Path("import", import_from, "read a calibration in another layout (OpenCV XML/YML, SciKit-Surgery text/XML) instead");
   set.String("image-size", image_size, "WIDTHxHEIGHT for --import layouts that store no image size");
   set.Path("out", out, "the camera.yml to write (.yml/.yaml/.xml)", true);
@@ -304,7 +317,6 @@ bool CalibrateOptions::Check() const {
   if (import_from.empty()) {
     RESECTAR_CHECK_OPTION_MSG(images.empty() != video.empty(), "give --images DIR or --video FILE (one of them), or --import");
     RESECTAR_CHECK_OPTION_MSG(!pattern.empty(), "--pattern: give the calibration pattern, e.g. chessboard:9x6:25");
-    RESECTAR_CHECK_OPTION_MSG(!(stereo && !video.empty()), "--stereo reads --images DIR/left and DIR/right, not a video");
   } else {
     RESECTAR_CHECK_OPTION_MSG(video.empty(), "--import and --video do not go together");
   }
@@ -333,7 +345,7 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
     cv::Size size;
     std::vector<std::string> skipped_names;
     if (!options.video.empty()) {
-      views = ViewsFromVideo(options.video, pattern, options.max_views, &size, p.Sub(0.0, 0.8), &out.summary);
+      views = ViewsFromVideo(options.video, pattern, options.max_views, options.stereo, &size, p.Sub(0.0, 0.8), &out.summary);
       out.inputs.push_back(fs::absolute(options.video).string());
     } else if (options.stereo) {
       const auto pairs = calib::ListStereoPairs(options.images);
@@ -451,7 +463,9 @@ StageResult RunCalibrate(const CalibrateOptions& options, const base::ProgressCa
       out.summary.push_back(Fmt("cx %.2f ± %.2f, cy %.2f ± %.2f px", e.camera.cx(), e.std_dev[2], e.camera.cy(), e.std_dev[3]));
       out.message = Fmt("mono calibration: RMS %.3f px, fx %.2f px", e.rms_px, e.camera.fx());
     } else {
-      if (found_right == 0) throw base::InputError(options.images + ": the pattern was found in none of the right-eye views");
+      if (found_right == 0)
+        throw base::InputError((options.video.empty() ? options.images : options.video) +
+                               ": the pattern was found in none of the right-eye views");
       const calib::StereoCalibration s = calib::CalibrateStereo(pattern, left, right, size, settings);
       calibration.left = s.left.camera;
       calibration.right = s.right.camera;

@@ -6,7 +6,8 @@
 // Pattern views (calib/pattern.h for SPEC): images in DIR in natural name order (files that are
 // not images skipped), or for --stereo DIR/left/ and DIR/right/ paired by the number in their
 // names; from a video, well-spread sharp views picked automatically (coverage and pose
-// diversity, blurred frames rejected). Mono: calibrateCamera; stereo: each eye, then
+// diversity, blurred frames rejected) — with --stereo a side-by-side video, both eyes in each
+// frame, a view kept only when both halves show the pattern. Mono: calibrateCamera; stereo: each eye, then
 // stereoCalibrate refining both eyes with R, T (--fix-intrinsics keeps each eye's own: on
 // rendered truth that turned a 0.1 % focal error into 0.57 mm of t_z). Views
 // whose RMS exceeds --outlier-factor × the median are dropped one at a time.

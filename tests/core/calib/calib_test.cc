@@ -869,5 +869,58 @@ TEST(CalibrateStage, FromAVideoPicksSharpSpreadViews) {
   EXPECT_FALSE(fs::exists(tmp / "other.yml"));
 }
 
+
+// A stereo laparoscope's side-by-side video of the board (both eyes in each frame): the picker
+// keeps views where both halves show it, and the stereo calibration recovers the rig.
+TEST(CalibrateStage, FromASideBySideStereoVideo) {
+  TempDir tmp;
+  const Pattern p = Pattern::Parse("chessboard:9x6:10");
+  StereoRig rig;
+  rig.left.distortion.setZero();  // the codec's artefacts are the test here, not the lens
+  rig.right.distortion.setZero();
+  const auto poses = Poses(p, 30, 230, 35);
+  const fs::path video = tmp / "stereo.avi";
+  cv::VideoWriter writer(video.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0,
+                         cv::Size(2 * rig.left.width, rig.left.height));
+  ASSERT_TRUE(writer.isOpened());
+  const RenderSettings rs;
+  const cv::Mat printed = DrawPattern(p, rs.px_per_mm);
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    const cv::Mat l = RenderPatternView(p, rig.left, poses[i].R, poses[i].t, rs, printed);
+    const cv::Mat r = RenderPatternView(p, rig.right, rig.R * poses[i].R, rig.R * poses[i].t + rig.T, rs, printed);
+    cv::Mat both;
+    cv::hconcat(l, r, both);
+    writer.write(both);
+  }
+  writer.release();
+  pipeline::CalibrateOptions o;
+  o.video = video.string();
+  o.stereo = true;
+  o.pattern = p.ToString();
+  o.max_views = 15;
+  o.out = (tmp / "camera.yml").string();
+  const auto r = pipeline::RunCalibrate(o);
+  ASSERT_TRUE(r.ok()) << r.message;
+  const io::Calibration c = io::ReadCalibration(tmp / "camera.yml");
+  ASSERT_TRUE(c.is_stereo());
+  std::cout << "[side-by-side stereo video] fx " << c.left.fx() << " / " << c.right->fx() << " (true " << rig.left.fx() << " / "
+            << rig.right.fx() << "), baseline " << c.stereo->baseline_mm() << " mm (true " << cv::norm(rig.T) << ")\n";
+  EXPECT_NEAR(c.left.fx(), rig.left.fx(), 0.005 * rig.left.fx());
+  EXPECT_NEAR(c.right->fx(), rig.right.fx(), 0.005 * rig.right.fx());
+  EXPECT_NEAR(c.stereo->baseline_mm(), cv::norm(rig.T), 0.1);
+  // An odd width cannot be two eyes side by side: refused by name, nothing written.
+  const fs::path odd = tmp / "odd.avi";
+  cv::VideoWriter w2(odd.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, cv::Size(641, 480));
+  ASSERT_TRUE(w2.isOpened());
+  for (int i = 0; i < 3; ++i) w2.write(cv::Mat(480, 641, CV_8UC3, cv::Scalar(90, 90, 90)));
+  w2.release();
+  o.video = odd.string();
+  o.out = (tmp / "odd.yml").string();
+  const auto bad = pipeline::RunCalibrate(o);
+  EXPECT_FALSE(bad.ok());
+  EXPECT_NE(bad.message.find("odd.avi"), std::string::npos) << bad.message;
+  EXPECT_FALSE(fs::exists(tmp / "odd.yml"));
+}
+
 }  // namespace
 }  // namespace resectar::calib
