@@ -337,8 +337,20 @@ Detection DetectDots(const Pattern& p, const cv::Mat& grey, const cv::Vec2f& pre
   bp.filterByInertia = true;
   bp.minInertiaRatio = 0.15f;
   bp.minDistBetweenBlobs = 3;
+  // The board's white divided out first (its closing by a disc wider than the fiducials, at half
+  // resolution): a vignetted or shadowed part of the board then has the contrast of the rest.
+  cv::Mat small, background, flat;
+  cv::resize(grey, small, cv::Size(), 0.5, 0.5, cv::INTER_AREA);
+  const int k = std::max(15, (std::max(small.cols, small.rows) / 15) | 1);
+  cv::morphologyEx(small, background, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(k, k)));
+  cv::GaussianBlur(background, background, cv::Size(), k / 4.0);
+  cv::resize(background, background, grey.size(), 0, 0, cv::INTER_LINEAR);
+  background.convertTo(background, CV_32F);
+  grey.convertTo(flat, CV_32F);
+  flat = 220.0f * flat / cv::max(background, 12.0f);
+  flat.convertTo(flat, CV_8U);
   std::vector<cv::KeyPoint> blobs;
-  cv::SimpleBlobDetector::create(bp)->detect(grey, blobs);
+  cv::SimpleBlobDetector::create(bp)->detect(flat, blobs);
   if (blobs.size() < 8) {
     d.message = "only " + std::to_string(blobs.size()) + " dots found";
     return d;

@@ -6,6 +6,8 @@
 #include <fstream>
 #include <random>
 
+#include <set>
+
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
@@ -602,6 +604,26 @@ TEST(SharedData, VikingDotGridDetectedInEveryView) {
     // Most of the ~400 dots in view (the grid overflows the image).
     EXPECT_GE(l.size(), 300u) << pair.left;
     EXPECT_GE(r.size(), 300u) << pair.right;
+    // Every dot in view: each grid dot the detections' homography puts ≥ 40 px inside the image
+    // (clear of the dots the border cuts, whose centres would be biased) is identified. Before
+    // the board's white was divided out, 1–6 dots per view were missed in the vignetted and
+    // shadowed left part of the board.
+    for (const auto& [file, det] : {std::pair{pair.left, l}, std::pair{pair.right, r}}) {
+      std::vector<cv::Point2f> board;
+      for (int id : det.ids) board.push_back({p.ObjectPoint(id).x, p.ObjectPoint(id).y});
+      const cv::Mat H = cv::findHomography(board, det.pixels, cv::RANSAC, 5.0);
+      const std::set<int> seen(det.ids.begin(), det.ids.end());
+      const cv::Size size = cv::imread(file.string()).size();
+      int inside = 0, missed = 0;
+      for (int id = 0; id < p.num_points(); ++id) {
+        std::vector<cv::Point2f> b{{p.ObjectPoint(id).x, p.ObjectPoint(id).y}}, q;
+        cv::perspectiveTransform(b, q, H);
+        if (q[0].x < 40 || q[0].y < 40 || q[0].x > size.width - 40 || q[0].y > size.height - 40) continue;
+        ++inside;
+        missed += !seen.count(id);
+      }
+      EXPECT_EQ(missed, 0) << file << ": " << missed << " of the " << inside << " dots inside the image not identified";
+    }
   }
 }
 
