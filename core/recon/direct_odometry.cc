@@ -74,7 +74,7 @@ struct LevelPoints {
 bool DirectOdometryOptions::Check() const {
   return levels >= 1 && levels <= 6 && iterations >= 1 && min_gradient >= 0 && max_points >= 50 && huber > 0 &&
          keyframe_visible > 0 && keyframe_visible < 1 && keyframe_motion > 0 && keyframe_rotation_deg > 0 && max_rms > 0 &&
-         features >= 50 && feature_min_inliers >= 6 && feature_check_px > 0 && depth.Check();
+         features >= 50 && feature_min_inliers >= 6 && feature_check_px > 0 && map_keyframes >= 0 && depth.Check();
 }
 
 struct DirectOdometry::Impl {
@@ -102,9 +102,18 @@ struct DirectOdometry::Impl {
   std::vector<cv::KeyPoint> rect8_keypoints;
   cv::Mat rect8_descriptors;
   int feature_starts = 0;  // frames whose pose came from the feature start
+  // The keyframe map: every earlier keyframe's features in the world (rectified first camera).
+  struct MapKeyframe {
+    cv::Mat descriptors;
+    std::vector<cv::Point3f> world;
+  };
+  std::vector<MapKeyframe> map;
+  int map_anchors = 0;  // keyframes whose pose came from the map
 
+  int map_keyframes = 0;
   Impl(const io::Calibration& c, cv::Size size, const DirectOdometryOptions& options)
       : o(options), rig(c, size, options.depth.height) {
+    map_keyframes = o.feature_start ? o.map_keyframes : 0;
     if (!o.Check()) throw base::InputError("direct odometry: invalid options");
     cam0 = {rig.fx(), rig.fy(), rig.cx(), rig.cy()};
     if (o.feature_start) orb = cv::ORB::create(o.features, 1.2f, 4, 15, 0, 2, cv::ORB::HARRIS_SCORE, 15, 7);
@@ -243,6 +252,60 @@ struct DirectOdometry::Impl {
     kf_from_world = from_world;
     alpha = 1.0;
     beta = 0.0;
+    if (orb && map_keyframes > 0) {
+      MapKeyframe mk;
+      mk.descriptors = kf_descriptors.clone();
+      const Eigen::Isometry3d world_from_kf = from_world.inverse();
+      for (const cv::Point3f& q : kf_features) {
+        const Eigen::Vector3d w = world_from_kf * Eigen::Vector3d(q.x, q.y, q.z);
+        mk.world.emplace_back(static_cast<float>(w.x()), static_cast<float>(w.y()), static_cast<float>(w.z()));
+      }
+      map.push_back(std::move(mk));
+    }
+  }
+
+  // A new keyframe's pose from the map of the keyframes before the current one (PnP of this
+  // frame's ORB features against their world points): the chain of keyframes drifts by each
+  // link's error, the older keyframes anchor it. false when fewer than 40 agree or the map's
+  // pose is far from the chain's (a wrong match set).
+  bool MapPose(const Eigen::Isometry3d& chained, Eigen::Isometry3d* cur_from_world) {
+    if (!orb || map.size() < 2) return false;
+    DetectCurrent();
+    if (rect8_keypoints.size() < 12) return false;
+    const std::size_t first = map.size() > static_cast<std::size_t>(map_keyframes) + 1 ? map.size() - 1 - map_keyframes : 0;
+    std::vector<cv::Point3f> obj;
+    std::vector<cv::Point2f> img;
+    cv::BFMatcher matcher(cv::NORM_HAMMING);
+    for (std::size_t k = first; k + 1 < map.size(); ++k) {  // not the current keyframe (the chain's own)
+      if (map[k].world.size() < 12) continue;
+      std::vector<std::vector<cv::DMatch>> knn;
+      matcher.knnMatch(rect8_descriptors, map[k].descriptors, knn, 2);
+      for (const auto& mm : knn) {
+        if (mm.size() < 2 || mm[0].distance > 0.8f * mm[1].distance || mm[0].distance > 64) continue;
+        obj.push_back(map[k].world[mm[0].trainIdx]);
+        img.push_back(rect8_keypoints[mm[0].queryIdx].pt);
+      }
+    }
+    if (obj.size() < 40) return false;
+    const cv::Mat K = (cv::Mat_<double>(3, 3) << cam0.fx, 0, cam0.cx, 0, cam0.fy, cam0.cy, 0, 0, 1);
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    try {
+      if (!cv::solvePnPRansac(obj, img, K, cv::noArray(), rvec, tvec, false, 300, 2.0f, 0.999, inliers, cv::SOLVEPNP_AP3P))
+        return false;
+    } catch (const cv::Exception&) {
+      return false;
+    }
+    if (inliers.size() < 40) return false;
+    std::vector<cv::Point3f> o2;
+    std::vector<cv::Point2f> i2;
+    for (int i : inliers) o2.push_back(obj[i]), i2.push_back(img[i]);
+    cv::solvePnPRefineLM(o2, i2, K, cv::noArray(), rvec, tvec);
+    const Eigen::Isometry3d T = io::PoseFromRodrigues(rvec, tvec);
+    const Eigen::Isometry3d d = T * chained.inverse();
+    if (d.translation().norm() > 0.1 * kf_median_depth || Eigen::AngleAxisd(d.linear()).angle() * 180 / M_PI > 5) return false;
+    *cur_from_world = T;
+    return true;
   }
 
   // Aligns the current pyramid to the keyframe; T = current_from_keyframe (in/out). Returns the
@@ -441,6 +504,7 @@ DirectOdometry::DirectOdometry(const io::Calibration& calibration, cv::Size raw_
 DirectOdometry::~DirectOdometry() = default;
 const StereoRectifier& DirectOdometry::rectifier() const { return impl_->rig; }
 int DirectOdometry::feature_starts() const { return impl_->feature_starts; }
+int DirectOdometry::map_anchors() const { return impl_->map_anchors; }
 
 OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
   Impl& m = *impl_;
@@ -525,6 +589,7 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
     const double angle = Eigen::AngleAxisd(from_kf.linear()).angle() * 180.0 / M_PI;
     if (!out.tracked || visible < m.o.keyframe_visible || from_kf.translation().norm() > m.o.keyframe_motion * m.kf_median_depth ||
         angle > m.o.keyframe_rotation_deg) {
+      if (out.tracked && m.MapPose(cur_from_world, &cur_from_world)) ++m.map_anchors;
       m.MakeKeyframe(left, right, pyr, cur_from_world);
       out.keyframe = true;
     }

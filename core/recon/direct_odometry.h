@@ -13,11 +13,20 @@
 // from the PnP pose and the one that agrees with the features is kept. On the default stereo
 // phantom's exploration (640×360, 360 frames, up to 2°/frame in view of the organ) the
 // photometric starts alone drift to APE mean 9.1 mm, with the feature start 3.9 mm (it decides
-// 8 frames); on a rendered sweep in 9 frames 8.7 mm against 0.08 mm.
+// 8 frames), with the keyframe map too 2.1 mm; on a rendered sweep in 9 frames 8.7 mm against
+// 0.08 mm.
+//
+// Our addition too, the keyframe map: a new keyframe is posed by PnP against the features of the
+// two keyframes before the current one (in the world), so that the chain's error does not grow
+// by every link (map_keyframes).
 //
 // Hand-written rather than OpenCV's rgbd::RgbdOdometry, which needs a depth map for every frame
-// (a stereo match per frame: 70–120 ms at 640×360 on two cores) and has no brightness model; the
-// comparison the issue asks for is not measured yet.
+// (a stereo match per frame: 70–120 ms at 640×360 on two cores) and has no brightness model.
+// Measured on the same stereo depth (direct_odometry_test.cc, and the default phantom's
+// exploration frame to frame): on a 36-frame rendered sweep ours 0.11 mm APE mean against
+// RgbdOdometry 1.46, ICPOdometry 0.39, RgbdICPOdometry 0.32 mm; on the phantom (seeds 1, 2)
+// ours 3.9 / 7.7 mm (before the keyframe map) against RgbdICPOdometry 8.5 / 17.5, ICPOdometry
+// 16.1 and RgbdOdometry 47.1 mm (seed 1).
 //
 //
 // Frames: camera_from_world of the UNRECTIFIED left camera of the calibration [mm]; the world is
@@ -56,6 +65,13 @@ struct DirectOdometryOptions {
   int features = 1000;               // ORB features per frame
   int feature_min_inliers = 30;      // PnP inliers for a feature pose
   double feature_check_px = 3.0;
+  // The keyframe map: a new keyframe is posed by PnP against the features of up to this many
+  // earlier keyframes (not the current one) when 40 agree; 0: the chain of keyframes alone.
+  // Measured on the default stereo phantom's exploration (APE mean, seeds 1/2/3/4): 0 gives
+  // 3.88 / 7.74 / 16.1 / 5.13 mm, 2 gives 2.09 / 3.41 / 11.9 / 4.51; on seeds 1/2, 1 gave 4.26 / –,
+  // 4 gave 3.33 / 7.11, 8 gave 4.71 / 5.38 and all of them 3.77 / – (a wider map mixes in
+  // keyframes whose own drift the anchor then inherits).
+  int map_keyframes = 2;
   StereoDepthOptions depth;          // the keyframes' stereo depth
   bool Check() const;
 };
@@ -79,6 +95,7 @@ class DirectOdometry {
   OdometryFrame Track(const cv::Mat& left, const cv::Mat& right);
   const StereoRectifier& rectifier() const;
   int feature_starts() const;  // frames so far whose pose came from the feature start
+  int map_anchors() const;     // keyframes so far posed from the keyframe map
 
  private:
   struct Impl;

@@ -41,6 +41,9 @@ void ReconstructOptions::Declare(base::OptionSet& set) {
   set.Int("keyframes", keyframes.intervals, "", "keyframe intervals N (§2.3)", {2, 500});
   set.NoFlag("odometry-features", odometry.feature_start,
              "--poses direct: photometric starts only (no ORB + PnP start and check)");
+  set.Int("odometry-map", odometry.map_keyframes, "",
+          "--poses direct: a new keyframe is posed against the features of this many earlier keyframes (0: the chain alone)",
+          {0, 100});
   set.Double("odometry-feature-check", odometry.feature_check_px, "px",
              "--poses direct: realign from the features' pose when the photometric one puts them this far off", {0.1, 100});
   set.Enum("stereo", stereo,
@@ -276,6 +279,7 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
   mt["odometry_lost"] = lost;
   mt["odometry_keyframes"] = odometry_keyframes;
   mt["odometry_feature_starts"] = odometry ? odometry->feature_starts() : 0;
+  mt["odometry_map_anchors"] = odometry ? odometry->map_anchors() : 0;
   mt["odometry_ms_per_frame"] = frames.empty() ? 0.0 : ms / frames.size();
   if (frames.empty() || lost * 2 > static_cast<int>(frames.size())) {
     result.message = video.string() + ": the direct odometry lost " + std::to_string(lost) + " of " +
