@@ -102,15 +102,16 @@ struct DirectOdometry::Impl {
   std::vector<cv::KeyPoint> rect8_keypoints;
   cv::Mat rect8_descriptors;
   int feature_starts = 0;  // frames whose pose came from the feature start
-  // The keyframe map: every earlier keyframe's features in the world (rectified first camera).
+  // The keyframe map: the last map_keyframes + 1 keyframes' features in the world (rectified
+  // first camera), the current keyframe's last.
   struct MapKeyframe {
     cv::Mat descriptors;
     std::vector<cv::Point3f> world;
   };
   std::vector<MapKeyframe> map;
-  int map_anchors = 0;  // keyframes whose pose came from the map
+  int map_keyframes = 0;  // 0 without the feature start
+  int map_anchors = 0;    // keyframes whose pose came from the map
 
-  int map_keyframes = 0;
   Impl(const io::Calibration& c, cv::Size size, const DirectOdometryOptions& options)
       : o(options), rig(c, size, options.depth.height) {
     map_keyframes = o.feature_start ? o.map_keyframes : 0;
@@ -261,6 +262,7 @@ struct DirectOdometry::Impl {
         mk.world.emplace_back(static_cast<float>(w.x()), static_cast<float>(w.y()), static_cast<float>(w.z()));
       }
       map.push_back(std::move(mk));
+      if (map.size() > static_cast<std::size_t>(map_keyframes) + 1) map.erase(map.begin());
     }
   }
 
@@ -272,11 +274,10 @@ struct DirectOdometry::Impl {
     if (!orb || map.size() < 2) return false;
     DetectCurrent();
     if (rect8_keypoints.size() < 12) return false;
-    const std::size_t first = map.size() > static_cast<std::size_t>(map_keyframes) + 1 ? map.size() - 1 - map_keyframes : 0;
     std::vector<cv::Point3f> obj;
     std::vector<cv::Point2f> img;
     cv::BFMatcher matcher(cv::NORM_HAMMING);
-    for (std::size_t k = first; k + 1 < map.size(); ++k) {  // not the current keyframe (the chain's own)
+    for (std::size_t k = 0; k + 1 < map.size(); ++k) {  // not the current keyframe (the chain's own)
       if (map[k].world.size() < 12) continue;
       std::vector<std::vector<cv::DMatch>> knn;
       matcher.knnMatch(rect8_descriptors, map[k].descriptors, knn, 2);
