@@ -165,3 +165,40 @@ TEST(Reconstruct, ColmapTimeoutStopsItAndFails) {
 
 }  // namespace
 }  // namespace resectar::recon
+
+namespace resectar::recon {
+namespace {
+
+// reconstruct --poses direct on a stereo phantom (issue 18's "odometry on a stereo phantom"):
+// every frame tracked, the keyframes posed in mm, and the trajectory within bounds of the truth
+// (evaluate's rigid APE). The default 24 s survey at 640×360 (seed 1): measured 2.09 mm mean,
+// 5.50 mm max. (An 8 s survey of the same orbit, 3× the motion per frame, gives 14.6 mm: the
+// odometry's limit, issue 18.)
+TEST(Reconstruct, DirectOdometryOnAStereoPhantom) {
+  test::TempDir dir;
+  phantom::PhantomOptions o;
+  o.deformation_model = phantom::PhantomOptions::DeformationModel::kAnalytic;
+  o.stereo = true;
+  o.width = 640;
+  o.height = 360;
+  o.live_s = 2;
+  phantom::GeneratePhantom(dir / "case", o);
+  ReconstructOptions ro;
+  ro.poses = PoseSource::kDirect;
+  const ReconstructResult r = RunReconstruct(dir / "case", ro);
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_EQ(r.metrics["odometry_lost"].get<int>(), 0);
+  EXPECT_GE(r.metrics["keyframes_posed"].get<int>(), 10);
+  EXPECT_TRUE(fs::exists(dir / "case" / "keyframes" / "trajectory.csv"));
+  const eval::EvaluateResult e = eval::RunEvaluate(dir / "case", {});
+  ASSERT_TRUE(e.metrics.contains("odometry_trajectory")) << e.message;
+  const double ape = e.metrics["odometry_trajectory"]["ape_mm"]["mean"], worst = e.metrics["odometry_trajectory"]["ape_mm"]["max"];
+  std::cout << "[direct odometry, stereo phantom] APE mean " << ape << " mm, max " << worst << " mm; map anchors "
+            << r.metrics["odometry_map_anchors"] << ", feature starts " << r.metrics["odometry_feature_starts"] << "\n";
+  EXPECT_LE(ape, 3.0);
+  EXPECT_LE(worst, 8.0);
+  EXPECT_GE(r.metrics["odometry_map_anchors"].get<int>(), 1);
+}
+
+}  // namespace
+}  // namespace resectar::recon
