@@ -77,6 +77,7 @@ bool RegisterOptions::Check() const {
   RESECTAR_CHECK_OPTION(iterations_per_level >= 1 && final_iterations >= 1 && rigid_iterations >= 1);
   RESECTAR_CHECK_OPTION(max_points >= 0 && finish_points >= 0 && max_contour_distance_px > 0 && tolerance >= 0);
   RESECTAR_CHECK_OPTION(correspondence_interval >= 1 && start_iterations >= 1 && lambda_landmark >= 0);
+  RESECTAR_CHECK_OPTION(start_keep >= 0 && rigid_contour_stride >= 1);
   RESECTAR_CHECK_OPTION(lambda_support >= 0 && contact_band_mm >= 0 && poisson_override >= 0 && poisson_override < 0.5);
   RESECTAR_CHECK_OPTION(max_normal_angle_deg > 0 && max_normal_angle_deg <= 180);
   RESECTAR_CHECK_OPTION(max_median_point_mm > 0 && max_median_contour_px > 0);
@@ -157,26 +158,41 @@ struct Correspondences {
 // closest surface point's outward normal by more than max_normal_angle_deg are rejected (the
 // normal-compatibility test of ICP): the tray or neighbouring tissue left inside a rough lasso
 // has its closest points on the organ's sides, facing another way.
+//
+// `rigid`, when given, is the rest surface's query and the rigid motion with X = T · rest nodes
+// (the start and rigid stages): the cloud points are then queried in the rest frame, and the
+// closest-point tree is not rebuilt for every iteration (it was half of a rigid iteration's
+// correspondence time).
+struct RigidQuery {
+  const geometry::SurfaceQuery* rest = nullptr;
+  const geometry::TriMesh* rest_mesh = nullptr;
+  Eigen::Isometry3d reference_from_rest = Eigen::Isometry3d::Identity();
+};
 Correspondences Match(const RegistrationModel& model, const Eigen::MatrixX3d& X, double s, const RegistrationInput& in,
                       const std::vector<int>& ids, bool contours, double max_px, double max_normal_angle_deg,
-                      double orientation, base::ThreadPool& pool) {
+                      double orientation, base::ThreadPool& pool, const RigidQuery* rigid = nullptr, int contour_stride = 1) {
   const auto t0 = Clock::now();
   Correspondences c;
   const geometry::TriMesh organ = DeformedMesh(model.organ, X);
   if (!ids.empty()) {
-    const geometry::SurfaceQuery query(organ);
+    std::unique_ptr<geometry::SurfaceQuery> deformed;
+    if (rigid == nullptr) deformed = std::make_unique<geometry::SurfaceQuery>(organ);
+    const geometry::SurfaceQuery& query = rigid ? *rigid->rest : *deformed;
+    const geometry::TriMesh& query_mesh = rigid ? *rigid->rest_mesh : organ;
+    const Eigen::Isometry3d to_query = rigid ? rigid->reference_from_rest.inverse() : Eigen::Isometry3d::Identity();
+    const Eigen::Matrix3d normal_back = rigid ? Eigen::Matrix3d(rigid->reference_from_rest.linear()) : Eigen::Matrix3d(Eigen::Matrix3d::Identity());
     std::vector<PointMatch> all(ids.size());
     const bool normals = in.cloud.has_normals();
     const double min_cos = std::cos(max_normal_angle_deg * M_PI / 180.0);
     pool.ParallelFor(0, static_cast<std::ptrdiff_t>(ids.size()), [&](std::ptrdiff_t i) {
       const Eigen::Vector3d q = s * Eigen::Vector3d(in.cloud.points.row(ids[i]).transpose());
-      const auto hit = query.Closest(q);
+      const auto hit = query.Closest(to_query * q);
       PointMatch& m = all[i];
       m.point = ids[i];
       m.face = hit.face;
       m.bary = hit.bary;
-      m.surface = hit.point;
-      m.normal = orientation * FaceNormal(organ, hit.face);
+      m.surface = rigid ? Eigen::Vector3d(rigid->reference_from_rest * hit.point) : hit.point;
+      m.normal = orientation * (normal_back * FaceNormal(query_mesh, hit.face));
       m.distance = (hit.point - q).norm();
       if (normals && m.normal.dot(Eigen::Vector3d(in.cloud.normals.row(ids[i]).transpose())) < min_cos) m.face = -1;
     });
@@ -189,13 +205,25 @@ Correspondences Match(const RegistrationModel& model, const Eigen::MatrixX3d& X,
   if (contours) {
     const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(in.K, in.width, in.height);
     std::vector<std::vector<ContourMatch>> per_view(in.views.size());
+    // Every contour_stride-th pixel of each fragment (its first one included).
+    std::vector<std::vector<io::Polyline2d>> strided(contour_stride > 1 ? in.views.size() : 0);
+    for (std::size_t v = 0; v < strided.size(); ++v) {
+      for (const auto& f : in.views[v].fragments) {
+        io::Polyline2d g;
+        for (std::size_t k = 0; k < f.size(); k += contour_stride) g.push_back(f[k]);
+        strided[v].push_back(std::move(g));
+      }
+    }
+    auto fragments = [&](std::size_t v) -> const std::vector<io::Polyline2d>& {
+      return strided.empty() ? in.views[v].fragments : strided[v];
+    };
     pool.ParallelFor(0, static_cast<std::ptrdiff_t>(in.views.size()), [&](std::ptrdiff_t v) {
       Eigen::Isometry3d pose = in.views[v].camera_from_world;
       pose.translation() *= s;
-      per_view[v] = MatchContours(organ, pose, cam, in.views[v].fragments, max_px);
+      per_view[v] = MatchContours(organ, pose, cam, fragments(v), max_px);
     });
     for (std::size_t v = 0; v < in.views.size(); ++v) {
-      for (const auto& f : in.views[v].fragments) c.contour_pixels += static_cast<int>(f.size());
+      for (const auto& f : fragments(v)) c.contour_pixels += static_cast<int>(f.size());
       for (const ContourMatch& m : per_view[v]) {
         if (m.face < 0) continue;
         ContourPoint p;
@@ -447,8 +475,25 @@ class Solver {
   enum class Points { kRigid, kSample, kAll };
   Correspondences Correspond(const Eigen::MatrixX3d& X, double s, Points which) {
     const std::vector<int>& ids = which == Points::kAll ? all_ : which == Points::kRigid ? rigid_sample_ : sample_;
+    // The start and rigid stages move the rest nodes rigidly: their points are queried against
+    // the rest surface (checked: X within 1e-6 of the model's size of a rigid motion of it).
+    RigidQuery rigid;
+    bool is_rigid = false;
+    if (which == Points::kRigid && use_points_) {
+      rigid.reference_from_rest = RigidFit(model_.rest_nodes, X);
+      const double tol = 1e-6 * std::max(1.0, (model_.rest_nodes.colwise().maxCoeff() - model_.rest_nodes.colwise().minCoeff()).norm());
+      const Eigen::MatrixX3d fitted = (rigid.reference_from_rest * model_.rest_nodes.transpose()).transpose();
+      is_rigid = (fitted - X).rowwise().norm().maxCoeff() <= tol;
+      if (is_rigid && !rest_query_) {
+        rest_mesh_ = DeformedMesh(model_.organ, model_.rest_nodes);
+        rest_query_ = std::make_unique<geometry::SurfaceQuery>(rest_mesh_);
+      }
+      rigid.rest = rest_query_.get();
+      rigid.rest_mesh = &rest_mesh_;
+    }
     return Match(model_, X, s, in_, use_points_ ? ids : std::vector<int>{}, use_contours_,
-                 o_.max_contour_distance_px, o_.max_normal_angle_deg, orientation_, pool_);
+                 o_.max_contour_distance_px, o_.max_normal_angle_deg, orientation_, pool_, is_rigid ? &rigid : nullptr,
+                 which == Points::kRigid ? o_.rigid_contour_stride : 1);
   }
 
   Weights DataWeights(const Correspondences& c) const {
@@ -816,9 +861,12 @@ class Solver {
       result_->message = "the energy is not defined at the current state (level " + std::to_string(level) + ")";
       return false;
     }
-    // A new factorisation at a level's first iteration (λ_internal changed); later ones reuse
-    // it as the preconditioner of conjugate gradients (normal_equations.h).
-    const NodeNormalEquations::Solution sol = ne.Solve(1e-9, iteration == 0 || !o_.reuse_factor);
+    // A new factorisation at the deformable stage's first iteration (or each level's, with
+    // refactor_each_level); later ones reuse it as the preconditioner of conjugate gradients,
+    // which factorise again when they do not converge (normal_equations.h). λ_internal halves
+    // from level to level, so an earlier level's factor stays a good preconditioner.
+    const bool refactor = !o_.reuse_factor || (iteration == 0 && (level == 1 || o_.refactor_each_level));
+    const NodeNormalEquations::Solution sol = ne.Solve(1e-9, refactor);
     if (!sol.ok) {
       result_->message = "the Gauss-Newton system is singular (level " + std::to_string(level) + ")";
       return false;
@@ -1004,6 +1052,8 @@ class Solver {
   std::vector<NodeCombination> vertex_combination_;  // per organ surface vertex (with a support)
   std::vector<int> frozen_contact_;
   std::unique_ptr<NodeNormalEquations> equations_;
+  geometry::TriMesh rest_mesh_;  // the organ surface at the rest nodes, and its query (rigid stages)
+  std::unique_ptr<geometry::SurfaceQuery> rest_query_;
   std::unique_ptr<Linearised> linearised_;
   double scale_curvature_ = 0.0;
 };
@@ -1051,19 +1101,48 @@ RegisterResult Register(const RegistrationModel& model, const RegistrationInput&
     double best_s = s;
     solver.set_rigid_stage_name("start");
     solver.DisableSupport();
-    for (const auto& [name, pose, factor] : starts) {
-      progress.ThrowIfCancelled();
-      Eigen::MatrixX3d Xs = (pose * model.rest_nodes.transpose()).transpose();
-      double ss = factor * in.initial_scale;
+    // Successive halving: every start gets one iteration and a score; the start_keep best run
+    // their remaining iterations and are scored again. A start left behind keeps its first
+    // score in the report.
+    struct Run {
+      Eigen::MatrixX3d X;
+      double s = 0.0, score = std::numeric_limits<double>::infinity();
       bool ok = true;
-      for (int it = 0; it < options.start_iterations && ok; ++it) ok = solver.RigidIteration(&Xs, &ss, it);
-      const double score = ok && Xs.allFinite() && std::isfinite(ss) && ss > 0 ? solver.Score(Xs, ss) : std::numeric_limits<double>::infinity();
-      result.start_scores.emplace_back(name, score);
-      if (score < best) {
-        best = score;
-        best_X = Xs;
-        best_s = ss;
-        result.chosen_start = name;
+    };
+    std::vector<Run> runs(starts.size());
+    auto score_of = [&](Run& r) {
+      r.score = r.ok && r.X.allFinite() && std::isfinite(r.s) && r.s > 0 ? solver.Score(r.X, r.s) : std::numeric_limits<double>::infinity();
+    };
+    for (std::size_t k = 0; k < starts.size(); ++k) {
+      progress.ThrowIfCancelled();
+      runs[k].X = (starts[k].reference_from_model * model.rest_nodes.transpose()).transpose();
+      runs[k].s = starts[k].scale_factor * in.initial_scale;
+      runs[k].ok = solver.RigidIteration(&runs[k].X, &runs[k].s, 0);
+      if (options.start_iterations == 1 || options.start_keep > 0) score_of(runs[k]);
+    }
+    std::vector<std::size_t> order(starts.size());
+    for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+    if (options.start_keep > 0) {
+      std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return runs[a].score < runs[b].score; });
+      order.resize(std::min<std::size_t>(order.size(), static_cast<std::size_t>(options.start_keep)));
+    }
+    if (options.start_iterations > 1) {
+      for (std::size_t k : order) {
+        progress.ThrowIfCancelled();
+        Run& r = runs[k];
+        for (int it = 1; it < options.start_iterations && r.ok; ++it) r.ok = solver.RigidIteration(&r.X, &r.s, it);
+        score_of(r);
+      }
+    }
+    for (std::size_t k = 0; k < starts.size(); ++k) {
+      result.start_scores.emplace_back(starts[k].name, runs[k].score);
+    }
+    for (std::size_t k : order) {
+      if (runs[k].score < best) {
+        best = runs[k].score;
+        best_X = runs[k].X;
+        best_s = runs[k].s;
+        result.chosen_start = starts[k].name;
       }
     }
     solver.set_rigid_stage_name("rigid");

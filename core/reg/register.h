@@ -77,6 +77,9 @@ struct RegisterOptions {
   // Direct path: within a level, the level's first factorisation preconditions conjugate
   // gradients for the later iterations (false: a new factorisation every iteration).
   bool reuse_factor = true;
+  // With reuse_factor: a new factorisation at each level's first iteration too (false: only at
+  // the deformable stage's first, or when conjugate gradients do not converge).
+  bool refactor_each_level = false;
   // The support plane (support.h) as a contact term, when the input has one: the organ's
   // surface within `contact_band_mm` of its lowest point held on the plane (two-sided), none
   // below it; weight λ_support on the mean contact distance [mm] (the cloud term's scale).
@@ -99,6 +102,12 @@ struct RegisterOptions {
   // the term's cap) goes on to the full rigid stage and the deformable one.
   bool multi_start = true;
   int start_iterations = 3;
+  // Successive halving of the multi-start: after the first iteration only the `start_keep`
+  // best-scoring starts run their remaining iterations (0: all of them).
+  int start_keep = 3;
+  // The start and rigid stages take every k-th pixel of each contour fragment: a fragment is a
+  // 1-px path, and seven unknowns do not need each of its thousands of pixels.
+  int rigid_contour_stride = 3;
   // The initialisation pairs as a reprojection term (pseudo-L1 in normalised coordinates, as
   // the contours), weight λ_landmark on their mean; 0: off.
   double lambda_landmark = 1.0;

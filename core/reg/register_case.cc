@@ -17,6 +17,7 @@
 #include "core/base/error.h"
 #include "core/base/file_util.h"
 #include "core/base/options.h"
+#include "core/base/thread_pool.h"
 #include "core/geometry/rasterizer.h"
 #include "core/geometry/surface_repair.h"
 #include "core/guide/overlay.h"
@@ -59,6 +60,8 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
                   "start from the PnP pose only (default: also its flips about the organ's principal axes, the scale ±15 % and PnP "
                   "without the worst-fitting pairs)");
   set.Int("start-iterations", o.start_iterations, "", "rigid iterations per start of the multi-start", {1, 50});
+  set.Int("start-keep", o.start_keep, "", "starts that go on after their first iteration (the best scores; 0: all)", {0, 100});
+  set.Int("rigid-contour-stride", o.rigid_contour_stride, "", "every k-th contour pixel in the start and rigid stages", {1, 20});
   set.Double("lambda-landmark", o.lambda_landmark, "", "weight of the initialisation pairs' reprojection term (0: off)", {0, 1000});
   set.Double("lambda-support", o.lambda_support, "", "weight of the support contact term (mean contact distance, as the cloud term)",
              {0, 1000});
@@ -66,8 +69,10 @@ void CaseRegisterOptions::Declare(base::OptionSet& set) {
   set.InverseFlag("generic-assembly", o.direct_assembly,
                   "the deformable stage through a ceres::Problem per iteration (the older, slower path; comparison)");
   set.InverseFlag("refactor-every-iteration", o.reuse_factor,
-                  "factorise the Gauss-Newton system at every iteration (default: once per level, then conjugate gradients "
-                  "preconditioned by that factor)");
+                  "factorise the Gauss-Newton system at every iteration (default: once, then conjugate gradients "
+                  "preconditioned by that factor, factorising again only when they do not converge)");
+  set.Flag("refactor-each-level", o.refactor_each_level,
+           "a new factorisation at each level's first iteration too (the older schedule; comparison)");
   set.Int("correspondence-interval", o.correspondence_interval, "",
           "deformable iterations per correspondence search (1: every iteration)", {1, 50});
   set.Double("max-median-mm", o.max_median_point_mm, "mm", "fail when the median cloud distance exceeds this",
@@ -404,10 +409,16 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
   for (const auto& c : contours.keyframes) frames[c.frame] = &c;
   if (!frames.count(init.frame)) frames[init.frame] = nullptr;
   const geometry::PinholeCamera cam = geometry::PinholeCamera::FromK(K, width, height);
-  for (const auto& [frame, c] : frames) {
-    const auto& k = pose_of(frame, "a check image");
+  // One image per keyframe, in parallel (read, render, encode).
+  std::vector<std::pair<int, const io::ContourKeyframe*>> items(frames.begin(), frames.end());
+  std::vector<const recon::KeyframeRecord*> records;
+  for (const auto& [frame, c] : items) records.push_back(&pose_of(frame, "a check image"));
+  base::SharedThreadPool().ParallelFor(0, static_cast<std::ptrdiff_t>(items.size()), [&](std::ptrdiff_t i) {
+    const int frame = items[i].first;
+    const io::ContourKeyframe* c = items[i].second;
+    const recon::KeyframeRecord& k = *records[i];
     const cv::Mat bgr = cv::imread((case_dir / k.image).string(), cv::IMREAD_COLOR);
-    if (bgr.empty()) continue;
+    if (bgr.empty()) return;
     Eigen::Isometry3d pose = k.camera_from_world, rigid_pose = k.camera_from_world;
     pose.translation() *= final_state.scale;
     rigid_pose.translation() *= rigid.scale;
@@ -415,7 +426,7 @@ void WriteCheckImages(const fs::path& case_dir, const RegistrationModel& model, 
     std::snprintf(name, sizeof(name), "check_%06d.png", frame);
     const cv::Mat img = CheckImage(bgr, organ, tumours, pose, rigid_organ, rigid_pose, cam, c, CheckLayers(), support);
     io::WriteImageAtomic(stage / name, img);
-  }
+  });
 }
 
 json StartJson(const RegisterResult& r) {
@@ -566,12 +577,19 @@ std::vector<ContourView> SnapContours(const fs::path& case_dir, const SnapOption
                                       io::ContourAnnotations* contours, int* fragment_pixels, CaseRegisterResult* out) {
   const fs::path ann = case_dir / "annotations";
   std::vector<ContourView> views;
-  for (auto& c : contours->keyframes) {
-    const auto& k = pose_of(c.frame, (ann / "contours.json").string() + ": a stroke");
-    const fs::path image = case_dir / k.image;
+  // The keyframes' images are read and their strokes snapped in parallel (each keyframe is
+  // independent; reading and edge filtering a full-resolution image is most of the time).
+  std::vector<const recon::KeyframeRecord*> records;
+  for (const auto& c : contours->keyframes) records.push_back(&pose_of(c.frame, (ann / "contours.json").string() + ": a stroke"));
+  base::SharedThreadPool().ParallelFor(0, static_cast<std::ptrdiff_t>(records.size()), [&](std::ptrdiff_t i) {
+    const fs::path image = case_dir / records[i]->image;
     const cv::Mat bgr = cv::imread(image.string(), cv::IMREAD_COLOR);
     if (bgr.empty()) throw base::IoError(image.string(), "cannot read the keyframe image");
-    c.fragments = SnapStrokes(bgr, c.strokes, snap);
+    contours->keyframes[i].fragments = SnapStrokes(bgr, contours->keyframes[i].strokes, snap);
+  });
+  for (std::size_t i = 0; i < records.size(); ++i) {
+    const io::ContourKeyframe& c = contours->keyframes[i];
+    const recon::KeyframeRecord& k = *records[i];
     ContourView v;
     v.frame = c.frame;
     v.camera_from_world = k.camera_from_world;
