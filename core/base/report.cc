@@ -2,6 +2,7 @@
 #include "core/base/report.h"
 
 #include <algorithm>
+#include <map>
 #include <cmath>
 
 #include "core/base/error.h"
@@ -132,14 +133,22 @@ std::vector<std::string> FindStaleInputs(const fs::path& case_dir,
       // An unreadable report cannot vouch for anything; the file checks below skip it.
     }
   }
+  // Each file hashed once (a video or a dense cloud is an input of several reports).
+  std::map<std::string, std::string> hashed;
   auto current_hash = [&](const std::string& rel) -> std::string {
+    const auto known = hashed.find(rel);
+    if (known != hashed.end()) return known->second;
+    std::string h;
     std::error_code e;
-    if (!fs::exists(case_dir / rel, e)) return "";
-    try {
-      return Sha256File(case_dir / rel);
-    } catch (const Error&) {
-      return "";
+    if (fs::exists(case_dir / rel, e)) {
+      try {
+        h = Sha256File(case_dir / rel);
+      } catch (const Error&) {
+        h.clear();
+      }
     }
+    hashed.emplace(rel, h);
+    return h;
   };
   for (const auto& input : inputs) {
     const std::string rel = fs::path(input).lexically_normal().generic_string();

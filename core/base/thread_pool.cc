@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <condition_variable>
 #include <memory>
 
 namespace resectar::base {
@@ -54,31 +55,40 @@ void ThreadPool::ParallelFor(std::ptrdiff_t begin, std::ptrdiff_t end,
   }
   // Work sharing: the caller and up to num_threads() helpers take chunks from one counter, so
   // the calling thread never idles, two callers on one pool both progress, and a call made while
-  // every worker is busy (or from inside a worker) still finishes on the caller alone.
+  // every worker is busy (or from inside a worker) still finishes on the caller alone. The caller
+  // waits for the chunks to be done, not for its helpers: a helper still queued behind a busy
+  // worker (the caller itself, when called from a task of this pool) finds no chunk left and
+  // returns without touching fn. (Waiting for the helpers' futures deadlocked a nested call on a
+  // one-worker pool.)
   struct Shared {
     std::atomic<std::ptrdiff_t> next{0};
     std::mutex mutex;
+    std::condition_variable cv;
+    std::ptrdiff_t done = 0;
     std::exception_ptr first;
   };
   auto shared = std::make_shared<Shared>();
-  auto run = [shared, begin, n, chunks, &fn] {
+  const std::function<void(std::ptrdiff_t)>* body = &fn;  // only used for chunks the caller waits for
+  auto run = [shared, begin, n, chunks, body] {
     for (;;) {
       const std::ptrdiff_t c = shared->next.fetch_add(1);
       if (c >= chunks) return;
+      std::exception_ptr error;
       try {
-        for (std::ptrdiff_t i = begin + n * c / chunks, e = begin + n * (c + 1) / chunks; i < e; ++i) fn(i);
+        for (std::ptrdiff_t i = begin + n * c / chunks, e = begin + n * (c + 1) / chunks; i < e; ++i) (*body)(i);
       } catch (...) {
-        std::lock_guard<std::mutex> lock(shared->mutex);
-        if (!shared->first) shared->first = std::current_exception();
+        error = std::current_exception();
       }
+      std::lock_guard<std::mutex> lock(shared->mutex);
+      if (error && !shared->first) shared->first = error;
+      if (++shared->done == chunks) shared->cv.notify_all();
     }
   };
   const std::ptrdiff_t helpers = std::min<std::ptrdiff_t>(num_threads(), chunks - 1);
-  std::vector<std::future<void>> futures;
-  futures.reserve(static_cast<std::size_t>(helpers));
-  for (std::ptrdiff_t h = 0; h < helpers; ++h) futures.push_back(Submit(run));
+  for (std::ptrdiff_t h = 0; h < helpers; ++h) Enqueue(run);
   run();
-  for (auto& f : futures) f.get();
+  std::unique_lock<std::mutex> lock(shared->mutex);
+  shared->cv.wait(lock, [&] { return shared->done == chunks; });
   if (shared->first) std::rethrow_exception(shared->first);
 }
 

@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
+#include "core/base/thread_pool.h"
 #include "core/base/options.h"
 #include "core/geometry/rasterizer.h"
 #include "core/geometry/surface_ops.h"
@@ -29,20 +30,20 @@ bool OverlayOptions::Check() const {
 
 std::vector<OverlayRing> ComputeRings(const geometry::TriMesh& organ, const std::vector<OverlayTumour>& tumours,
                                       const std::vector<io::Port>& ports, const RingOptions& options) {
-  std::vector<OverlayRing> rings;
-  for (std::size_t i = 0; i < tumours.size(); ++i) {
+  // Every (tumour, port) ring is independent: computed in parallel, listed tumour by tumour.
+  std::vector<OverlayRing> rings(tumours.size() * ports.size());
+  base::SharedThreadPool().ParallelFor(0, static_cast<std::ptrdiff_t>(rings.size()), [&](std::ptrdiff_t n) {
+    const std::size_t i = static_cast<std::size_t>(n) / ports.size();
+    const io::Port& p = ports[static_cast<std::size_t>(n) % ports.size()];
     std::vector<const geometry::TriMesh*> others;
     for (std::size_t k = 0; k < tumours.size(); ++k) {
       if (k != i) others.push_back(&tumours[k].tumour);
     }
-    for (const io::Port& p : ports) {
-      OverlayRing r;
-      r.tumour = static_cast<int>(i);
-      r.port = p.name;
-      r.ring = ComputeGuidanceRing(organ, tumours[i].margin, p.position, others, options);
-      rings.push_back(std::move(r));
-    }
-  }
+    OverlayRing& r = rings[static_cast<std::size_t>(n)];
+    r.tumour = static_cast<int>(i);
+    r.port = p.name;
+    r.ring = ComputeGuidanceRing(organ, tumours[i].margin, p.position, others, options);
+  });
   return rings;
 }
 

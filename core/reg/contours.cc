@@ -90,8 +90,6 @@ std::vector<io::Polyline2d> SnapStrokes(const cv::Mat& bgr, const std::vector<io
         direction.at<cv::Vec2f>(y, x) =
             m > 1e-6f ? cv::Vec2f(dx_roi.at<float>(y, x) / m, dy_roi.at<float>(y, x) / m) : cv::Vec2f(1, 0);
       }
-    cv::segmentation::IntelligentScissorsMB tool;
-    tool.applyImageFeatures(non_edge, direction, cost, g);
     // Anchor points along the stroke, each moved to the strongest gradient within the band
     // (ROI coordinates).
     auto anchor = [&](const cv::Point2d& p) {
@@ -112,17 +110,34 @@ std::vector<io::Polyline2d> SnapStrokes(const cv::Mat& bgr, const std::vector<io
     };
     const int step = std::max(2, static_cast<int>(options.segment_px));
     std::vector<cv::Point> anchors;
-    for (std::size_t i = 0; i < dense.size(); i += step) anchors.push_back(anchor(dense[i]));
+    std::vector<std::size_t> anchor_at;  // the dense stroke index of each anchor
+    for (std::size_t i = 0; i < dense.size(); i += step) {
+      anchors.push_back(anchor(dense[i]));
+      anchor_at.push_back(i);
+    }
     anchors.push_back(anchor(dense.back()));
+    anchor_at.push_back(dense.size() - 1);
     io::Polyline2d fragment;
     for (std::size_t k = 0; k + 1 < anchors.size(); ++k) {
       if (anchors[k] == anchors[k + 1]) continue;
-      tool.buildMap(anchors[k]);
+      // Each piece's shortest path is searched in the box of its own stretch of the stroke and
+      // band (and its two anchors), not the whole stroke's: outside the band every pixel costs
+      // the maximum, and a map over the whole stroke's box for each of a long stroke's pieces
+      // made snapping most of the registration's set-up time.
+      cv::Rect box(anchors[k], anchors[k + 1] + cv::Point(1, 1));
+      box |= cv::Rect(anchors[k + 1], anchors[k] + cv::Point(1, 1));
+      for (std::size_t i = anchor_at[k]; i <= anchor_at[k + 1]; ++i) {
+        box |= cv::Rect(cvRound(dense[i].x - origin.x), cvRound(dense[i].y - origin.y), 1, 1);
+      }
+      box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) & cv::Rect(0, 0, roi.width, roi.height);
+      cv::segmentation::IntelligentScissorsMB tool;
+      tool.applyImageFeatures(non_edge(box), direction(box), cost(box), g(box));
+      tool.buildMap(anchors[k] - box.tl());
       std::vector<cv::Point> path;
       // The path as getContour gives it runs from the map's source (this anchor) to the target.
-      tool.getContour(anchors[k + 1], path, false);
+      tool.getContour(anchors[k + 1] - box.tl(), path, false);
       for (std::size_t i = fragment.empty() ? 0 : 1; i < path.size(); ++i) {
-        fragment.emplace_back(path[i].x + origin.x, path[i].y + origin.y);
+        fragment.emplace_back(path[i].x + box.x + origin.x, path[i].y + box.y + origin.y);
       }
     }
     out.push_back(std::move(fragment));

@@ -1,4 +1,5 @@
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <thread>
@@ -137,6 +138,23 @@ TEST(ThreadPool, ParallelForCoversRangeAndRethrows) {
                InputError);
   auto f = pool.Submit([] { return 42; });
   EXPECT_EQ(f.get(), 42);
+}
+
+// A ParallelFor from inside a task of the same pool, while another thread runs one too, on a
+// one-worker pool: each caller must finish its range alone (this deadlocked when a caller waited
+// for a helper queued behind the busy worker).
+TEST(ThreadPool, NestedParallelForOnABusyOneWorkerPoolFinishes) {
+  ThreadPool pool(1);
+  std::atomic<int> inner{0}, outer{0};
+  auto task = pool.Submit([&] {
+    pool.ParallelFor(0, 64, [&](std::ptrdiff_t) { ++inner; });
+    return 1;
+  });
+  pool.ParallelFor(0, 64, [&](std::ptrdiff_t) { ++outer; });
+  ASSERT_EQ(task.wait_for(std::chrono::seconds(30)), std::future_status::ready) << "nested ParallelFor deadlocked";
+  EXPECT_EQ(task.get(), 1);
+  EXPECT_EQ(inner.load(), 64);
+  EXPECT_EQ(outer.load(), 64);
 }
 
 TEST(Process, CapturesOutputAndExitCode) {
