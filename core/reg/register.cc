@@ -193,7 +193,7 @@ Correspondences Match(const RegistrationModel& model, const Eigen::MatrixX3d& X,
       m.bary = hit.bary;
       m.surface = rigid ? Eigen::Vector3d(rigid->reference_from_rest * hit.point) : hit.point;
       m.normal = orientation * (normal_back * FaceNormal(query_mesh, hit.face));
-      m.distance = (hit.point - q).norm();
+      m.distance = (m.surface - q).norm();
       if (normals && m.normal.dot(Eigen::Vector3d(in.cloud.normals.row(ids[i]).transpose())) < min_cos) m.face = -1;
     });
     c.points.reserve(all.size());
@@ -475,11 +475,12 @@ class Solver {
   enum class Points { kRigid, kSample, kAll };
   Correspondences Correspond(const Eigen::MatrixX3d& X, double s, Points which) {
     const std::vector<int>& ids = which == Points::kAll ? all_ : which == Points::kRigid ? rigid_sample_ : sample_;
-    // The start and rigid stages move the rest nodes rigidly: their points are queried against
-    // the rest surface (checked: X within 1e-6 of the model's size of a rigid motion of it).
+    // The start and rigid stages move the rest nodes rigidly: their points (and the rigid
+    // result's final statistics) are queried against the rest surface (checked: X within 1e-6
+    // of the model's size of a rigid motion of it).
     RigidQuery rigid;
     bool is_rigid = false;
-    if (which == Points::kRigid && use_points_) {
+    if (which != Points::kSample && use_points_) {
       rigid.reference_from_rest = RigidFit(model_.rest_nodes, X);
       const double tol = 1e-6 * std::max(1.0, (model_.rest_nodes.colwise().maxCoeff() - model_.rest_nodes.colwise().minCoeff()).norm());
       const Eigen::MatrixX3d fitted = (rigid.reference_from_rest * model_.rest_nodes.transpose()).transpose();
