@@ -61,7 +61,10 @@ struct RegisterOptions {
   std::string preset;             // organ preset; empty: the model's organ type
   double lambda_contour = 0.0;    // > 0 overrides the preset
   double lambda_internal = 0.0;   // > 0 overrides the preset (final level)
-  int levels = 6;
+  // Stiff-to-flexible levels, λ_internal halving to its final value. Four (8× down to 1×):
+  // against six (32×) on eight phantoms of issue 17's table the tumour error moved by at most
+  // 0.04 mm either way, with 10-20 % fewer iterations.
+  int levels = 4;
   int iterations_per_level = 10;
   int final_iterations = 20;      // the last level's cap
   int rigid_iterations = 30;
