@@ -178,14 +178,14 @@ TEST(Register, DeformableRegistrationFollowsADentThatTheRigidBaselineCannot) {
   EXPECT_LT(deformable, 0.6 * rigid);
   EXPECT_LT(r.deformable.residuals.point_median_mm, 0.35);
   EXPECT_EQ(r.deformable.inverted_tets, 0);
-  // The stiff-to-flexible schedule: λ_internal halves from 32× its final value.
+  // The stiff-to-flexible schedule: λ_internal halves level by level to its final value.
   double first = 0.0, last = 0.0;
   for (const auto& it : r.log) {
     if (it.stage == "rigid") continue;
     if (first == 0.0) first = it.lambda_internal;
     last = it.lambda_internal;
   }
-  EXPECT_DOUBLE_EQ(first / last, 32.0);
+  EXPECT_DOUBLE_EQ(first / last, std::ldexp(1.0, RegisterOptions{}.levels - 1));
 }
 
 TEST(Register, EachDataTermAloneRegistersTheUndeformedOrgan) {
