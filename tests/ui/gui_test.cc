@@ -693,7 +693,7 @@ class GuiTest : public QObject {
     const std::string accepted_hash = Hash(gui_case / "registration" / "result.json");
 
     // A cancelled Redo (mid-solve) keeps the accepted registration.
-    page->options().SetWord("levels", "4");
+    page->options().SetWord("levels", "3");
     QVERIFY(page->Run());
     t.restart();
     while (page->running() && plot->points() < 3 && t.elapsed() < 60000) QCoreApplication::processEvents(QEventLoop::AllEvents, 10);
@@ -707,7 +707,7 @@ class GuiTest : public QObject {
     QVERIFY(RunAndWait(page, 180000));
     QVERIFY(page->last_result()->ok());
     const json redo = json::parse(resectar::base::ReadFileBytes(gui_case / "registration" / "result.json"));
-    QCOMPARE(redo["levels"].get<int>(), 4);
+    QCOMPARE(redo["levels"].get<int>(), 3);
     QVERIFY(!w.StepEnabled("live"));
     QVERIFY(accept->isEnabled());
   }

@@ -101,7 +101,7 @@ TEST(Stage, EffectiveOptionsComeFromTheDeclaration) {
   EXPECT_EQ(j["terms"], "points");
   EXPECT_EQ(j["scale"], "auto");
   EXPECT_EQ(j["rigid"], true);
-  EXPECT_EQ(j["levels"], 6);
+  EXPECT_EQ(j["levels"], reg::RegisterOptions{}.levels);
 }
 
 }  // namespace
