@@ -538,16 +538,16 @@ io::PointCloud LoadOrganCloud(const fs::path& case_dir, const io::AnnotationCont
       const auto& k = pose_of(l.frame, (ann / "crop.json").string() + ": a lasso");
       views.push_back({k.frame, K, width, height, k.camera_from_world});
     }
-    const io::PointCloud all = io::ReadPointCloud(dense);
-    std::vector<char> kept;
-    cloud = recon::CropCloud(all, crop, views, &kept);
-    // The support's candidates: the points the lasso leaves out (robust to a poor initial
-    // pose, which the distance test alone is not).
-    std::vector<Eigen::Index> off;
-    for (std::size_t i = 0; i < kept.size(); ++i)
-      if (!kept[i]) off.push_back(static_cast<Eigen::Index>(i));
-    dense_cloud->points = all.points(off, Eigen::all);
+    io::PointCloud all = io::ReadPointCloud(dense);
+    cloud = recon::CropCloud(all, crop, views);
+    // The support's candidates: the whole dense cloud, as when organ.ply is reused (the plane
+    // fit leaves out the points near the posed organ). Issue 17's table: taking only the
+    // points the lasso leaves out gave 1.80 against 0.51 mm on the sample (scale 1.6 % against
+    // 0.3 % off), worse on 5 of 9 phantoms, about equal on 3, better on 1 (OpenHELP, 1.37
+    // against 2.37 mm) — the tray right under the organ, inside the lasso, is what it rests
+    // on — and made a rerun with the saved organ.ply give another registration than the first.
     result.metrics["cloud_points_dense"] = all.size();
+    *dense_cloud = std::move(all);
     if (cloud.size() > 0) {
       io::WritePointCloud(organ_ply, cloud);
       result.outputs.push_back("cloud/organ.ply");
