@@ -124,8 +124,7 @@ std::vector<io::Polyline2d> SnapStrokes(const cv::Mat& bgr, const std::vector<io
       // band (and its two anchors), not the whole stroke's: outside the band every pixel costs
       // the maximum, and a map over the whole stroke's box for each of a long stroke's pieces
       // made snapping most of the registration's set-up time.
-      cv::Rect box(anchors[k], anchors[k + 1] + cv::Point(1, 1));
-      box |= cv::Rect(anchors[k + 1], anchors[k] + cv::Point(1, 1));
+      cv::Rect box = cv::Rect(anchors[k], cv::Size(1, 1)) | cv::Rect(anchors[k + 1], cv::Size(1, 1));
       for (std::size_t i = anchor_at[k]; i <= anchor_at[k + 1]; ++i) {
         box |= cv::Rect(cvRound(dense[i].x - origin.x), cvRound(dense[i].y - origin.y), 1, 1);
       }

@@ -44,11 +44,12 @@ Crop ProjectedCrop(const geometry::TriMesh& mesh, const Eigen::Isometry3d& camer
 std::vector<ContourMatch> MatchContours(const geometry::TriMesh& mesh, const Eigen::Isometry3d& camera_from_mesh,
                                         const geometry::PinholeCamera& camera,
                                         const std::vector<io::Polyline2d>& fragments, double max_distance_px) {
-  // The render covers only the mesh's projected bounding box (2 px wider, within the image):
-  // the organ fills a fraction of a keyframe, and clearing and scanning full-resolution
-  // buffers for every view of every iteration cost more than drawing the triangles. The crop
-  // shifts the principal point by whole pixels, so pixel centres are the image's. A vertex
-  // behind the near plane leaves the bounding box unknown: the whole image is drawn.
+  // The render covers only the mesh's projected bounding box (2 px wider, within the image),
+  // so the buffers cleared and scanned for the boundary are the organ's, not the keyframe's.
+  // (On the default phantom the organ fills most of its box and drawing dominates: no
+  // measurable gain there, issue 17's note.) The crop shifts the principal point by whole
+  // pixels, so pixel centres are the image's. A vertex behind the near plane leaves the
+  // bounding box unknown: the whole image is drawn.
   geometry::RasterOptions ro;
   ro.cull_back_faces = true;
   const Crop crop = ProjectedCrop(mesh, camera_from_mesh, camera, ro.near_mm);
