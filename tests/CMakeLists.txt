@@ -25,6 +25,7 @@ add_executable(resectar_unit_tests
   core/io/annotations_test.cc
   core/recon/dense_test.cc
   core/recon/direct_odometry_test.cc
+  core/recon/keyframe_ba_test.cc
   core/recon/lesion_test.cc
   core/reg/init_test.cc
   core/reg/model_test.cc

@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
+#include "core/recon/keyframe_ba.h"
 
 namespace resectar::recon {
 namespace {
@@ -74,7 +75,8 @@ struct LevelPoints {
 bool DirectOdometryOptions::Check() const {
   return levels >= 1 && levels <= 6 && iterations >= 1 && min_gradient >= 0 && max_points >= 50 && huber > 0 &&
          keyframe_visible > 0 && keyframe_visible < 1 && keyframe_motion > 0 && keyframe_rotation_deg > 0 && max_rms > 0 &&
-         features >= 50 && feature_min_inliers >= 6 && feature_check_px > 0 && map_keyframes >= 0 && depth.Check();
+         features >= 50 && feature_min_inliers >= 6 && feature_check_px > 0 && map_keyframes >= 0 && depth.Check() &&
+         ba.Check();
 }
 
 struct DirectOdometry::Impl {
@@ -111,6 +113,11 @@ struct DirectOdometry::Impl {
   std::vector<MapKeyframe> map;
   int map_keyframes = 0;  // 0 without the feature start
   int map_anchors = 0;    // keyframes whose pose came from the map
+  // The keyframe bundle adjustment's input (options.bundle_adjust): every keyframe's features, and
+  // each frame's keyframe (index into ba) and pose relative to it (rectified).
+  std::vector<BaKeyframe> ba;
+  std::vector<int> frame_kf;
+  std::vector<Eigen::Isometry3d, Eigen::aligned_allocator<Eigen::Isometry3d>> frame_from_kf;
 
   Impl(const io::Calibration& c, cv::Size size, const DirectOdometryOptions& options)
       : o(options), rig(c, size, options.depth.height) {
@@ -249,6 +256,15 @@ struct DirectOdometry::Impl {
       }
       kf_descriptors.create(static_cast<int>(keep.size()), 32, CV_8U);
       for (std::size_t i = 0; i < keep.size(); ++i) desc.row(keep[i]).copyTo(kf_descriptors.row(static_cast<int>(i)));
+      if (o.bundle_adjust) {
+        BaKeyframe b;
+        b.camera_from_world = from_world;
+        b.points = kf_features;
+        for (int i : keep) b.pixels.push_back(kps[i].pt);
+        b.descriptors = kf_descriptors.clone();
+        b.median_depth = kf_median_depth;
+        ba.push_back(std::move(b));
+      }
     }
     kf_from_world = from_world;
     alpha = 1.0;
@@ -496,6 +512,13 @@ struct DirectOdometry::Impl {
     return n ? std::sqrt(sum / n) : std::numeric_limits<double>::infinity();
   }
 
+  // Rectified → unrectified left camera: A·T·Aᵀ with A = left_from_rect.
+  Eigen::Isometry3d Unrectified(const Eigen::Isometry3d& T) const {
+    Eigen::Isometry3d A = Eigen::Isometry3d::Identity();
+    A.linear() = rig.left_from_rect();
+    return A * T * A.inverse();
+  }
+
   std::vector<double> es_, abs_;
   std::vector<Vec8, Eigen::aligned_allocator<Vec8>> Js_;
 };
@@ -506,6 +529,22 @@ DirectOdometry::~DirectOdometry() = default;
 const StereoRectifier& DirectOdometry::rectifier() const { return impl_->rig; }
 int DirectOdometry::feature_starts() const { return impl_->feature_starts; }
 int DirectOdometry::map_anchors() const { return impl_->map_anchors; }
+
+std::vector<Eigen::Isometry3d> DirectOdometry::AdjustedPoses(KeyframeBaResult* report) const {
+  const Impl& m = *impl_;
+  KeyframeBaResult r;
+  if (m.ba.size() >= 2 && m.frame_kf.size() == static_cast<std::size_t>(m.frames)) {
+    r = AdjustKeyframes(m.ba, m.cam0.fx, m.cam0.fy, m.cam0.cx, m.cam0.cy, m.valid[0].size(), m.o.ba);
+  } else {
+    r.message = m.o.bundle_adjust ? "fewer than two keyframes with features" : "not asked for";
+  }
+  std::vector<Eigen::Isometry3d> poses;
+  if (r.adjusted) {
+    for (int f = 0; f < m.frames; ++f) poses.push_back(m.Unrectified(m.frame_from_kf[f] * r.camera_from_world[m.frame_kf[f]]));
+  }
+  if (report) *report = std::move(r);
+  return poses;
+}
 
 OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
   Impl& m = *impl_;
@@ -599,10 +638,11 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
   }
   m.prev_from_world = cur_from_world;
   ++m.frames;
-  // Rectified → unrectified left camera: A·T·Aᵀ with A = left_from_rect.
-  Eigen::Isometry3d A = Eigen::Isometry3d::Identity();
-  A.linear() = m.rig.left_from_rect();
-  out.camera_from_world = A * cur_from_world * A.inverse();
+  if (!m.ba.empty()) {
+    m.frame_kf.push_back(static_cast<int>(m.ba.size()) - 1);
+    m.frame_from_kf.push_back(cur_from_world * m.ba.back().camera_from_world.inverse());
+  }
+  out.camera_from_world = m.Unrectified(cur_from_world);
   out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return out;
 }

@@ -40,6 +40,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/io/calibration.h"
+#include "core/recon/keyframe_ba.h"
 #include "core/recon/stereo_depth.h"
 
 namespace resectar::recon {
@@ -72,6 +73,10 @@ struct DirectOdometryOptions {
   // 4 gave 3.33 / 7.11, 8 gave 4.71 / 5.38 and all of them 3.77 / – (a wider map mixes in
   // keyframes whose own drift the anchor then inherits).
   int map_keyframes = 2;
+  // The keyframe bundle adjustment after the last frame (recon/keyframe_ba.h; needs the feature
+  // start's features): AdjustedPoses.
+  bool bundle_adjust = true;
+  KeyframeBaOptions ba;
   StereoDepthOptions depth;          // the keyframes' stereo depth
   bool Check() const;
 };
@@ -96,6 +101,11 @@ class DirectOdometry {
   const StereoRectifier& rectifier() const;
   int feature_starts() const;  // frames so far whose pose came from the feature start
   int map_anchors() const;     // keyframes so far posed from the keyframe map
+  // After the last frame: the keyframes' poses adjusted jointly (recon/keyframe_ba.h) and every
+  // frame's pose put back on its keyframe's, as Track's camera_from_world (one per frame tracked,
+  // lost ones included). Empty when not adjusted (options.bundle_adjust false, no feature start,
+  // fewer than two keyframes or no verified pair); `report` says why.
+  std::vector<Eigen::Isometry3d> AdjustedPoses(KeyframeBaResult* report = nullptr) const;
 
  private:
   struct Impl;

@@ -44,6 +44,11 @@ void ReconstructOptions::Declare(base::OptionSet& set) {
   set.Int("odometry-map", odometry.map_keyframes, "",
           "--poses direct: a new keyframe is posed against the features of this many earlier keyframes (0: the chain alone)",
           {0, 100});
+  set.NoFlag("odometry-adjust", odometry.bundle_adjust,
+             "--poses direct: keep the odometry's chained keyframe poses (no keyframe bundle adjustment)");
+  set.Double("odometry-adjust-prior", odometry.ba.chain_sigma_mm, "mm",
+             "--poses direct: weight of the chain's relative poses in the keyframe adjustment (σ of a point's displacement)",
+             {1e-3, 1e3});
   set.Double("odometry-feature-check", odometry.feature_check_px, "px",
              "--poses direct: realign from the features' pose when the photometric one puts them this far off", {0.1, 100});
   set.Enum("stereo", stereo,
@@ -265,6 +270,18 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
         base::LogDebug() << "odometry: frame " << frames.size() - 1 << (f.tracked ? " tracked" : " LOST") << (f.keyframe ? " keyframe" : "")
                          << ", rms " << f.rms << ", " << f.points << " px, centre " << c.x() << " " << c.y() << " " << c.z();
       });
+  // The keyframes' poses adjusted jointly, loops closed (recon/keyframe_ba.h); every frame follows
+  // its keyframe.
+  KeyframeBaResult ba;
+  if (odometry && o.odometry.bundle_adjust) {
+    progress.Report(0.6, "adjusting the odometry's keyframes");
+    const std::vector<Eigen::Isometry3d> adjusted = odometry->AdjustedPoses(&ba);
+    if (adjusted.size() == frames.size()) {
+      for (std::size_t i = 0; i < frames.size(); ++i) frames[i].camera_from_world = adjusted[i];
+    } else {
+      base::LogInfo() << video.string() << ": the odometry's keyframes were not adjusted (" << ba.message << ")";
+    }
+  }
   const double t_odometry = Seconds(t0);
   int lost = 0, odometry_keyframes = 0;
   double ms = 0;
@@ -281,6 +298,16 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
   mt["odometry_feature_starts"] = odometry ? odometry->feature_starts() : 0;
   mt["odometry_map_anchors"] = odometry ? odometry->map_anchors() : 0;
   mt["odometry_ms_per_frame"] = frames.empty() ? 0.0 : ms / frames.size();
+  if (o.odometry.bundle_adjust) {
+    mt["odometry_adjustment"] = {{"adjusted", ba.adjusted},
+                                 {"pairs", ba.pairs},
+                                 {"loop_pairs", ba.loop_pairs},
+                                 {"observations", ba.observations},
+                                 {"rms_before_px", ba.rms_before_px},
+                                 {"rms_after_px", ba.rms_after_px},
+                                 {"max_correction_mm", ba.max_correction_mm},
+                                 {"message", ba.message}};
+  }
   if (frames.empty() || lost * 2 > static_cast<int>(frames.size())) {
     result.message = video.string() + ": the direct odometry lost " + std::to_string(lost) + " of " +
                      std::to_string(frames.size()) + " frames (too little texture, or motion too fast for it)";

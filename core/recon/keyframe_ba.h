@@ -1,0 +1,67 @@
+// Keyframe bundle adjustment for the binocular direct odometry (issue 18 item 4; our addition to
+// seed 002 §3.4, whose odometry is a chain of keyframe-to-frame alignments that drifts by every
+// link's error): every keyframe carries ORB features lifted by its own stereo depth; pairs of
+// keyframes that see the same surface (predicted by the chain's poses: the share of one's
+// features that project into the other's view) are matched, verified by PnP RANSAC and by the
+// chain's relative pose, and all keyframe poses are then refined jointly (Ceres, Huber loss) on
+// the reprojection of each keyframe's 3D features into the keyframes that matched them, in both
+// directions, the first keyframe held fixed. The stereo depth fixes the scale, so no gauge is
+// left. A revisited view (the survey's way back) closes the loop: the drift is spread over the
+// keyframes instead of accumulating.
+//
+// The points are per keyframe (each keyframe's own stereo depth), not shared landmarks: a match
+// ties two poses, as a pose graph does, but on pixels, where ORB's error is known (≈ 0.5 px),
+// rather than on 6-dof relative poses whose covariance the chain does not give.
+//
+// Frames: camera_from_world of the rectified left camera, mm.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+#include <opencv2/core.hpp>
+
+namespace resectar::recon {
+
+struct BaKeyframe {
+  Eigen::Isometry3d camera_from_world = Eigen::Isometry3d::Identity();  // the chain's estimate
+  std::vector<cv::Point3f> points;  // features with a stereo depth, this camera's frame [mm]
+  std::vector<cv::Point2f> pixels;  // their pixels (the keypoints they were lifted from)
+  cv::Mat descriptors;              // their ORB descriptors, one row each
+  double median_depth = 0.0;        // of the keyframe's view [mm]
+};
+
+struct KeyframeBaOptions {
+  double min_overlap = 0.3;        // share of one keyframe's features predicted in the other's view
+  int min_inliers = 30;            // PnP RANSAC inliers for a pair to count
+  double ransac_px = 2.0;
+  // A pair's PnP pose must agree with the chain's relative pose: a match set that puts the
+  // cameras elsewhere is a false one (repeated texture), not drift.
+  double check_translation = 0.25;  // fraction of the median depth
+  double check_rotation_deg = 15.0;
+  double huber_px = 1.0;
+  int max_iterations = 50;
+  int max_pairs_per_keyframe = 12;  // the nearest in the sequence first, then the best overlap
+  int max_matches_per_pair = 100;   // inliers kept per pair (spread over the list): enough to fix 6 dof
+  double chain_sigma_mm = 0.5;      // the chain's relative poses, as a weak prior (ChainCost)
+  bool Check() const;
+};
+
+struct KeyframeBaResult {
+  std::vector<Eigen::Isometry3d> camera_from_world;  // refined, one per keyframe (the input when not run)
+  bool adjusted = false;
+  int pairs = 0;                 // verified keyframe pairs
+  int loop_pairs = 0;            // of them, pairs more than 2 keyframes apart
+  int observations = 0;          // reprojection residuals
+  double rms_before_px = 0.0;    // of the inlier observations, chain poses
+  double rms_after_px = 0.0;
+  double max_correction_mm = 0.0;  // largest change of a camera centre
+  std::string message;
+};
+
+// K: the rectified camera (fx, fy, cx, cy); `size`: its image size.
+KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& keyframes, double fx, double fy, double cx, double cy,
+                                 cv::Size size, const KeyframeBaOptions& options = {});
+
+}  // namespace resectar::recon
