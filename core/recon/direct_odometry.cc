@@ -117,6 +117,8 @@ struct DirectOdometry::Impl {
   // each frame's keyframe (index into ba) and pose relative to it (rectified).
   std::vector<BaKeyframe> ba;
   std::vector<int> frame_kf;
+  std::vector<BaFrame> ba_frames;  // the frames' features (none for keyframes)
+  int relocated = 0;
   std::vector<Eigen::Isometry3d, Eigen::aligned_allocator<Eigen::Isometry3d>> frame_from_kf;
 
   Impl(const io::Calibration& c, cv::Size size, const DirectOdometryOptions& options)
@@ -540,7 +542,11 @@ std::vector<Eigen::Isometry3d> DirectOdometry::AdjustedPoses(KeyframeBaResult* r
   }
   std::vector<Eigen::Isometry3d> poses;
   if (r.adjusted) {
-    for (int f = 0; f < m.frames; ++f) poses.push_back(m.Unrectified(m.frame_from_kf[f] * r.camera_from_world[m.frame_kf[f]]));
+    for (int f = 0; f < m.frames; ++f) {
+      Eigen::Isometry3d T = m.frame_from_kf[f] * r.camera_from_world[m.frame_kf[f]];
+      r.frames_relocated += RelocateFrame(m.ba_frames[f], m.ba, r.camera_from_world, m.cam0.fx, m.cam0.fy, m.cam0.cx, m.cam0.cy, m.o.ba, &T);
+      poses.push_back(m.Unrectified(T));
+    }
   }
   if (report) *report = std::move(r);
   return poses;
@@ -641,6 +647,13 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
   if (!m.ba.empty()) {
     m.frame_kf.push_back(static_cast<int>(m.ba.size()) - 1);
     m.frame_from_kf.push_back(cur_from_world * m.ba.back().camera_from_world.inverse());
+    BaFrame bf;
+    if (!out.keyframe && m.rect8_detected && m.o.ba.relocate_frames) {
+      for (const cv::KeyPoint& k : m.rect8_keypoints) bf.pixels.push_back(k.pt);
+      bf.descriptors = m.rect8_descriptors.clone();
+      bf.keyframes = {m.frame_kf.back(), m.frame_kf.back() + 1};
+    }
+    m.ba_frames.push_back(std::move(bf));
   }
   out.camera_from_world = m.Unrectified(cur_from_world);
   out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

@@ -2,12 +2,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 
+#include "core/base/log.h"
 #include "core/io/calibration.h"
 
 namespace resectar::recon {
@@ -92,7 +94,7 @@ struct Observation {
 bool KeyframeBaOptions::Check() const {
   return min_overlap >= 0 && min_overlap <= 1 && min_inliers >= 6 && ransac_px > 0 && check_translation > 0 &&
          check_rotation_deg > 0 && huber_px > 0 && max_iterations > 0 && max_pairs_per_keyframe > 0 && max_matches_per_pair >= 6 &&
-         chain_sigma_mm > 0;
+         chain_sigma_mm > 0 && relocate_margin_px >= 0;
 }
 
 KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& kfs, double fx, double fy, double cx, double cy,
@@ -160,6 +162,8 @@ KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& kfs, double fx, 
       if (d.translation().norm() > o.check_translation * kfs[j].median_depth || AngleDeg(d.linear()) > o.check_rotation_deg) continue;
       ++result.pairs;
       result.loop_pairs += j - i > 2;
+      base::LogDebug() << "keyframe adjustment: pair " << i << "-" << j << ", " << inliers.size() << " of " << obj.size()
+                       << " matches agree, the chain off by " << d.translation().norm() << " mm, " << AngleDeg(d.linear()) << " deg";
       const std::size_t keep = std::min(inliers.size(), static_cast<std::size_t>(o.max_matches_per_pair));
       for (std::size_t s = 0; s < keep; ++s) {
         const auto [a, b] = pair[inliers[s * inliers.size() / keep]];
@@ -223,6 +227,62 @@ KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& kfs, double fx, 
   result.message = std::to_string(result.pairs) + " keyframe pairs (" + std::to_string(result.loop_pairs) + " loops), " +
                    std::to_string(result.observations) + " observations";
   return result;
+}
+
+bool RelocateFrame(const BaFrame& frame, const std::vector<BaKeyframe>& kfs, const std::vector<Eigen::Isometry3d>& adjusted,
+                   double fx, double fy, double cx, double cy, const KeyframeBaOptions& o, Eigen::Isometry3d* pose) {
+  if (frame.descriptors.empty() || frame.pixels.size() < static_cast<std::size_t>(o.min_inliers)) return false;
+  std::vector<cv::Point3f> obj;
+  std::vector<cv::Point2f> img;
+  cv::BFMatcher matcher(cv::NORM_HAMMING);
+  for (int k : frame.keyframes) {
+    if (k < 0 || k >= static_cast<int>(kfs.size()) || kfs[k].points.empty()) continue;
+    const Eigen::Isometry3d world_from_kf = adjusted[k].inverse();
+    std::vector<std::vector<cv::DMatch>> knn;
+    matcher.knnMatch(frame.descriptors, kfs[k].descriptors, knn, 2);
+    for (const auto& m : knn) {
+      if (m.size() < 2 || m[0].distance > 0.8f * m[1].distance || m[0].distance > 64) continue;
+      const cv::Point3f& X = kfs[k].points[m[0].trainIdx];
+      const Eigen::Vector3d w = world_from_kf * Eigen::Vector3d(X.x, X.y, X.z);
+      obj.emplace_back(static_cast<float>(w.x()), static_cast<float>(w.y()), static_cast<float>(w.z()));
+      img.push_back(frame.pixels[m[0].queryIdx]);
+    }
+  }
+  if (static_cast<int>(obj.size()) < o.min_inliers) return false;
+  const cv::Mat K = (cv::Mat_<double>(3, 3) << fx, 0, cx, 0, fy, cy, 0, 0, 1);
+  cv::Mat rvec, tvec;
+  std::vector<int> inliers;
+  try {
+    if (!cv::solvePnPRansac(obj, img, K, cv::noArray(), rvec, tvec, false, 200, static_cast<float>(o.ransac_px), 0.999, inliers,
+                            cv::SOLVEPNP_AP3P)) {
+      return false;
+    }
+  } catch (const cv::Exception&) {
+    return false;
+  }
+  if (static_cast<int>(inliers.size()) < o.min_inliers) return false;
+  std::vector<cv::Point3f> o2;
+  std::vector<cv::Point2f> i2;
+  for (int i : inliers) o2.push_back(obj[i]), i2.push_back(img[i]);
+  cv::solvePnPRefineLM(o2, i2, K, cv::noArray(), rvec, tvec);
+  const Eigen::Isometry3d pnp = io::PoseFromRodrigues(rvec, tvec);
+  auto rms = [&](const Eigen::Isometry3d& T) {
+    double sum = 0;
+    for (std::size_t i = 0; i < o2.size(); ++i) {
+      const Eigen::Vector3d q = T * Eigen::Vector3d(o2[i].x, o2[i].y, o2[i].z);
+      if (q.z() <= 1e-6) return std::numeric_limits<double>::infinity();
+      const double du = fx * q.x() / q.z() + cx - i2[i].x, dv = fy * q.y() / q.z() + cy - i2[i].y;
+      sum += du * du + dv * dv;
+    }
+    return std::sqrt(sum / o2.size());
+  };
+  const Eigen::Isometry3d d = pnp * pose->inverse();
+  double depth = 0;
+  for (int k : frame.keyframes) depth = std::max(depth, k >= 0 && k < static_cast<int>(kfs.size()) ? kfs[k].median_depth : 0.0);
+  if (d.translation().norm() > o.check_translation * depth || AngleDeg(d.linear()) > o.check_rotation_deg) return false;
+  if (rms(*pose) <= rms(pnp) + o.relocate_margin_px) return false;
+  *pose = pnp;
+  return true;
 }
 
 }  // namespace resectar::recon

@@ -45,6 +45,10 @@ struct KeyframeBaOptions {
   int max_pairs_per_keyframe = 12;  // the nearest in the sequence first, then the best overlap
   int max_matches_per_pair = 100;   // inliers kept per pair (spread over the list): enough to fix 6 dof
   double chain_sigma_mm = 0.5;      // the chain's relative poses, as a weak prior (ChainCost)
+  // Frames between keyframes (RelocateFrame): re-posed on the adjusted keyframes' features when
+  // these put the odometry's pose more than `relocate_margin_px` beyond their own PnP RMS.
+  bool relocate_frames = true;
+  double relocate_margin_px = 1.5;
   bool Check() const;
 };
 
@@ -57,11 +61,29 @@ struct KeyframeBaResult {
   double rms_before_px = 0.0;    // of the inlier observations, chain poses
   double rms_after_px = 0.0;
   double max_correction_mm = 0.0;  // largest change of a camera centre
+  int frames_relocated = 0;        // frames between keyframes re-posed on the features (RelocateFrame)
   std::string message;
+};
+
+// A frame between keyframes: its ORB features and the keyframes it lies between.
+struct BaFrame {
+  std::vector<cv::Point2f> pixels;
+  cv::Mat descriptors;
+  std::vector<int> keyframes;  // indices into the keyframes (the one it was tracked on, the next)
 };
 
 // K: the rectified camera (fx, fy, cx, cy); `size`: its image size.
 KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& keyframes, double fx, double fy, double cx, double cy,
                                  cv::Size size, const KeyframeBaOptions& options = {});
+
+// The frame posed by PnP (RANSAC, then LM) against its keyframes' features placed by
+// `adjusted` (camera_from_world per keyframe). `pose` holds the odometry's pose on input; it is
+// replaced, and true returned, when at least min_inliers agree, the PnP pose lies within the
+// check tolerances of it, and the odometry's pose puts the inliers more than relocate_margin_px
+// beyond PnP's RMS (the photometric pose, from thousands of pixels, is kept where the features
+// agree with it).
+bool RelocateFrame(const BaFrame& frame, const std::vector<BaKeyframe>& keyframes,
+                   const std::vector<Eigen::Isometry3d>& adjusted, double fx, double fy, double cx, double cy,
+                   const KeyframeBaOptions& options, Eigen::Isometry3d* pose);
 
 }  // namespace resectar::recon

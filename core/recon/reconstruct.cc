@@ -306,6 +306,7 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
                                  {"rms_before_px", ba.rms_before_px},
                                  {"rms_after_px", ba.rms_after_px},
                                  {"max_correction_mm", ba.max_correction_mm},
+                                 {"frames_relocated", ba.frames_relocated},
                                  {"message", ba.message}};
   }
   if (frames.empty() || lost * 2 > static_cast<int>(frames.size())) {
