@@ -18,6 +18,13 @@ namespace resectar::pipeline {
 namespace {
 
 std::string Num(const nlohmann::json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); }
+// A report field for a summary line, "-" when the report has none: operator[] on a const json
+// with a missing key is undefined behaviour (it crashed `reconstruct --poses direct`, whose
+// report has no SfM reprojection error, in 2 of 4 runs).
+std::string Num(const nlohmann::json& m, const char* key) {
+  const auto it = m.find(key);
+  return it == m.end() ? "-" : Num(*it);
+}
 
 template <typename R>
 StageOutcome FromResult(const R& r) {
@@ -47,10 +54,10 @@ StageResult RunPrepare(const fs::path& case_dir, const prep::PrepareOptions& opt
     out.ok = true;
     for (const auto& w : base::FindStaleInputs(c.dir, preop)) out.warnings.push_back(w);
     const auto& m = r.metrics;
-    out.summary = {"nodes " + Num(m["nodes"]) + ", tets " + Num(m["tets"]) + ", quality min " + Num(m["quality_min"]) +
-                       " / median " + Num(m["quality_median"]),
-                   "organ " + Num(m["organ_volume_ml"]) + " ml, tumours " + Num(m["tumour_volume_ml"]) + " ml, margins " +
-                       Num(m["margin_volume_ml"]) + " ml",
+    out.summary = {"nodes " + Num(m, "nodes") + ", tets " + Num(m, "tets") + ", quality min " + Num(m, "quality_min") +
+                       " / median " + Num(m, "quality_median"),
+                   "organ " + Num(m, "organ_volume_ml") + " ml, tumours " + Num(m, "tumour_volume_ml") + " ml, margins " +
+                       Num(m, "margin_volume_ml") + " ml",
                    "model in " + (c.dir / "model").string()};
     return out;
   });
@@ -71,9 +78,11 @@ StageResult RunReconstruct(const fs::path& case_dir, const recon::ReconstructOpt
     }
     if (r.ok) {
       const auto& m = r.metrics;
-      out.summary = {"keyframes " + Num(m["keyframes_posed"]) + " posed of " + Num(m["keyframes_chosen"]) +
-                         ", reprojection error " + Num(m["mean_reprojection_error_px"]) + " px, " +
-                         Num(m["seconds_total"]) + " s",
+      const bool direct = m.contains("odometry_frames");
+      out.summary = {"keyframes " + Num(m, "keyframes_posed") + " posed of " + Num(m, "keyframes_chosen") +
+                         (direct ? ", direct odometry over " + Num(m, "odometry_frames") + " frames (" + Num(m, "odometry_lost") + " lost)"
+                                 : ", reprojection error " + Num(m, "mean_reprojection_error_px") + " px") +
+                         ", " + Num(m, "seconds_total") + " s",
                      "cloud " + (c.dir / "cloud" / "dense.ply").string()};
     }
     return out;
@@ -88,8 +97,8 @@ StageResult RunLocalize(const fs::path& case_dir, const recon::LocalizeOptions& 
     StageOutcome out = FromResult(r);
     if (r.ok) {
       const auto& m = r.metrics;
-      out.summary = {"seen in " + Num(m["views_found"]) + " keyframes, " + Num(m["views_used"]) + " used, rays " +
-                         Num(m["triangulation_angle_deg"]) + "° apart, reprojection " + Num(m["reprojection_rms_px"]) + " px",
+      out.summary = {"seen in " + Num(m, "views_found") + " keyframes, " + Num(m, "views_used") + " used, rays " +
+                         Num(m, "triangulation_angle_deg") + "° apart, reprojection " + Num(m, "reprojection_rms_px") + " px",
                      m.contains("centre_reference_mm") ? "centre " + m["centre_reference_mm"].dump() + " mm (reference frame, scale from " +
                                                              m["scale_source"].get<std::string>() + ")"
                                                        : "centre " + m["centre_world"].dump() + " (SfM units: no scale yet)",
@@ -111,11 +120,11 @@ StageResult RunRegister(const fs::path& case_dir, const reg::CaseRegisterOptions
       return out;
     }
     const auto& m = r.metrics;
-    out.summary = {"initialisation: PnP RMS " + Num(m["init_reprojection_rms_px"]) + " px, s0 " + Num(m["init_scale"]) +
+    out.summary = {"initialisation: PnP RMS " + Num(m, "init_reprojection_rms_px") + " px, s0 " + Num(m, "init_scale") +
                        (m.value("scale_fixed", false) ? " (fixed)" : ""),
-                   "rigid baseline: median " + Num(m["rigid_point_median_mm"]) + " mm, contour " +
-                       Num(m["rigid_contour_median_px"]) + " px",
-                   Num(m["iterations"]) + " iterations, " + Num(m["seconds_optimisation"]) + " s",
+                   "rigid baseline: median " + Num(m, "rigid_point_median_mm") + " mm, contour " +
+                       Num(m, "rigid_contour_median_px") + " px",
+                   Num(m, "iterations") + " iterations, " + Num(m, "seconds_optimisation") + " s",
                    "results " + (c.dir / "registration").string()};
     return out;
   });
@@ -242,13 +251,13 @@ StageResult RunPhantom(const fs::path& out_dir, const phantom::PhantomOptions& o
     StageOutcome out;
     out.metrics = r.metrics;
     out.outputs = r.outputs;
-    out.message = "phantom case with " + Num(r.metrics["tumours"]) + " tumour(s)";
+    out.message = "phantom case with " + Num(r.metrics, "tumours") + " tumour(s)";
     std::string what = options.preop_only ? std::string("pre-operative files only, ")
-                                          : Num(r.metrics["exploration_frames"]) + " exploration and " +
-                                                Num(r.metrics["live_frames"]) + " live frames" +
+                                          : Num(r.metrics, "exploration_frames") + " exploration and " +
+                                                Num(r.metrics, "live_frames") + " live frames" +
                                                 (options.stereo ? " per eye, " : ", ");
-    out.summary = {c.dir.string() + " (" + what + Num(r.metrics["tumours"]) + " tumours, max strain " +
-                   Num(r.metrics["max_edge_strain"]) + ")"};
+    out.summary = {c.dir.string() + " (" + what + Num(r.metrics, "tumours") + " tumours, max strain " +
+                   Num(r.metrics, "max_edge_strain") + ")"};
     return out;
   });
 }
