@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.h"
+#include "core/base/thread_pool.h"
 #include "core/recon/keyframe_ba.h"
 
 namespace resectar::recon {
@@ -542,11 +543,14 @@ std::vector<Eigen::Isometry3d> DirectOdometry::AdjustedPoses(KeyframeBaResult* r
   }
   std::vector<Eigen::Isometry3d> poses;
   if (r.adjusted) {
-    for (int f = 0; f < m.frames; ++f) {
+    poses.resize(m.frames);
+    std::vector<char> relocated(m.frames, 0);
+    base::SharedThreadPool().ParallelFor(0, m.frames, [&](std::ptrdiff_t f) {
       Eigen::Isometry3d T = m.frame_from_kf[f] * r.camera_from_world[m.frame_kf[f]];
-      r.frames_relocated += RelocateFrame(m.ba_frames[f], m.ba, r.camera_from_world, m.cam0.fx, m.cam0.fy, m.cam0.cx, m.cam0.cy, m.o.ba, &T);
-      poses.push_back(m.Unrectified(T));
-    }
+      relocated[f] = RelocateFrame(m.ba_frames[f], m.ba, r.camera_from_world, m.cam0.fx, m.cam0.fy, m.cam0.cx, m.cam0.cy, m.o.ba, &T);
+      poses[f] = m.Unrectified(T);
+    });
+    r.frames_relocated = static_cast<int>(std::count(relocated.begin(), relocated.end(), 1));
   }
   if (report) *report = std::move(r);
   return poses;

@@ -20,6 +20,11 @@
 // two keyframes before the current one (in the world), so that the chain's error does not grow
 // by every link (map_keyframes).
 //
+// And after the last frame, the keyframe bundle adjustment (recon/keyframe_ba.h, AdjustedPoses):
+// all keyframes refined jointly on their features' reprojection into each other, frames between
+// them re-posed on the adjusted keyframes where the features disagree. On the default stereo
+// phantom, seeds 1–4, APE mean 2.09 / 3.41 / 11.9 / 4.51 mm → 0.47 / 0.90 / 0.44 / 0.48 mm.
+//
 // Hand-written rather than OpenCV's rgbd::RgbdOdometry, which needs a depth map for every frame
 // (a stereo match per frame: 70–120 ms at 640×360 on two cores) and has no brightness model.
 // Measured on the same stereo depth (direct_odometry_test.cc, and the default phantom's

@@ -1,15 +1,19 @@
 #include "core/recon/keyframe_ba.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
+#include <set>
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/core/hal/hal.hpp>
 #include <opencv2/features2d.hpp>
 
 #include "core/base/log.h"
+#include "core/base/thread_pool.h"
 #include "core/io/calibration.h"
 
 namespace resectar::recon {
@@ -92,7 +96,7 @@ struct Observation {
 }  // namespace
 
 bool KeyframeBaOptions::Check() const {
-  return min_overlap >= 0 && min_overlap <= 1 && min_inliers >= 6 && ransac_px > 0 && check_translation > 0 &&
+  return min_overlap >= 0 && min_overlap <= 1 && min_inliers >= 6 && ransac_px > 0 && guided_px >= 0 && check_translation > 0 &&
          check_rotation_deg > 0 && huber_px > 0 && max_iterations > 0 && max_pairs_per_keyframe > 0 && max_matches_per_pair >= 6 &&
          chain_sigma_mm > 0 && relocate_margin_px >= 0;
 }
@@ -113,9 +117,19 @@ KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& kfs, double fx, 
     *u = cv::Point2f(static_cast<float>(fx * q.x() / q.z() + cx), static_cast<float>(fy * q.y() / q.z() + cy));
     return true;
   };
+  const auto t0 = std::chrono::steady_clock::now();
+  // Each keyframe's features on a grid of guided_px cells (guided matching).
+  const double cell = std::max(1.0, o.guided_px);
+  const int grid_w = static_cast<int>(std::ceil(size.width / cell)) + 1, grid_h = static_cast<int>(std::ceil(size.height / cell)) + 1;
+  std::vector<std::vector<std::vector<int>>> grids(n, std::vector<std::vector<int>>(grid_w * grid_h));
+  for (int k = 0; k < n; ++k)
+    for (int b = 0; b < static_cast<int>(kfs[k].pixels.size()); ++b) {
+      const int x = std::clamp(static_cast<int>(kfs[k].pixels[b].x / cell), 0, grid_w - 1);
+      const int y = std::clamp(static_cast<int>(kfs[k].pixels[b].y / cell), 0, grid_h - 1);
+      grids[k][y * grid_w + x].push_back(b);
+    }
   // Candidate pairs: the share of the source's features the chain puts in the target's view.
-  std::vector<Observation> obs;
-  cv::BFMatcher matcher(cv::NORM_HAMMING);
+  std::vector<std::pair<int, int>> tasks;  // (i, j), i < j
   for (int j = 1; j < n; ++j) {
     std::vector<std::pair<double, int>> candidates;  // (priority, i): neighbours first, then overlap
     for (int i = 0; i < j; ++i) {
@@ -132,46 +146,89 @@ KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& kfs, double fx, 
     }
     std::sort(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
     if (candidates.size() > static_cast<std::size_t>(o.max_pairs_per_keyframe)) candidates.resize(o.max_pairs_per_keyframe);
-    for (const auto& [priority, i] : candidates) {
-      std::vector<std::vector<cv::DMatch>> knn;
-      matcher.knnMatch(kfs[j].descriptors, kfs[i].descriptors, knn, 2);
-      std::vector<cv::Point3f> obj;
-      std::vector<cv::Point2f> img;
-      std::vector<std::pair<int, int>> pair;  // (feature in i, feature in j)
-      for (const auto& m : knn) {
-        if (m.size() < 2 || m[0].distance > 0.8f * m[1].distance || m[0].distance > 64) continue;
-        obj.push_back(kfs[i].points[m[0].trainIdx]);
-        img.push_back(kfs[j].pixels[m[0].queryIdx]);
-        pair.emplace_back(m[0].trainIdx, m[0].queryIdx);
-      }
-      if (static_cast<int>(obj.size()) < o.min_inliers) continue;
-      cv::Mat rvec, tvec;
-      std::vector<int> inliers;
-      try {
-        if (!cv::solvePnPRansac(obj, img, K, cv::noArray(), rvec, tvec, false, 200, static_cast<float>(o.ransac_px), 0.999,
-                                inliers, cv::SOLVEPNP_AP3P)) {
-          continue;
-        }
-      } catch (const cv::Exception&) {
-        continue;
-      }
-      if (static_cast<int>(inliers.size()) < o.min_inliers) continue;
-      const Eigen::Isometry3d pnp = io::PoseFromRodrigues(rvec, tvec);
-      const Eigen::Isometry3d chain = kfs[j].camera_from_world * kfs[i].camera_from_world.inverse();
-      const Eigen::Isometry3d d = pnp * chain.inverse();
-      if (d.translation().norm() > o.check_translation * kfs[j].median_depth || AngleDeg(d.linear()) > o.check_rotation_deg) continue;
-      ++result.pairs;
-      result.loop_pairs += j - i > 2;
-      base::LogDebug() << "keyframe adjustment: pair " << i << "-" << j << ", " << inliers.size() << " of " << obj.size()
-                       << " matches agree, the chain off by " << d.translation().norm() << " mm, " << AngleDeg(d.linear()) << " deg";
-      const std::size_t keep = std::min(inliers.size(), static_cast<std::size_t>(o.max_matches_per_pair));
-      for (std::size_t s = 0; s < keep; ++s) {
-        const auto [a, b] = pair[inliers[s * inliers.size() / keep]];
-        obs.push_back({i, j, kfs[i].points[a], kfs[j].pixels[b]});
-        obs.push_back({j, i, kfs[j].points[b], kfs[i].pixels[a]});
+    for (const auto& c : candidates) tasks.emplace_back(c.second, j);
+  }
+  // Each pair matched and verified on its own (in parallel); the observations of the verified
+  // ones, in task order.
+  std::vector<std::vector<Observation>> pair_obs(tasks.size());
+  std::vector<char> verified(tasks.size(), 0);
+  base::SharedThreadPool().ParallelFor(0, static_cast<std::ptrdiff_t>(tasks.size()), [&](std::ptrdiff_t t) {
+    const auto [i, j] = tasks[t];
+    cv::BFMatcher matcher(cv::NORM_HAMMING);
+    std::vector<std::vector<cv::DMatch>> knn;
+    matcher.knnMatch(kfs[j].descriptors, kfs[i].descriptors, knn, 2);
+    std::vector<cv::Point3f> obj;
+    std::vector<cv::Point2f> img;
+    std::vector<std::pair<int, int>> pair;  // (feature in i, feature in j)
+    std::set<std::pair<int, int>> seen;
+    auto add = [&](int a, int b) {
+      if (!seen.insert({a, b}).second) return;
+      obj.push_back(kfs[i].points[a]);
+      img.push_back(kfs[j].pixels[b]);
+      pair.emplace_back(a, b);
+    };
+    for (const auto& m : knn) {
+      if (m.size() < 2 || m[0].distance > 0.8f * m[1].distance || m[0].distance > 64) continue;
+      add(m[0].trainIdx, m[0].queryIdx);
+    }
+    const Eigen::Isometry3d chain = kfs[j].camera_from_world * kfs[i].camera_from_world.inverse();
+    if (o.guided_px > 0) {  // and near where the chain puts them: fewer look-alikes compete
+      for (int a = 0; a < static_cast<int>(kfs[i].points.size()); ++a) {
+        cv::Point2f u;
+        if (!project(chain, kfs[i].points[a], &u) || !(std::abs(u.x) < 1e6f && std::abs(u.y) < 1e6f)) continue;
+        const int gx = static_cast<int>(std::floor(u.x / cell)), gy = static_cast<int>(std::floor(u.y / cell));
+        int best = -1, d1 = 257, d2 = 257;
+        for (int y = gy - 1; y <= gy + 1; ++y)
+          for (int x = gx - 1; x <= gx + 1; ++x) {
+            if (x < 0 || y < 0 || x >= grid_w || y >= grid_h) continue;
+            for (int b : grids[j][y * grid_w + x]) {
+              const cv::Point2f dp = kfs[j].pixels[b] - u;
+              if (dp.dot(dp) > o.guided_px * o.guided_px) continue;
+              const int dist = cv::hal::normHamming(kfs[i].descriptors.ptr(a), kfs[j].descriptors.ptr(b), kfs[i].descriptors.cols);
+              if (dist < d1) {
+                d2 = d1, d1 = dist, best = b;
+              } else if (dist < d2) {
+                d2 = dist;
+              }
+            }
+          }
+        if (best >= 0 && d1 <= 64 && d1 < 0.9 * d2) add(a, best);
       }
     }
+    if (static_cast<int>(obj.size()) < o.min_inliers) return;
+    cv::Mat rvec, tvec;
+    std::vector<int> inliers;
+    try {
+      if (!cv::solvePnPRansac(obj, img, K, cv::noArray(), rvec, tvec, false, 200, static_cast<float>(o.ransac_px), 0.999, inliers,
+                              cv::SOLVEPNP_AP3P)) {
+        return;
+      }
+    } catch (const cv::Exception&) {
+      return;
+    }
+    const Eigen::Isometry3d d = io::PoseFromRodrigues(rvec, tvec) * chain.inverse();
+    const bool ok = static_cast<int>(inliers.size()) >= o.min_inliers &&
+                    d.translation().norm() <= o.check_translation * kfs[j].median_depth && AngleDeg(d.linear()) <= o.check_rotation_deg;
+    base::LogDebug() << "keyframe adjustment: pair " << i << "-" << j << (ok ? "" : " refused") << ", " << inliers.size() << " of "
+                     << obj.size() << " matches agree, the chain off by " << d.translation().norm() << " mm, "
+                     << AngleDeg(d.linear()) << " deg";
+    if (!ok) return;
+    verified[t] = 1;
+    const std::size_t keep = std::min(inliers.size(), static_cast<std::size_t>(o.max_matches_per_pair));
+    for (std::size_t s = 0; s < keep; ++s) {
+      const auto [a, b] = pair[inliers[s * inliers.size() / keep]];
+      pair_obs[t].push_back({i, j, kfs[i].points[a], kfs[j].pixels[b]});
+      pair_obs[t].push_back({j, i, kfs[j].points[b], kfs[i].pixels[a]});
+    }
+  });
+  std::vector<Observation> obs;
+  for (std::size_t t = 0; t < tasks.size(); ++t) {
+    if (!verified[t]) continue;
+    ++result.pairs;
+    result.loop_pairs += tasks[t].second - tasks[t].first > 2;
+    obs.insert(obs.end(), pair_obs[t].begin(), pair_obs[t].end());
   }
+  result.seconds_matching = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   result.observations = static_cast<int>(obs.size());
   if (result.pairs == 0) {
     result.message = "no keyframe pair verified";
@@ -218,12 +275,14 @@ KeyframeBaResult AdjustKeyframes(const std::vector<BaKeyframe>& kfs, double fx, 
     return result;
   }
   result.rms_after_px = rms(x);
+  result.solver_iterations = static_cast<int>(summary.iterations.size());
   for (int k = 0; k < n; ++k) {
     result.camera_from_world[k] = FromParams(&x[6 * k]);
     const double moved = (result.camera_from_world[k].inverse().translation() - kfs[k].camera_from_world.inverse().translation()).norm();
     result.max_correction_mm = std::max(result.max_correction_mm, moved);
   }
   result.adjusted = true;
+  result.seconds_solve = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() - result.seconds_matching;
   result.message = std::to_string(result.pairs) + " keyframe pairs (" + std::to_string(result.loop_pairs) + " loops), " +
                    std::to_string(result.observations) + " observations";
   return result;

@@ -2,12 +2,20 @@
 // seed 002 §3.4, whose odometry is a chain of keyframe-to-frame alignments that drifts by every
 // link's error): every keyframe carries ORB features lifted by its own stereo depth; pairs of
 // keyframes that see the same surface (predicted by the chain's poses: the share of one's
-// features that project into the other's view) are matched, verified by PnP RANSAC and by the
+// features that project into the other's view) are matched (the ratio test over all features,
+// and the best descriptor near where the chain puts each feature), verified by PnP RANSAC and by the
 // chain's relative pose, and all keyframe poses are then refined jointly (Ceres, Huber loss) on
 // the reprojection of each keyframe's 3D features into the keyframes that matched them, in both
 // directions, the first keyframe held fixed. The stereo depth fixes the scale, so no gauge is
 // left. A revisited view (the survey's way back) closes the loop: the drift is spread over the
-// keyframes instead of accumulating.
+// keyframes instead of accumulating. Frames between keyframes are then re-posed on the adjusted
+// keyframes' features where these disagree with the odometry's pose (RelocateFrame).
+//
+// Measured on the default stereo phantom's exploration (640×360, 360 frames, analytic; APE mean
+// over all frames, seeds 1/2/3/4): the chain 2.09 / 3.41 / 11.9 / 4.51 mm; adjusted keyframes
+// 0.51 / 2.27 / 0.41 / 1.82; + frames re-posed 0.51 / 1.85 / 0.31 / 0.45; + guided matching (the
+// default) 0.47 / 0.90 / 0.44 / 0.48. About 11 s for 60 keyframes on two cores (matching 6 s,
+// Ceres 0.7 s, re-posing 4 s), after tracking at 8 fps.
 //
 // The points are per keyframe (each keyframe's own stereo depth), not shared landmarks: a match
 // ties two poses, as a pose graph does, but on pixels, where ORB's error is known (≈ 0.5 px),
@@ -36,6 +44,9 @@ struct KeyframeBaOptions {
   double min_overlap = 0.3;        // share of one keyframe's features predicted in the other's view
   int min_inliers = 30;            // PnP RANSAC inliers for a pair to count
   double ransac_px = 2.0;
+  // Matches are the ratio test's over all features and, within this radius of where the chain's
+  // relative pose puts a feature, the best descriptor there (0: the ratio test alone).
+  double guided_px = 30.0;
   // A pair's PnP pose must agree with the chain's relative pose: a match set that puts the
   // cameras elsewhere is a false one (repeated texture), not drift.
   double check_translation = 0.25;  // fraction of the median depth
@@ -61,6 +72,8 @@ struct KeyframeBaResult {
   double rms_before_px = 0.0;    // of the inlier observations, chain poses
   double rms_after_px = 0.0;
   double max_correction_mm = 0.0;  // largest change of a camera centre
+  int solver_iterations = 0;
+  double seconds_matching = 0.0, seconds_solve = 0.0;
   int frames_relocated = 0;        // frames between keyframes re-posed on the features (RelocateFrame)
   std::string message;
 };

@@ -275,7 +275,9 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
   KeyframeBaResult ba;
   if (odometry && o.odometry.bundle_adjust) {
     progress.Report(0.6, "adjusting the odometry's keyframes");
+    const auto t_ba = std::chrono::steady_clock::now();
     const std::vector<Eigen::Isometry3d> adjusted = odometry->AdjustedPoses(&ba);
+    result.metrics["seconds_odometry_adjustment"] = Seconds(t_ba);
     if (adjusted.size() == frames.size()) {
       for (std::size_t i = 0; i < frames.size(); ++i) frames[i].camera_from_world = adjusted[i];
     } else {
@@ -307,6 +309,9 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
                                  {"rms_after_px", ba.rms_after_px},
                                  {"max_correction_mm", ba.max_correction_mm},
                                  {"frames_relocated", ba.frames_relocated},
+                                 {"solver_iterations", ba.solver_iterations},
+                                 {"seconds_matching", ba.seconds_matching},
+                                 {"seconds_solve", ba.seconds_solve},
                                  {"message", ba.message}};
   }
   if (frames.empty() || lost * 2 > static_cast<int>(frames.size())) {

@@ -194,10 +194,17 @@ TEST(Reconstruct, DirectOdometryOnAStereoPhantom) {
   ASSERT_TRUE(e.metrics.contains("odometry_trajectory")) << e.message;
   const double ape = e.metrics["odometry_trajectory"]["ape_mm"]["mean"], worst = e.metrics["odometry_trajectory"]["ape_mm"]["max"];
   std::cout << "[direct odometry, stereo phantom] APE mean " << ape << " mm, max " << worst << " mm; map anchors "
-            << r.metrics["odometry_map_anchors"] << ", feature starts " << r.metrics["odometry_feature_starts"] << "\n";
-  EXPECT_LE(ape, 3.0);
-  EXPECT_LE(worst, 8.0);
+            << r.metrics["odometry_map_anchors"] << ", feature starts " << r.metrics["odometry_feature_starts"]
+            << ", adjustment " << r.metrics.value("odometry_adjustment", nlohmann::json()).dump() << "\n";
+  // The keyframe adjustment: 0.47 / 1.16 mm here (2.09 / 5.50 mm for the chain alone); the seed's
+  // 0.6 mm (seed 002 §4) is the bar for the mean.
+  EXPECT_LE(ape, 0.6);
+  EXPECT_LE(worst, 2.5);
   EXPECT_GE(r.metrics["odometry_map_anchors"].get<int>(), 1);
+  const auto& ba = r.metrics.at("odometry_adjustment");
+  EXPECT_TRUE(ba.at("adjusted").get<bool>()) << ba.at("message");
+  EXPECT_GE(ba.at("pairs").get<int>(), r.metrics["odometry_keyframes"].get<int>() - 1);  // every keyframe tied to another
+  EXPECT_LT(ba.at("rms_after_px").get<double>(), ba.at("rms_before_px").get<double>());
 }
 
 }  // namespace
