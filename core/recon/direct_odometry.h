@@ -25,13 +25,15 @@
 // them re-posed on the adjusted keyframes where the features disagree. On the default stereo
 // phantom, seeds 1–4, APE mean 2.09 / 3.41 / 11.9 / 4.51 mm → 0.47 / 0.90 / 0.44 / 0.48 mm.
 //
-// Known failure (measured, not solved): seeds 5 and 6, never tuned on, give 18.7 / 14.9 mm. On
+// Known failure (measured, not solved): seeds 5 and 6 with --lesion 4, never tuned on, give 18.7 /
+// 14.9 mm (seed 5 without the mark 13.3 mm). On
 // seed 5 frames 214–235 the photometric minimum lies at near-zero or reversed motion while the
 // image moves 5–7 px per frame: the organ's weakly textured side lit from the scope, whose shading
 // moves with the camera. Tried without a gain (seed 5, chain APE 21.1 mm): a highlight mask (the
-// raw image ≥ 150–230, dilated 3–8 % of the height: 19.2), no last-pose start (18.9), a new
+// raw image ≥ 230 dilated by 3 % of the height: 19.2; ≥ 150–180 dilated by 8 %, photometric starts
+// alone: 42.6–45.1 against their 41.1), no last-pose start (18.9), a new
 // keyframe when the RMS grows 1.2–1.4× (20.6–20.9), smoothing 2 px or min_gradient 8 (no change
-// in the stretch), lighting_scale 0.15 / 0.25 (27.3 / 30.2; seed 1 2.9 / 9.1), Lucas–Kanade tracks
+// in the stretch), lighting_scale 0.15 / 0.25 (27.3 / 30.2; seed 1's chain 2.9 / 9.1 against 2.09), Lucas–Kanade tracks
 // of the keyframe's features as a fallback feature start (21.1: the ORB start still decides).
 //
 // Hand-written rather than OpenCV's rgbd::RgbdOdometry, which needs a depth map for every frame

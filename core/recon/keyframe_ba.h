@@ -24,9 +24,10 @@
 // Measured and not kept: a loop search by appearance (every pair more than two keyframes apart
 // matched by the ratio test, 60 PnP inliers needed where the chain contradicts it) with the poses
 // re-initialised along the maximum spanning tree of the verified pairs and the contradicted chain
-// links dropped: seeds 1 / 2 / 5 / 6 0.444 / 0.874 / 13.3 / 14.8 mm against 0.47 / 0.90 / 18.7 /
-// 14.9, for matching 18–38 s instead of 6–10 s. On seeds 5 and 6 no loop bridges the stretch the
-// odometry tracked wrongly (direct_odometry.h), so the adjustment cannot repair it.
+// links dropped: seeds 1 / 2 / 5 / 6 (5 without, 6 with --lesion 4) 0.444 / 0.874 / 13.34 / 14.81 mm
+// against 0.47 / 0.90 / 13.3 / 14.90, for matching 18–38 s instead of 6–10 s. On seeds 5 and 6 no
+// loop bridges the stretch the odometry tracked wrongly (direct_odometry.h), so the adjustment
+// cannot repair it.
 //
 // Frames: camera_from_world of the rectified left camera, mm.
 #pragma once
