@@ -96,7 +96,7 @@ target_link_libraries(resectar_make_test_files PRIVATE resectar_phantom resectar
 add_test(NAME cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/cli_test.sh $<TARGET_FILE:resectar>
           ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar_make_test_files>)
-set_tests_properties(cli PROPERTIES TIMEOUT 900)
+set_tests_properties(cli PROPERTIES TIMEOUT 1800)  # three demos and the kill tests: 15 min under -j2 on two cores
 add_test(NAME bad_input_corpus
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/bad_input_test.sh $<TARGET_FILE:resectar>
           ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
