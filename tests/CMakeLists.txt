@@ -64,9 +64,10 @@ target_compile_definitions(resectar_unit_tests PRIVATE
   RESECTAR_TEST_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 target_link_libraries(resectar_unit_tests PRIVATE resectar_pipeline resectar_calib resectar_track resectar_reg resectar_eval resectar_phantom resectar_recon resectar_guide resectar_prep resectar_fem resectar_io resectar_geometry resectar_base
   opencv_videoio opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_shape opencv_rgbd VTK::IOImage VTK::CommonCore Ceres::ceres GTest::gtest GTest::gtest_main)
-# The timeout only guards against hangs: the end-to-end tests (phantom + COLMAP) take 60–100 s
-# when two heavy tests share the 2 cores (120 s timed out once under load).
-gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 400)
+# The timeout only guards against hangs: the end-to-end tests (phantom + COLMAP) take 60–140 s
+# alone (120 s timed out once under load; the stereo odometry test, 140 s alone, reached 400 s
+# beside two heavy tests).
+gtest_discover_tests(resectar_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 
 # Layering (DESIGN.md §1): no Qt or VTK rendering below ui/, no OpenCV or VTK in fem/.
 add_test(NAME layering
@@ -96,7 +97,10 @@ target_link_libraries(resectar_make_test_files PRIVATE resectar_phantom resectar
 add_test(NAME cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/cli_test.sh $<TARGET_FILE:resectar>
           ${PROJECT_SOURCE_DIR} $<TARGET_FILE:resectar_make_test_files>)
-set_tests_properties(cli PROPERTIES TIMEOUT 1800)  # three demos and the kill tests: 15 min under -j2 on two cores
+# Three demos and the kill tests; the heaviest tests below take both cores (PROCESSORS 2: under
+# ctest -j2 they run alone) — side by side with each other they once took 3–5× as long (cli past
+# 900 s, ccx past the phantom's own 600 s limit).
+set_tests_properties(cli PROPERTIES TIMEOUT 1800 PROCESSORS 2)
 add_test(NAME bad_input_corpus
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/bad_input_test.sh $<TARGET_FILE:resectar>
           ${CMAKE_CURRENT_SOURCE_DIR}/data/bad)
@@ -110,12 +114,13 @@ set_tests_properties(readme_demo_command PROPERTIES TIMEOUT 900 FIXTURES_SETUP d
 # A phantom that once failed its own consistency check (seed 5), and a wrong truth pose that must.
 add_test(NAME phantom_seed5_consistency
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/phantom_consistency_test.sh $<TARGET_FILE:resectar>)
-set_tests_properties(phantom_seed5_consistency PROPERTIES TIMEOUT 600)
+set_tests_properties(phantom_seed5_consistency PROPERTIES TIMEOUT 900 PROCESSORS 2)
 
 # The bundled sample case is the default phantom's small files: regenerate them, compare bytes.
 add_test(NAME sample_case_reproducible
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/sample_case_test.sh
           $<TARGET_FILE:resectar> ${PROJECT_SOURCE_DIR}/sample_cases/kidney)
+set_tests_properties(sample_case_reproducible PROPERTIES TIMEOUT 1500 PROCESSORS 2)
 
 # The workstation under Xvfb (DESIGN.md §6): QtTest, label gui.
 add_executable(resectar_gui_tests ui/gui_test.cc)
@@ -146,7 +151,7 @@ set_tests_properties(study PROPERTIES TIMEOUT 120)
 # The simulated study on one kidney, end to end (issue 10).
 add_test(NAME simulate_study
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/app/simulate_study_test.sh $<TARGET_FILE:resectar>)
-set_tests_properties(simulate_study PROPERTIES TIMEOUT 900)
+set_tests_properties(simulate_study PROPERTIES TIMEOUT 1200 PROCESSORS 2)
 
 # Ports from tool shafts on the registered demo case, against its true ports (issue 15).
 add_test(NAME ports_from_shafts
