@@ -9,6 +9,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
 
 #include "core/base/error.h"
 #include "core/base/thread_pool.h"
@@ -76,8 +77,8 @@ struct LevelPoints {
 bool DirectOdometryOptions::Check() const {
   return levels >= 1 && levels <= 6 && iterations >= 1 && min_gradient >= 0 && max_points >= 50 && huber > 0 &&
          keyframe_visible > 0 && keyframe_visible < 1 && keyframe_motion > 0 && keyframe_rotation_deg > 0 && max_rms > 0 &&
-         features >= 50 && feature_min_inliers >= 6 && feature_check_px > 0 && map_keyframes >= 0 && depth.Check() &&
-         ba.Check();
+         features >= 50 && feature_min_inliers >= 6 && feature_check_px > 0 && feature_trust_inliers >= 0 &&
+         map_keyframes >= 0 && depth.Check() && ba.Check();
 }
 
 struct DirectOdometry::Impl {
@@ -105,6 +106,13 @@ struct DirectOdometry::Impl {
   std::vector<cv::KeyPoint> rect8_keypoints;
   cv::Mat rect8_descriptors;
   int feature_starts = 0;  // frames whose pose came from the feature start
+  // The keyframe's features followed frame to frame by pyramidal Lucas–Kanade (forward-backward
+  // checked), for the feature start's PnP beside the ORB matches. Index into kf_features, pixel
+  // in the last frame.
+  std::vector<int> klt_index;
+  std::vector<cv::Point2f> klt_pixels;
+  cv::Mat klt_prev;
+  int feature_overrides = 0;  // frames whose pose is the features' own (photometric fit overruled)
   // The keyframe map: the last map_keyframes + 1 keyframes' features in the world (rectified
   // first camera), the current keyframe's last.
   struct MapKeyframe {
@@ -259,6 +267,13 @@ struct DirectOdometry::Impl {
       }
       kf_descriptors.create(static_cast<int>(keep.size()), 32, CV_8U);
       for (std::size_t i = 0; i < keep.size(); ++i) desc.row(keep[i]).copyTo(kf_descriptors.row(static_cast<int>(i)));
+      klt_index.clear();
+      klt_pixels.clear();
+      for (std::size_t i = 0; i < keep.size(); ++i) {
+        klt_index.push_back(static_cast<int>(i));
+        klt_pixels.push_back(kps[keep[i]].pt);
+      }
+      klt_prev = rect8.clone();
       if (o.bundle_adjust) {
         BaKeyframe b;
         b.camera_from_world = from_world;
@@ -458,25 +473,35 @@ struct DirectOdometry::Impl {
     rect8_detected = true;
   }
 
-  // current_from_keyframe by PnP of the keyframe's features matched in the current frame
-  // (ratio test, RANSAC at 2 px); false when fewer than `feature_min_inliers` agree. `object`
-  // and `image` receive the inliers, to check another pose against them.
-  bool FeaturePose(Eigen::Isometry3d* T, std::vector<cv::Point3f>* object, std::vector<cv::Point2f>* image) {
-    if (!orb || kf_features.size() < 12) return false;
-    DetectCurrent();
-    const std::vector<cv::KeyPoint>& kps = rect8_keypoints;
-    const cv::Mat& desc = rect8_descriptors;
-    if (kps.size() < 12) return false;
-    cv::BFMatcher matcher(cv::NORM_HAMMING);
-    std::vector<std::vector<cv::DMatch>> knn;
-    matcher.knnMatch(desc, kf_descriptors, knn, 2);
-    std::vector<cv::Point3f> obj;
-    std::vector<cv::Point2f> img;
-    for (const auto& m : knn) {
-      if (m.size() < 2 || m[0].distance > 0.8f * m[1].distance || m[0].distance > 64) continue;
-      obj.push_back(kf_features[m[0].trainIdx]);
-      img.push_back(kps[m[0].queryIdx].pt);
+  // The keyframe's feature tracks advanced to the current frame (once per frame, before any
+  // use): forward and backward Lucas–Kanade, a track kept when it returns within 1 px.
+  void AdvanceTracks() {
+    if (klt_prev.empty() || klt_pixels.empty() || klt_prev.size() != rect8.size()) return;
+    std::vector<cv::Point2f> next, back;
+    std::vector<unsigned char> st, st_back;
+    std::vector<float> err;
+    const cv::TermCriteria stop(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 0.03);
+    cv::calcOpticalFlowPyrLK(klt_prev, rect8, klt_pixels, next, st, err, cv::Size(21, 21), 3, stop);
+    cv::calcOpticalFlowPyrLK(rect8, klt_prev, next, back, st_back, err, cv::Size(21, 21), 3, stop);
+    std::size_t kept = 0;
+    for (std::size_t i = 0; i < next.size(); ++i) {
+      const cv::Point2f d = back[i] - klt_pixels[i];
+      if (!st[i] || !st_back[i] || d.dot(d) > 1.0f || next[i].x < 0 || next[i].y < 0 || next[i].x >= rect8.cols ||
+          next[i].y >= rect8.rows || !valid[0].at<unsigned char>(static_cast<int>(next[i].y), static_cast<int>(next[i].x))) {
+        continue;
+      }
+      klt_index[kept] = klt_index[i];
+      klt_pixels[kept] = next[i];
+      ++kept;
     }
+    klt_index.resize(kept);
+    klt_pixels.resize(kept);
+    klt_prev = rect8.clone();
+  }
+
+  // PnP (RANSAC at 2 px, then LM) of object ↔ image; false below feature_min_inliers.
+  bool SolvePose(const std::vector<cv::Point3f>& obj, const std::vector<cv::Point2f>& img, Eigen::Isometry3d* T,
+                 std::vector<cv::Point3f>* object, std::vector<cv::Point2f>* image) const {
     if (static_cast<int>(obj.size()) < o.feature_min_inliers) return false;
     const cv::Mat K = (cv::Mat_<double>(3, 3) << cam0.fx, 0, cam0.cx, 0, cam0.fy, cam0.cy, 0, 0, 1);
     cv::Mat rvec, tvec;
@@ -498,6 +523,38 @@ struct DirectOdometry::Impl {
     cv::solvePnPRefineLM(*object, *image, K, cv::noArray(), rvec, tvec);
     *T = io::PoseFromRodrigues(rvec, tvec);
     return true;
+  }
+
+  // current_from_keyframe by PnP of the keyframe's features matched in the current frame (ratio
+  // test) and of their tracks (RANSAC at 2 px); false when fewer than `feature_min_inliers`
+  // agree. `object` and `image` receive the inliers, to check another pose against them.
+  bool FeaturePose(Eigen::Isometry3d* T, std::vector<cv::Point3f>* object, std::vector<cv::Point2f>* image) {
+    if (!orb || kf_features.size() < 12) return false;
+    DetectCurrent();
+    const std::vector<cv::KeyPoint>& kps = rect8_keypoints;
+    const cv::Mat& desc = rect8_descriptors;
+    std::vector<cv::Point3f> obj;
+    std::vector<cv::Point2f> img;
+    if (kps.size() >= 12) {
+      cv::BFMatcher matcher(cv::NORM_HAMMING);
+      std::vector<std::vector<cv::DMatch>> knn;
+      matcher.knnMatch(desc, kf_descriptors, knn, 2);
+      for (const auto& m : knn) {
+        if (m.size() < 2 || m[0].distance > 0.8f * m[1].distance || m[0].distance > 64) continue;
+        obj.push_back(kf_features[m[0].trainIdx]);
+        img.push_back(kps[m[0].queryIdx].pt);
+      }
+    }
+    // And the tracks, in one RANSAC with the matches: followed frame to frame they hold on where
+    // the descriptors of a weakly textured view stop matching or match features that move with
+    // the scope's light, while the matches (to the keyframe itself) do not drift as tracks do.
+    if (o.feature_tracks) {
+      for (std::size_t i = 0; i < klt_index.size(); ++i) {
+        obj.push_back(kf_features[klt_index[i]]);
+        img.push_back(klt_pixels[i]);
+      }
+    }
+    return SolvePose(obj, img, T, object, image);
   }
 
   // RMS reprojection [px] of the feature inliers under current_from_keyframe T.
@@ -532,6 +589,7 @@ DirectOdometry::~DirectOdometry() = default;
 const StereoRectifier& DirectOdometry::rectifier() const { return impl_->rig; }
 int DirectOdometry::feature_starts() const { return impl_->feature_starts; }
 int DirectOdometry::map_anchors() const { return impl_->map_anchors; }
+int DirectOdometry::feature_overrides() const { return impl_->feature_overrides; }
 
 std::vector<Eigen::Isometry3d> DirectOdometry::AdjustedPoses(KeyframeBaResult* report) const {
   const Impl& m = *impl_;
@@ -561,6 +619,7 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
   const auto t0 = std::chrono::steady_clock::now();
   OdometryFrame out;
   const std::vector<cv::Mat> pyr = m.Pyramid(left);
+  if (m.o.feature_tracks) m.AdvanceTracks();
   Eigen::Isometry3d cur_from_world = Eigen::Isometry3d::Identity();
   if (m.frames == 0) {
     m.MakeKeyframe(left, right, pyr, Eigen::Isometry3d::Identity());
@@ -618,6 +677,19 @@ OdometryFrame DirectOdometry::Track(const cv::Mat& left, const cv::Mat& right) {
           visible = visible3;
           used = used3;
           ++m.feature_starts;
+        } else if (m.o.feature_trust_inliers > 0 && static_cast<int>(fobj.size()) >= m.o.feature_trust_inliers) {
+          // The photometric minimum lies elsewhere from either start, and enough features
+          // agree on their own pose: the features' pose, the photometric fit overruled (a view
+          // whose shading, moving with the scope's light, outweighs its texture).
+          T = Tf;
+          m.alpha = a1;
+          m.beta = b1;
+          const auto at = m.Evaluate(0, pyr, T, m.alpha, m.beta, -1.0, false);
+          rms = at.rms;
+          used = at.n;
+          visible = m.kf[0].p.empty() ? 0.0 : static_cast<double>(at.n) / m.kf[0].p.size();
+          ++m.feature_starts;
+          ++m.feature_overrides;
         } else {
           m.alpha = a1;
           m.beta = b1;

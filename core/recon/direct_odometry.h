@@ -25,16 +25,32 @@
 // them re-posed on the adjusted keyframes where the features disagree. On the default stereo
 // phantom, seeds 1–4, APE mean 2.09 / 3.41 / 11.9 / 4.51 mm → 0.47 / 0.90 / 0.44 / 0.48 mm.
 //
-// Known failure (measured, not solved): seeds 5 and 6 with --lesion 4, never tuned on, give 18.7 /
-// 14.9 mm (seed 5 without the mark 13.3 mm). On
-// seed 5 frames 214–235 the photometric minimum lies at near-zero or reversed motion while the
-// image moves 5–7 px per frame: the organ's weakly textured side lit from the scope, whose shading
-// moves with the camera. Tried without a gain (seed 5, chain APE 21.1 mm): a highlight mask (the
-// raw image ≥ 230 dilated by 3 % of the height: 19.2; ≥ 150–180 dilated by 8 %, photometric starts
-// alone: 42.6–45.1 against their 41.1), no last-pose start (18.9), a new
-// keyframe when the RMS grows 1.2–1.4× (20.6–20.9), smoothing 2 px or min_gradient 8 (no change
-// in the stretch), lighting_scale 0.15 / 0.25 (27.3 / 30.2; seed 1's chain 2.9 / 9.1 against 2.09), Lucas–Kanade tracks
-// of the keyframe's features as a fallback feature start (21.1: the ORB start still decides).
+// Our addition after seeds 5 and 6 failed (issue 18), the feature tracks and the override: the
+// keyframe's features are followed frame to frame by pyramidal Lucas–Kanade (forward-backward
+// checked) and enter the feature start's PnP RANSAC beside the ORB matches; when neither start's
+// photometric minimum agrees with the features, the features' own pose is kept
+// (feature_trust_inliers). Diagnosis on seed 5 (frames 214–235, the organ's weakly textured side
+// under the scope's own light, whose shading moves with the camera): the photometric minimum lay
+// at 0.0–0.6 mm per frame against the true 1.7 mm, at a lower RMS than the right pose (frame 220:
+// 14.7 against 21), and an alignment started from the tracks' pose slid back into it; the tracks'
+// pose followed the truth to 0.05 mm per frame, the ORB start agreed with the wrong pose or found
+// too few matches. APE mean [mm], the default stereo phantom's options, default adjustment, before
+// → after:
+//   looked at while designing: seed 5 13.3 → 1.10 (chain alone 21.1), seed 5 --lesion 4 18.7 →
+//   1.01, seed 6 --lesion 4 14.9 → 6.89, seed 1 --lesion 4 1.29 → 0.78, seed 8 --lesion 4 35.6 →
+//   0.65, seeds 1–4 0.47 / 0.90 / 0.44 / 0.48 → 0.55 / 0.63 / 0.38 / 0.43;
+//   measured only after the choice: seed 7 3.78 → 0.34, seed 9 --lesion 4 0.29 → 0.29, seed 10
+//   31.0 → 0.64.
+// Variants measured: the tracks alone, ORB only where they fail — seeds 1 / 2 / 5 / 5 with the
+// mark / 6 with the mark / 8 with the mark 0.60 / 0.65 / 0.61 / 0.68 / 9.79 / 4.59 (an override
+// threshold of 100 inliers the same but seed 6, 12.5); ORB first, the tracks only where it fails
+// — seeds 1 / 2 / 5 / 5 with the mark 0.45 / 0.98 / 0.70 / 0.93; the tracks as that fallback
+// without the override: seed 5's chain 21.1 (ORB still decides). Still failing: seed 6 --lesion 4,
+// frames 246–259 turn 5–6° per frame past a view with few features (84 tracks, 30–60 inliers),
+// each frame's pose 1–3 mm off. Tried before without a gain (seed 5, chain 21.1 mm): a highlight
+// mask (19.2), no last-pose start (18.9), a new keyframe when the RMS grows 1.2–1.4× (20.6–20.9),
+// smoothing 2 px or min_gradient 8 (no change), lighting_scale 0.15 / 0.25 (27.3 / 30.2), an
+// appearance loop search in the adjustment (13.34 against 13.32).
 //
 // Hand-written rather than OpenCV's rgbd::RgbdOdometry, which needs a depth map for every frame
 // (a stereo match per frame: 70–120 ms at 640×360 on two cores) and has no brightness model.
@@ -43,7 +59,6 @@
 // RgbdOdometry 1.46, ICPOdometry 0.39, RgbdICPOdometry 0.32 mm; on the phantom (seeds 1, 2)
 // ours 3.9 / 7.7 mm (before the keyframe map) against RgbdICPOdometry 8.5 / 17.5, ICPOdometry
 // 16.1 and RgbdOdometry 47.1 mm (seed 1).
-//
 //
 // Frames: camera_from_world of the UNRECTIFIED left camera of the calibration [mm]; the world is
 // the first frame's left camera.
@@ -82,6 +97,13 @@ struct DirectOdometryOptions {
   int features = 1000;               // ORB features per frame
   int feature_min_inliers = 30;      // PnP inliers for a feature pose
   double feature_check_px = 3.0;
+  // The keyframe's features followed frame to frame by pyramidal Lucas–Kanade (forward-backward
+  // checked to 1 px), in one PnP RANSAC with the ORB matches. false: the ORB matches alone.
+  bool feature_tracks = true;
+  // When neither start's photometric minimum agrees with the features and at least this many
+  // feature inliers agree on their own pose, that pose is kept (the photometric fit overruled);
+  // 0: never.
+  int feature_trust_inliers = 30;
   // The keyframe map: a new keyframe is posed by PnP against the features of up to this many
   // earlier keyframes (not the current one) when 40 agree; 0: the chain of keyframes alone.
   // Measured on the default stereo phantom's exploration (APE mean, seeds 1/2/3/4): 0 gives
@@ -117,6 +139,7 @@ class DirectOdometry {
   const StereoRectifier& rectifier() const;
   int feature_starts() const;  // frames so far whose pose came from the feature start
   int map_anchors() const;     // keyframes so far posed from the keyframe map
+  int feature_overrides() const;  // frames so far whose pose is the features' own (feature_trust_inliers)
   // After the last frame: the keyframes' poses adjusted jointly (recon/keyframe_ba.h) and every
   // frame's pose put back on its keyframe's, as Track's camera_from_world (one per frame tracked,
   // lost ones included). Empty when not adjusted (options.bundle_adjust false, no feature start,

@@ -41,6 +41,13 @@ void ReconstructOptions::Declare(base::OptionSet& set) {
   set.Int("keyframes", keyframes.intervals, "", "keyframe intervals N (§2.3)", {2, 500});
   set.NoFlag("odometry-features", odometry.feature_start,
              "--poses direct: photometric starts only (no ORB + PnP start and check)");
+  set.NoFlag("odometry-tracks", odometry.feature_tracks,
+             "--poses direct: the feature start from ORB matches alone (no Lucas–Kanade tracks of the keyframe's features "
+             "beside them)");
+  set.Int("odometry-trust", odometry.feature_trust_inliers, "",
+          "--poses direct: keep the features' own pose over a photometric fit that disagrees with them when this many "
+          "feature inliers agree (0: never)",
+          {0, 100000});
   set.Int("odometry-map", odometry.map_keyframes, "",
           "--poses direct: a new keyframe is posed against the features of this many earlier keyframes (0: the chain alone)",
           {0, 100});
@@ -299,6 +306,7 @@ ReconstructResult ReconstructDirect(const fs::path& case_dir, const io::CaseMani
   mt["odometry_keyframes"] = odometry_keyframes;
   mt["odometry_feature_starts"] = odometry ? odometry->feature_starts() : 0;
   mt["odometry_map_anchors"] = odometry ? odometry->map_anchors() : 0;
+  mt["odometry_feature_overrides"] = odometry ? odometry->feature_overrides() : 0;
   mt["odometry_ms_per_frame"] = frames.empty() ? 0.0 : ms / frames.size();
   if (o.odometry.bundle_adjust) {
     mt["odometry_adjustment"] = {{"adjusted", ba.adjusted},

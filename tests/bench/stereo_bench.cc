@@ -72,7 +72,8 @@ namespace {
 // Binocular direct odometry (issue 18 item 4) over a rendered 36-frame sweep at 640×360 (the
 // frames rendered once, not timed): time per frame with the keyframes' stereo depth included,
 // and the APE against the rendered truth (counters). Arg: 1 with the feature start (the
-// default), 0 the photometric starts alone.
+// default, with the Lucas–Kanade feature tracks), 2 the feature start from ORB alone (no
+// tracks, as before issue 18's seed 5/6 fix), 0 the photometric starts alone.
 void BM_DirectOdometrySweep(benchmark::State& state) {
   static const std::vector<phantom::StereoScene> frames = [] {
     std::vector<phantom::StereoScene> v;
@@ -96,15 +97,18 @@ void BM_DirectOdometrySweep(benchmark::State& state) {
   int keyframes = 0;
   DirectOdometryOptions options;
   options.feature_start = state.range(0) != 0;
+  options.feature_tracks = state.range(0) == 1;
   for (auto _ : state) {
     DirectOdometry odometry(frames[0].calibration, frames[0].left.size(), options);
     keyframes = 0;
     for (const auto& f : frames) keyframes += odometry.Track(f.left, f.right).keyframe;
+    state.counters["feature_starts"] = odometry.feature_starts();
+    state.counters["overrides"] = odometry.feature_overrides();
   }
   state.counters["fps"] = benchmark::Counter(static_cast<double>(frames.size()) * state.iterations(), benchmark::Counter::kIsRate);
   state.counters["keyframes"] = keyframes;
 }
-BENCHMARK(BM_DirectOdometrySweep)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_DirectOdometrySweep)->Arg(1)->Arg(2)->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 
 }  // namespace
 }  // namespace resectar::recon

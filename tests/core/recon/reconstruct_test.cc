@@ -196,8 +196,8 @@ TEST(Reconstruct, DirectOdometryOnAStereoPhantom) {
   std::cout << "[direct odometry, stereo phantom] APE mean " << ape << " mm, max " << worst << " mm; map anchors "
             << r.metrics["odometry_map_anchors"] << ", feature starts " << r.metrics["odometry_feature_starts"]
             << ", adjustment " << r.metrics.value("odometry_adjustment", nlohmann::json()).dump() << "\n";
-  // The keyframe adjustment: 0.47 / 1.16 mm here (2.09 / 5.50 mm for the chain alone); the seed's
-  // 0.6 mm (seed 002 §4) is the bar for the mean.
+  // The keyframe adjustment: 0.55 / 1.38 mm here (0.47 / 1.16 before the feature tracks; 2.09 /
+  // 5.50 mm for the chain alone); the seed's 0.6 mm (seed 002 §4) is the bar for the mean.
   EXPECT_LE(ape, 0.6);
   EXPECT_LE(worst, 2.5);
   EXPECT_GE(r.metrics["odometry_map_anchors"].get<int>(), 1);
@@ -205,6 +205,36 @@ TEST(Reconstruct, DirectOdometryOnAStereoPhantom) {
   EXPECT_TRUE(ba.at("adjusted").get<bool>()) << ba.at("message");
   EXPECT_GE(ba.at("pairs").get<int>(), r.metrics["odometry_keyframes"].get<int>() - 1);  // every keyframe tied to another
   EXPECT_LT(ba.at("rms_after_px").get<double>(), ba.at("rms_before_px").get<double>());
+}
+
+// Seed 5 with the same options, where the odometry failed before the feature tracks and the
+// override (direct_odometry.h): APE mean 13.3 mm (chain alone 21.1), no frame lost and nothing in
+// the report flagging it — in frames 214–235 the photometric minimum lies at near-zero motion
+// on the organ's weakly textured side under the scope's light. Measured since: 1.10 mm mean,
+// 2.56 max (the seed's 0.6 mm is met on seeds 1–4, 7, 9, not here).
+TEST(Reconstruct, DirectOdometryWhereThePhotometricMinimumIsWrong) {
+  test::TempDir dir;
+  phantom::PhantomOptions o;
+  o.deformation_model = phantom::PhantomOptions::DeformationModel::kAnalytic;
+  o.stereo = true;
+  o.width = 640;
+  o.height = 360;
+  o.live_s = 2;
+  o.seed = 5;
+  phantom::GeneratePhantom(dir / "case", o);
+  ReconstructOptions ro;
+  ro.poses = PoseSource::kDirect;
+  const ReconstructResult r = RunReconstruct(dir / "case", ro);
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_EQ(r.metrics["odometry_lost"].get<int>(), 0);
+  const eval::EvaluateResult e = eval::RunEvaluate(dir / "case", {});
+  ASSERT_TRUE(e.metrics.contains("odometry_trajectory")) << e.message;
+  const double ape = e.metrics["odometry_trajectory"]["ape_mm"]["mean"], worst = e.metrics["odometry_trajectory"]["ape_mm"]["max"];
+  std::cout << "[direct odometry, stereo phantom seed 5] APE mean " << ape << " mm, max " << worst
+            << " mm; feature overrides " << r.metrics["odometry_feature_overrides"] << "\n";
+  EXPECT_LE(ape, 1.5);
+  EXPECT_LE(worst, 3.5);
+  EXPECT_GE(r.metrics["odometry_feature_overrides"].get<int>(), 1);
 }
 
 }  // namespace
